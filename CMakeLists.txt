@@ -1,0 +1,42 @@
+cmake_minimum_required(VERSION 3.25)
+project(landmarc VERSION 0.1.0 LANGUAGES CXX)
+
+set(CMAKE_CXX_STANDARD 20)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE RelWithDebInfo CACHE STRING "Build type" FORCE)
+endif()
+
+# The locator's distance loops vectorise well; binaries built here run here.
+# Turn off for images that must run on other processors.
+option(LANDMARC_NATIVE "Optimise for the build machine's processor" ON)
+option(LANDMARC_BUILD_TESTS "Build tests and benchmarks" ON)
+
+find_package(fastcdr REQUIRED)
+find_package(fastrtps 2.9 REQUIRED)
+find_package(Eigen3 3.3 REQUIRED NO_MODULE)
+find_package(Protobuf REQUIRED)
+find_package(spdlog REQUIRED)
+find_package(CLI11 REQUIRED)
+find_package(Threads REQUIRED)
+
+# Warnings apply to our own code only, not to generated sources.
+add_library(landmarc_warnings INTERFACE)
+target_compile_options(landmarc_warnings INTERFACE -Wall -Wextra -Wpedantic)
+# Applied to every target alike: Eigen's alignment depends on the ISA, so
+# mixing flags across objects would break its ABI.
+if(LANDMARC_NATIVE)
+  add_compile_options(-march=native)
+endif()
+
+add_subdirectory(idl)
+add_subdirectory(common)
+add_subdirectory(services)
+add_subdirectory(tools)
+
+if(LANDMARC_BUILD_TESTS)
+  enable_testing()
+  add_subdirectory(tests)
+endif()

@@ -1,0 +1,18 @@
+# Domain core: site model, CSV I/O, signal vectors, the locator, evaluation.
+# No DDS in here, so it is usable and testable on its own.
+add_library(landmarc_core STATIC
+  src/site.cpp
+  src/line_reader.cpp
+  src/tag_table.cpp
+  src/csv.cpp
+  src/signals.cpp
+  src/locator.cpp
+  src/offline.cpp
+  src/evaluation.cpp
+  src/cdf_plot.cpp
+)
+target_include_directories(landmarc_core PUBLIC include)
+target_link_libraries(landmarc_core
+  PUBLIC landmarc_proto Eigen3::Eigen spdlog::spdlog
+  PRIVATE landmarc_warnings)
+set_target_properties(landmarc_core PROPERTIES POSITION_INDEPENDENT_CODE ON)

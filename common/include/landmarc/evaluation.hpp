@@ -1,0 +1,35 @@
+#pragma once
+// Error of estimates against ground truth (CONTRACT section 6) and the
+// summary figures: count, mean, p50, p90, max.
+
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "landmarc/csv.hpp"
+
+namespace landmarc {
+
+struct ErrorStats {
+  std::size_t count = 0;
+  double mean_m = 0, p50_m = 0, p90_m = 0, max_m = 0;
+};
+
+// Linear-interpolation percentile (numpy's default); q in [0, 1]. Sorts a copy.
+double percentile(std::vector<double> values, double q);
+ErrorStats summarize(const std::vector<double>& errors);
+
+// The true position an estimate of window [t0, t0 + W) is compared with;
+// without a window, the mean of all rows. nullopt when the tag has no truth.
+std::optional<Vec3> truth_for(const TruthFile& truth, const std::string& tag_id, double t0,
+                              std::optional<double> window_s);
+
+// Distance of each estimate that has truth; tags without truth are counted.
+struct ErrorList {
+  std::vector<double> errors;
+  std::size_t without_truth = 0;
+};
+ErrorList estimate_errors(const std::vector<Estimate>& estimates, const TruthFile& truth,
+                          std::optional<double> window_s);
+
+}  // namespace landmarc

@@ -1,0 +1,45 @@
+#pragma once
+// The LANDMARC locator (CONTRACT 5.4-5.6): Euclidean distance in signal space
+// to every candidate reference tag, the k nearest (ties by site order), and
+// the 1/E^2-weighted mean of their positions. Exact in IEEE double.
+
+#include <Eigen/Core>
+#include <array>
+#include <cstdint>
+#include <span>
+
+#include "landmarc/signals.hpp"
+
+namespace landmarc {
+
+struct Location {
+  Vec3 position = Vec3::Zero();
+  int count = 0;  // neighbours used (k, or fewer when fewer candidates)
+  std::array<std::uint32_t, kMaxK> neighbors{};  // reference tag site indices, nearest first
+  std::array<double, kMaxK> distances{};         // E_j of each neighbour
+};
+
+class LandmarcLocator {
+ public:
+  // refs.signals is candidates x readers. k is clamped to [1, kMaxK].
+  LandmarcLocator(int k, ReferenceSet refs);
+
+  int k() const { return k_; }
+  std::size_t reader_count() const { return static_cast<std::size_t>(refs_.signals.cols()); }
+  std::size_t reference_count() const { return refs_.size(); }
+  const ReferenceSet& references() const { return refs_; }
+
+  // One tracking tag; s holds reader_count() values. No heap allocation.
+  // With no candidates, count is 0 and position is undefined.
+  Location locate(const Eigen::Ref<const Eigen::VectorXd>& s) const;
+
+  // Many tracking tags (columns of s); walks the reference matrix once in
+  // cache-sized blocks, so large sites stay fast. Same answers as locate().
+  void locate_batch(const Eigen::Ref<const Eigen::MatrixXd>& s, std::span<Location> out) const;
+
+ private:
+  int k_;
+  ReferenceSet refs_;
+};
+
+}  // namespace landmarc

@@ -1,0 +1,81 @@
+#pragma once
+// Signal vectors (CONTRACT 5.1-5.3): per window, the mean value of each tag at
+// each reader, and the calibration table of reference-tag vectors carried
+// forward from the latest window in which each reference tag was heard.
+
+#include <Eigen/Core>
+#include <cstdint>
+#include <optional>
+#include <unordered_map>
+#include <vector>
+
+#include "landmarc/csv.hpp"
+
+namespace landmarc {
+
+struct WindowSignals {
+  std::int64_t index = 0;  // window number j of [j*W, (j+1)*W); 0 without windows
+  double start_s = 0;
+  std::vector<std::uint32_t> tags;  // TagTable indices, ascending
+  Eigen::MatrixXd vectors;          // readers x tags.size(): column c is tags[c]'s vector
+};
+
+// Sums of one window's readings per (tag, reader).
+class SignalAccumulator {
+ public:
+  SignalAccumulator(std::size_t reader_count, double missing_value)
+      : readers_(reader_count), missing_(missing_value) {}
+
+  void add(std::uint32_t tag, std::uint32_t reader, double value);
+  bool empty() const { return slots_.empty(); }
+  std::size_t tag_count() const { return slots_.size(); }
+  // The window's mean vectors; leaves the accumulator empty.
+  WindowSignals take(std::int64_t index, double start_s);
+
+ private:
+  struct Cell {
+    double sum = 0;
+    std::uint32_t count = 0;
+  };
+  std::size_t readers_;
+  double missing_;
+  std::unordered_map<std::uint32_t, std::size_t> slots_;  // tag -> first cell
+  std::vector<Cell> cells_;
+};
+
+// Splits readings into windows (ascending); window_s absent = one window
+// starting at the earliest reading.
+std::vector<WindowSignals> window_signals(const std::vector<Reading>& readings,
+                                          std::size_t reader_count, double missing_value,
+                                          std::optional<double> window_s);
+
+// Reference matrix of the locator: one row per candidate reference tag.
+struct ReferenceSet {
+  Eigen::MatrixXd signals;                       // candidates x readers
+  Eigen::Matrix<double, Eigen::Dynamic, 3> positions;  // candidates x 3
+  std::vector<std::uint32_t> site_index;         // candidate row -> reference tag index
+  std::size_t size() const { return site_index.size(); }
+};
+
+// Latest vector θ of each reference tag (CONTRACT 5.3).
+class CalibrationTable {
+ public:
+  CalibrationTable(const Site& site);
+
+  // Takes the reference tags heard in this window; returns how many changed.
+  std::size_t update(const WindowSignals& window);
+  void set(std::uint32_t reference, const Eigen::Ref<const Eigen::VectorXd>& vector);
+  bool heard(std::uint32_t reference) const { return heard_[reference]; }
+  std::size_t heard_count() const;
+  const Eigen::MatrixXd& vectors() const { return vectors_; }  // readers x references
+
+  // Candidates in site order, optionally leaving one reference tag out.
+  ReferenceSet candidates(std::optional<std::uint32_t> exclude = std::nullopt) const;
+
+ private:
+  const Site* site_;
+  Eigen::MatrixXd vectors_;
+  std::vector<bool> heard_;
+};
+
+}  // namespace landmarc

@@ -1,0 +1,258 @@
+#include "landmarc/csv.hpp"
+
+#include <fmt/format.h>
+#include <spdlog/spdlog.h>
+
+#include <algorithm>
+#include <charconv>
+#include <cmath>
+#include <fstream>
+
+#include "landmarc/line_reader.hpp"
+
+namespace landmarc {
+namespace {
+
+constexpr std::size_t kLoggedRejects = 5;
+
+std::vector<std::string_view> split(std::string_view line, char sep = ',') {
+  std::vector<std::string_view> out;
+  std::size_t start = 0;
+  while (true) {
+    auto pos = line.find(sep, start);
+    out.push_back(trim(line.substr(start, pos == std::string_view::npos ? pos : pos - start)));
+    if (pos == std::string_view::npos) break;
+    start = pos + 1;
+  }
+  return out;
+}
+
+// Column positions of a header, checked against the columns a format needs.
+class Header {
+ public:
+  Header(LineReader& reader, const std::filesystem::path& path,
+         std::initializer_list<std::string_view> required,
+         std::initializer_list<std::string_view> optional = {}) {
+    std::string line;
+    LineReader::Status status;
+    // Blank lines before the header are tolerated; nothing else is.
+    while ((status = reader.next(line)) == LineReader::Status::Line && trim(line).empty()) {
+    }
+    if (status == LineReader::Status::End)
+      throw CsvError(fmt::format("{}: empty file, expected the header '{}'", path.string(),
+                                 fmt::join(required, ",")));
+    if (status == LineReader::Status::TooLong)
+      throw CsvError(fmt::format("{}:{}: header line longer than {} bytes", path.string(),
+                                 reader.line_number(), LineReader::kDefaultMaxLine));
+    std::string_view text = line;
+    if (text.starts_with("\xEF\xBB\xBF")) text.remove_prefix(3);  // UTF-8 byte order mark
+    auto names = split(text);
+    for (auto name : required) {
+      auto it = std::find(names.begin(), names.end(), name);
+      if (it == names.end())
+        throw CsvError(fmt::format("{}:{}: missing column '{}' (header is '{}')", path.string(),
+                                   reader.line_number(), name, text));
+      columns_.push_back(static_cast<std::size_t>(it - names.begin()));
+    }
+    for (auto name : optional) {
+      auto it = std::find(names.begin(), names.end(), name);
+      columns_.push_back(it == names.end() ? kAbsent : static_cast<std::size_t>(it - names.begin()));
+    }
+  }
+  static constexpr std::size_t kAbsent = static_cast<std::size_t>(-1);
+  std::size_t operator[](std::size_t i) const { return columns_[i]; }
+  std::size_t needed() const {
+    std::size_t n = 0;
+    for (auto c : columns_)
+      if (c != kAbsent) n = std::max(n, c + 1);
+    return n;
+  }
+
+ private:
+  std::vector<std::size_t> columns_;
+};
+
+// Counts a rejected row and logs the first few of each file with file:line.
+class RejectLog {
+ public:
+  RejectLog(const std::filesystem::path& path, RejectCounts& counts) : path_(path), counts_(counts) {}
+  void reject(std::size_t line, RejectReason reason, std::string_view detail = {}) {
+    counts_.add(reason);
+    if (counts_.total() <= kLoggedRejects)
+      spdlog::warn("{}:{}: row skipped: {}{}{}", path_.string(), line, to_string(reason),
+                   detail.empty() ? "" : ": ", detail);
+  }
+  void finish() const {
+    if (counts_.total() > 0) spdlog::warn("{}: {}", path_.string(), counts_.summary());
+  }
+
+ private:
+  const std::filesystem::path& path_;
+  RejectCounts& counts_;
+};
+
+// Iterates the data rows of a CSV file, skipping blank and over-long lines.
+template <typename RowFn>
+void for_each_row(LineReader& reader, const Header& header, RejectLog& log, RowFn&& fn) {
+  std::string line;
+  const std::size_t needed = header.needed();
+  while (true) {
+    auto status = reader.next(line);
+    if (status == LineReader::Status::End) break;
+    if (status == LineReader::Status::TooLong) {
+      log.reject(reader.line_number(), RejectReason::LineTooLong);
+      continue;
+    }
+    if (trim(line).empty()) continue;
+    auto fields = split(line);
+    if (fields.size() < needed) {
+      log.reject(reader.line_number(), RejectReason::MissingField,
+                 fmt::format("{} fields, expected {}", fields.size(), needed));
+      continue;
+    }
+    fn(fields, reader.line_number());
+  }
+  log.finish();
+}
+
+}  // namespace
+
+std::string_view to_string(RejectReason reason) {
+  switch (reason) {
+    case RejectReason::MissingField: return "missing field";
+    case RejectReason::BadTime: return "bad time";
+    case RejectReason::BadValue: return "bad value";
+    case RejectReason::UnknownReader: return "unknown reader";
+    case RejectReason::EmptyId: return "empty id";
+    case RejectReason::LineTooLong: return "line too long";
+    case RejectReason::kCount: break;
+  }
+  return "?";
+}
+
+std::size_t RejectCounts::total() const {
+  std::size_t n = 0;
+  for (auto c : by_reason) n += c;
+  return n;
+}
+
+std::string RejectCounts::summary() const {
+  std::vector<std::string> parts;
+  for (std::size_t i = 0; i < by_reason.size(); ++i)
+    if (by_reason[i] > 0)
+      parts.push_back(fmt::format("{} {}", by_reason[i], to_string(static_cast<RejectReason>(i))));
+  return fmt::format("{} rows skipped ({})", total(), fmt::join(parts, ", "));
+}
+
+std::string_view trim(std::string_view s) {
+  while (!s.empty() && (s.front() == ' ' || s.front() == '\t')) s.remove_prefix(1);
+  while (!s.empty() && (s.back() == ' ' || s.back() == '\t' || s.back() == '\r')) s.remove_suffix(1);
+  return s;
+}
+
+std::optional<double> parse_finite(std::string_view text) {
+  text = trim(text);
+  if (text.empty()) return std::nullopt;
+  if (text.front() == '+') text.remove_prefix(1);
+  double v = 0;
+  auto [end, ec] = std::from_chars(text.data(), text.data() + text.size(), v);
+  if (ec != std::errc() || end != text.data() + text.size() || !std::isfinite(v)) return std::nullopt;
+  return v;
+}
+
+ReadingsFile read_readings(const std::filesystem::path& path, const Site& site, TagTable& tags) {
+  LineReader reader(path);
+  Header header(reader, path, {"time_s", "reader_id", "tag_id", "value"});
+  ReadingsFile out;
+  RejectLog log(path, out.rejected);
+  for_each_row(reader, header, log, [&](const auto& f, std::size_t line) {
+    auto time = parse_finite(f[header[0]]);
+    if (!time) return log.reject(line, RejectReason::BadTime, f[header[0]]);
+    auto reader_index = site.reader_index(f[header[1]]);
+    if (!reader_index) return log.reject(line, RejectReason::UnknownReader, f[header[1]]);
+    if (f[header[2]].empty()) return log.reject(line, RejectReason::EmptyId, "tag_id");
+    auto value = parse_finite(f[header[3]]);
+    if (!value) return log.reject(line, RejectReason::BadValue, f[header[3]]);
+    out.readings.push_back({*time, *reader_index, tags.intern(f[header[2]]), *value});
+  });
+  return out;
+}
+
+TruthFile read_truth(const std::filesystem::path& path) {
+  LineReader reader(path);
+  Header header(reader, path, {"time_s", "tag_id", "x", "y"}, {"z"});
+  TruthFile out;
+  RejectLog log(path, out.rejected);
+  for_each_row(reader, header, log, [&](const auto& f, std::size_t line) {
+    auto time = parse_finite(f[header[0]]);
+    if (!time) return log.reject(line, RejectReason::BadTime, f[header[0]]);
+    if (f[header[1]].empty()) return log.reject(line, RejectReason::EmptyId, "tag_id");
+    auto x = parse_finite(f[header[2]]);
+    auto y = parse_finite(f[header[3]]);
+    std::optional<double> z = 0.0;
+    if (header[4] != Header::kAbsent && header[4] < f.size() && !f[header[4]].empty())
+      z = parse_finite(f[header[4]]);
+    if (!x || !y || !z) return log.reject(line, RejectReason::BadValue, "x, y or z");
+    out.by_tag[std::string(f[header[1]])].push_back({*time, Vec3(*x, *y, *z)});
+  });
+  for (auto& [tag, rows] : out.by_tag)
+    std::stable_sort(rows.begin(), rows.end(),
+                     [](const TruthRow& a, const TruthRow& b) { return a.time_s < b.time_s; });
+  return out;
+}
+
+EstimatesFile read_estimates(const std::filesystem::path& path) {
+  LineReader reader(path);
+  Header header(reader, path, {"window_start_s", "tag_id", "x", "y", "z", "neighbors"});
+  EstimatesFile out;
+  RejectLog log(path, out.rejected);
+  for_each_row(reader, header, log, [&](const auto& f, std::size_t line) {
+    auto t = parse_finite(f[header[0]]);
+    if (!t) return log.reject(line, RejectReason::BadTime, f[header[0]]);
+    auto x = parse_finite(f[header[2]]);
+    auto y = parse_finite(f[header[3]]);
+    auto z = parse_finite(f[header[4]]);
+    if (!x || !y || !z) return log.reject(line, RejectReason::BadValue, "x, y or z");
+    Estimate e{*t, std::string(f[header[1]]), Vec3(*x, *y, *z), {}};
+    if (!f[header[5]].empty())
+      for (auto n : split(f[header[5]], ';')) e.neighbors.emplace_back(n);
+    out.estimates.push_back(std::move(e));
+  });
+  return out;
+}
+
+std::string format_number(double v) {
+  char buf[64];
+  auto [end, ec] = std::to_chars(buf, buf + sizeof buf, v);
+  std::string_view text(buf, static_cast<std::size_t>(end - buf));
+  int digits = 0;
+  bool leading = true;
+  for (char c : text) {
+    if (c == 'e' || c == 'E') break;
+    if (c < '0' || c > '9') continue;
+    if (leading && c == '0') continue;
+    leading = false;
+    ++digits;
+  }
+  if (digits >= 9) return std::string(text);
+  return fmt::format("{:#.9g}", v);
+}
+
+std::string estimates_header() { return "window_start_s,tag_id,x,y,z,neighbors"; }
+
+std::string format_estimate_row(const Estimate& e) {
+  return fmt::format("{},{},{},{},{},{}", format_number(e.window_start_s), e.tag_id,
+                     format_number(e.position.x()), format_number(e.position.y()),
+                     format_number(e.position.z()), fmt::join(e.neighbors, ";"));
+}
+
+void write_estimates(const std::filesystem::path& path, const std::vector<Estimate>& estimates) {
+  std::ofstream out(path, std::ios::binary | std::ios::trunc);
+  if (!out) throw std::runtime_error(fmt::format("{}: cannot write", path.string()));
+  out << estimates_header() << '\n';
+  for (const auto& e : estimates) out << format_estimate_row(e) << '\n';
+  out.flush();
+  if (!out) throw std::runtime_error(fmt::format("{}: write failed", path.string()));
+}
+
+}  // namespace landmarc

@@ -1,0 +1,44 @@
+#include "landmarc/offline.hpp"
+
+namespace landmarc {
+
+Estimate to_estimate(const Location& loc, double window_start_s, const std::string& tag_id,
+                     const Site& site) {
+  Estimate e{window_start_s, tag_id, loc.position, {}};
+  e.neighbors.reserve(static_cast<std::size_t>(loc.count));
+  for (int i = 0; i < loc.count; ++i) e.neighbors.push_back(site.reference_tags[loc.neighbors[i]].id);
+  return e;
+}
+
+std::vector<Estimate> locate_windows(const std::vector<WindowSignals>& windows, const Site& site,
+                                     const TagTable& tags, int k) {
+  std::vector<Estimate> out;
+  CalibrationTable calibration(site);
+  std::vector<Location> locations;
+  for (const auto& w : windows) {
+    if (calibration.update(w) == 0 && calibration.heard_count() == 0) continue;
+    // Tracking tags are the columns after the reference tags (tags ascend).
+    Eigen::Index first = 0;
+    while (first < static_cast<Eigen::Index>(w.tags.size()) &&
+           tags.is_reference(w.tags[static_cast<std::size_t>(first)]))
+      ++first;
+    const Eigen::Index n = static_cast<Eigen::Index>(w.tags.size()) - first;
+    if (n == 0) continue;
+    LandmarcLocator locator(k, calibration.candidates());
+    locations.assign(static_cast<std::size_t>(n), Location{});
+    locator.locate_batch(w.vectors.middleCols(first, n), locations);
+    for (Eigen::Index c = 0; c < n; ++c)
+      out.push_back(to_estimate(locations[static_cast<std::size_t>(c)], w.start_s,
+                                tags.id(w.tags[static_cast<std::size_t>(first + c)]), site));
+  }
+  return out;
+}
+
+std::vector<Estimate> locate_readings(const std::vector<Reading>& readings, const Site& site,
+                                      const TagTable& tags, const LocateOptions& options) {
+  return locate_windows(
+      window_signals(readings, site.reader_count(), site.missing_value, options.window_s), site,
+      tags, options.k);
+}
+
+}  // namespace landmarc

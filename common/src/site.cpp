@@ -1,0 +1,211 @@
+#include "landmarc/site.hpp"
+
+#include <google/protobuf/util/json_util.h>
+
+#include <cmath>
+#include <fmt/format.h>
+#include <fstream>
+#include <sstream>
+#include <unordered_set>
+
+#include "site.pb.h"
+
+namespace landmarc {
+namespace {
+
+std::optional<std::uint32_t> find(const auto& lookup, std::string_view id) {
+  auto it = lookup.find(id);
+  if (it == lookup.end()) return std::nullopt;
+  return it->second;
+}
+
+class Validator {
+ public:
+  explicit Validator(std::string_view source) : source_(source) {}
+
+  [[noreturn]] void fail(std::string_view field, std::string_view message) const {
+    throw SiteError(fmt::format("{}: {}: {}", source_, field, message));
+  }
+
+  void finite(double v, const std::string& field) const {
+    if (!std::isfinite(v)) fail(field, fmt::format("must be a finite number, got {}", v));
+  }
+
+  Vec3 position(const config::Position& p, const std::string& field) const {
+    finite(p.x(), field + ".x");
+    finite(p.y(), field + ".y");
+    finite(p.z(), field + ".z");
+    return {p.x(), p.y(), p.z()};
+  }
+
+  void id(const std::string& value, const std::string& field) {
+    if (value.empty()) fail(field, "id must not be empty");
+    if (value.size() > 64) fail(field, "id longer than 64 characters");
+    if (value.find_first_of(",;\n\r\"") != std::string::npos)
+      fail(field, fmt::format("id '{}' contains one of , ; \" or a line break", value));
+    auto [it, inserted] = ids_.emplace(value, field);
+    if (!inserted) fail(field, fmt::format("duplicate id '{}' (first used at {})", value, it->second));
+  }
+
+ private:
+  std::string source_;
+  std::unordered_map<std::string, std::string> ids_;
+};
+
+TagInfo convert_tag(const config::Tag& t, const std::string& field, bool position_required,
+                    Validator& v) {
+  TagInfo tag;
+  v.id(t.id(), field + ".id");
+  tag.id = t.id();
+  if (t.has_position()) {
+    tag.position = v.position(t.position(), field + ".position");
+  } else if (position_required) {
+    v.fail(field + ".position", fmt::format("reference tag '{}' has no position", t.id()));
+  }
+  for (int i = 0; i < t.path_size(); ++i)
+    tag.path.push_back(v.position(t.path(i), fmt::format("{}.path[{}]", field, i)));
+  v.finite(t.speed_mps(), field + ".speed_mps");
+  if (t.speed_mps() < 0) v.fail(field + ".speed_mps", "must not be negative");
+  if (!tag.path.empty() && t.speed_mps() <= 0)
+    v.fail(field + ".speed_mps", "a tag with a path needs a positive speed");
+  tag.speed_mps = t.speed_mps();
+  return tag;
+}
+
+void expand_reference_grid(const config::ReferenceGrid& g, Site& site, Validator& v) {
+  const std::string f = "reference_grid";
+  Vec3 origin = v.position(g.origin(), f + ".origin");
+  Vec3 spacing = v.position(g.spacing(), f + ".spacing");
+  const std::uint64_t nz = g.count_z() == 0 ? 1 : g.count_z();
+  const std::uint64_t total = std::uint64_t{g.count_x()} * g.count_y() * nz;
+  if (total > 10'000'000) v.fail(f, "more than 10,000,000 grid tags");
+  const int width = static_cast<int>(std::to_string(total == 0 ? 0 : total - 1).size());
+  std::uint64_t n = 0;
+  for (std::uint64_t z = 0; z < nz; ++z)
+    for (std::uint32_t y = 0; y < g.count_y(); ++y)
+      for (std::uint32_t x = 0; x < g.count_x(); ++x, ++n) {
+        TagInfo tag;
+        tag.id = fmt::format("{}{:0{}}", g.id_prefix(), n, width);
+        v.id(tag.id, fmt::format("{}[{}]", f, n));
+        tag.position = Vec3(origin.x() + x * spacing.x(), origin.y() + y * spacing.y(),
+                            origin.z() + double(z) * spacing.z());
+        site.reference_tags.push_back(std::move(tag));
+      }
+}
+
+void generate_tracking_tags(const config::TrackingGenerator& g, Site& site, Validator& v) {
+  const std::string f = "tracking_generator";
+  Vec3 lo = v.position(g.min(), f + ".min");
+  Vec3 hi = v.position(g.max(), f + ".max");
+  if ((hi.array() < lo.array()).any()) v.fail(f + ".max", "must not be below min");
+  if (g.count() > 10'000'000) v.fail(f + ".count", "more than 10,000,000 tags");
+  // SplitMix64: tiny, seedable, and identical on every platform (std::
+  // distributions are not), so a site expands the same way everywhere.
+  std::uint64_t state = g.seed();
+  auto next_unit = [&state] {
+    state += 0x9E3779B97F4A7C15ull;
+    std::uint64_t z = state;
+    z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
+    z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
+    z ^= z >> 31;
+    return double(z >> 11) * 0x1.0p-53;
+  };
+  const int width = static_cast<int>(std::to_string(g.count() == 0 ? 0 : g.count() - 1).size());
+  for (std::uint32_t i = 0; i < g.count(); ++i) {
+    TagInfo tag;
+    tag.id = fmt::format("{}{:0{}}", g.id_prefix(), i, width);
+    v.id(tag.id, fmt::format("{}[{}]", f, i));
+    Vec3 p;
+    for (int a = 0; a < 3; ++a) p[a] = lo[a] + (hi[a] - lo[a]) * next_unit();
+    tag.position = p;
+    site.tracking_tags.push_back(std::move(tag));
+  }
+}
+
+}  // namespace
+
+std::string_view to_string(SignalKind kind) {
+  return kind == SignalKind::PowerLevel ? "POWER_LEVEL" : "RSSI_DBM";
+}
+
+std::optional<std::uint32_t> Site::reader_index(std::string_view id) const {
+  return find(reader_lookup_, id);
+}
+std::optional<std::uint32_t> Site::reference_index(std::string_view id) const {
+  return find(reference_lookup_, id);
+}
+std::optional<std::uint32_t> Site::tracking_index(std::string_view id) const {
+  return find(tracking_lookup_, id);
+}
+
+void Site::index() {
+  reader_lookup_.clear();
+  reference_lookup_.clear();
+  tracking_lookup_.clear();
+  for (std::uint32_t i = 0; i < readers.size(); ++i) reader_lookup_.emplace(readers[i].id, i);
+  for (std::uint32_t i = 0; i < reference_tags.size(); ++i)
+    reference_lookup_.emplace(reference_tags[i].id, i);
+  for (std::uint32_t i = 0; i < tracking_tags.size(); ++i)
+    tracking_lookup_.emplace(tracking_tags[i].id, i);
+}
+
+Site parse_site(std::string_view json, std::string_view source) {
+  config::Site msg;
+  google::protobuf::util::JsonParseOptions options;
+  options.ignore_unknown_fields = false;
+  auto status = google::protobuf::util::JsonStringToMessage(
+      google::protobuf::StringPiece(json.data(), json.size()), &msg, options);
+  if (!status.ok()) {
+    std::string text(status.message());
+    throw SiteError(fmt::format("{}: {}", source, text.empty() ? status.ToString() : text));
+  }
+
+  Validator v(source);
+  Site site;
+  site.name = msg.name();
+  site.comment = msg.comment();
+  site.signal = msg.signal() == config::POWER_LEVEL ? SignalKind::PowerLevel : SignalKind::RssiDbm;
+
+  if (msg.readers_size() == 0) v.fail("readers", "a site needs at least one reader");
+  for (int i = 0; i < msg.readers_size(); ++i) {
+    const auto& r = msg.readers(i);
+    const std::string field = fmt::format("readers[{}]", i);
+    v.id(r.id(), field + ".id");
+    ReaderInfo reader{r.id(), std::nullopt};
+    if (r.has_position()) reader.position = v.position(r.position(), field + ".position");
+    site.readers.push_back(std::move(reader));
+  }
+  for (int i = 0; i < msg.reference_tags_size(); ++i)
+    site.reference_tags.push_back(
+        convert_tag(msg.reference_tags(i), fmt::format("reference_tags[{}]", i), true, v));
+  if (msg.has_reference_grid()) expand_reference_grid(msg.reference_grid(), site, v);
+  for (int i = 0; i < msg.tracking_tags_size(); ++i)
+    site.tracking_tags.push_back(
+        convert_tag(msg.tracking_tags(i), fmt::format("tracking_tags[{}]", i), false, v));
+  if (msg.has_tracking_generator()) generate_tracking_tags(msg.tracking_generator(), site, v);
+
+  const auto& loc = msg.locator();
+  if (loc.has_k()) {
+    if (loc.k() < 1) v.fail("locator.k", fmt::format("must be at least 1, got {}", loc.k()));
+    if (loc.k() > kMaxK) v.fail("locator.k", fmt::format("must be at most {}, got {}", kMaxK, loc.k()));
+    site.k = loc.k();
+  }
+  site.missing_value = site.signal == SignalKind::PowerLevel ? 9.0 : -110.0;
+  if (loc.has_missing_value()) {
+    v.finite(loc.missing_value(), "locator.missing_value");
+    site.missing_value = loc.missing_value();
+  }
+  site.simulation = msg.simulation();
+  site.index();
+  return site;
+}
+
+Site load_site(const std::filesystem::path& path) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw SiteError(fmt::format("{}: cannot open site file", path.string()));
+  std::ostringstream text;
+  text << in.rdbuf();
+  return parse_site(text.str(), path.string());
+}
+
+}  // namespace landmarc

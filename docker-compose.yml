@@ -1,0 +1,3 @@
+# Placeholder: the container deployment is described in the deployment section
+# of the README once the services exist.
+services: {}

@@ -1,0 +1,1 @@
+# DDS services: each a library plus a thin main.

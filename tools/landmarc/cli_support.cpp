@@ -1,0 +1,41 @@
+#include <fmt/format.h>
+
+#include <charconv>
+#include <cmath>
+
+#include "commands.hpp"
+#include "landmarc/csv.hpp"
+#include "landmarc/site.hpp"
+
+namespace landmarc::cli {
+
+std::vector<int> parse_k_list(const std::string& text) {
+  std::vector<int> out;
+  std::size_t start = 0;
+  while (start <= text.size()) {
+    auto end = text.find(',', start);
+    if (end == std::string::npos) end = text.size();
+    auto part = trim(std::string_view(text).substr(start, end - start));
+    int k = 0;
+    auto [p, ec] = std::from_chars(part.data(), part.data() + part.size(), k);
+    if (part.empty() || ec != std::errc() || p != part.data() + part.size())
+      throw UsageError(fmt::format("--k: '{}' is not a whole number", part));
+    if (k < 1 || k > kMaxK) throw UsageError(fmt::format("--k: {} is outside 1..{}", k, kMaxK));
+    out.push_back(k);
+    start = end + 1;
+  }
+  return out;
+}
+
+std::optional<double> checked_window(const std::optional<double>& w) {
+  if (w && !(std::isfinite(*w) && *w > 0))
+    throw UsageError(fmt::format("--window: must be a positive number of seconds, got {}", *w));
+  return w;
+}
+
+void check_algorithm(const std::string& name) {
+  if (name != "landmarc")
+    throw UsageError(fmt::format("--algorithm: unknown algorithm '{}' (known: landmarc)", name));
+}
+
+}  // namespace landmarc::cli

@@ -1,0 +1,43 @@
+#include <spdlog/spdlog.h>
+
+#include "commands.hpp"
+#include "landmarc/offline.hpp"
+
+namespace landmarc::cli {
+
+Action add_locate_command(CLI::App& root) {
+  struct Options {
+    std::string site, readings, out, k, algorithm = "landmarc";
+    std::optional<double> window;
+  };
+  auto o = std::make_shared<Options>();
+  auto* cmd = root.add_subcommand("locate", "Estimate tracking-tag positions from a readings file");
+  cmd->add_option("--site", o->site, "Site file (JSON)")->required();
+  cmd->add_option("--readings", o->readings, "Readings CSV: time_s,reader_id,tag_id,value")
+      ->required();
+  cmd->add_option("--out", o->out, "Estimates CSV to write")->required();
+  cmd->add_option("--window", o->window, "Window length in seconds (default: one window)");
+  cmd->add_option("--k", o->k, "Number of nearest reference tags (default: the site's k)");
+  cmd->add_option("--algorithm", o->algorithm, "Locator algorithm")->capture_default_str();
+
+  return [o] {
+    check_algorithm(o->algorithm);
+    const auto window = checked_window(o->window);
+    Site site = load_site(o->site);
+    int k = site.k;
+    if (!o->k.empty()) {
+      auto ks = parse_k_list(o->k);
+      if (ks.size() != 1) throw UsageError("locate: --k takes a single value");
+      k = ks.front();
+    }
+    TagTable tags(site);
+    auto file = read_readings(o->readings, site, tags);
+    auto estimates = locate_readings(file.readings, site, tags, {window, k});
+    write_estimates(o->out, estimates);
+    spdlog::info("{}: {} readings used, {} skipped; {} estimates written to {}", o->readings,
+                 file.readings.size(), file.rejected.total(), estimates.size(), o->out);
+    return kExitOk;
+  };
+}
+
+}  // namespace landmarc::cli

@@ -1,0 +1,37 @@
+#pragma once
+// Subcommands of the `landmarc` executable. Each add_*_command registers its
+// options on `root` and returns the action that runs once it was chosen.
+
+#include <CLI/CLI.hpp>
+#include <functional>
+#include <optional>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+namespace landmarc::cli {
+
+using Action = std::function<int()>;
+
+// A usage error found after parsing (bad combination or value): exit 2.
+class UsageError : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
+// Exit codes shared by every subcommand.
+inline constexpr int kExitOk = 0;
+inline constexpr int kExitFailure = 1;  // runtime failure: I/O, a crashed child
+inline constexpr int kExitUsage = 2;    // bad command line, site or input file
+
+Action add_locate_command(CLI::App& root);
+Action add_evaluate_command(CLI::App& root);
+
+// "1,2,3" -> {1,2,3}; every k in 1..32.
+std::vector<int> parse_k_list(const std::string& text);
+// --window: positive and finite, or absent.
+std::optional<double> checked_window(const std::optional<double>& w);
+// --algorithm: only the paper's exact method is known.
+void check_algorithm(const std::string& name);
+
+}  // namespace landmarc::cli

@@ -1,0 +1,62 @@
+// landmarc: the command-line front end (CONTRACT section 7).
+#include <spdlog/sinks/stdout_color_sinks.h>
+#include <spdlog/spdlog.h>
+
+#include <iostream>
+
+#include "commands.hpp"
+#include "landmarc/csv.hpp"
+#include "landmarc/site.hpp"
+
+int main(int argc, char** argv) {
+  using namespace landmarc::cli;
+  // Logs go to stderr so that stdout stays machine-readable.
+  spdlog::set_default_logger(spdlog::stderr_color_mt("landmarc"));
+  spdlog::set_pattern("%^%l%$: %v");
+
+  CLI::App app{"LANDMARC indoor location sensing with active RFID", "landmarc"};
+  app.require_subcommand(1);
+  std::string log_level = "info";
+  app.add_option("--log-level", log_level, "trace, debug, info, warn, error or off")
+      ->capture_default_str()
+      ->check(CLI::IsMember({"trace", "debug", "info", "warn", "error", "critical", "off"}));
+
+  std::vector<std::pair<CLI::App*, Action>> commands;
+  auto add = [&](Action (*adder)(CLI::App&)) {
+    auto action = adder(app);
+    commands.emplace_back(app.get_subcommands({}).back(), std::move(action));
+  };
+  add(add_locate_command);
+  add(add_evaluate_command);
+  for (auto& [sub, _] : commands) sub->fallthrough();
+
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::CallForHelp& e) {
+    return app.exit(e);
+  } catch (const CLI::CallForAllHelp& e) {
+    return app.exit(e);
+  } catch (const CLI::ParseError& e) {
+    std::cerr << "landmarc: " << e.what() << " (see --help)\n";
+    return kExitUsage;
+  }
+  spdlog::set_level(spdlog::level::from_str(log_level));
+
+  try {
+    for (auto& [sub, action] : commands)
+      if (sub->parsed()) return action();
+  } catch (const UsageError& e) {
+    std::cerr << "landmarc: " << e.what() << " (see --help)\n";
+    return kExitUsage;
+  } catch (const landmarc::SiteError& e) {
+    std::cerr << "landmarc: error: " << e.what() << "\n";
+    return kExitUsage;
+  } catch (const landmarc::CsvError& e) {
+    std::cerr << "landmarc: error: " << e.what() << "\n";
+    return kExitUsage;
+  } catch (const std::exception& e) {
+    std::cerr << "landmarc: error: " << e.what() << "\n";
+    return kExitFailure;
+  }
+  return kExitUsage;
+}
