@@ -1,0 +1,254 @@
+#include "landmarc/alarms.hpp"
+
+#include <fmt/format.h>
+
+#include <algorithm>
+#include <array>
+#include <cmath>
+#include <stdexcept>
+
+#include "landmarc/locator.hpp"
+
+namespace landmarc {
+
+namespace {
+
+constexpr std::array<std::string_view, kAlarmKindCount> kKindNames = {
+    "reader_silent", "reference_tag_silent", "reference_tag_jump", "accuracy_bound",
+    "tracking_tag_silent"};
+
+double median(std::vector<double> v) { return percentile(std::move(v), 0.5); }
+
+}  // namespace
+
+std::string_view to_string(AlarmKind kind) { return kKindNames[static_cast<std::size_t>(kind)]; }
+
+std::optional<AlarmKind> alarm_kind_from_string(std::string_view name) {
+  for (std::size_t i = 0; i < kKindNames.size(); ++i)
+    if (kKindNames[i] == name) return static_cast<AlarmKind>(i);
+  return std::nullopt;
+}
+
+void validate(const AlarmThresholds& t) {
+  auto positive = [](double v, const char* field) {
+    if (!(std::isfinite(v) && v > 0))
+      throw std::invalid_argument(fmt::format("{}: must be a positive number, got {}", field, v));
+  };
+  positive(t.reader_silent_s, "reader_silent_s");
+  positive(t.reference_silent_s, "reference_silent_s");
+  positive(t.tracking_silent_s, "tracking_silent_s");
+  positive(t.jump_factor, "jump_factor");
+  positive(t.accuracy_bound_m, "accuracy_bound_m");
+  if (!(std::isfinite(t.jump_margin_m) && t.jump_margin_m >= 0))
+    throw std::invalid_argument(
+        fmt::format("jump_margin_m: must be zero or more, got {}", t.jump_margin_m));
+  if (t.jump_factor < 1.0)
+    throw std::invalid_argument(fmt::format("jump_factor: must be at least 1, got {}", t.jump_factor));
+  if (!(t.baseline_follow >= 0 && t.baseline_follow <= 1))
+    throw std::invalid_argument(
+        fmt::format("baseline_follow: must be within 0..1, got {}", t.baseline_follow));
+  if (!(t.clear_ratio > 0 && t.clear_ratio <= 1))
+    throw std::invalid_argument(
+        fmt::format("clear_ratio: must be within (0, 1], got {}", t.clear_ratio));
+  if (t.baseline_samples < 1) throw std::invalid_argument("baseline_samples: must be at least 1");
+  if (t.raise_after < 1) throw std::invalid_argument("raise_after: must be at least 1");
+  if (t.clear_after < 1) throw std::invalid_argument("clear_after: must be at least 1");
+}
+
+AlarmEngine::AlarmEngine(const Site& site, AlarmThresholds thresholds)
+    : site_(&site), thresholds_(thresholds) {
+  validate(thresholds_);
+  for (const auto& r : site.readers) readers_.emplace(r.id, Silence{});
+  for (const auto& r : site.reference_tags) {
+    reference_silence_.emplace(r.id, Silence{});
+    references_.emplace(r.id, Reference{});
+  }
+  for (const auto& t : site.tracking_tags) tracking_.emplace(t.id, Silence{});
+}
+
+void AlarmEngine::note_time(double t_s) {
+  if (!std::isfinite(t_s)) return;
+  if (!start_s_ || t_s < *start_s_) start_s_ = t_s;
+}
+
+void AlarmEngine::reader_heard(std::string_view reader_id, double t_s) {
+  auto it = readers_.find(reader_id);
+  if (it == readers_.end() || !std::isfinite(t_s)) return;
+  note_time(t_s);
+  auto& last = it->second.last_heard_s;
+  if (!last || t_s > *last) last = t_s;
+}
+
+void AlarmEngine::tag_heard(std::string_view tag_id, double t_s) {
+  if (!std::isfinite(t_s) || tag_id.empty()) return;
+  note_time(t_s);
+  auto it = reference_silence_.find(tag_id);
+  if (it == reference_silence_.end()) it = tracking_.try_emplace(std::string(tag_id)).first;
+  auto& last = it->second.last_heard_s;
+  if (!last || t_s > *last) last = t_s;
+}
+
+void AlarmEngine::reference_error(std::string_view reference_id, double error_m, double t_s) {
+  auto it = references_.find(reference_id);
+  if (it == references_.end() || !std::isfinite(error_m) || !std::isfinite(t_s)) return;
+  note_time(t_s);
+  auto& ref = it->second;
+  if (!ref.baseline) {
+    ref.learning.push_back(error_m);
+    if (ref.learning.size() >= thresholds_.baseline_samples) {
+      ref.baseline = median(ref.learning);
+      ref.learning.clear();
+    }
+    return;
+  }
+  const double b = *ref.baseline;
+  const double limit = std::max(thresholds_.jump_factor * b, b + thresholds_.jump_margin_m);
+  const double clear_level = b + thresholds_.clear_ratio * (limit - b);
+  assess_value(AlarmKind::ReferenceTagJump, it->first, ref.value, error_m, limit, clear_level, t_s,
+               fmt::format("reference tag {}: leave-one-out error {:.2f} m against its baseline "
+                           "{:.2f} m (limit {:.2f} m): moved, broken or blocked?",
+                           it->first, error_m, b, limit));
+  // Follow slow drift only while healthy, so a moved tag never becomes normal.
+  if (!is_active(AlarmKind::ReferenceTagJump, it->first) && error_m <= clear_level)
+    ref.baseline = (1 - thresholds_.baseline_follow) * b + thresholds_.baseline_follow * error_m;
+}
+
+void AlarmEngine::accuracy(std::string_view scope, const ErrorStats& stats, double t_s) {
+  if (scope.empty() || stats.count < thresholds_.accuracy_min_count || !std::isfinite(t_s) ||
+      !std::isfinite(stats.p90_m))
+    return;
+  note_time(t_s);
+  auto it = scopes_.try_emplace(std::string(scope)).first;
+  const double limit = thresholds_.accuracy_bound_m;
+  assess_value(AlarmKind::AccuracyBound, it->first, it->second, stats.p90_m, limit,
+               thresholds_.clear_ratio * limit, t_s,
+               fmt::format("accuracy of {}: p90 error {:.2f} m is worse than the bound {:.2f} m "
+                           "({} errors)",
+                           it->first, stats.p90_m, limit, stats.count));
+}
+
+void AlarmEngine::assess_value(AlarmKind kind, const std::string& subject, Value& state,
+                               double value, double limit, double clear_level, double t_s,
+                               const std::string& what) {
+  if (value > limit) {
+    ++state.bad_run;
+    state.good_run = 0;
+  } else if (value <= clear_level) {
+    ++state.good_run;
+    state.bad_run = 0;
+  } else {  // inside the hysteresis band: neither raises nor clears
+    state.bad_run = 0;
+    state.good_run = 0;
+  }
+  const bool active = is_active(kind, subject);
+  if (!active && state.bad_run >= thresholds_.raise_after) {
+    raise(kind, subject, value, limit, t_s, what);
+  } else if (active && state.good_run >= thresholds_.clear_after) {
+    clear(kind, subject, value, t_s);
+  } else if (active) {
+    alarms_[{kind, subject}].value = value;
+  }
+}
+
+void AlarmEngine::check_silence(AlarmKind kind, const std::string& subject, const Silence& s,
+                                double limit, double now_s) {
+  const double since = s.last_heard_s.value_or(*start_s_);
+  const double silent_for = std::max(0.0, now_s - since);
+  const bool active = is_active(kind, subject);
+  if (!active && silent_for > limit) {
+    std::string_view what = kind == AlarmKind::ReaderSilent           ? "reader"
+                            : kind == AlarmKind::ReferenceTagSilent ? "reference tag"
+                                                                    : "tracking tag";
+    raise(kind, subject, silent_for, limit, now_s,
+          s.last_heard_s ? fmt::format("{} {} not heard for {:.1f} s (limit {:.1f} s)", what,
+                                       subject, silent_for, limit)
+                         : fmt::format("{} {} never heard in {:.1f} s (limit {:.1f} s)", what,
+                                       subject, silent_for, limit));
+  } else if (active && silent_for <= thresholds_.clear_ratio * limit) {
+    clear(kind, subject, silent_for, now_s);
+  } else if (active) {
+    alarms_[{kind, subject}].value = silent_for;
+  }
+}
+
+std::vector<Alarm> AlarmEngine::evaluate(double now_s) {
+  if (std::isfinite(now_s)) {
+    note_time(now_s);
+    for (const auto& [id, s] : readers_)
+      check_silence(AlarmKind::ReaderSilent, id, s, thresholds_.reader_silent_s, now_s);
+    for (const auto& [id, s] : reference_silence_)
+      check_silence(AlarmKind::ReferenceTagSilent, id, s, thresholds_.reference_silent_s, now_s);
+    for (const auto& [id, s] : tracking_)
+      check_silence(AlarmKind::TrackingTagSilent, id, s, thresholds_.tracking_silent_s, now_s);
+  }
+  std::vector<Alarm> out;
+  out.swap(transitions_);
+  return out;
+}
+
+bool AlarmEngine::is_active(AlarmKind kind, const std::string& subject) const {
+  auto it = alarms_.find({kind, subject});
+  return it != alarms_.end() && it->second.active;
+}
+
+void AlarmEngine::raise(AlarmKind kind, const std::string& subject, double value, double limit,
+                        double t_s, std::string message) {
+  auto& a = alarms_[{kind, subject}];
+  a.kind = kind;
+  a.subject = subject;
+  a.active = true;
+  a.raised_s = t_s;
+  a.cleared_s.reset();
+  a.value = value;
+  a.limit = limit;
+  a.message = std::move(message);
+  transitions_.push_back(a);
+}
+
+void AlarmEngine::clear(AlarmKind kind, const std::string& subject, double value, double t_s) {
+  auto& a = alarms_[{kind, subject}];
+  a.active = false;
+  a.cleared_s = t_s;
+  a.value = value;
+  transitions_.push_back(a);
+}
+
+std::vector<Alarm> AlarmEngine::active() const {
+  std::vector<Alarm> out;
+  for (const auto& [_, a] : alarms_)
+    if (a.active) out.push_back(a);
+  return out;
+}
+
+std::vector<Alarm> AlarmEngine::all() const {
+  std::vector<Alarm> out;
+  for (const auto& [_, a] : alarms_) out.push_back(a);
+  std::stable_sort(out.begin(), out.end(), [](const Alarm& x, const Alarm& y) {
+    if (x.active != y.active) return x.active;
+    return x.raised_s > y.raised_s;
+  });
+  return out;
+}
+
+std::optional<double> AlarmEngine::baseline(std::string_view reference_id) const {
+  auto it = references_.find(reference_id);
+  if (it == references_.end()) return std::nullopt;
+  return it->second.baseline;
+}
+
+std::vector<ReferenceLooError> leave_one_out_errors(const CalibrationTable& table, const Site& site,
+                                                    int k) {
+  std::vector<ReferenceLooError> out;
+  for (std::uint32_t j = 0; j < site.reference_tags.size(); ++j) {
+    if (!table.heard(j)) continue;
+    auto others = table.candidates(j);
+    if (others.size() == 0) continue;
+    const LandmarcLocator locator(k, std::move(others));
+    const Location loc = locator.locate(table.vectors().col(j));
+    if (loc.count == 0) continue;
+    out.push_back({j, (loc.position - *site.reference_tags[j].position).norm()});
+  }
+  return out;
+}
+
+}  // namespace landmarc
