@@ -156,8 +156,17 @@ Site parse_site(std::string_view json, std::string_view source) {
   auto status = google::protobuf::util::JsonStringToMessage(
       google::protobuf::StringPiece(json.data(), json.size()), &msg, options);
   if (!status.ok()) {
+    // Protobuf's parser messages may span lines (with a caret line): keep one.
     std::string text(status.message());
-    throw SiteError(fmt::format("{}: {}", source, text.empty() ? status.ToString() : text));
+    if (text.empty()) text = status.ToString();
+    std::string line;
+    for (char c : text) {
+      if (c == '\n' || c == '\r') c = ' ';
+      if (c == ' ' && (line.empty() || line.back() == ' ')) continue;
+      line += c;
+    }
+    while (!line.empty() && (line.back() == ' ' || line.back() == '^')) line.pop_back();
+    throw SiteError(fmt::format("{}: {}", source, line));
   }
 
   Validator v(source);

@@ -1,5 +1,14 @@
 add_executable(unit_tests
   test_site.cpp
+  test_csv.cpp
+  test_locator.cpp
+  test_evaluation.cpp
+  test_cli.cpp
 )
+target_include_directories(unit_tests PRIVATE ${PROJECT_SOURCE_DIR}/tests/support)
 target_link_libraries(unit_tests PRIVATE landmarc_core GTest::gtest_main landmarc_warnings)
-gtest_discover_tests(unit_tests PROPERTIES LABELS unit)
+target_compile_definitions(unit_tests PRIVATE
+  LANDMARC_CLI_PATH="$<TARGET_FILE:landmarc>"
+  LANDMARC_DATASETS_DIR="${LANDMARC_DATASETS_DIR}")
+add_dependencies(unit_tests landmarc)
+gtest_discover_tests(unit_tests PROPERTIES LABELS unit DISCOVERY_TIMEOUT 60)

@@ -1,2 +1,160 @@
+// Site loading and every rejection of CONTRACT section 1.
 #include <gtest/gtest.h>
-TEST(Placeholder, Builds) { SUCCEED(); }
+
+#include "landmarc/site.hpp"
+
+namespace landmarc {
+namespace {
+
+constexpr const char* kMinimal = R"({
+  "name": "lab",
+  "signal": "POWER_LEVEL",
+  "readers": [{"id": "R1", "position": {"x": 0, "y": 0}}, {"id": "R2"}],
+  "reference_tags": [{"id": "A", "position": {"x": 1, "y": 1, "z": 0}},
+                     {"id": "B", "position": {"x": 2, "y": 1}}],
+  "tracking_tags": [{"id": "T1", "position": {"x": 1.5, "y": 2.1}}, {"id": "T2"}],
+  "locator": {"k": 3}
+})";
+
+// Expects parse_site to throw a SiteError whose message contains `needle`.
+void expect_rejected(const std::string& json, const std::string& needle) {
+  try {
+    parse_site(json, "site.json");
+    FAIL() << "accepted: " << json;
+  } catch (const SiteError& e) {
+    EXPECT_NE(std::string(e.what()).find(needle), std::string::npos)
+        << "message '" << e.what() << "' lacks '" << needle << "'";
+    EXPECT_NE(std::string(e.what()).find("site.json"), std::string::npos) << e.what();
+    EXPECT_EQ(std::string(e.what()).find('\n'), std::string::npos) << "not one line";
+  }
+}
+
+std::string replace(std::string s, const std::string& from, const std::string& to) {
+  auto pos = s.find(from);
+  EXPECT_NE(pos, std::string::npos) << from;
+  return s.replace(pos, from.size(), to);
+}
+
+TEST(Site, LoadsMinimalSite) {
+  Site s = parse_site(kMinimal, "site.json");
+  EXPECT_EQ(s.name, "lab");
+  EXPECT_EQ(s.signal, SignalKind::PowerLevel);
+  ASSERT_EQ(s.readers.size(), 2u);
+  EXPECT_TRUE(s.readers[0].position.has_value());
+  EXPECT_FALSE(s.readers[1].position.has_value());
+  ASSERT_EQ(s.reference_tags.size(), 2u);
+  EXPECT_DOUBLE_EQ(s.reference_tags[1].position->x(), 2.0);
+  EXPECT_DOUBLE_EQ(s.reference_tags[1].position->z(), 0.0);
+  EXPECT_TRUE(s.tracking_tags[0].position.has_value());
+  EXPECT_FALSE(s.tracking_tags[1].position.has_value());
+  EXPECT_EQ(s.k, 3);
+  EXPECT_EQ(s.missing_value, 9.0);  // POWER_LEVEL default
+  EXPECT_EQ(s.reader_index("R2"), 1u);
+  EXPECT_EQ(s.reference_index("B"), 1u);
+  EXPECT_EQ(s.tracking_index("T2"), 1u);
+  EXPECT_FALSE(s.reader_index("nope"));
+}
+
+TEST(Site, DefaultsForRssi) {
+  Site s = parse_site(R"({"readers":[{"id":"R"}],"reference_tags":[]})", "x");
+  EXPECT_EQ(s.signal, SignalKind::RssiDbm);
+  EXPECT_EQ(s.missing_value, -110.0);
+  EXPECT_EQ(s.k, 4);
+}
+
+TEST(Site, AcceptsLowerCamelCaseKeys) {
+  Site s = parse_site(
+      R"({"readers":[{"id":"R"}],"referenceTags":[{"id":"A","position":{"x":1,"y":2}}],
+          "trackingTags":[{"id":"T"}],"locator":{"missingValue":-95}})",
+      "x");
+  EXPECT_EQ(s.reference_tags.size(), 1u);
+  EXPECT_EQ(s.tracking_tags.size(), 1u);
+  EXPECT_EQ(s.missing_value, -95.0);
+}
+
+TEST(Site, RejectsDuplicateIds) {
+  expect_rejected(replace(kMinimal, R"("id": "B")", R"("id": "A")"), "duplicate id 'A'");
+  expect_rejected(replace(kMinimal, R"("id": "T2")", R"("id": "A")"), "tracking_tags[1].id");
+  expect_rejected(replace(kMinimal, R"({"id": "R2"})", R"({"id": "R1"})"), "readers[1].id");
+}
+
+TEST(Site, RejectsReferenceTagWithoutPosition) {
+  expect_rejected(replace(kMinimal, R"({"id": "B", "position": {"x": 2, "y": 1}})", R"({"id": "B"})"),
+                  "reference_tags[1].position");
+}
+
+TEST(Site, RejectsNaNAndInfinity) {
+  expect_rejected(replace(kMinimal, R"("x": 2, "y": 1)", R"("x": "NaN", "y": 1)"),
+                  "reference_tags[1].position.x");
+  expect_rejected(replace(kMinimal, R"("x": 1.5, "y": 2.1)", R"("x": 1.5, "y": "Infinity")"),
+                  "tracking_tags[0].position.y");
+  expect_rejected(replace(kMinimal, R"("k": 3)", R"("k": 3, "missing_value": "-Infinity")"),
+                  "locator.missing_value");
+}
+
+TEST(Site, RejectsUnknownKeyNamingIt) {
+  expect_rejected(replace(kMinimal, R"("name": "lab")", R"("name": "lab", "colour": "red")"),
+                  "colour");
+  expect_rejected(replace(kMinimal, R"("x": 2, "y": 1)", R"("x": 2, "y": 1, "w": 3)"), "w");
+}
+
+TEST(Site, RejectsBadK) {
+  expect_rejected(replace(kMinimal, R"("k": 3)", R"("k": 0)"), "locator.k");
+  expect_rejected(replace(kMinimal, R"("k": 3)", R"("k": -2)"), "locator.k");
+  expect_rejected(replace(kMinimal, R"("k": 3)", R"("k": 33)"), "locator.k");
+}
+
+TEST(Site, RejectsMalformedJsonAndWrongTypes) {
+  expect_rejected(R"({"readers": [)", "site.json");
+  expect_rejected(replace(kMinimal, R"("name": "lab")", R"("name": 5)"), "name");
+  expect_rejected(replace(kMinimal, R"("POWER_LEVEL")", R"("DECIBELS")"), "signal");
+}
+
+TEST(Site, RejectsSiteWithoutReaders) {
+  expect_rejected(R"({"reference_tags": []})", "readers");
+}
+
+TEST(Site, RejectsIdsThatBreakCsv) {
+  expect_rejected(replace(kMinimal, R"("id": "T2")", R"("id": "T,2")"), "tracking_tags[1].id");
+  expect_rejected(replace(kMinimal, R"("id": "T2")", R"("id": "")"), "tracking_tags[1].id");
+}
+
+TEST(Site, MissingFileIsSiteError) {
+  EXPECT_THROW(load_site("/nonexistent/site.json"), SiteError);
+}
+
+TEST(Site, ExpandsReferenceGridAndTrackingGenerator) {
+  Site s = parse_site(R"({
+    "readers": [{"id": "R"}],
+    "reference_grid": {"id_prefix": "G", "origin": {"x": 1, "y": 2}, "spacing": {"x": 0.5, "y": 2},
+                       "count_x": 3, "count_y": 4},
+    "tracking_generator": {"id_prefix": "T", "count": 12, "min": {"x": 0, "y": 0},
+                           "max": {"x": 10, "y": 5}, "seed": 7}
+  })",
+                      "grid.json");
+  ASSERT_EQ(s.reference_tags.size(), 12u);
+  EXPECT_EQ(s.reference_tags[0].id, "G00");
+  EXPECT_EQ(s.reference_tags[11].id, "G11");
+  EXPECT_DOUBLE_EQ(s.reference_tags[4].position->x(), 1.5);  // x fastest
+  EXPECT_DOUBLE_EQ(s.reference_tags[4].position->y(), 4.0);
+  ASSERT_EQ(s.tracking_tags.size(), 12u);
+  for (const auto& t : s.tracking_tags) {
+    ASSERT_TRUE(t.position);
+    EXPECT_GE(t.position->x(), 0);
+    EXPECT_LE(t.position->x(), 10);
+    EXPECT_GE(t.position->y(), 0);
+    EXPECT_LE(t.position->y(), 5);
+  }
+  // Same seed, same tags; another seed, other positions.
+  Site again = parse_site(R"({"readers":[{"id":"R"}],"tracking_generator":{"id_prefix":"T",
+      "count":12,"min":{"x":0,"y":0},"max":{"x":10,"y":5},"seed":7}})",
+                          "g");
+  Site other = parse_site(R"({"readers":[{"id":"R"}],"tracking_generator":{"id_prefix":"T",
+      "count":12,"min":{"x":0,"y":0},"max":{"x":10,"y":5},"seed":8}})",
+                          "g");
+  EXPECT_EQ(*again.tracking_tags[5].position, *s.tracking_tags[5].position);
+  EXPECT_NE(*other.tracking_tags[5].position, *s.tracking_tags[5].position);
+}
+
+}  // namespace
+}  // namespace landmarc

@@ -37,7 +37,13 @@ int main(int argc, char** argv) {
   } catch (const CLI::CallForAllHelp& e) {
     return app.exit(e);
   } catch (const CLI::ParseError& e) {
-    std::cerr << "landmarc: " << e.what() << " (see --help)\n";
+    if (argc > 1 && argv[1][0] != '-' && app.get_subcommands().empty()) {
+      std::string known;
+      for (auto& [sub, _] : commands) known += (known.empty() ? "" : ", ") + sub->get_name();
+      std::cerr << "landmarc: unknown subcommand '" << argv[1] << "' (known: " << known << ")\n";
+    } else {
+      std::cerr << "landmarc: " << e.what() << " (see --help)\n";
+    }
     return kExitUsage;
   }
   spdlog::set_level(spdlog::level::from_str(log_level));

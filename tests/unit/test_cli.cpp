@@ -1,0 +1,215 @@
+// The `landmarc` executable as a user runs it: golden answers on the real
+// data sets, usage errors, and one-line errors for bad inputs.
+#include <gtest/gtest.h>
+
+#include <cstdlib>
+#include <filesystem>
+#include <map>
+
+#include "landmarc/csv.hpp"
+#include "run_process.hpp"
+#include "temp_dir.hpp"
+
+namespace landmarc {
+namespace {
+
+namespace fs = std::filesystem;
+using testing::ProcessResult;
+using testing::TempDir;
+
+const std::string kLandmarc = LANDMARC_CLI_PATH;
+
+ProcessResult landmarc(std::vector<std::string> args, const TempDir& dir) {
+  args.insert(args.begin(), kLandmarc);
+  return testing::run_process(args, dir.path().string());
+}
+
+bool one_line(const std::string& s) {
+  return !s.empty() && s.find('\n') == s.size() - 1;
+}
+
+// ---- golden tests over ../shared/datasets/spachos ----------------------------
+
+fs::path datasets_dir() { return fs::path(LANDMARC_DATASETS_DIR) / "spachos"; }
+
+std::vector<std::string> dataset_names() {
+  std::vector<std::string> names;
+  std::error_code ec;
+  for (const auto& entry : fs::directory_iterator(datasets_dir(), ec))
+    if (fs::exists(entry.path() / "expected_landmarc_k4.csv"))
+      names.push_back(entry.path().filename().string());
+  std::sort(names.begin(), names.end());
+  return names;
+}
+
+TEST(Datasets, Present) {
+  if (!dataset_names().empty()) return;
+  if (std::getenv("LANDMARC_REQUIRE_DATASETS"))
+    FAIL() << "no data sets under " << datasets_dir() << " but LANDMARC_REQUIRE_DATASETS is set";
+  GTEST_SKIP() << "shared data sets not found at " << datasets_dir()
+               << ": golden tests not run";
+}
+
+class Golden : public ::testing::TestWithParam<std::string> {};
+
+TEST_P(Golden, LocateReproducesExpectedAnswers) {
+  TempDir dir;
+  const fs::path d = datasets_dir() / GetParam();
+  const auto out = dir.path() / "estimates.csv";
+  auto r = landmarc({"locate", "--site", (d / "site.json").string(), "--readings",
+                     (d / "readings.csv").string(), "--out", out.string()},
+                    dir);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  auto got = read_estimates(out);
+  auto want = read_estimates(d / "expected_landmarc_k4.csv");
+  ASSERT_EQ(got.rejected.total(), 0u);
+  ASSERT_FALSE(want.estimates.empty());
+  ASSERT_EQ(got.estimates.size(), want.estimates.size());
+  std::map<std::pair<double, std::string>, const Estimate*> by_key;
+  for (const auto& e : got.estimates) by_key[{e.window_start_s, e.tag_id}] = &e;
+  for (const auto& w : want.estimates) {
+    auto it = by_key.find({w.window_start_s, w.tag_id});
+    ASSERT_NE(it, by_key.end()) << "no estimate for " << w.tag_id;
+    EXPECT_LE((it->second->position - w.position).cwiseAbs().maxCoeff(), 1e-6) << w.tag_id;
+    EXPECT_EQ(it->second->neighbors, w.neighbors) << w.tag_id;
+  }
+}
+
+INSTANTIATE_TEST_SUITE_P(Spachos, Golden, ::testing::ValuesIn(dataset_names()),
+                         [](const auto& info) {
+                           std::string n = info.param;
+                           std::replace(n.begin(), n.end(), '-', '_');
+                           return n;
+                         });
+GTEST_ALLOW_UNINSTANTIATED_PARAMETERIZED_TEST(Golden);
+
+// ---- a small site written by the tests ---------------------------------------
+
+struct Fixture {
+  TempDir dir;
+  fs::path site, readings, truth;
+  Fixture() {
+    site = dir.write("site.json", R"({"name":"cli","readers":[{"id":"R1"},{"id":"R2"}],
+      "reference_tags":[{"id":"A","position":{"x":0,"y":0}},{"id":"B","position":{"x":2,"y":0}},
+                        {"id":"C","position":{"x":0,"y":2}}],
+      "tracking_tags":[{"id":"T","position":{"x":1,"y":0}}]})");
+    readings = dir.write("readings.csv",
+                         "time_s,reader_id,tag_id,value\n"
+                         "0,R1,A,-50\n0,R2,A,-70\n0,R1,B,-70\n0,R2,B,-50\n"
+                         "0,R1,C,-60\n0,R2,C,-80\n0,R1,T,-60\n0,R2,T,-60\n"
+                         "0,R7,T,-60\n0,R1,T,strong\n");
+    truth = dir.write("truth.csv", "time_s,tag_id,x,y,z\n0,T,1,0,\n");
+  }
+};
+
+TEST(Cli, LocateWritesEstimatesAndReportsSkippedRows) {
+  Fixture f;
+  auto out = f.dir.path() / "e.csv";
+  auto r = landmarc({"locate", "--site", f.site.string(), "--readings", f.readings.string(),
+                     "--out", out.string(), "--k", "2"},
+                    f.dir);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_NE(r.err.find("2 rows skipped (1 bad value, 1 unknown reader)"), std::string::npos)
+      << r.err;
+  EXPECT_NE(r.err.find("readings.csv:10"), std::string::npos) << r.err;
+  auto e = read_estimates(out);
+  ASSERT_EQ(e.estimates.size(), 1u);
+  EXPECT_EQ(e.estimates[0].neighbors, (std::vector<std::string>{"A", "B"}));
+  EXPECT_NEAR(e.estimates[0].position.x(), 1.0, 1e-12);  // symmetric: halfway
+}
+
+TEST(Cli, EvaluatePrintsContractJson) {
+  Fixture f;
+  auto r = landmarc({"evaluate", "--site", f.site.string(), "--readings", f.readings.string(),
+                     "--truth", f.truth.string(), "--k", "2", "--json"},
+                    f.dir);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  ASSERT_TRUE(one_line(r.out)) << r.out;
+  for (const char* key : {"\"count\": 1", "\"mean_m\": ", "\"p50_m\": ", "\"p90_m\": ", "\"max_m\": "})
+    EXPECT_NE(r.out.find(key), std::string::npos) << key << " in " << r.out;
+  EXPECT_EQ(r.out.find("\"k\""), std::string::npos);
+}
+
+TEST(Cli, EvaluateWithSeveralKWritesOneRowAndOneCurveEach) {
+  Fixture f;
+  auto svg = f.dir.path() / "cdf.svg";
+  auto r = landmarc({"evaluate", "--site", f.site.string(), "--readings", f.readings.string(),
+                     "--truth", f.truth.string(), "--k", "1,2,3", "--cdf", svg.string()},
+                    f.dir);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  std::size_t lines = std::count(r.out.begin(), r.out.end(), '\n');
+  EXPECT_EQ(lines, 4u) << r.out;  // header + 3 rows
+  ASSERT_TRUE(fs::exists(svg));
+  std::ifstream in(svg);
+  std::string text((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  std::size_t curves = 0;
+  for (auto p = text.find("<polyline"); p != std::string::npos; p = text.find("<polyline", p + 1))
+    ++curves;
+  EXPECT_EQ(curves, 3u);
+}
+
+TEST(Cli, HelpOnEverySubcommandExitsZero) {
+  TempDir dir;
+  for (std::vector<std::string> args :
+       {std::vector<std::string>{"--help"}, {"locate", "--help"}, {"evaluate", "--help"}}) {
+    auto r = landmarc(args, dir);
+    EXPECT_EQ(r.exit_code, 0) << args.front();
+    EXPECT_NE(r.out.find("--"), std::string::npos);
+  }
+}
+
+struct BadCall {
+  const char* name;
+  std::vector<std::string> args;
+  const char* message;
+};
+
+TEST(Cli, UsageErrorsExitTwoWithOneLine) {
+  Fixture f;
+  const std::string s = f.site.string(), rd = f.readings.string(), o = (f.dir.path() / "o").string();
+  const std::vector<BadCall> calls = {
+      {"no subcommand", {}, "subcommand"},
+      {"unknown subcommand", {"fly"}, "fly"},
+      {"missing option", {"locate", "--site", s}, "--readings"},
+      {"unknown option", {"locate", "--site", s, "--readings", rd, "--out", o, "--fast"}, "--fast"},
+      {"k = 0", {"locate", "--site", s, "--readings", rd, "--out", o, "--k", "0"}, "--k"},
+      {"k not a number", {"locate", "--site", s, "--readings", rd, "--out", o, "--k", "four"}, "--k"},
+      {"k list for locate", {"locate", "--site", s, "--readings", rd, "--out", o, "--k", "1,2"}, "--k"},
+      {"window 0", {"locate", "--site", s, "--readings", rd, "--out", o, "--window", "0"}, "--window"},
+      {"window nan", {"locate", "--site", s, "--readings", rd, "--out", o, "--window", "nan"}, "--window"},
+      {"unknown algorithm", {"locate", "--site", s, "--readings", rd, "--out", o, "--algorithm", "x"}, "algorithm"},
+  };
+  for (const auto& c : calls) {
+    auto r = landmarc(c.args, f.dir);
+    EXPECT_EQ(r.exit_code, 2) << c.name << ": " << r.err;
+    EXPECT_TRUE(one_line(r.err)) << c.name << ": '" << r.err << "'";
+    EXPECT_NE(r.err.find(c.message), std::string::npos) << c.name << ": " << r.err;
+  }
+}
+
+TEST(Cli, BadInputFilesExitTwoNamingTheProblem) {
+  Fixture f;
+  const auto bad_site = f.dir.write("bad.json", R"({"readers":[{"id":"R1"},{"id":"R1"}]})");
+  const auto nan_site = f.dir.write("nan.json",
+                                    R"({"readers":[{"id":"R"}],"reference_tags":[{"id":"A","position":{"x":"NaN","y":0}}]})");
+  const auto empty = f.dir.write("empty.csv", "");
+  const auto no_value = f.dir.write("nocol.csv", "time_s,reader_id,tag_id\n0,R1,T\n");
+  const std::string o = (f.dir.path() / "o.csv").string();
+  const std::vector<BadCall> calls = {
+      {"duplicate reader", {"locate", "--site", bad_site.string(), "--readings", f.readings.string(), "--out", o}, "duplicate id 'R1'"},
+      {"NaN position", {"locate", "--site", nan_site.string(), "--readings", f.readings.string(), "--out", o}, "reference_tags[0].position.x"},
+      {"missing site", {"locate", "--site", "/no/such.json", "--readings", f.readings.string(), "--out", o}, "/no/such.json"},
+      {"empty readings", {"locate", "--site", f.site.string(), "--readings", empty.string(), "--out", o}, "empty file"},
+      {"missing column", {"locate", "--site", f.site.string(), "--readings", no_value.string(), "--out", o}, "missing column 'value'"},
+  };
+  for (const auto& c : calls) {
+    auto r = landmarc(c.args, f.dir);
+    EXPECT_EQ(r.exit_code, 2) << c.name << ": " << r.err;
+    EXPECT_TRUE(one_line(r.err)) << c.name << ": '" << r.err << "'";
+    EXPECT_NE(r.err.find(c.message), std::string::npos) << c.name << ": " << r.err;
+    EXPECT_FALSE(fs::exists(o)) << c.name << ": wrote output despite the error";
+  }
+}
+
+}  // namespace
+}  // namespace landmarc

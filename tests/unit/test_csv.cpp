@@ -1,0 +1,209 @@
+// CSV formats of CONTRACT sections 2-4, and every rejected input.
+#include <gtest/gtest.h>
+
+#include <charconv>
+
+#include "landmarc/csv.hpp"
+#include "landmarc/line_reader.hpp"
+#include "temp_dir.hpp"
+
+namespace landmarc {
+namespace {
+
+using testing::TempDir;
+
+Site two_reader_site() {
+  return parse_site(R"({"readers":[{"id":"R1"},{"id":"R2"}],
+    "reference_tags":[{"id":"A","position":{"x":0,"y":0}}],"tracking_tags":[{"id":"T"}]})",
+                    "site.json");
+}
+
+TEST(Readings, ParsesRowsAndInternsTags) {
+  TempDir dir;
+  Site site = two_reader_site();
+  TagTable tags(site);
+  auto f = read_readings(dir.write("r.csv",
+                                   "time_s,reader_id,tag_id,value\n"
+                                   "0.5,R1,A,3\n"
+                                   "1,R2,T,-4.25\r\n"
+                                   "\n"
+                                   "2, R1 , NEW ,7\n"),
+                         site, tags);
+  ASSERT_EQ(f.readings.size(), 3u);
+  EXPECT_EQ(f.rejected.total(), 0u);
+  EXPECT_EQ(f.readings[0].tag, 0u);  // reference tag A
+  EXPECT_EQ(f.readings[1].tag, 1u);  // tracking tag T
+  EXPECT_EQ(f.readings[1].reader, 1u);
+  EXPECT_DOUBLE_EQ(f.readings[1].value, -4.25);
+  EXPECT_EQ(tags.id(f.readings[2].tag), "NEW");
+  EXPECT_FALSE(tags.is_reference(f.readings[2].tag));
+}
+
+TEST(Readings, AcceptsColumnsInAnyOrderAndByteOrderMark) {
+  TempDir dir;
+  Site site = two_reader_site();
+  TagTable tags(site);
+  auto f = read_readings(dir.write("r.csv", "\xEF\xBB\xBFvalue,tag_id,time_s,reader_id,extra\n5,A,1,R2,x\n"),
+                         site, tags);
+  ASSERT_EQ(f.readings.size(), 1u);
+  EXPECT_EQ(f.readings[0].reader, 1u);
+  EXPECT_DOUBLE_EQ(f.readings[0].value, 5.0);
+  EXPECT_DOUBLE_EQ(f.readings[0].time_s, 1.0);
+}
+
+TEST(Readings, SkipsAndCountsEachBadRowKind) {
+  TempDir dir;
+  Site site = two_reader_site();
+  TagTable tags(site);
+  auto f = read_readings(dir.write("r.csv",
+                                   "time_s,reader_id,tag_id,value\n"
+                                   "0,R1,A,3\n"
+                                   "0,R9,A,3\n"      // unknown reader
+                                   "0,R1,A,loud\n"   // non-numeric value
+                                   "0,R1,A,nan\n"    // non-finite value
+                                   "0,R1,A,inf\n"    // non-finite value
+                                   "0,R1,A,3x\n"     // trailing garbage
+                                   "noon,R1,A,3\n"   // non-numeric time
+                                   "0,R1,A\n"        // missing field
+                                   "0,R1,A,\n"       // empty field
+                                   "0,R1,,3\n"       // empty tag id
+                                   "1,R2,T,4\n"),
+                         site, tags);
+  EXPECT_EQ(f.readings.size(), 2u);
+  EXPECT_EQ(f.rejected.of(RejectReason::UnknownReader), 1u);
+  EXPECT_EQ(f.rejected.of(RejectReason::BadValue), 5u);
+  EXPECT_EQ(f.rejected.of(RejectReason::BadTime), 1u);
+  EXPECT_EQ(f.rejected.of(RejectReason::MissingField), 1u);
+  EXPECT_EQ(f.rejected.of(RejectReason::EmptyId), 1u);
+  EXPECT_EQ(f.rejected.total(), 9u);
+  EXPECT_NE(f.rejected.summary().find("9 rows skipped"), std::string::npos);
+}
+
+TEST(Readings, MissingColumnIsAnErrorNamingIt) {
+  TempDir dir;
+  Site site = two_reader_site();
+  TagTable tags(site);
+  auto path = dir.write("r.csv", "time_s,reader_id,tag\n0,R1,A\n");
+  try {
+    read_readings(path, site, tags);
+    FAIL();
+  } catch (const CsvError& e) {
+    std::string msg = e.what();
+    EXPECT_NE(msg.find("missing column 'tag_id'"), std::string::npos) << msg;
+    EXPECT_NE(msg.find("r.csv:1"), std::string::npos) << msg;
+  }
+}
+
+TEST(Readings, EmptyFileIsAnError) {
+  TempDir dir;
+  Site site = two_reader_site();
+  TagTable tags(site);
+  EXPECT_THROW(read_readings(dir.write("e.csv", ""), site, tags), CsvError);
+  EXPECT_THROW(read_readings(dir.write("b.csv", "\n\n"), site, tags), CsvError);
+  EXPECT_THROW(read_readings(dir.path() / "absent.csv", site, tags), std::runtime_error);
+}
+
+TEST(Readings, HeaderOnlyFileHasNoReadings) {
+  TempDir dir;
+  Site site = two_reader_site();
+  TagTable tags(site);
+  auto f = read_readings(dir.write("h.csv", "time_s,reader_id,tag_id,value\n"), site, tags);
+  EXPECT_TRUE(f.readings.empty());
+  EXPECT_EQ(f.rejected.total(), 0u);
+}
+
+TEST(Readings, HugeLineIsSkippedWithoutBeingHeld) {
+  TempDir dir;
+  Site site = two_reader_site();
+  TagTable tags(site);
+  auto path = dir.path() / "huge.csv";
+  {
+    std::ofstream out(path, std::ios::binary);
+    out << "time_s,reader_id,tag_id,value\n0,R1,A,1\n0,R1,";
+    std::string chunk(1 << 20, 'X');
+    for (int i = 0; i < 32; ++i) out << chunk;  // a 32 MiB tag id
+    out << ",5\n1,R2,T,2\n";
+  }
+  auto f = read_readings(path, site, tags);
+  EXPECT_EQ(f.readings.size(), 2u);  // the rows before and after survive
+  EXPECT_EQ(f.rejected.of(RejectReason::LineTooLong), 1u);
+
+  // The reader never buffers more than its limit of the long line.
+  LineReader reader(path);
+  std::string line;
+  std::size_t peak = 0;
+  int too_long = 0;
+  for (auto s = reader.next(line); s != LineReader::Status::End; s = reader.next(line)) {
+    peak = std::max(peak, line.capacity());
+    too_long += s == LineReader::Status::TooLong;
+  }
+  EXPECT_EQ(too_long, 1);
+  EXPECT_LE(peak, 2 * LineReader::kDefaultMaxLine);
+  EXPECT_EQ(reader.line_number(), 4u);
+}
+
+TEST(Truth, ParsesEmptyZAndSortsByTime) {
+  TempDir dir;
+  auto t = read_truth(dir.write("t.csv",
+                                "time_s,tag_id,x,y,z\n"
+                                "5,T,1,2,\n"
+                                "1,T,3,4,1\n"
+                                "0,U,1,1,0\n"
+                                "x,U,1,1,0\n"));
+  ASSERT_EQ(t.by_tag.size(), 2u);
+  const auto& rows = t.by_tag.at("T");
+  ASSERT_EQ(rows.size(), 2u);
+  EXPECT_DOUBLE_EQ(rows[0].time_s, 1);
+  EXPECT_DOUBLE_EQ(rows[1].position.z(), 0.0);
+  EXPECT_EQ(t.rejected.of(RejectReason::BadTime), 1u);
+}
+
+TEST(Truth, ZColumnMayBeAbsent) {
+  TempDir dir;
+  auto t = read_truth(dir.write("t.csv", "time_s,tag_id,x,y\n0,T,1,2\n"));
+  EXPECT_DOUBLE_EQ(t.by_tag.at("T")[0].position.y(), 2.0);
+}
+
+TEST(Estimates, RoundTripExactly) {
+  TempDir dir;
+  std::vector<Estimate> in = {{0.0, "T1", Vec3(0.1, 1.0 / 3.0, 0.0), {"A", "B"}},
+                              {3600.5, "T2", Vec3(-2.5e-7, 12345.678901234, 1e-300), {}}};
+  auto path = dir.path() / "e.csv";
+  write_estimates(path, in);
+  auto out = read_estimates(path);
+  ASSERT_EQ(out.estimates.size(), 2u);
+  for (std::size_t i = 0; i < in.size(); ++i) {
+    EXPECT_EQ(out.estimates[i].window_start_s, in[i].window_start_s);
+    EXPECT_EQ(out.estimates[i].tag_id, in[i].tag_id);
+    EXPECT_EQ(out.estimates[i].position, in[i].position);  // bit-exact
+    EXPECT_EQ(out.estimates[i].neighbors, in[i].neighbors);
+  }
+}
+
+int significant_digits(const std::string& s) {
+  int n = 0;
+  bool leading = true;
+  for (char c : s) {
+    if (c == 'e') break;
+    if (c < '0' || c > '9') continue;
+    if (leading && c == '0') continue;
+    leading = false;
+    ++n;
+  }
+  return n;
+}
+
+TEST(Estimates, NumbersHaveAtLeastNineSignificantDigitsAndRoundTrip) {
+  for (double v : {0.0, 1.0, 0.5, 1.0 / 3.0, 123456.789, -7.25, 1e-12, 3600.0}) {
+    std::string s = format_number(v);
+    if (v != 0.0) {
+      EXPECT_GE(significant_digits(s), 9) << s;
+    }
+    double back = 0;
+    std::from_chars(s.data(), s.data() + s.size(), back);
+    EXPECT_EQ(back, v) << s;
+  }
+}
+
+}  // namespace
+}  // namespace landmarc

@@ -1,0 +1,79 @@
+// Error figures of CONTRACT section 6 and the CDF plot.
+#include <gtest/gtest.h>
+
+#include "landmarc/cdf_plot.hpp"
+#include "landmarc/evaluation.hpp"
+
+namespace landmarc {
+namespace {
+
+TEST(Evaluation, PercentilesInterpolateLikeNumpy) {
+  // numpy.percentile([1, 2, 3, 4], [50, 90]) == [2.5, 3.7]
+  EXPECT_DOUBLE_EQ(percentile({4, 1, 3, 2}, 0.5), 2.5);
+  EXPECT_NEAR(percentile({4, 1, 3, 2}, 0.9), 3.7, 1e-12);
+  EXPECT_DOUBLE_EQ(percentile({7}, 0.9), 7);
+  auto s = summarize({1, 2, 3, 10});
+  EXPECT_EQ(s.count, 4u);
+  EXPECT_DOUBLE_EQ(s.mean_m, 4);
+  EXPECT_DOUBLE_EQ(s.p50_m, 2.5);
+  EXPECT_NEAR(s.p90_m, 3 + 0.7 * 7, 1e-12);
+  EXPECT_DOUBLE_EQ(s.max_m, 10);
+  EXPECT_EQ(summarize({}).count, 0u);
+}
+
+TruthFile moving_tag() {
+  TruthFile t;
+  t.by_tag["T"] = {{5, Vec3(0, 0, 0)}, {6, Vec3(2, 0, 0)}, {25, Vec3(10, 0, 0)}};
+  return t;
+}
+
+TEST(Evaluation, TruthOfAWindowIsTheMeanOfItsRows) {
+  auto t = moving_tag();
+  EXPECT_EQ(*truth_for(t, "T", 0, 10.0), Vec3(1, 0, 0));
+}
+
+TEST(Evaluation, TruthFallsBackToLatestRowBeforeWindowEnd) {
+  auto t = moving_tag();
+  EXPECT_EQ(*truth_for(t, "T", 10, 10.0), Vec3(2, 0, 0));   // [10,20): none, latest before 20
+  EXPECT_EQ(*truth_for(t, "T", 30, 10.0), Vec3(10, 0, 0));  // after the last row
+}
+
+TEST(Evaluation, TruthFallsBackToFirstRow) {
+  auto t = moving_tag();
+  EXPECT_EQ(*truth_for(t, "T", -100, 10.0), Vec3(0, 0, 0));
+}
+
+TEST(Evaluation, WithoutWindowTruthIsMeanOfAllRows) {
+  auto t = moving_tag();
+  EXPECT_EQ(*truth_for(t, "T", 0, std::nullopt), Vec3(4, 0, 0));
+  EXPECT_FALSE(truth_for(t, "unknown", 0, std::nullopt));
+}
+
+TEST(Evaluation, ErrorsAre3DDistancesAndTagsWithoutTruthAreCounted) {
+  TruthFile t;
+  t.by_tag["T"] = {{0, Vec3(0, 0, 0)}};
+  std::vector<Estimate> e = {{0, "T", Vec3(1, 2, 2), {}}, {0, "X", Vec3(0, 0, 0), {}}};
+  auto errors = estimate_errors(e, t, std::nullopt);
+  ASSERT_EQ(errors.errors.size(), 1u);
+  EXPECT_DOUBLE_EQ(errors.errors[0], 3.0);
+  EXPECT_EQ(errors.without_truth, 1u);
+}
+
+TEST(CdfPlot, OneLinePerSeriesWithLabelsAndAxes) {
+  std::string svg = render_cdf_svg("Fig <5>", {{"k = 1", {0.5, 1.0, 2.0}}, {"k = 4", {0.7, 0.9}}});
+  EXPECT_EQ(svg.rfind("<svg", 0), 0u);
+  EXPECT_NE(svg.find("</svg>"), std::string::npos);
+  auto count = [&](const std::string& needle) {
+    std::size_t n = 0;
+    for (auto p = svg.find(needle); p != std::string::npos; p = svg.find(needle, p + 1)) ++n;
+    return n;
+  };
+  EXPECT_EQ(count("<polyline"), 2u);
+  EXPECT_NE(svg.find("k = 4 (n=2)"), std::string::npos);
+  EXPECT_NE(svg.find("Fig &lt;5&gt;"), std::string::npos);  // escaped
+  EXPECT_NE(svg.find("Error distance (m)"), std::string::npos);
+  EXPECT_NE(svg.find("100%"), std::string::npos);
+}
+
+}  // namespace
+}  // namespace landmarc

@@ -1,0 +1,250 @@
+// LANDMARC semantics of CONTRACT section 5, on hand-computed cases and
+// against a naive reference implementation.
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <cmath>
+#include <numeric>
+#include <random>
+
+#include "landmarc/locator.hpp"
+#include "landmarc/offline.hpp"
+
+namespace landmarc {
+namespace {
+
+// Four reference tags on a 2 m square, two readers; θ chosen by hand.
+//   A(0,0) θ=(1,1)  B(2,0) θ=(3,1)  C(0,2) θ=(1,3)  D(2,2) θ=(3,3)
+struct Square {
+  Site site;
+  ReferenceSet refs;
+};
+
+Square square(const std::vector<std::string>& order = {"A", "B", "C", "D"}) {
+  const std::map<std::string, std::pair<Vec3, Eigen::Vector2d>> all = {
+      {"A", {Vec3(0, 0, 0), Eigen::Vector2d(1, 1)}},
+      {"B", {Vec3(2, 0, 0), Eigen::Vector2d(3, 1)}},
+      {"C", {Vec3(0, 2, 0), Eigen::Vector2d(1, 3)}},
+      {"D", {Vec3(2, 2, 0), Eigen::Vector2d(3, 3)}},
+      {"E", {Vec3(4, 4, 0), Eigen::Vector2d(1, 1)}},
+  };
+  Square sq;
+  sq.site.readers = {{"R1", std::nullopt}, {"R2", std::nullopt}};
+  for (const auto& id : order) sq.site.reference_tags.push_back({id, all.at(id).first, {}, 0});
+  sq.site.index();
+  CalibrationTable cal(sq.site);
+  for (std::uint32_t j = 0; j < order.size(); ++j) cal.set(j, all.at(order[j]).second);
+  sq.refs = cal.candidates();
+  return sq;
+}
+
+std::vector<std::string> neighbor_ids(const Location& loc, const Site& site) {
+  std::vector<std::string> ids;
+  for (int i = 0; i < loc.count; ++i) ids.push_back(site.reference_tags[loc.neighbors[i]].id);
+  return ids;
+}
+
+TEST(Locator, InverseSquareWeightsByHand) {
+  auto sq = square();
+  LandmarcLocator locator(3, sq.refs);
+  // S=(2,1): E_A = E_B = 1, E_C = E_D = sqrt(5); weights 1, 1, 1/5.
+  auto loc = locator.locate(Eigen::Vector2d(2, 1));
+  EXPECT_EQ(neighbor_ids(loc, sq.site), (std::vector<std::string>{"A", "B", "C"}));
+  EXPECT_DOUBLE_EQ(loc.distances[2], std::sqrt(5.0));
+  EXPECT_NEAR(loc.position.x(), 2.0 / 2.2, 1e-12);
+  EXPECT_NEAR(loc.position.y(), 0.4 / 2.2, 1e-12);
+  EXPECT_EQ(loc.position.z(), 0.0);
+}
+
+TEST(Locator, TiesBrokenBySiteOrder) {
+  // Same geometry, site lists D, B, C, A: among equal E the earlier-listed wins.
+  auto sq = square({"D", "B", "C", "A"});
+  LandmarcLocator locator(3, sq.refs);
+  auto loc = locator.locate(Eigen::Vector2d(2, 1));
+  EXPECT_EQ(neighbor_ids(loc, sq.site), (std::vector<std::string>{"B", "A", "D"}));
+  // S at the centre: all four at E = sqrt(2); k = 2 takes the first two listed.
+  LandmarcLocator two(2, sq.refs);
+  auto centre = two.locate(Eigen::Vector2d(2, 2));
+  EXPECT_EQ(neighbor_ids(centre, sq.site), (std::vector<std::string>{"D", "B"}));
+  EXPECT_NEAR(centre.position.x(), 2.0, 1e-12);
+  EXPECT_NEAR(centre.position.y(), 1.0, 1e-12);
+}
+
+TEST(Locator, ExactMatchTakesPlainMeanOfExactMatches) {
+  auto sq = square({"A", "B", "C", "D", "E"});  // E has the same θ as A
+  LandmarcLocator locator(4, sq.refs);
+  auto loc = locator.locate(Eigen::Vector2d(1, 1));
+  EXPECT_EQ(neighbor_ids(loc, sq.site), (std::vector<std::string>{"A", "E", "B", "C"}));
+  EXPECT_EQ(loc.distances[0], 0.0);
+  EXPECT_EQ(loc.position, Vec3(2, 2, 0));  // mean of A(0,0) and E(4,4), others ignored
+  auto single = square();
+  auto one = LandmarcLocator(4, single.refs).locate(Eigen::Vector2d(3, 3));
+  EXPECT_EQ(one.position, Vec3(2, 2, 0));  // D alone
+}
+
+TEST(Locator, FewerCandidatesThanK) {
+  auto sq = square({"A", "B"});
+  LandmarcLocator locator(4, sq.refs);
+  auto loc = locator.locate(Eigen::Vector2d(1.5, 1));
+  EXPECT_EQ(loc.count, 2);
+  // E_A = 0.5, E_B = 1.5: weights 4 and 4/9.
+  EXPECT_NEAR(loc.position.x(), (2 * 4.0 / 9) / (4 + 4.0 / 9), 1e-12);
+}
+
+TEST(Locator, NoCandidatesGivesNoNeighbours) {
+  Site site;
+  site.readers = {{"R", std::nullopt}};
+  site.reference_tags = {{"A", Vec3(1, 1, 0), {}, 0}};
+  site.index();
+  CalibrationTable cal(site);  // A never heard
+  LandmarcLocator locator(4, cal.candidates());
+  EXPECT_EQ(locator.locate(Eigen::VectorXd::Constant(1, 3.0)).count, 0);
+}
+
+// A site whose readings are built by hand through the whole offline path.
+Site line_site() {
+  return parse_site(R"({"signal":"POWER_LEVEL","readers":[{"id":"R1"},{"id":"R2"},{"id":"R3"}],
+    "reference_tags":[{"id":"A","position":{"x":0,"y":0}},{"id":"B","position":{"x":4,"y":0}},
+                      {"id":"C","position":{"x":8,"y":0}}],
+    "tracking_tags":[{"id":"T"}],"locator":{"k":2}})",
+                    "line.json");
+}
+
+TEST(Offline, ReaderThatDidNotHearUsesMissingValue) {
+  Site site = line_site();
+  TagTable tags(site);
+  const auto A = 0u, B = 1u, C = 2u, T = 3u;
+  std::vector<Reading> r = {
+      {0, 0, A, 1}, {0, 1, A, 5}, {0, 2, A, 9},  // A: (1,5,9) - R3 heard it at 9 explicitly
+      {0, 0, B, 5}, {0, 1, B, 1}, {0, 2, B, 5},  // B: (5,1,5)
+      {0, 0, C, 8}, {0, 1, C, 5},                // C: (8,5,missing=9)
+      {0, 0, T, 2}, {1, 0, T, 2}, {0, 1, T, 5},  // T: (2,5,missing=9), R1 mean of two
+  };
+  auto est = locate_readings(r, site, tags, {std::nullopt, 2});
+  ASSERT_EQ(est.size(), 1u);
+  EXPECT_EQ(est[0].tag_id, "T");
+  EXPECT_EQ(est[0].window_start_s, 0.0);
+  // E_A = 1, E_C = 6, E_B = sqrt(9+16+16): neighbours A then C.
+  EXPECT_EQ(est[0].neighbors, (std::vector<std::string>{"A", "C"}));
+  const double wa = 1.0, wc = 1.0 / 36;
+  EXPECT_NEAR(est[0].position.x(), 8 * wc / (wa + wc), 1e-12);
+}
+
+TEST(Offline, CalibrationCarriedForwardAcrossWindows) {
+  Site site = line_site();
+  TagTable tags(site);
+  const auto A = 0u, B = 1u, C = 2u, T = 3u;
+  std::vector<Reading> r = {
+      // Window 0 [0,10): every reference heard.
+      {1, 0, A, 1}, {1, 1, A, 1}, {1, 2, A, 1},
+      {2, 0, B, 4}, {2, 1, B, 4}, {2, 2, B, 4},
+      {3, 0, C, 8}, {3, 1, C, 8}, {3, 2, C, 8},
+      // Window 1 [10,20): only A heard again, now with (7,7,7); T at (6,6,6).
+      {12, 0, A, 7}, {12, 1, A, 7}, {12, 2, A, 7},
+      {15, 0, T, 6}, {15, 1, T, 6}, {15, 2, T, 6},
+      // Window 3 [30,40): nothing but T; all θ carried from earlier windows.
+      {35, 0, T, 4}, {35, 1, T, 4}, {35, 2, T, 4},
+  };
+  auto est = locate_readings(r, site, tags, {10.0, 2});
+  ASSERT_EQ(est.size(), 2u);
+  EXPECT_EQ(est[0].window_start_s, 10.0);
+  // θ: A=(7,7,7) from window 1, B=(4,..) and C=(8,..) from window 0.
+  // E_A = sqrt3, E_C = 2 sqrt3, E_B = 2 sqrt3 -> A, then B (site order) tied with C.
+  EXPECT_EQ(est[0].neighbors, (std::vector<std::string>{"A", "B"}));
+  const double wa = 1.0 / 3, wb = 1.0 / 12;
+  EXPECT_NEAR(est[0].position.x(), (0 * wa + 4 * wb) / (wa + wb), 1e-12);
+  EXPECT_EQ(est[1].window_start_s, 30.0);
+  EXPECT_EQ(est[1].neighbors.front(), "B");  // exact match with B's carried θ
+  EXPECT_EQ(est[1].position, Vec3(4, 0, 0));
+}
+
+TEST(Offline, NoEstimateBeforeAnyReferenceWasHeard) {
+  Site site = line_site();
+  TagTable tags(site);
+  std::vector<Reading> r = {{0, 0, 3, 2}, {25, 0, 0, 1}, {26, 0, 3, 2}};
+  auto est = locate_readings(r, site, tags, {10.0, 2});
+  ASSERT_EQ(est.size(), 1u);
+  EXPECT_EQ(est[0].window_start_s, 20.0);
+  EXPECT_EQ(est[0].neighbors, (std::vector<std::string>{"A"}));
+}
+
+TEST(Offline, NegativeTimesFallInTheirWindow) {
+  Site site = line_site();
+  TagTable tags(site);
+  std::vector<Reading> r = {{-0.5, 0, 0, 1}, {-0.25, 0, 3, 1}, {0.0, 0, 3, 1}};
+  auto est = locate_readings(r, site, tags, {1.0, 2});
+  ASSERT_EQ(est.size(), 2u);
+  EXPECT_EQ(est[0].window_start_s, -1.0);
+  EXPECT_EQ(est[1].window_start_s, 0.0);
+  auto whole = locate_readings(r, site, tags, {std::nullopt, 2});
+  ASSERT_EQ(whole.size(), 1u);
+  EXPECT_EQ(whole[0].window_start_s, -0.5);  // earliest reading
+}
+
+// Straight from the contract's wording: every E, a full sort by (E, site order).
+Location naive(const ReferenceSet& refs, const Eigen::VectorXd& s, int k) {
+  std::vector<std::pair<double, std::size_t>> e;
+  for (Eigen::Index j = 0; j < refs.signals.rows(); ++j)
+    e.emplace_back(std::sqrt((refs.signals.row(j).transpose() - s).squaredNorm()), j);
+  std::sort(e.begin(), e.end());
+  Location loc;
+  loc.count = std::min<int>(k, static_cast<int>(e.size()));
+  std::vector<Vec3> zero;
+  double total = 0;
+  Vec3 sum = Vec3::Zero();
+  for (int i = 0; i < loc.count; ++i) {
+    loc.neighbors[i] = refs.site_index[e[i].second];
+    loc.distances[i] = e[i].first;
+    Vec3 p = refs.positions.row(static_cast<Eigen::Index>(e[i].second)).transpose();
+    if (e[i].first == 0) zero.push_back(p);
+    total += 1 / (e[i].first * e[i].first);
+    sum += p / (e[i].first * e[i].first);
+  }
+  if (!zero.empty()) {
+    loc.position = std::accumulate(zero.begin(), zero.end(), Vec3(Vec3::Zero())) / zero.size();
+  } else {
+    loc.position = sum / total;
+  }
+  return loc;
+}
+
+TEST(Locator, AgreesWithNaiveImplementationOnTieHeavyData) {
+  // Integer power levels 1..8 make ties and exact matches common; 700
+  // references span more than one internal block.
+  std::mt19937_64 rng(42);
+  std::uniform_int_distribution<int> level(1, 8);
+  std::uniform_real_distribution<double> coord(0, 30);
+  for (int readers : {1, 3, 4, 8}) {
+    ReferenceSet refs;
+    const int m = 700;
+    refs.signals.resize(m, readers);
+    refs.positions.resize(m, 3);
+    for (int j = 0; j < m; ++j) {
+      for (int i = 0; i < readers; ++i) refs.signals(j, i) = level(rng);
+      refs.positions.row(j) << coord(rng), coord(rng), 0;
+      refs.site_index.push_back(static_cast<std::uint32_t>(j * 2));  // not the identity
+    }
+    for (int k : {1, 4, 7}) {
+      LandmarcLocator locator(k, refs);
+      Eigen::MatrixXd batch(readers, 150);
+      for (int t = 0; t < batch.cols(); ++t)
+        for (int i = 0; i < readers; ++i) batch(i, t) = level(rng) + (t % 3 == 0 ? 0.5 : 0.0);
+      std::vector<Location> got(static_cast<std::size_t>(batch.cols()));
+      locator.locate_batch(batch, got);
+      for (int t = 0; t < batch.cols(); ++t) {
+        const auto want = naive(refs, batch.col(t), k);
+        const auto one = locator.locate(batch.col(t));
+        ASSERT_EQ(got[t].count, want.count);
+        for (int i = 0; i < want.count; ++i) {
+          ASSERT_EQ(got[t].neighbors[i], want.neighbors[i]) << "readers " << readers << " k " << k;
+          ASSERT_EQ(one.neighbors[i], want.neighbors[i]);
+        }
+        ASSERT_LE((got[t].position - want.position).norm(), 1e-9);
+        ASSERT_EQ(got[t].position, one.position);
+      }
+    }
+  }
+}
+
+}  // namespace
+}  // namespace landmarc
