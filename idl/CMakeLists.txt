@@ -3,7 +3,7 @@
 # --- DDS types (fastddsgen) -------------------------------------------------
 find_program(FASTDDSGEN fastddsgen REQUIRED)
 set(IDL_OUT ${CMAKE_CURRENT_BINARY_DIR}/dds)
-set(LANDMARC_IDL_FILES landmarc.idl)
+set(LANDMARC_IDL_FILES landmarc.idl landmarc_internal.idl)
 set(IDL_GENERATED)
 foreach(idl ${LANDMARC_IDL_FILES})
   get_filename_component(base ${idl} NAME_WE)
@@ -26,7 +26,7 @@ set_target_properties(landmarc_dds_types PROPERTIES POSITION_INDEPENDENT_CODE ON
 # --- Protobuf schemas (site file, reader reports) ---------------------------
 set(PROTO_OUT ${CMAKE_CURRENT_BINARY_DIR}/proto)
 file(MAKE_DIRECTORY ${PROTO_OUT})
-set(LANDMARC_PROTO_FILES site.proto simulation.proto)
+set(LANDMARC_PROTO_FILES site.proto simulation.proto reader_report.proto)
 set(PROTO_GENERATED)
 foreach(proto ${LANDMARC_PROTO_FILES})
   get_filename_component(base ${proto} NAME_WE)

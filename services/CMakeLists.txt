@@ -1,1 +1,35 @@
 # DDS services: each a library plus a thin main.
+# Metrics, /healthz and the dashboard, used by every service.
+add_subdirectory(observability)
+set(LANDMARC_SERVICE_BIN_DIR ${CMAKE_BINARY_DIR}/bin CACHE INTERNAL "service executables")
+
+add_library(landmarc_dds STATIC
+  dds/src/node.cpp
+  dds/src/service.cpp
+  dds/src/health.cpp
+)
+target_include_directories(landmarc_dds PUBLIC dds/include)
+target_link_libraries(landmarc_dds
+  PUBLIC landmarc_core landmarc_dds_types CLI11::CLI11 Threads::Threads
+  PRIVATE landmarc_warnings)
+target_compile_definitions(landmarc_dds PRIVATE
+  LANDMARC_DEFAULT_QOS_FILE="${PROJECT_SOURCE_DIR}/deploy/qos/landmarc_qos.xml")
+
+# One library and one executable per service, named landmarc-<name>.
+function(landmarc_service dir exe)
+  add_executable(${exe} ${dir}/main.cpp)
+  target_link_libraries(${exe} PRIVATE landmarc_${dir} landmarc_warnings)
+  set_target_properties(${exe} PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${LANDMARC_SERVICE_BIN_DIR})
+endfunction()
+
+add_library(landmarc_reader_gateway STATIC
+  reader_gateway/src/ingest.cpp
+  reader_gateway/src/gateway.cpp
+)
+target_include_directories(landmarc_reader_gateway PUBLIC reader_gateway/include)
+target_link_libraries(landmarc_reader_gateway PUBLIC landmarc_dds PRIVATE landmarc_warnings)
+# The simulator source is built when the core provides the simulator.
+if(EXISTS ${PROJECT_SOURCE_DIR}/common/src/simulator.cpp)
+  target_compile_definitions(landmarc_reader_gateway PRIVATE LANDMARC_HAVE_SIMULATOR)
+endif()
+landmarc_service(reader_gateway landmarc-gateway)

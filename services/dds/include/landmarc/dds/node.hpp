@@ -1,0 +1,164 @@
+#pragma once
+// A thin layer over Fast DDS shared by every service: one participant with
+// one publisher and one subscriber, typed writers and readers created from
+// the XML profiles, and a WaitSet dispatcher so that samples are taken and
+// handled on the service's own worker thread (no work in DDS callbacks).
+
+#include <fastdds/dds/core/condition/GuardCondition.hpp>
+#include <fastdds/dds/core/condition/WaitSet.hpp>
+#include <fastdds/dds/domain/DomainParticipant.hpp>
+#include <fastdds/dds/publisher/DataWriter.hpp>
+#include <fastdds/dds/publisher/Publisher.hpp>
+#include <fastdds/dds/subscriber/DataReader.hpp>
+#include <fastdds/dds/subscriber/SampleInfo.hpp>
+#include <fastdds/dds/subscriber/Subscriber.hpp>
+#include <fastdds/dds/topic/Topic.hpp>
+#include <fastdds/dds/topic/TypeSupport.hpp>
+#include <chrono>
+#include <functional>
+#include <map>
+#include <memory>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+#include "landmarc/dds/topics.hpp"
+
+namespace landmarc::dds {
+
+// Configuration the operator can fix (bad QoS file, unknown profile): exit 2.
+class ConfigError : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+// A DDS entity could not be created at run time: exit 1.
+class DdsError : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
+// Loads the LANDMARC profiles: `flag_path` if given, else the file named by
+// FASTRTPS_DEFAULT_PROFILES_FILE, else the copy in the source tree. Returns
+// the file used. Throws ConfigError naming the file when none is usable.
+std::string load_qos_profiles(const std::string& flag_path);
+
+struct NodeOptions {
+  int domain = 0;
+  std::string name;                 // participant name, e.g. "landmarc-gateway/gw1"
+  std::string transport = "shm";    // "shm" (built-in: shared memory + UDP) or "udp"
+};
+
+class Node;
+
+template <class T>
+class Writer {
+ public:
+  Writer() = default;
+  bool write(const T& sample) { return writer_->write(const_cast<T*>(&sample)); }
+  eprosima::fastdds::dds::DataWriter* get() const { return writer_; }
+  // Readers currently matched (publication_matched_status.current_count).
+  int matched() const {
+    eprosima::fastdds::dds::PublicationMatchedStatus s;
+    writer_->get_publication_matched_status(s);
+    return s.current_count;
+  }
+
+ private:
+  friend class Node;
+  explicit Writer(eprosima::fastdds::dds::DataWriter* w) : writer_(w) {}
+  eprosima::fastdds::dds::DataWriter* writer_ = nullptr;
+};
+
+template <class T>
+class Reader {
+ public:
+  Reader() = default;
+  // Takes every available sample, calling `handle` for each valid one.
+  // Returns how many were handled.
+  template <class F>
+  std::size_t drain(F&& handle) {
+    std::size_t n = 0;
+    eprosima::fastdds::dds::SampleInfo info;
+    while (reader_->take_next_sample(&scratch_, &info) == ReturnCode_t::RETCODE_OK) {
+      if (!info.valid_data) continue;
+      handle(scratch_, info);
+      ++n;
+    }
+    return n;
+  }
+  eprosima::fastdds::dds::DataReader* get() const { return reader_; }
+  int matched() const {
+    eprosima::fastdds::dds::SubscriptionMatchedStatus s;
+    reader_->get_subscription_matched_status(s);
+    return s.current_count;
+  }
+
+ private:
+  using ReturnCode_t = eprosima::fastrtps::types::ReturnCode_t;
+  friend class Node;
+  explicit Reader(eprosima::fastdds::dds::DataReader* r) : reader_(r) {}
+  eprosima::fastdds::dds::DataReader* reader_ = nullptr;
+  T scratch_;
+};
+
+class Node {
+ public:
+  // Creates the participant, publisher and subscriber; throws on failure.
+  explicit Node(const NodeOptions& options);
+  ~Node();
+  Node(const Node&) = delete;
+  Node& operator=(const Node&) = delete;
+
+  template <class PubSubType>
+  Writer<typename PubSubType::type> writer(const TopicSpec& spec,
+                                           const std::function<void(
+                                               eprosima::fastdds::dds::DataWriterQos&)>& adjust =
+                                               {}) {
+    auto* topic = topic_for(spec, [] { return new PubSubType(); });
+    return Writer<typename PubSubType::type>(create_writer(topic, spec, adjust));
+  }
+  template <class PubSubType>
+  Reader<typename PubSubType::type> reader(const TopicSpec& spec) {
+    auto* topic = topic_for(spec, [] { return new PubSubType(); });
+    return Reader<typename PubSubType::type>(create_reader(topic, spec));
+  }
+
+  eprosima::fastdds::dds::DomainParticipant* participant() const { return participant_; }
+
+ private:
+  eprosima::fastdds::dds::Topic* topic_for(
+      const TopicSpec& spec, const std::function<eprosima::fastdds::dds::TopicDataType*()>& make);
+  eprosima::fastdds::dds::DataWriter* create_writer(
+      eprosima::fastdds::dds::Topic* topic, const TopicSpec& spec,
+      const std::function<void(eprosima::fastdds::dds::DataWriterQos&)>& adjust);
+  eprosima::fastdds::dds::DataReader* create_reader(eprosima::fastdds::dds::Topic* topic,
+                                                    const TopicSpec& spec);
+
+  eprosima::fastdds::dds::DomainParticipant* participant_ = nullptr;
+  eprosima::fastdds::dds::Publisher* publisher_ = nullptr;
+  eprosima::fastdds::dds::Subscriber* subscriber_ = nullptr;
+  std::map<std::string, eprosima::fastdds::dds::Topic*, std::less<>> topics_;
+};
+
+// Runs the service's worker loop: waits on the readers' DATA_AVAILABLE
+// conditions and a stop condition, drains whichever reader has data, and
+// calls `tick` at least every `tick_period`. Single-threaded by design: every
+// handler runs on the thread that called run().
+class Dispatcher {
+ public:
+  Dispatcher();
+  ~Dispatcher();
+  void add(eprosima::fastdds::dds::DataReader* reader, std::function<void()> drain);
+  void run(std::chrono::milliseconds tick_period, const std::function<void()>& tick);
+  // Safe from any thread, including a signal-handling thread.
+  void stop();
+  bool stopping() const { return stopping_; }
+
+ private:
+  eprosima::fastdds::dds::WaitSet waitset_;
+  eprosima::fastdds::dds::GuardCondition stop_condition_;
+  std::vector<std::pair<eprosima::fastdds::dds::Condition*, std::function<void()>>> handlers_;
+  std::atomic<bool> stopping_{false};
+};
+
+}  // namespace landmarc::dds

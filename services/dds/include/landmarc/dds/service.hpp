@@ -1,0 +1,65 @@
+#pragma once
+// What every LANDMARC service process shares: the common command-line flags
+// (--domain, --site, --qos-profiles, --transport, --id, --log-level), logging,
+// signal handling (SIGTERM/SIGINT stop the service gracefully) and the exit
+// codes 0 = ok, 1 = runtime failure, 2 = bad usage or configuration.
+
+#include <CLI/CLI.hpp>
+#include <atomic>
+#include <chrono>
+#include <cstdint>
+#include <functional>
+#include <mutex>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+namespace landmarc::dds {
+
+inline constexpr int kExitOk = 0;
+inline constexpr int kExitFailure = 1;
+inline constexpr int kExitUsage = 2;
+
+struct CommonOptions {
+  int domain = 0;  // default: LANDMARC_DOMAIN_ID, else 0
+  std::string site;
+  std::string qos_profiles;
+  std::string transport = "shm";
+  std::string id;  // instance id; default <role>-<pid>
+  std::string log_level = "info";
+};
+
+// Registers the common flags on `app`; `site_required` for services that
+// cannot run without a site.
+void add_common_options(CLI::App& app, CommonOptions& options, bool site_required = true);
+
+// Stop requests from signals or from the service itself; callbacks run on
+// the signal thread and must only flip flags or trigger conditions.
+class StopSource {
+ public:
+  void on_stop(std::function<void()> callback);
+  void request_stop();
+  bool stop_requested() const { return stopped_; }
+
+ private:
+  std::mutex mutex_;
+  std::vector<std::function<void()>> callbacks_;
+  std::atomic<bool> stopped_{false};
+};
+
+// Parses argv into `app`, sets up logging named `role`, blocks SIGTERM and
+// SIGINT in every thread and turns them into `stop.request_stop()`, then runs
+// `body`. Maps exceptions to exit codes (CLI errors, ConfigError,
+// SiteError, CsvError -> 2; anything else -> 1).
+int run_service(CLI::App& app, int argc, char** argv, const std::string& role,
+                CommonOptions& options, const std::function<int(StopSource&)>& body);
+
+// Clocks carried in samples: wall time for humans, CLOCK_MONOTONIC for
+// latency across processes of one host.
+std::uint64_t wall_ns();
+std::uint64_t monotonic_ns();
+
+// Peak resident set size of this process in KiB (VmHWM), 0 if unknown.
+std::uint64_t peak_rss_kib();
+
+}  // namespace landmarc::dds

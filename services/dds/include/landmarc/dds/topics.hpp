@@ -1,0 +1,33 @@
+#pragma once
+// Names of every DDS topic and QoS profile the services use. The QoS itself
+// lives in deploy/qos/landmarc_qos.xml under these profile names.
+
+#include <string_view>
+
+namespace landmarc::dds {
+
+struct TopicSpec {
+  std::string_view topic;
+  std::string_view writer_profile;
+  std::string_view reader_profile;
+};
+
+// Public (CONTRACT section 8).
+inline constexpr TopicSpec kLocations{"landmarc/locations", "locations_writer",
+                                      "locations_reader"};
+inline constexpr TopicSpec kAccuracy{"landmarc/accuracy", "accuracy_writer", "accuracy_reader"};
+
+// The project's own.
+inline constexpr TopicSpec kReadings{"landmarc/internal/readings", "readings_writer",
+                                     "readings_reader"};
+inline constexpr TopicSpec kCalibration{"landmarc/internal/calibration", "calibration_writer",
+                                        "calibration_reader"};
+inline constexpr TopicSpec kSignals{"landmarc/internal/signals", "signals_writer",
+                                    "signals_reader"};
+inline constexpr TopicSpec kTruth{"landmarc/internal/truth", "truth_writer", "truth_reader"};
+inline constexpr TopicSpec kHealth{"landmarc/internal/health", "health_writer", "health_reader"};
+
+inline constexpr std::string_view kParticipantProfile = "landmarc_participant";
+inline constexpr std::string_view kParticipantProfileUdp = "landmarc_participant_udp";
+
+}  // namespace landmarc::dds

@@ -1,0 +1,147 @@
+#include "landmarc/dds/service.hpp"
+
+#include <fmt/format.h>
+#include <pthread.h>
+#include <spdlog/sinks/stdout_color_sinks.h>
+#include <spdlog/spdlog.h>
+#include <unistd.h>
+
+#include <csignal>
+#include <cstdlib>
+#include <ctime>
+#include <fstream>
+#include <iostream>
+#include <thread>
+
+#include "landmarc/csv.hpp"
+#include "landmarc/dds/node.hpp"
+#include "landmarc/site.hpp"
+
+namespace landmarc::dds {
+
+void add_common_options(CLI::App& app, CommonOptions& o, bool site_required) {
+  if (const char* env = std::getenv("LANDMARC_DOMAIN_ID"); env && *env) {
+    char* end = nullptr;
+    const long d = std::strtol(env, &end, 10);
+    if (*end != '\0' || d < 0 || d > 232) {
+      std::cerr << "LANDMARC_DOMAIN_ID='" << env << "' is not a domain id 0..232\n";
+      std::exit(kExitUsage);
+    }
+    o.domain = static_cast<int>(d);
+  }
+  app.add_option("--domain", o.domain, "DDS domain id (default: LANDMARC_DOMAIN_ID, else 0)")
+      ->capture_default_str()
+      ->check(CLI::Range(0, 232));
+  auto* site = app.add_option("--site", o.site, "Site file (JSON, CONTRACT section 1)");
+  if (site_required) site->required();
+  app.add_option("--qos-profiles", o.qos_profiles,
+                 "Fast DDS XML profiles file (default: FASTRTPS_DEFAULT_PROFILES_FILE, else "
+                 "deploy/qos/landmarc_qos.xml)");
+  app.add_option("--transport", o.transport,
+                 "shm: shared memory + UDP (one host); udp: UDP only (containers)")
+      ->capture_default_str()
+      ->check(CLI::IsMember({"shm", "udp"}));
+  app.add_option("--id", o.id, "Instance id carried in samples and heartbeats");
+  app.add_option("--log-level", o.log_level, "trace, debug, info, warn, error or off")
+      ->capture_default_str()
+      ->check(CLI::IsMember({"trace", "debug", "info", "warn", "error", "critical", "off"}));
+}
+
+void StopSource::on_stop(std::function<void()> callback) {
+  std::lock_guard lock(mutex_);
+  callbacks_.push_back(std::move(callback));
+  if (stopped_) callbacks_.back()();
+}
+
+void StopSource::request_stop() {
+  std::lock_guard lock(mutex_);
+  if (stopped_.exchange(true)) return;
+  for (auto& cb : callbacks_) cb();
+}
+
+int run_service(CLI::App& app, int argc, char** argv, const std::string& role,
+                CommonOptions& options, const std::function<int(StopSource&)>& body) {
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::CallForHelp& e) {
+    return app.exit(e);
+  } catch (const CLI::CallForAllHelp& e) {
+    return app.exit(e);
+  } catch (const CLI::ParseError& e) {
+    std::cerr << app.get_name() << ": " << e.what() << " (see --help)\n";
+    return kExitUsage;
+  }
+  if (options.id.empty()) options.id = fmt::format("{}-{}", role, ::getpid());
+  auto logger = spdlog::stderr_color_mt(app.get_name());
+  spdlog::set_default_logger(logger);
+  spdlog::set_pattern(fmt::format("%H:%M:%S.%e %^%l%$ [{}] %v", options.id));
+  spdlog::set_level(spdlog::level::from_str(options.log_level));
+
+  // Every thread created from here on inherits the blocked mask, so the
+  // signals reach only the waiting thread below.
+  sigset_t signals;
+  sigemptyset(&signals);
+  sigaddset(&signals, SIGTERM);
+  sigaddset(&signals, SIGINT);
+  pthread_sigmask(SIG_BLOCK, &signals, nullptr);
+  StopSource stop;
+  std::atomic<bool> finished{false};
+  std::thread signal_thread([&] {
+    while (!finished) {
+      timespec timeout{0, 200'000'000};
+      const int sig = sigtimedwait(&signals, nullptr, &timeout);
+      if (sig == SIGTERM || sig == SIGINT) {
+        spdlog::info("{} received, stopping", sig == SIGTERM ? "SIGTERM" : "SIGINT");
+        stop.request_stop();
+      }
+    }
+  });
+
+  int code = kExitFailure;
+  try {
+    code = body(stop);
+  } catch (const ConfigError& e) {
+    spdlog::error("{}", e.what());
+    code = kExitUsage;
+  } catch (const landmarc::SiteError& e) {
+    spdlog::error("{}", e.what());
+    code = kExitUsage;
+  } catch (const landmarc::CsvError& e) {
+    spdlog::error("{}", e.what());
+    code = kExitUsage;
+  } catch (const CLI::Error& e) {
+    spdlog::error("{}", e.what());
+    code = kExitUsage;
+  } catch (const std::exception& e) {
+    spdlog::error("{}", e.what());
+    code = kExitFailure;
+  }
+  finished = true;
+  signal_thread.join();
+  spdlog::shutdown();
+  return code;
+}
+
+std::uint64_t wall_ns() {
+  timespec ts{};
+  clock_gettime(CLOCK_REALTIME, &ts);
+  return static_cast<std::uint64_t>(ts.tv_sec) * 1000000000ull +
+         static_cast<std::uint64_t>(ts.tv_nsec);
+}
+
+std::uint64_t monotonic_ns() {
+  timespec ts{};
+  clock_gettime(CLOCK_MONOTONIC, &ts);
+  return static_cast<std::uint64_t>(ts.tv_sec) * 1000000000ull +
+         static_cast<std::uint64_t>(ts.tv_nsec);
+}
+
+std::uint64_t peak_rss_kib() {
+  std::ifstream status("/proc/self/status");
+  std::string line;
+  while (std::getline(status, line))
+    if (line.rfind("VmHWM:", 0) == 0) return std::strtoull(line.c_str() + 6, nullptr, 10);
+  return 0;
+}
+
+}  // namespace landmarc::dds

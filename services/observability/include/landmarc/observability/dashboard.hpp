@@ -1,0 +1,113 @@
+#pragma once
+// What the accuracy monitor's dashboard and JSON API show: the site, the
+// latest estimate of every tag with its recent track, the error against truth
+// where known, accuracy figures, a CDF of recent errors and the alarms.
+// Thread-safe: the service's DDS callbacks write, HTTP handlers read.
+// install_dashboard() adds the routes (docs/observability.md):
+//   GET /                      the dashboard (static files built into the binary)
+//   GET /api/site              site map
+//   GET /api/estimates         latest estimate per tag, with track and error
+//   GET /api/accuracy          figures per scope and the error CDFs
+//   GET /api/alarms            alarms, active first
+//   GET /api/events            server-sent events: a "snapshot" on every change
+
+#include <nlohmann/json.hpp>
+
+#include <chrono>
+#include <condition_variable>
+#include <cstdint>
+#include <deque>
+#include <map>
+#include <memory>
+#include <mutex>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "landmarc/alarms.hpp"
+#include "landmarc/evaluation.hpp"
+#include "landmarc/site.hpp"
+
+namespace landmarc::obs {
+
+class HttpServer;
+
+struct DashboardLimits {
+  std::size_t track_points = 30;     // recent positions kept per tag
+  std::size_t error_samples = 2000;  // recent errors behind the CDF and "recent" figures
+  std::size_t cdf_points = 200;      // most points sent per CDF
+  std::size_t max_streams = 8;       // concurrent /api/events clients
+};
+
+class DashboardState {
+ public:
+  explicit DashboardState(Site site, DashboardLimits limits = {});
+
+  // One location estimate at site time t_s. Truth, where given (or known
+  // from the site), adds the error to the CDF.
+  void add_estimate(const std::string& tag_id, double t_s, const Vec3& position,
+                    std::vector<std::string> neighbors, std::optional<Vec3> truth = std::nullopt);
+  // Figures of a scope as the monitor computed them ("all", "reference-loo", a tag).
+  void set_accuracy(const std::string& scope, const ErrorStats& stats, double t_s);
+  // Latest leave-one-out error of each reference tag.
+  void set_reference_errors(const std::vector<std::pair<std::string, double>>& errors, double t_s);
+  void set_alarms(std::vector<Alarm> alarms);
+
+  nlohmann::json site_json() const;
+  nlohmann::json estimates_json() const;
+  nlohmann::json accuracy_json() const;
+  nlohmann::json alarms_json() const;
+  // Everything that changes, as pushed on /api/events.
+  nlohmann::json snapshot_json() const;
+
+  // Changes so far; wait_change blocks until there are more than `seen`, the
+  // timeout passes, or close() is called. Returns the current count.
+  std::uint64_t version() const;
+  std::uint64_t wait_change(std::uint64_t seen, std::chrono::milliseconds timeout) const;
+  // Wakes every waiter for good (server shutting down).
+  void close();
+  bool closed() const;
+
+  const Site& site() const { return site_; }
+  const DashboardLimits& limits() const { return limits_; }
+
+ private:
+  struct TagView {
+    double t_s = 0;
+    Vec3 position = Vec3::Zero();
+    std::vector<std::string> neighbors;
+    std::optional<Vec3> truth;
+    std::deque<Vec3> track;
+    std::chrono::steady_clock::time_point received;
+    std::uint64_t updates = 0;
+  };
+  struct ScopeView {
+    ErrorStats stats;
+    double t_s = 0;
+  };
+  void changed();  // mutex_ held
+
+  Site site_;
+  DashboardLimits limits_;
+  mutable std::mutex mutex_;
+  mutable std::condition_variable cv_;
+  std::uint64_t version_ = 0;
+  bool closed_ = false;
+  std::map<std::string, TagView, std::less<>> tags_;
+  std::deque<double> errors_;
+  std::map<std::string, ScopeView, std::less<>> scopes_;
+  std::map<std::string, double, std::less<>> reference_errors_;
+  double reference_errors_t_s_ = 0;
+  std::vector<Alarm> alarms_;
+  std::optional<std::chrono::steady_clock::time_point> last_data_;
+  std::optional<double> latest_t_s_;
+};
+
+// Adds the dashboard, the JSON API and the live stream to `server`.
+void install_dashboard(HttpServer& server, std::shared_ptr<DashboardState> state);
+
+// Points of an empirical CDF, (error, cumulative fraction), at most max_points.
+std::vector<std::pair<double, double>> cdf_points(std::vector<double> errors,
+                                                  std::size_t max_points);
+
+}  // namespace landmarc::obs

@@ -1,0 +1,251 @@
+#include <algorithm>
+#include <cmath>
+
+#include "landmarc/observability/dashboard.hpp"
+
+namespace landmarc::obs {
+
+using nlohmann::json;
+
+namespace {
+
+json point_json(const Vec3& p) { return json{{"x", p.x()}, {"y", p.y()}, {"z", p.z()}}; }
+
+json optional_point(const std::optional<Vec3>& p) { return p ? point_json(*p) : json(nullptr); }
+
+json stats_json(const ErrorStats& s) {
+  return json{{"count", s.count}, {"mean_m", s.mean_m}, {"p50_m", s.p50_m},
+              {"p90_m", s.p90_m}, {"max_m", s.max_m}};
+}
+
+json cdf_json(std::vector<double> errors, std::size_t max_points) {
+  json out = json::array();
+  for (const auto& [e, f] : cdf_points(std::move(errors), max_points)) out.push_back({e, f});
+  return out;
+}
+
+double seconds_since(std::chrono::steady_clock::time_point t) {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - t).count();
+}
+
+}  // namespace
+
+std::vector<std::pair<double, double>> cdf_points(std::vector<double> errors,
+                                                  std::size_t max_points) {
+  std::vector<std::pair<double, double>> out;
+  std::erase_if(errors, [](double e) { return !std::isfinite(e); });
+  if (errors.empty() || max_points == 0) return out;
+  std::sort(errors.begin(), errors.end());
+  const std::size_t n = errors.size();
+  const std::size_t points = std::min(n, max_points);
+  out.reserve(points);
+  for (std::size_t p = 1; p <= points; ++p) {
+    // Rank of the p-th of `points` evenly spaced cumulative fractions.
+    const std::size_t rank = (p * n + points - 1) / points;  // 1..n
+    out.emplace_back(errors[rank - 1], static_cast<double>(rank) / static_cast<double>(n));
+  }
+  return out;
+}
+
+DashboardState::DashboardState(Site site, DashboardLimits limits)
+    : site_(std::move(site)), limits_(limits) {
+  site_.index();
+}
+
+void DashboardState::changed() {
+  ++version_;
+  cv_.notify_all();
+}
+
+void DashboardState::add_estimate(const std::string& tag_id, double t_s, const Vec3& position,
+                                  std::vector<std::string> neighbors, std::optional<Vec3> truth) {
+  if (!position.allFinite()) return;
+  if (!truth) {
+    // A static tracking tag's site position is its truth; a moving one has none here.
+    if (auto i = site_.tracking_index(tag_id)) {
+      const auto& tag = site_.tracking_tags[*i];
+      if (tag.path.empty() && tag.position) truth = tag.position;
+    }
+  }
+  std::lock_guard lock(mutex_);
+  auto& view = tags_[tag_id];
+  view.t_s = t_s;
+  view.position = position;
+  view.neighbors = std::move(neighbors);
+  view.truth = truth;
+  view.track.push_back(position);
+  while (view.track.size() > limits_.track_points) view.track.pop_front();
+  view.received = std::chrono::steady_clock::now();
+  ++view.updates;
+  if (truth) {
+    errors_.push_back((position - *truth).norm());
+    while (errors_.size() > limits_.error_samples) errors_.pop_front();
+  }
+  last_data_ = view.received;
+  if (!latest_t_s_ || t_s > *latest_t_s_) latest_t_s_ = t_s;
+  changed();
+}
+
+void DashboardState::set_accuracy(const std::string& scope, const ErrorStats& stats, double t_s) {
+  std::lock_guard lock(mutex_);
+  scopes_[scope] = {stats, t_s};
+  changed();
+}
+
+void DashboardState::set_reference_errors(
+    const std::vector<std::pair<std::string, double>>& errors, double t_s) {
+  std::lock_guard lock(mutex_);
+  for (const auto& [id, e] : errors)
+    if (std::isfinite(e)) reference_errors_[id] = e;
+  reference_errors_t_s_ = t_s;
+  changed();
+}
+
+void DashboardState::set_alarms(std::vector<Alarm> alarms) {
+  std::lock_guard lock(mutex_);
+  alarms_ = std::move(alarms);
+  changed();
+}
+
+json DashboardState::site_json() const {
+  json readers = json::array(), refs = json::array(), tracking = json::array();
+  double min_x = INFINITY, min_y = INFINITY, max_x = -INFINITY, max_y = -INFINITY;
+  auto extend = [&](const Vec3& p) {
+    min_x = std::min(min_x, p.x());
+    min_y = std::min(min_y, p.y());
+    max_x = std::max(max_x, p.x());
+    max_y = std::max(max_y, p.y());
+  };
+  for (const auto& r : site_.readers) {
+    readers.push_back({{"id", r.id}, {"position", optional_point(r.position)}});
+    if (r.position) extend(*r.position);
+  }
+  for (const auto& t : site_.reference_tags) {
+    refs.push_back({{"id", t.id}, {"position", optional_point(t.position)}});
+    if (t.position) extend(*t.position);
+  }
+  for (const auto& t : site_.tracking_tags) {
+    json path = json::array();
+    for (const auto& p : t.path) {
+      path.push_back(point_json(p));
+      extend(p);
+    }
+    tracking.push_back({{"id", t.id},
+                        {"position", optional_point(t.position)},
+                        {"moving", !t.path.empty()},
+                        {"path", path}});
+    if (t.position) extend(*t.position);
+  }
+  json bounds = nullptr;
+  if (std::isfinite(min_x))
+    bounds = {{"min_x", min_x}, {"min_y", min_y}, {"max_x", max_x}, {"max_y", max_y}};
+  return json{{"name", site_.name},
+              {"signal", std::string(to_string(site_.signal))},
+              {"k", site_.k},
+              {"readers", readers},
+              {"reference_tags", refs},
+              {"tracking_tags", tracking},
+              {"bounds", bounds}};
+}
+
+json DashboardState::estimates_json() const {
+  std::lock_guard lock(mutex_);
+  json tags = json::array();
+  for (const auto& [id, v] : tags_) {
+    json track = json::array();
+    for (const auto& p : v.track) track.push_back({p.x(), p.y(), p.z()});
+    const bool is_reference = site_.reference_index(id).has_value();
+    tags.push_back({{"tag_id", id},
+                    {"kind", is_reference ? "reference" : "tracking"},
+                    {"t_s", v.t_s},
+                    {"position", point_json(v.position)},
+                    {"neighbors", v.neighbors},
+                    {"truth", optional_point(v.truth)},
+                    {"error_m", v.truth ? json((v.position - *v.truth).norm()) : json(nullptr)},
+                    {"track", track},
+                    {"updates", v.updates},
+                    {"age_s", seconds_since(v.received)}});
+  }
+  json missing = json::array();
+  for (const auto& t : site_.tracking_tags)
+    if (!tags_.count(t.id)) missing.push_back(t.id);
+  return json{{"count", tags.size()},
+              {"latest_t_s", latest_t_s_ ? json(*latest_t_s_) : json(nullptr)},
+              {"data_age_s", last_data_ ? json(seconds_since(*last_data_)) : json(nullptr)},
+              {"tags", tags},
+              {"not_yet_estimated", missing}};
+}
+
+json DashboardState::accuracy_json() const {
+  std::lock_guard lock(mutex_);
+  json scopes = json::object();
+  for (const auto& [scope, v] : scopes_) {
+    auto s = stats_json(v.stats);
+    s["t_s"] = v.t_s;
+    scopes[scope] = s;
+  }
+  std::vector<double> recent(errors_.begin(), errors_.end());
+  std::vector<double> loo;
+  json loo_list = json::array();
+  for (const auto& [id, e] : reference_errors_) {
+    loo.push_back(e);
+    loo_list.push_back({{"tag_id", id}, {"error_m", e}});
+  }
+  return json{{"scopes", scopes},
+              {"recent", stats_json(summarize(recent))},
+              {"cdf", {{"tracking", cdf_json(recent, limits_.cdf_points)},
+                       {"reference_loo", cdf_json(loo, limits_.cdf_points)}}},
+              {"reference_loo", loo_list},
+              {"reference_loo_t_s", reference_errors_.empty() ? json(nullptr)
+                                                              : json(reference_errors_t_s_)}};
+}
+
+json DashboardState::alarms_json() const {
+  std::lock_guard lock(mutex_);
+  json list = json::array();
+  std::size_t active = 0;
+  for (const auto& a : alarms_) {
+    active += a.active ? 1 : 0;
+    list.push_back({{"kind", std::string(to_string(a.kind))},
+                    {"subject", a.subject},
+                    {"active", a.active},
+                    {"raised_s", a.raised_s},
+                    {"cleared_s", a.cleared_s ? json(*a.cleared_s) : json(nullptr)},
+                    {"value", a.value},
+                    {"limit", a.limit},
+                    {"message", a.message}});
+  }
+  return json{{"active", active}, {"alarms", list}};
+}
+
+json DashboardState::snapshot_json() const {
+  return json{{"version", version()},
+              {"estimates", estimates_json()},
+              {"accuracy", accuracy_json()},
+              {"alarms", alarms_json()}};
+}
+
+std::uint64_t DashboardState::version() const {
+  std::lock_guard lock(mutex_);
+  return version_;
+}
+
+std::uint64_t DashboardState::wait_change(std::uint64_t seen,
+                                          std::chrono::milliseconds timeout) const {
+  std::unique_lock lock(mutex_);
+  cv_.wait_for(lock, timeout, [&] { return closed_ || version_ != seen; });
+  return version_;
+}
+
+void DashboardState::close() {
+  std::lock_guard lock(mutex_);
+  closed_ = true;
+  cv_.notify_all();
+}
+
+bool DashboardState::closed() const {
+  std::lock_guard lock(mutex_);
+  return closed_;
+}
+
+}  // namespace landmarc::obs
