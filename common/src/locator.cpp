@@ -91,6 +91,8 @@ LandmarcLocator::LandmarcLocator(int k, ReferenceSet refs)
   if (refs_.signals.rows() != static_cast<Eigen::Index>(refs_.size()) ||
       refs_.positions.rows() != static_cast<Eigen::Index>(refs_.size()))
     throw std::invalid_argument("LandmarcLocator: reference set rows disagree");
+  norm2_ = refs_.signals.rowwise().squaredNorm().array();
+  norm_ = norm2_.sqrt();
 }
 
 Location LandmarcLocator::locate(const Eigen::Ref<const Eigen::VectorXd>& s) const {
@@ -113,6 +115,16 @@ void LandmarcLocator::locate_batch(const Eigen::Ref<const Eigen::MatrixXd>& s,
     throw std::invalid_argument("locate_batch: output size differs from the number of tags");
   if (s.rows() != refs_.signals.cols())
     throw std::invalid_argument("locate_batch: signal vectors have the wrong number of readers");
+  // Screening pays off once a distance costs more than the bookkeeping around
+  // it: many readers and many references.
+  if (refs_.signals.cols() >= 8 && refs_.signals.rows() >= 2 * kBlock && s.cols() >= 4)
+    locate_batch_screened(s, out);
+  else
+    locate_batch_direct(s, out);
+}
+
+void LandmarcLocator::locate_batch_direct(const Eigen::Ref<const Eigen::MatrixXd>& s,
+                                          std::span<Location> out) const {
   const Eigen::Index m = refs_.signals.rows();
   // Tags in groups so that the per-tag selection state stays small.
   constexpr Eigen::Index kTagGroup = 64;
@@ -131,6 +143,95 @@ void LandmarcLocator::locate_batch(const Eigen::Ref<const Eigen::MatrixXd>& s,
     }
     for (Eigen::Index t = 0; t < tags; ++t)
       best[static_cast<std::size_t>(t)].finish(refs_, out[static_cast<std::size_t>(t0 + t)]);
+  }
+}
+
+namespace {
+
+// The k smallest upper bounds seen so far (a max-heap of size k): its top is
+// the threshold T such that at least k references have a true d2 <= T.
+class UpperBoundK {
+ public:
+  explicit UpperBoundK(int k) : k_(k) {}
+  double threshold() const { return static_cast<int>(heap_.size()) < k_ ? INFINITY : heap_.front(); }
+  void offer(double upper) {
+    if (static_cast<int>(heap_.size()) < k_) {
+      heap_.push_back(upper);
+      std::push_heap(heap_.begin(), heap_.end());
+    } else if (upper < heap_.front()) {
+      std::pop_heap(heap_.begin(), heap_.end());
+      heap_.back() = upper;
+      std::push_heap(heap_.begin(), heap_.end());
+    }
+  }
+
+ private:
+  int k_;
+  std::vector<double> heap_;
+};
+
+struct Candidate {
+  double lower;
+  std::uint32_t row;
+};
+
+}  // namespace
+
+void LandmarcLocator::locate_batch_screened(const Eigen::Ref<const Eigen::MatrixXd>& s,
+                                            std::span<Location> out) const {
+  const Eigen::Index m = refs_.signals.rows(), n = refs_.signals.cols();
+  constexpr Eigen::Index kTagGroup = 64, kRefBlock = 1024;
+  // |fl(a + b - 2c) - (a + b - 2c)| <= gamma * (|θ| + |s|)^2 for dot products
+  // of length n in any summation order (gamma_n ~ n·u, Higham ch. 3), with
+  // a generous safety factor; u = 2^-53.
+  const double gamma = 4.0 * static_cast<double>(n + 8) * 0x1.0p-53;
+  Eigen::MatrixXd dots;
+  Eigen::ArrayXd lower(kRefBlock);
+  std::vector<UpperBoundK> bounds;
+  std::vector<std::vector<Candidate>> candidates(static_cast<std::size_t>(kTagGroup));
+  for (Eigen::Index t0 = 0; t0 < s.cols(); t0 += kTagGroup) {
+    const Eigen::Index tags = std::min(kTagGroup, s.cols() - t0);
+    const auto group = s.middleCols(t0, tags);
+    const Eigen::ArrayXd s_norm2 = group.colwise().squaredNorm().transpose().array();
+    const Eigen::ArrayXd s_norm = s_norm2.sqrt();
+    bounds.assign(static_cast<std::size_t>(tags), UpperBoundK(k_));
+    for (auto& c : candidates) c.clear();
+    for (Eigen::Index begin = 0; begin < m; begin += kRefBlock) {
+      const Eigen::Index len = std::min(kRefBlock, m - begin);
+      dots.noalias() = refs_.signals.middleRows(begin, len) * group;  // len x tags
+      const auto a = norm2_.segment(begin, len);
+      const auto ra = norm_.segment(begin, len);
+      for (Eigen::Index t = 0; t < tags; ++t) {
+        auto& bound = bounds[static_cast<std::size_t>(t)];
+        auto& cand = candidates[static_cast<std::size_t>(t)];
+        const double b = s_norm2[t], rb = s_norm[t];
+        // Vectorised bounds for the whole block, then a cheap scalar scan.
+        lower.head(len) = (a + b - 2.0 * dots.col(t).array()) - gamma * (ra + rb).square();
+        double threshold = bound.threshold();
+        for (Eigen::Index r = 0; r < len; ++r) {
+          if (lower[r] > threshold) continue;  // k others are surely nearer
+          cand.push_back({lower[r], static_cast<std::uint32_t>(begin + r)});
+          bound.offer(lower[r] + 2.0 * gamma * (ra[r] + rb) * (ra[r] + rb));
+          threshold = bound.threshold();
+        }
+      }
+    }
+    // Exact distances of the survivors, in site order so ties resolve as in locate().
+    for (Eigen::Index t = 0; t < tags; ++t) {
+      const double threshold = bounds[static_cast<std::size_t>(t)].threshold();
+      const double* sv = group.col(t).data();
+      NearestK best(k_);
+      for (const auto& c : candidates[static_cast<std::size_t>(t)]) {
+        if (c.lower > threshold) continue;
+        double d2 = 0;
+        for (Eigen::Index i = 0; i < n; ++i) {
+          const double d = refs_.signals(c.row, i) - sv[i];
+          d2 += d * d;
+        }
+        if (d2 < best.bound()) best.offer(d2, c.row);
+      }
+      best.finish(refs_, out[static_cast<std::size_t>(t0 + t)]);
+    }
   }
 }
 

@@ -33,13 +33,23 @@ class LandmarcLocator {
   // With no candidates, count is 0 and position is undefined.
   Location locate(const Eigen::Ref<const Eigen::VectorXd>& s) const;
 
-  // Many tracking tags (columns of s); walks the reference matrix once in
-  // cache-sized blocks, so large sites stay fast. Same answers as locate().
+  // Many tracking tags (columns of s). Same answers as locate(), bit for bit.
+  // On large sites it screens the references with one matrix product per
+  // block (|θ|² + |s|² - 2θ·s) under a rigorous rounding-error bound, then
+  // recomputes the exact distance of the few references that could still be
+  // among the k nearest, so the result stays exact.
   void locate_batch(const Eigen::Ref<const Eigen::MatrixXd>& s, std::span<Location> out) const;
 
  private:
+  void locate_batch_direct(const Eigen::Ref<const Eigen::MatrixXd>& s,
+                           std::span<Location> out) const;
+  void locate_batch_screened(const Eigen::Ref<const Eigen::MatrixXd>& s,
+                             std::span<Location> out) const;
+
   int k_;
   ReferenceSet refs_;
+  Eigen::ArrayXd norm2_;  // |θ_j|² per reference
+  Eigen::ArrayXd norm_;   // |θ_j|
 };
 
 }  // namespace landmarc
