@@ -3,3 +3,10 @@ find_package(benchmark REQUIRED)
 
 add_executable(bench_locator bench_locator.cpp)
 target_link_libraries(bench_locator PRIVATE landmarc_core benchmark::benchmark landmarc_warnings)
+
+# Smoke runs so the benchmarks cannot rot; the figures come from full runs.
+add_test(NAME bench_locator_smoke
+  COMMAND bench_locator --benchmark_min_time=0.01 --benchmark_filter=Paper)
+add_test(NAME bench_locator_vs_sklearn
+  COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/compare_sklearn.py $<TARGET_FILE:bench_locator>)
+set_tests_properties(bench_locator_smoke bench_locator_vs_sklearn PROPERTIES LABELS bench)
