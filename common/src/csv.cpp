@@ -56,7 +56,8 @@ class Header {
     }
     for (auto name : optional) {
       auto it = std::find(names.begin(), names.end(), name);
-      columns_.push_back(it == names.end() ? kAbsent : static_cast<std::size_t>(it - names.begin()));
+      columns_.push_back(it == names.end() ? kAbsent
+                                           : static_cast<std::size_t>(it - names.begin()));
     }
   }
   static constexpr std::size_t kAbsent = static_cast<std::size_t>(-1);
@@ -75,7 +76,8 @@ class Header {
 // Counts a rejected row and logs the first few of each file with file:line.
 class RejectLog {
  public:
-  RejectLog(const std::filesystem::path& path, RejectCounts& counts) : path_(path), counts_(counts) {}
+  RejectLog(const std::filesystem::path& path, RejectCounts& counts)
+      : path_(path), counts_(counts) {}
   void reject(std::size_t line, RejectReason reason, std::string_view detail = {}) {
     counts_.add(reason);
     if (counts_.total() <= kLoggedRejects)
@@ -119,13 +121,20 @@ void for_each_row(LineReader& reader, const Header& header, RejectLog& log, RowF
 
 std::string_view to_string(RejectReason reason) {
   switch (reason) {
-    case RejectReason::MissingField: return "missing field";
-    case RejectReason::BadTime: return "bad time";
-    case RejectReason::BadValue: return "bad value";
-    case RejectReason::UnknownReader: return "unknown reader";
-    case RejectReason::EmptyId: return "empty id";
-    case RejectReason::LineTooLong: return "line too long";
-    case RejectReason::kCount: break;
+    case RejectReason::MissingField:
+      return "missing field";
+    case RejectReason::BadTime:
+      return "bad time";
+    case RejectReason::BadValue:
+      return "bad value";
+    case RejectReason::UnknownReader:
+      return "unknown reader";
+    case RejectReason::EmptyId:
+      return "empty id";
+    case RejectReason::LineTooLong:
+      return "line too long";
+    case RejectReason::kCount:
+      break;
   }
   return "?";
 }
@@ -146,7 +155,8 @@ std::string RejectCounts::summary() const {
 
 std::string_view trim(std::string_view s) {
   while (!s.empty() && (s.front() == ' ' || s.front() == '\t')) s.remove_prefix(1);
-  while (!s.empty() && (s.back() == ' ' || s.back() == '\t' || s.back() == '\r')) s.remove_suffix(1);
+  while (!s.empty() && (s.back() == ' ' || s.back() == '\t' || s.back() == '\r'))
+    s.remove_suffix(1);
   return s;
 }
 
@@ -156,7 +166,8 @@ std::optional<double> parse_finite(std::string_view text) {
   if (text.front() == '+') text.remove_prefix(1);
   double v = 0;
   auto [end, ec] = std::from_chars(text.data(), text.data() + text.size(), v);
-  if (ec != std::errc() || end != text.data() + text.size() || !std::isfinite(v)) return std::nullopt;
+  if (ec != std::errc() || end != text.data() + text.size() || !std::isfinite(v))
+    return std::nullopt;
   return v;
 }
 

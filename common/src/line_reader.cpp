@@ -11,7 +11,8 @@ namespace landmarc {
 LineReader::LineReader(const std::filesystem::path& path, std::size_t max_line)
     : file_(std::fopen(path.c_str(), "rb")), max_line_(max_line) {
   if (!file_)
-    throw std::runtime_error(fmt::format("{}: cannot open: {}", path.string(), std::strerror(errno)));
+    throw std::runtime_error(
+        fmt::format("{}: cannot open: {}", path.string(), std::strerror(errno)));
 }
 
 // Unlocked: a LineReader owns its FILE and is used by one thread.

@@ -57,7 +57,8 @@ class NearestK {
       double w[kMaxK];
       double total = 0;
       for (int i = 0; i < count_; ++i) total += w[i] = 1.0 / (e_[i] * e_[i]);
-      for (int i = 0; i < count_; ++i) p += (w[i] / total) * refs.positions.row(row_[i]).transpose();
+      for (int i = 0; i < count_; ++i)
+        p += (w[i] / total) * refs.positions.row(row_[i]).transpose();
     }
     out.position = p;
   }
@@ -153,7 +154,9 @@ namespace {
 class UpperBoundK {
  public:
   explicit UpperBoundK(int k) : k_(k) {}
-  double threshold() const { return static_cast<int>(heap_.size()) < k_ ? INFINITY : heap_.front(); }
+  double threshold() const {
+    return static_cast<int>(heap_.size()) < k_ ? INFINITY : heap_.front();
+  }
   void offer(double upper) {
     if (static_cast<int>(heap_.size()) < k_) {
       heap_.push_back(upper);

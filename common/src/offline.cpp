@@ -6,7 +6,8 @@ Estimate to_estimate(const Location& loc, double window_start_s, const std::stri
                      const Site& site) {
   Estimate e{window_start_s, tag_id, loc.position, {}};
   e.neighbors.reserve(static_cast<std::size_t>(loc.count));
-  for (int i = 0; i < loc.count; ++i) e.neighbors.push_back(site.reference_tags[loc.neighbors[i]].id);
+  for (int i = 0; i < loc.count; ++i)
+    e.neighbors.push_back(site.reference_tags[loc.neighbors[i]].id);
   return e;
 }
 

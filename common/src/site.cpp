@@ -2,8 +2,8 @@
 
 #include <google/protobuf/util/json_util.h>
 
-#include <cmath>
 #include <fmt/format.h>
+#include <cmath>
 #include <fstream>
 #include <sstream>
 #include <unordered_set>
@@ -44,7 +44,8 @@ class Validator {
     if (value.find_first_of(",;\n\r\"") != std::string::npos)
       fail(field, fmt::format("id '{}' contains one of , ; \" or a line break", value));
     auto [it, inserted] = ids_.emplace(value, field);
-    if (!inserted) fail(field, fmt::format("duplicate id '{}' (first used at {})", value, it->second));
+    if (!inserted)
+      fail(field, fmt::format("duplicate id '{}' (first used at {})", value, it->second));
   }
 
  private:
@@ -196,7 +197,8 @@ Site parse_site(std::string_view json, std::string_view source) {
   const auto& loc = msg.locator();
   if (loc.has_k()) {
     if (loc.k() < 1) v.fail("locator.k", fmt::format("must be at least 1, got {}", loc.k()));
-    if (loc.k() > kMaxK) v.fail("locator.k", fmt::format("must be at most {}, got {}", kMaxK, loc.k()));
+    if (loc.k() > kMaxK)
+      v.fail("locator.k", fmt::format("must be at most {}, got {}", kMaxK, loc.k()));
     site.k = loc.k();
   }
   site.missing_value = site.signal == SignalKind::PowerLevel ? 9.0 : -110.0;

@@ -80,7 +80,8 @@ void export_workloads(const std::filesystem::path& dir) {
     std::vector<Location> out(static_cast<std::size_t>(wl->queries.cols()));
     locator.locate_batch(wl->queries, out);
     Eigen::MatrixXd pos(static_cast<Eigen::Index>(out.size()), 3);
-    for (std::size_t i = 0; i < out.size(); ++i) pos.row(static_cast<Eigen::Index>(i)) = out[i].position;
+    for (std::size_t i = 0; i < out.size(); ++i)
+      pos.row(static_cast<Eigen::Index>(i)) = out[i].position;
     write_matrix(dir / (std::string(name) + "_answers.f64"), pos);
   }
 }

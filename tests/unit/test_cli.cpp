@@ -24,9 +24,7 @@ ProcessResult landmarc(std::vector<std::string> args, const TempDir& dir) {
   return testing::run_process(args, dir.path().string());
 }
 
-bool one_line(const std::string& s) {
-  return !s.empty() && s.find('\n') == s.size() - 1;
-}
+bool one_line(const std::string& s) { return !s.empty() && s.find('\n') == s.size() - 1; }
 
 // ---- golden tests over ../shared/datasets/spachos ----------------------------
 
@@ -46,8 +44,7 @@ TEST(Datasets, Present) {
   if (!dataset_names().empty()) return;
   if (std::getenv("LANDMARC_REQUIRE_DATASETS"))
     FAIL() << "no data sets under " << datasets_dir() << " but LANDMARC_REQUIRE_DATASETS is set";
-  GTEST_SKIP() << "shared data sets not found at " << datasets_dir()
-               << ": golden tests not run";
+  GTEST_SKIP() << "shared data sets not found at " << datasets_dir() << ": golden tests not run";
 }
 
 class Golden : public ::testing::TestWithParam<std::string> {};
@@ -125,7 +122,8 @@ TEST(Cli, EvaluatePrintsContractJson) {
                     f.dir);
   ASSERT_EQ(r.exit_code, 0) << r.err;
   ASSERT_TRUE(one_line(r.out)) << r.out;
-  for (const char* key : {"\"count\": 1", "\"mean_m\": ", "\"p50_m\": ", "\"p90_m\": ", "\"max_m\": "})
+  for (const char* key :
+       {"\"count\": 1", "\"mean_m\": ", "\"p50_m\": ", "\"p90_m\": ", "\"max_m\": "})
     EXPECT_NE(r.out.find(key), std::string::npos) << key << " in " << r.out;
   EXPECT_EQ(r.out.find("\"k\""), std::string::npos);
 }
@@ -166,18 +164,29 @@ struct BadCall {
 
 TEST(Cli, UsageErrorsExitTwoWithOneLine) {
   Fixture f;
-  const std::string s = f.site.string(), rd = f.readings.string(), o = (f.dir.path() / "o").string();
+  const std::string s = f.site.string(), rd = f.readings.string(),
+                    o = (f.dir.path() / "o").string();
   const std::vector<BadCall> calls = {
       {"no subcommand", {}, "subcommand"},
       {"unknown subcommand", {"fly"}, "fly"},
       {"missing option", {"locate", "--site", s}, "--readings"},
       {"unknown option", {"locate", "--site", s, "--readings", rd, "--out", o, "--fast"}, "--fast"},
       {"k = 0", {"locate", "--site", s, "--readings", rd, "--out", o, "--k", "0"}, "--k"},
-      {"k not a number", {"locate", "--site", s, "--readings", rd, "--out", o, "--k", "four"}, "--k"},
-      {"k list for locate", {"locate", "--site", s, "--readings", rd, "--out", o, "--k", "1,2"}, "--k"},
-      {"window 0", {"locate", "--site", s, "--readings", rd, "--out", o, "--window", "0"}, "--window"},
-      {"window nan", {"locate", "--site", s, "--readings", rd, "--out", o, "--window", "nan"}, "--window"},
-      {"unknown algorithm", {"locate", "--site", s, "--readings", rd, "--out", o, "--algorithm", "x"}, "algorithm"},
+      {"k not a number",
+       {"locate", "--site", s, "--readings", rd, "--out", o, "--k", "four"},
+       "--k"},
+      {"k list for locate",
+       {"locate", "--site", s, "--readings", rd, "--out", o, "--k", "1,2"},
+       "--k"},
+      {"window 0",
+       {"locate", "--site", s, "--readings", rd, "--out", o, "--window", "0"},
+       "--window"},
+      {"window nan",
+       {"locate", "--site", s, "--readings", rd, "--out", o, "--window", "nan"},
+       "--window"},
+      {"unknown algorithm",
+       {"locate", "--site", s, "--readings", rd, "--out", o, "--algorithm", "x"},
+       "algorithm"},
   };
   for (const auto& c : calls) {
     auto r = landmarc(c.args, f.dir);
@@ -190,17 +199,28 @@ TEST(Cli, UsageErrorsExitTwoWithOneLine) {
 TEST(Cli, BadInputFilesExitTwoNamingTheProblem) {
   Fixture f;
   const auto bad_site = f.dir.write("bad.json", R"({"readers":[{"id":"R1"},{"id":"R1"}]})");
-  const auto nan_site = f.dir.write("nan.json",
-                                    R"({"readers":[{"id":"R"}],"reference_tags":[{"id":"A","position":{"x":"NaN","y":0}}]})");
+  const auto nan_site = f.dir.write(
+      "nan.json",
+      R"({"readers":[{"id":"R"}],"reference_tags":[{"id":"A","position":{"x":"NaN","y":0}}]})");
   const auto empty = f.dir.write("empty.csv", "");
   const auto no_value = f.dir.write("nocol.csv", "time_s,reader_id,tag_id\n0,R1,T\n");
   const std::string o = (f.dir.path() / "o.csv").string();
   const std::vector<BadCall> calls = {
-      {"duplicate reader", {"locate", "--site", bad_site.string(), "--readings", f.readings.string(), "--out", o}, "duplicate id 'R1'"},
-      {"NaN position", {"locate", "--site", nan_site.string(), "--readings", f.readings.string(), "--out", o}, "reference_tags[0].position.x"},
-      {"missing site", {"locate", "--site", "/no/such.json", "--readings", f.readings.string(), "--out", o}, "/no/such.json"},
-      {"empty readings", {"locate", "--site", f.site.string(), "--readings", empty.string(), "--out", o}, "empty file"},
-      {"missing column", {"locate", "--site", f.site.string(), "--readings", no_value.string(), "--out", o}, "missing column 'value'"},
+      {"duplicate reader",
+       {"locate", "--site", bad_site.string(), "--readings", f.readings.string(), "--out", o},
+       "duplicate id 'R1'"},
+      {"NaN position",
+       {"locate", "--site", nan_site.string(), "--readings", f.readings.string(), "--out", o},
+       "reference_tags[0].position.x"},
+      {"missing site",
+       {"locate", "--site", "/no/such.json", "--readings", f.readings.string(), "--out", o},
+       "/no/such.json"},
+      {"empty readings",
+       {"locate", "--site", f.site.string(), "--readings", empty.string(), "--out", o},
+       "empty file"},
+      {"missing column",
+       {"locate", "--site", f.site.string(), "--readings", no_value.string(), "--out", o},
+       "missing column 'value'"},
   };
   for (const auto& c : calls) {
     auto r = landmarc(c.args, f.dir);

@@ -43,8 +43,9 @@ TEST(Readings, AcceptsColumnsInAnyOrderAndByteOrderMark) {
   TempDir dir;
   Site site = two_reader_site();
   TagTable tags(site);
-  auto f = read_readings(dir.write("r.csv", "\xEF\xBB\xBFvalue,tag_id,time_s,reader_id,extra\n5,A,1,R2,x\n"),
-                         site, tags);
+  auto f = read_readings(
+      dir.write("r.csv", "\xEF\xBB\xBFvalue,tag_id,time_s,reader_id,extra\n5,A,1,R2,x\n"), site,
+      tags);
   ASSERT_EQ(f.readings.size(), 1u);
   EXPECT_EQ(f.readings[0].reader, 1u);
   EXPECT_DOUBLE_EQ(f.readings[0].value, 5.0);
@@ -58,15 +59,15 @@ TEST(Readings, SkipsAndCountsEachBadRowKind) {
   auto f = read_readings(dir.write("r.csv",
                                    "time_s,reader_id,tag_id,value\n"
                                    "0,R1,A,3\n"
-                                   "0,R9,A,3\n"      // unknown reader
-                                   "0,R1,A,loud\n"   // non-numeric value
-                                   "0,R1,A,nan\n"    // non-finite value
-                                   "0,R1,A,inf\n"    // non-finite value
-                                   "0,R1,A,3x\n"     // trailing garbage
-                                   "noon,R1,A,3\n"   // non-numeric time
-                                   "0,R1,A\n"        // missing field
-                                   "0,R1,A,\n"       // empty field
-                                   "0,R1,,3\n"       // empty tag id
+                                   "0,R9,A,3\n"     // unknown reader
+                                   "0,R1,A,loud\n"  // non-numeric value
+                                   "0,R1,A,nan\n"   // non-finite value
+                                   "0,R1,A,inf\n"   // non-finite value
+                                   "0,R1,A,3x\n"    // trailing garbage
+                                   "noon,R1,A,3\n"  // non-numeric time
+                                   "0,R1,A\n"       // missing field
+                                   "0,R1,A,\n"      // empty field
+                                   "0,R1,,3\n"      // empty tag id
                                    "1,R2,T,4\n"),
                          site, tags);
   EXPECT_EQ(f.readings.size(), 2u);

@@ -22,10 +22,8 @@ struct Square {
 
 Square square(const std::vector<std::string>& order = {"A", "B", "C", "D"}) {
   const std::map<std::string, std::pair<Vec3, Eigen::Vector2d>> all = {
-      {"A", {Vec3(0, 0, 0), Eigen::Vector2d(1, 1)}},
-      {"B", {Vec3(2, 0, 0), Eigen::Vector2d(3, 1)}},
-      {"C", {Vec3(0, 2, 0), Eigen::Vector2d(1, 3)}},
-      {"D", {Vec3(2, 2, 0), Eigen::Vector2d(3, 3)}},
+      {"A", {Vec3(0, 0, 0), Eigen::Vector2d(1, 1)}}, {"B", {Vec3(2, 0, 0), Eigen::Vector2d(3, 1)}},
+      {"C", {Vec3(0, 2, 0), Eigen::Vector2d(1, 3)}}, {"D", {Vec3(2, 2, 0), Eigen::Vector2d(3, 3)}},
       {"E", {Vec3(4, 4, 0), Eigen::Vector2d(1, 1)}},
   };
   Square sq;
@@ -136,14 +134,26 @@ TEST(Offline, CalibrationCarriedForwardAcrossWindows) {
   const auto A = 0u, B = 1u, C = 2u, T = 3u;
   std::vector<Reading> r = {
       // Window 0 [0,10): every reference heard.
-      {1, 0, A, 1}, {1, 1, A, 1}, {1, 2, A, 1},
-      {2, 0, B, 4}, {2, 1, B, 4}, {2, 2, B, 4},
-      {3, 0, C, 8}, {3, 1, C, 8}, {3, 2, C, 8},
+      {1, 0, A, 1},
+      {1, 1, A, 1},
+      {1, 2, A, 1},
+      {2, 0, B, 4},
+      {2, 1, B, 4},
+      {2, 2, B, 4},
+      {3, 0, C, 8},
+      {3, 1, C, 8},
+      {3, 2, C, 8},
       // Window 1 [10,20): only A heard again, now with (7,7,7); T at (6,6,6).
-      {12, 0, A, 7}, {12, 1, A, 7}, {12, 2, A, 7},
-      {15, 0, T, 6}, {15, 1, T, 6}, {15, 2, T, 6},
+      {12, 0, A, 7},
+      {12, 1, A, 7},
+      {12, 2, A, 7},
+      {15, 0, T, 6},
+      {15, 1, T, 6},
+      {15, 2, T, 6},
       // Window 3 [30,40): nothing but T; all θ carried from earlier windows.
-      {35, 0, T, 4}, {35, 1, T, 4}, {35, 2, T, 4},
+      {35, 0, T, 4},
+      {35, 1, T, 4},
+      {35, 2, T, 4},
   };
   auto est = locate_readings(r, site, tags, {10.0, 2});
   ASSERT_EQ(est.size(), 2u);

@@ -79,8 +79,9 @@ TEST(Site, RejectsDuplicateIds) {
 }
 
 TEST(Site, RejectsReferenceTagWithoutPosition) {
-  expect_rejected(replace(kMinimal, R"({"id": "B", "position": {"x": 2, "y": 1}})", R"({"id": "B"})"),
-                  "reference_tags[1].position");
+  expect_rejected(
+      replace(kMinimal, R"({"id": "B", "position": {"x": 2, "y": 1}})", R"({"id": "B"})"),
+      "reference_tags[1].position");
 }
 
 TEST(Site, RejectsNaNAndInfinity) {
@@ -110,18 +111,14 @@ TEST(Site, RejectsMalformedJsonAndWrongTypes) {
   expect_rejected(replace(kMinimal, R"("POWER_LEVEL")", R"("DECIBELS")"), "signal");
 }
 
-TEST(Site, RejectsSiteWithoutReaders) {
-  expect_rejected(R"({"reference_tags": []})", "readers");
-}
+TEST(Site, RejectsSiteWithoutReaders) { expect_rejected(R"({"reference_tags": []})", "readers"); }
 
 TEST(Site, RejectsIdsThatBreakCsv) {
   expect_rejected(replace(kMinimal, R"("id": "T2")", R"("id": "T,2")"), "tracking_tags[1].id");
   expect_rejected(replace(kMinimal, R"("id": "T2")", R"("id": "")"), "tracking_tags[1].id");
 }
 
-TEST(Site, MissingFileIsSiteError) {
-  EXPECT_THROW(load_site("/nonexistent/site.json"), SiteError);
-}
+TEST(Site, MissingFileIsSiteError) { EXPECT_THROW(load_site("/nonexistent/site.json"), SiteError); }
 
 TEST(Site, ExpandsReferenceGridAndTrackingGenerator) {
   Site s = parse_site(R"({

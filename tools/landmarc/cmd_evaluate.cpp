@@ -37,8 +37,9 @@ Action add_evaluate_command(CLI::App& root) {
     auto truth = read_truth(o->truth);
 
     std::vector<CdfSeries> series;
-    if (!o->json) fmt::print("{:>3} {:>8} {:>9} {:>9} {:>9} {:>9}\n", "k", "count", "mean_m", "p50_m",
-                             "p90_m", "max_m");
+    if (!o->json)
+      fmt::print("{:>3} {:>8} {:>9} {:>9} {:>9} {:>9}\n", "k", "count", "mean_m", "p50_m", "p90_m",
+                 "max_m");
     for (int k : ks) {
       auto estimates = locate_readings(file.readings, site, tags, {window, k});
       auto errors = estimate_errors(estimates, truth, window);
@@ -49,9 +50,10 @@ Action add_evaluate_command(CLI::App& root) {
       if (o->json) {
         // The contract's object; "k" is added only when several k are compared.
         std::string k_field = ks.size() > 1 ? fmt::format("\"k\": {}, ", k) : "";
-        fmt::print("{{{}\"count\": {}, \"mean_m\": {}, \"p50_m\": {}, \"p90_m\": {}, \"max_m\": {}}}\n",
-                   k_field, s.count, format_number(s.mean_m), format_number(s.p50_m),
-                   format_number(s.p90_m), format_number(s.max_m));
+        fmt::print(
+            "{{{}\"count\": {}, \"mean_m\": {}, \"p50_m\": {}, \"p90_m\": {}, \"max_m\": {}}}\n",
+            k_field, s.count, format_number(s.mean_m), format_number(s.p50_m),
+            format_number(s.p90_m), format_number(s.max_m));
       } else {
         fmt::print("{:>3} {:>8} {:>9.4f} {:>9.4f} {:>9.4f} {:>9.4f}\n", k, s.count, s.mean_m,
                    s.p50_m, s.p90_m, s.max_m);

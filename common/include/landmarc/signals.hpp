@@ -51,9 +51,9 @@ std::vector<WindowSignals> window_signals(const std::vector<Reading>& readings,
 
 // Reference matrix of the locator: one row per candidate reference tag.
 struct ReferenceSet {
-  Eigen::MatrixXd signals;                       // candidates x readers
+  Eigen::MatrixXd signals;                             // candidates x readers
   Eigen::Matrix<double, Eigen::Dynamic, 3> positions;  // candidates x 3
-  std::vector<std::uint32_t> site_index;         // candidate row -> reference tag index
+  std::vector<std::uint32_t> site_index;               // candidate row -> reference tag index
   std::size_t size() const { return site_index.size(); }
 };
 
