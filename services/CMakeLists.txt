@@ -1,8 +1,6 @@
 # DDS services: each a library plus a thin main.
 # Metrics, /healthz and the dashboard, used by every service.
 add_subdirectory(observability)
-# Metrics, /healthz and the dashboard, used by every service.
-add_subdirectory(observability)
 set(LANDMARC_SERVICE_BIN_DIR ${CMAKE_BINARY_DIR}/bin CACHE INTERNAL "service executables")
 
 add_library(landmarc_dds STATIC
