@@ -33,3 +33,11 @@ if(EXISTS ${PROJECT_SOURCE_DIR}/common/src/simulator.cpp)
   target_compile_definitions(landmarc_reader_gateway PRIVATE LANDMARC_HAVE_SIMULATOR)
 endif()
 landmarc_service(reader_gateway landmarc-gateway)
+
+add_library(landmarc_calibration_aggregator STATIC
+  calibration_aggregator/src/windows.cpp
+  calibration_aggregator/src/aggregator.cpp
+)
+target_include_directories(landmarc_calibration_aggregator PUBLIC calibration_aggregator/include)
+target_link_libraries(landmarc_calibration_aggregator PUBLIC landmarc_dds PRIVATE landmarc_warnings)
+landmarc_service(calibration_aggregator landmarc-aggregator)

@@ -1,0 +1,92 @@
+#pragma once
+// The calibration aggregator: turns batched detections into per-window signal
+// vectors. Reference-tag vectors become the calibration snapshot (with an
+// epoch), tracking-tag vectors go to the locators.
+
+#include <atomic>
+#include <memory>
+#include <optional>
+#include <set>
+#include <string>
+#include <unordered_map>
+
+#include "landmarc/aggregator/windows.hpp"
+#include "landmarc/dds/health.hpp"
+#include "landmarc/dds/node.hpp"
+#include "landmarc/dds/service.hpp"
+#include "landmarc/site.hpp"
+#include "landmarc/tag_table.hpp"
+#include "landmarc_internalPubSubTypes.h"
+
+namespace landmarc::aggregator {
+
+struct AggregatorOptions {
+  std::string mode = "tumbling";  // tumbling | sliding
+  double window_s = 60;
+  double grace_s = 0;
+  double calibration_period_ms = 100;  // sliding: at most one snapshot per period
+};
+
+void add_aggregator_options(CLI::App& app, AggregatorOptions& options);
+
+struct AggregatorCounters {
+  std::atomic<std::uint64_t> batches_in{0};
+  std::atomic<std::uint64_t> detections_in{0};
+  std::atomic<std::uint64_t> detections_used{0};
+  std::atomic<std::uint64_t> late{0};
+  std::atomic<std::uint64_t> unknown_reader{0};
+  std::atomic<std::uint64_t> sequence_gaps{0};  // batches missing between two received ones
+  std::atomic<std::uint64_t> windows_closed{0};
+  std::atomic<std::uint64_t> snapshots_out{0};
+  std::atomic<std::uint64_t> signals_out{0};
+  std::atomic<std::uint64_t> tag_vectors_out{0};
+  std::atomic<std::uint64_t> ends_of_stream{0};
+};
+
+class Aggregator {
+ public:
+  Aggregator(const dds::CommonOptions& common, const AggregatorOptions& options, Site site);
+  ~Aggregator();
+  // Runs until `stop`. Returns the exit code.
+  int run(dds::StopSource& stop);
+  const AggregatorCounters& counters() const { return counters_; }
+
+ private:
+  void on_batch(const bus::ReadingBatch& batch);
+  void close_windows(bool everything);
+  void publish_snapshot(double time_s);
+  void publish_sliding(std::uint64_t ingest_ns);
+  void tick();
+
+  dds::CommonOptions common_;
+  AggregatorOptions options_;
+  Site site_;
+  TagTable tags_;
+  CalibrationTable calibration_;
+  std::uint64_t epoch_ = 0;
+  std::optional<TumblingWindows> tumbling_;
+  std::optional<SlidingWindows> sliding_;
+  std::vector<std::uint32_t> touched_;  // sliding: tags changed by the current batch
+  std::vector<bool> touched_flag_;
+  bool calibration_dirty_ = false;
+  std::chrono::steady_clock::time_point last_snapshot_{};
+  std::uint64_t pending_ingest_ns_ = 0;
+  struct GatewayState {
+    std::uint64_t last_sequence = 0;
+    bool ended = false;
+  };
+  std::unordered_map<std::string, GatewayState> gateways_;
+
+  std::unique_ptr<dds::Node> node_;
+  dds::Reader<bus::ReadingBatch> readings_;
+  dds::Writer<bus::CalibrationSnapshot> calibration_writer_;
+  dds::Writer<bus::TrackingSignals> signals_writer_;
+  std::unique_ptr<dds::HealthPublisher> health_;
+  bus::CalibrationSnapshot snapshot_;
+  bus::TrackingSignals signals_;
+  AggregatorCounters counters_;
+};
+
+int aggregator_main(int argc, char** argv);
+
+}  // namespace landmarc::aggregator

@@ -1,0 +1,266 @@
+#include "landmarc/aggregator/aggregator.hpp"
+
+#include <fmt/format.h>
+#include <spdlog/spdlog.h>
+
+#include <cmath>
+
+namespace landmarc::aggregator {
+
+void add_aggregator_options(CLI::App& app, AggregatorOptions& o) {
+  app.add_option("--window-mode", o.mode,
+                 "tumbling: exact CONTRACT 5 windows; sliding: updated as readings arrive")
+      ->capture_default_str()
+      ->check(CLI::IsMember({"tumbling", "sliding"}));
+  app.add_option("--window", o.window_s, "Window length W in seconds (event time)")
+      ->capture_default_str()
+      ->check(CLI::PositiveNumber);
+  app.add_option("--grace", o.grace_s,
+                 "tumbling: seconds of event time a window stays open after its end, for late "
+                 "readings")
+      ->capture_default_str()
+      ->check(CLI::NonNegativeNumber);
+  app.add_option("--calibration-period-ms", o.calibration_period_ms,
+                 "sliding: minimum wall time between calibration snapshots")
+      ->capture_default_str()
+      ->check(CLI::NonNegativeNumber);
+}
+
+Aggregator::Aggregator(const dds::CommonOptions& common, const AggregatorOptions& options,
+                       Site site)
+    : common_(common),
+      options_(options),
+      site_(std::move(site)),
+      tags_(site_),
+      calibration_(site_) {
+  if (!std::isfinite(options_.window_s) || options_.window_s <= 0)
+    throw dds::ConfigError("--window: must be a positive number of seconds");
+  if (site_.reader_count() > 1024)
+    throw dds::ConfigError(fmt::format("site '{}': {} readers, at most 1024 supported", site_.name,
+                                       site_.reader_count()));
+  if (options_.mode == "tumbling")
+    tumbling_.emplace(site_.reader_count(), site_.missing_value, options_.window_s,
+                      options_.grace_s);
+  else
+    sliding_.emplace(site_.reader_count(), site_.missing_value, options_.window_s);
+  node_ = std::make_unique<dds::Node>(
+      dds::NodeOptions{common_.domain, "landmarc-aggregator/" + common_.id, common_.transport});
+  readings_ = node_->reader<bus::ReadingBatchPubSubType>(dds::kReadings);
+  calibration_writer_ = node_->writer<bus::CalibrationSnapshotPubSubType>(dds::kCalibration);
+  signals_writer_ = node_->writer<bus::TrackingSignalsPubSubType>(dds::kSignals);
+  health_ = std::make_unique<dds::HealthPublisher>(*node_, "aggregator", common_.id);
+  snapshot_.aggregator_id(common_.id);
+  for (const auto& r : site_.readers) snapshot_.reader_ids().push_back(r.id);
+  signals_.aggregator_id(common_.id);
+  signals_.tumbling(tumbling_.has_value());
+}
+
+Aggregator::~Aggregator() {
+  health_.reset();
+  node_.reset();
+}
+
+void Aggregator::on_batch(const bus::ReadingBatch& batch) {
+  counters_.batches_in.fetch_add(1, std::memory_order_relaxed);
+  auto& gw = gateways_[batch.gateway_id().to_string()];
+  if (gw.last_sequence && batch.sequence_number() > gw.last_sequence + 1) {
+    counters_.sequence_gaps.fetch_add(batch.sequence_number() - gw.last_sequence - 1);
+    spdlog::warn("gateway {}: batches {}..{} never arrived", batch.gateway_id().to_string(),
+                 gw.last_sequence + 1, batch.sequence_number() - 1);
+  }
+  if (batch.sequence_number() <= gw.last_sequence) {
+    spdlog::info("gateway {} restarted its stream", batch.gateway_id().to_string());
+  }
+  gw.last_sequence = batch.sequence_number();
+  gw.ended = batch.end_of_stream();
+
+  const auto& ds = batch.detections();
+  counters_.detections_in.fetch_add(ds.size(), std::memory_order_relaxed);
+  std::uint64_t used = 0;
+  for (const auto& d : ds) {
+    const auto reader = site_.reader_index(std::string_view(d.reader_id().c_str(),
+                                                            d.reader_id().size()));
+    if (!reader) {
+      counters_.unknown_reader.fetch_add(1, std::memory_order_relaxed);
+      continue;
+    }
+    const auto tag = tags_.intern(std::string_view(d.tag_id().c_str(), d.tag_id().size()));
+    if (tumbling_) {
+      if (tumbling_->add(tag, *reader, d.value(), d.time_s())) ++used;
+      else counters_.late.fetch_add(1, std::memory_order_relaxed);
+    } else {
+      sliding_->add(tag, *reader, d.value(), d.time_s());
+      ++used;
+      if (tags_.is_reference(tag)) {
+        calibration_dirty_ = true;
+      } else {
+        if (touched_flag_.size() <= tag) touched_flag_.resize(tag + 1, false);
+        if (!touched_flag_[tag]) {
+          touched_flag_[tag] = true;
+          touched_.push_back(tag);
+        }
+      }
+    }
+  }
+  counters_.detections_used.fetch_add(used, std::memory_order_relaxed);
+  if (tumbling_) {
+    if (counters_.late.load() && counters_.late.load() == used + counters_.late.load())
+      spdlog::debug("batch entirely late");
+    bool all_ended = true;
+    for (const auto& [_, g] : gateways_) all_ended = all_ended && g.ended;
+    if (batch.end_of_stream()) {
+      counters_.ends_of_stream.fetch_add(1);
+      spdlog::info("end of stream from gateway {}{}", batch.gateway_id().to_string(),
+                   all_ended ? ": closing every open window" : "");
+    }
+    close_windows(all_ended);
+  } else {
+    if (!pending_ingest_ns_ && !ds.empty()) pending_ingest_ns_ = batch.ingest_ns();
+    publish_sliding(pending_ingest_ns_);
+  }
+}
+
+void Aggregator::close_windows(bool everything) {
+  for (auto& w : tumbling_->close(everything)) {
+    counters_.windows_closed.fetch_add(1, std::memory_order_relaxed);
+    // CONTRACT 5.3: the window's reference tags update the calibration first.
+    if (calibration_.update(w) > 0) {
+      ++epoch_;
+      publish_snapshot(w.start_s);
+    }
+    if (calibration_.heard_count() == 0) continue;  // nothing to compare with yet
+    std::size_t first = 0;
+    while (first < w.tags.size() && tags_.is_reference(w.tags[first])) ++first;
+    if (first == w.tags.size()) continue;
+    auto& out = signals_.tags();
+    out.clear();
+    for (std::size_t c = first; c < w.tags.size(); ++c) {
+      out.emplace_back();
+      auto& s = out.back();
+      s.tag_id(tags_.id(w.tags[c]));
+      s.time_s(w.start_s);
+      const auto col = w.vectors.col(static_cast<Eigen::Index>(c));
+      s.values().assign(col.data(), col.data() + col.size());
+    }
+    signals_.window_index(w.index);
+    signals_.calibration_epoch(epoch_);
+    signals_.ingest_ns(0);
+    if (!signals_writer_.write(signals_)) {
+      spdlog::error("window {}: tracking signals not published (locators not keeping up)",
+                    w.index);
+      continue;
+    }
+    counters_.signals_out.fetch_add(1, std::memory_order_relaxed);
+    counters_.tag_vectors_out.fetch_add(out.size(), std::memory_order_relaxed);
+  }
+}
+
+void Aggregator::publish_snapshot(double time_s) {
+  snapshot_.epoch(epoch_);
+  snapshot_.time_s(time_s);
+  auto& refs = snapshot_.references();
+  refs.clear();
+  const auto& v = calibration_.vectors();
+  for (std::uint32_t j = 0; j < site_.reference_tags.size(); ++j) {
+    if (!calibration_.heard(j)) continue;
+    refs.emplace_back();
+    refs.back().tag_id(site_.reference_tags[j].id);
+    const auto col = v.col(j);
+    refs.back().theta().assign(col.data(), col.data() + col.size());
+  }
+  if (!calibration_writer_.write(snapshot_)) {
+    spdlog::error("calibration epoch {} not published", epoch_);
+    return;
+  }
+  counters_.snapshots_out.fetch_add(1, std::memory_order_relaxed);
+  last_snapshot_ = std::chrono::steady_clock::now();
+}
+
+void Aggregator::publish_sliding(std::uint64_t ingest_ns) {
+  const auto now = std::chrono::steady_clock::now();
+  Eigen::VectorXd vec(static_cast<Eigen::Index>(site_.reader_count()));
+  if (calibration_dirty_ &&
+      (epoch_ == 0 || now - last_snapshot_ >= std::chrono::duration<double, std::milli>(
+                                                  options_.calibration_period_ms))) {
+    for (std::uint32_t j = 0; j < site_.reference_tags.size(); ++j)
+      if (sliding_->vector(j, vec)) calibration_.set(j, vec);  // else carried forward
+    ++epoch_;
+    publish_snapshot(sliding_->now());
+    calibration_dirty_ = false;
+  }
+  if (touched_.empty() || calibration_.heard_count() == 0) return;
+  auto& out = signals_.tags();
+  out.clear();
+  for (auto tag : touched_) {
+    touched_flag_[tag] = false;
+    double newest = 0;
+    if (!sliding_->vector(tag, vec, &newest)) continue;
+    out.emplace_back();
+    auto& s = out.back();
+    s.tag_id(tags_.id(tag));
+    s.time_s(newest);
+    s.values().assign(vec.data(), vec.data() + vec.size());
+  }
+  touched_.clear();
+  signals_.window_index(0);
+  signals_.calibration_epoch(epoch_);
+  signals_.ingest_ns(ingest_ns);
+  pending_ingest_ns_ = 0;
+  if (out.empty()) return;
+  if (!signals_writer_.write(signals_)) {
+    spdlog::warn("sliding signals of {} tags not published (locators not keeping up)", out.size());
+    return;
+  }
+  counters_.signals_out.fetch_add(1, std::memory_order_relaxed);
+  counters_.tag_vectors_out.fetch_add(out.size(), std::memory_order_relaxed);
+}
+
+void Aggregator::tick() {
+  // A snapshot held back by the sliding rate limit goes out when due.
+  if (sliding_ && calibration_dirty_) publish_sliding(pending_ingest_ns_);
+  health_->maybe_publish(
+      counters_.detections_in.load(), counters_.late.load() + counters_.unknown_reader.load(),
+      fmt::format("{} {} s: {} detections in {} batches, {} windows, epoch {}, {} late, {} "
+                  "missing batches",
+                  options_.mode, options_.window_s, counters_.detections_in.load(),
+                  counters_.batches_in.load(), counters_.windows_closed.load(), epoch_,
+                  counters_.late.load(), counters_.sequence_gaps.load()));
+}
+
+int Aggregator::run(dds::StopSource& stop) {
+  dds::Dispatcher dispatcher;
+  stop.on_stop([&dispatcher] { dispatcher.stop(); });
+  dispatcher.add(readings_.get(), [this] {
+    readings_.drain([this](const bus::ReadingBatch& b, const auto&) { on_batch(b); });
+  });
+  spdlog::info("aggregating site '{}' in {} windows of {} s (grace {} s) on domain {}",
+               site_.name, options_.mode, options_.window_s, options_.grace_s, common_.domain);
+  dispatcher.run(std::chrono::milliseconds(50), [this] { tick(); });
+  // In-flight work: whatever already arrived is processed before leaving.
+  readings_.drain([this](const bus::ReadingBatch& b, const auto&) { on_batch(b); });
+  signals_writer_.get()->wait_for_acknowledgments(eprosima::fastrtps::Duration_t(2, 0));
+  spdlog::info("stopped: {} detections in {} batches ({} used, {} late, {} unknown reader, {} "
+               "missing batches), {} windows, {} snapshots, {} tag vectors out; peak RSS {} KiB",
+               counters_.detections_in.load(), counters_.batches_in.load(),
+               counters_.detections_used.load(), counters_.late.load(),
+               counters_.unknown_reader.load(), counters_.sequence_gaps.load(),
+               counters_.windows_closed.load(), counters_.snapshots_out.load(),
+               counters_.tag_vectors_out.load(), dds::peak_rss_kib());
+  return dds::kExitOk;
+}
+
+int aggregator_main(int argc, char** argv) {
+  CLI::App app{"LANDMARC calibration aggregator: windows detections into signal vectors",
+               "landmarc-aggregator"};
+  dds::CommonOptions common;
+  AggregatorOptions options;
+  dds::add_common_options(app, common);
+  add_aggregator_options(app, options);
+  return dds::run_service(app, argc, argv, "aggregator", common, [&](dds::StopSource& stop) {
+    dds::load_qos_profiles(common.qos_profiles);
+    Aggregator aggregator(common, options, load_site(common.site));
+    return aggregator.run(stop);
+  });
+}
+
+}  // namespace landmarc::aggregator
