@@ -1,3 +1,110 @@
-# Placeholder: the container deployment is described in the deployment section
-# of the README once the services exist.
-services: {}
+# LANDMARC on one container network: a simulating gateway, the calibration
+# aggregator, a primary and a hot-standby locator and the accuracy monitor
+# with its dashboard on http://localhost:${LANDMARC_DASHBOARD_PORT:-8080}.
+#
+#   docker build -t landmarc:latest .
+#   docker-compose up -d
+#   docker-compose up -d --scale locator-standby=2        # more standbys
+#   docker-compose --profile readers up -d --scale gateway-tcp=3   # TCP ingest gateways
+#
+# Every service talks UDP only (--transport udp: the UDP-only participant
+# profile of deploy/qos/landmarc_qos.xml): shared memory does not cross
+# containers. Discovery is SPDP multicast on the bridge network; for networks
+# without multicast add deploy/compose/docker-compose.discovery.yml.
+# See docs/deployment.md.
+version: "3.8"
+
+x-landmarc-service: &landmarc-service
+  image: ${LANDMARC_IMAGE:-landmarc:latest}
+  init: true
+  restart: unless-stopped
+  stop_grace_period: 10s
+  networks: [landmarc]
+  environment:
+    LANDMARC_DOMAIN_ID: ${LANDMARC_DOMAIN_ID:-0}
+    LANDMARC_HTTP_PORT: "8080"
+  volumes:
+    - ${LANDMARC_SITE:-./deploy/sites/paper-standard.json}:/etc/landmarc/site.json:ro
+  healthcheck:
+    test: ["CMD", "landmarc-healthcheck", "8080"]
+    interval: 10s
+    timeout: 5s
+    retries: 3
+    start_period: 20s
+
+services:
+  gateway:
+    <<: *landmarc-service
+    command:
+      - gateway
+      - --source=sim
+      - --site=/etc/landmarc/site.json
+      - --transport=udp
+      - --id=gateway-sim
+      - --http-host=0.0.0.0
+      - --http-port=8080
+
+  # Gateways for real readers (TCP text line protocol on 7000). Scaled
+  # replicas take their instance id from the container's hostname.
+  gateway-tcp:
+    <<: *landmarc-service
+    profiles: [readers]
+    command:
+      - gateway
+      - --source=tcp
+      - --listen=0.0.0.0:7000
+      - --site=/etc/landmarc/site.json
+      - --transport=udp
+      - --http-host=0.0.0.0
+      - --http-port=8080
+    ports:
+      - "7000"
+
+  aggregator:
+    <<: *landmarc-service
+    command:
+      - aggregator
+      - --site=/etc/landmarc/site.json
+      - --transport=udp
+      - --id=aggregator
+      - --http-host=0.0.0.0
+      - --http-port=8080
+
+  # Exclusive ownership of landmarc/locations: the strongest live writer owns
+  # each tag; the standby takes over when the primary's liveliness lapses.
+  locator-primary:
+    <<: *landmarc-service
+    command:
+      - locator
+      - --site=/etc/landmarc/site.json
+      - --transport=udp
+      - --id=locator-primary
+      - --strength=10
+      - --http-host=0.0.0.0
+      - --http-port=8080
+
+  locator-standby:
+    <<: *landmarc-service
+    command:
+      - locator
+      - --site=/etc/landmarc/site.json
+      - --transport=udp
+      - --strength=5
+      - --http-host=0.0.0.0
+      - --http-port=8080
+
+  monitor:
+    <<: *landmarc-service
+    command:
+      - monitor
+      - --site=/etc/landmarc/site.json
+      - --transport=udp
+      - --id=monitor
+      - --http-host=0.0.0.0
+      - --http-port=8080
+    ports:
+      - "${LANDMARC_DASHBOARD_PORT:-8080}:8080"
+
+networks:
+  landmarc:
+    driver: bridge

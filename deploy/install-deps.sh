@@ -17,6 +17,8 @@ PACKAGES=(
   cyclonedds-dev cyclonedds-tools
   # process tools used by the integration tests
   procps iproute2 netcat-openbsd
+  # deployment: compose file validation, DDS Security PKI
+  docker-compose python3-yaml openssl
 )
 
 missing=()

@@ -11,3 +11,4 @@ set(LANDMARC_DATASETS_DIR "${_datasets}" CACHE PATH "Folder holding the shared R
 add_subdirectory(unit)
 add_subdirectory(observability)
 add_subdirectory(bench)
+add_subdirectory(deploy)
