@@ -39,6 +39,9 @@ void validate(const AlarmThresholds& t) {
   positive(t.tracking_silent_s, "tracking_silent_s");
   positive(t.jump_factor, "jump_factor");
   positive(t.accuracy_bound_m, "accuracy_bound_m");
+  if (!(std::isfinite(t.signal_jump) && t.signal_jump >= 0))
+    throw std::invalid_argument(
+        fmt::format("signal_jump: must be zero (by signal) or more, got {}", t.signal_jump));
   if (!(std::isfinite(t.jump_margin_m) && t.jump_margin_m >= 0))
     throw std::invalid_argument(
         fmt::format("jump_margin_m: must be zero or more, got {}", t.jump_margin_m));
@@ -55,8 +58,22 @@ void validate(const AlarmThresholds& t) {
   if (t.clear_after < 1) throw std::invalid_argument("clear_after: must be at least 1");
 }
 
+AlarmThresholds thresholds_for_interval(double report_interval_s) {
+  AlarmThresholds t;
+  if (std::isfinite(report_interval_s) && report_interval_s > 0) {
+    t.reader_silent_s = kSilentIntervals * report_interval_s;
+    t.reference_silent_s = kSilentIntervals * report_interval_s;
+    t.tracking_silent_s = kSilentIntervals * report_interval_s;
+  }
+  return t;
+}
+
 AlarmEngine::AlarmEngine(const Site& site, AlarmThresholds thresholds)
-    : site_(&site), thresholds_(thresholds) {
+    : site_(&site),
+      thresholds_(thresholds),
+      signal_jump_(thresholds.signal_jump > 0                 ? thresholds.signal_jump
+                   : site.signal == SignalKind::RssiDbm ? 3.0
+                                                        : 1.5) {
   validate(thresholds_);
   for (const auto& r : site.readers) readers_.emplace(r.id, Silence{});
   for (const auto& r : site.reference_tags) {
@@ -88,29 +105,56 @@ void AlarmEngine::tag_heard(std::string_view tag_id, double t_s) {
   if (!last || t_s > *last) last = t_s;
 }
 
-void AlarmEngine::reference_error(std::string_view reference_id, double error_m, double t_s) {
+void AlarmEngine::reference_sample(std::string_view reference_id, double loo_error_m,
+                                   const Eigen::VectorXd& signal, double t_s) {
   auto it = references_.find(reference_id);
-  if (it == references_.end() || !std::isfinite(error_m) || !std::isfinite(t_s)) return;
+  if (it == references_.end() || !std::isfinite(loo_error_m) || !std::isfinite(t_s)) return;
+  const bool has_signal = signal.size() == static_cast<Eigen::Index>(site_->reader_count()) &&
+                          signal.size() > 0 && signal.allFinite();
   note_time(t_s);
   auto& ref = it->second;
   if (!ref.baseline) {
-    ref.learning.push_back(error_m);
+    ref.learning.push_back(loo_error_m);
+    if (has_signal) ref.learning_signals.push_back(signal);
     if (ref.learning.size() >= thresholds_.baseline_samples) {
       ref.baseline = median(ref.learning);
+      // A signal baseline only when every learning sample had a signal.
+      if (ref.learning_signals.size() == ref.learning.size()) {
+        ref.baseline_signal = Eigen::VectorXd::Zero(signal.size());
+        for (const auto& v : ref.learning_signals) ref.baseline_signal += v;
+        ref.baseline_signal /= static_cast<double>(ref.learning_signals.size());
+      }
       ref.learning.clear();
+      ref.learning_signals.clear();
     }
     return;
   }
   const double b = *ref.baseline;
   const double limit = std::max(thresholds_.jump_factor * b, b + thresholds_.jump_margin_m);
   const double clear_level = b + thresholds_.clear_ratio * (limit - b);
-  assess_value(AlarmKind::ReferenceTagJump, it->first, ref.value, error_m, limit, clear_level, t_s,
-               fmt::format("reference tag {}: leave-one-out error {:.2f} m against its baseline "
-                           "{:.2f} m (limit {:.2f} m): moved, broken or blocked?",
-                           it->first, error_m, b, limit));
+  const bool use_signal = has_signal && ref.baseline_signal.size() == signal.size();
+  const double shift =
+      use_signal ? std::sqrt((signal - ref.baseline_signal).squaredNorm() /
+                             static_cast<double>(signal.size()))
+                 : 0.0;
+  const bool error_bad = loo_error_m > limit, signal_bad = use_signal && shift > signal_jump_;
+  const bool good =
+      loo_error_m <= clear_level && (!use_signal || shift <= thresholds_.clear_ratio * signal_jump_);
+  const std::string_view unit = site_->signal == SignalKind::RssiDbm ? "dB" : "levels";
+  // The alarm reports the test that fired: the signal shift when it did.
+  const bool report_signal = signal_bad && !error_bad;
+  assess_value(AlarmKind::ReferenceTagJump, it->first, ref.value, error_bad || signal_bad, good,
+               report_signal ? shift : loo_error_m, report_signal ? signal_jump_ : limit, t_s,
+               fmt::format("reference tag {}: leave-one-out error {:.2f} m (baseline {:.2f} m, "
+                           "limit {:.2f} m), signal {:.1f} {} from its usual vector (limit {:.1f}):"
+                           " moved, broken or blocked?",
+                           it->first, loo_error_m, b, limit, shift, unit, signal_jump_));
   // Follow slow drift only while healthy, so a moved tag never becomes normal.
-  if (!is_active(AlarmKind::ReferenceTagJump, it->first) && error_m <= clear_level)
-    ref.baseline = (1 - thresholds_.baseline_follow) * b + thresholds_.baseline_follow * error_m;
+  if (!is_active(AlarmKind::ReferenceTagJump, it->first) && good) {
+    const double a = thresholds_.baseline_follow;
+    ref.baseline = (1 - a) * b + a * loo_error_m;
+    if (use_signal) ref.baseline_signal = (1 - a) * ref.baseline_signal + a * signal;
+  }
 }
 
 void AlarmEngine::accuracy(std::string_view scope, const ErrorStats& stats, double t_s) {
@@ -120,20 +164,20 @@ void AlarmEngine::accuracy(std::string_view scope, const ErrorStats& stats, doub
   note_time(t_s);
   auto it = scopes_.try_emplace(std::string(scope)).first;
   const double limit = thresholds_.accuracy_bound_m;
-  assess_value(AlarmKind::AccuracyBound, it->first, it->second, stats.p90_m, limit,
-               thresholds_.clear_ratio * limit, t_s,
+  assess_value(AlarmKind::AccuracyBound, it->first, it->second, stats.p90_m > limit,
+               stats.p90_m <= thresholds_.clear_ratio * limit, stats.p90_m, limit, t_s,
                fmt::format("accuracy of {}: p90 error {:.2f} m is worse than the bound {:.2f} m "
                            "({} errors)",
                            it->first, stats.p90_m, limit, stats.count));
 }
 
-void AlarmEngine::assess_value(AlarmKind kind, const std::string& subject, Value& state,
-                               double value, double limit, double clear_level, double t_s,
+void AlarmEngine::assess_value(AlarmKind kind, const std::string& subject, Value& state, bool bad,
+                               bool good, double value, double limit, double t_s,
                                const std::string& what) {
-  if (value > limit) {
+  if (bad) {
     ++state.bad_run;
     state.good_run = 0;
-  } else if (value <= clear_level) {
+  } else if (good) {
     ++state.good_run;
     state.bad_run = 0;
   } else {  // inside the hysteresis band: neither raises nor clears
@@ -246,7 +290,7 @@ std::vector<ReferenceLooError> leave_one_out_errors(const CalibrationTable& tabl
     const LandmarcLocator locator(k, std::move(others));
     const Location loc = locator.locate(table.vectors().col(j));
     if (loc.count == 0) continue;
-    out.push_back({j, (loc.position - *site.reference_tags[j].position).norm()});
+    out.push_back({j, (loc.position - *site.reference_tags[j].position).norm(), loc.position});
   }
   return out;
 }

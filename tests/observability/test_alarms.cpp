@@ -186,6 +186,28 @@ TEST(AlarmEngine, ReferenceJumpAgainstLearntBaseline) {
   EXPECT_LT(*engine.baseline("A"), 0.6);
 }
 
+TEST(AlarmEngine, ReferenceSignalShiftIsAJumpEvenWhenTheErrorStaysPut) {
+  const Site site = small_site();  // RSSI_DBM: signal_jump defaults to 3 dB
+  AlarmEngine engine(site, {});
+  Eigen::VectorXd usual(2), shadowed(2);
+  usual << -60, -70;
+  shadowed << -60, -79;  // 9 dB lost on R2: RMS shift 6.4 dB
+  double t = 0;
+  for (int i = 0; i < 5; ++i) engine.reference_sample("B", 1.0, usual, t++);
+  std::vector<Alarm> events;
+  engine.reference_sample("B", 1.0, shadowed, t++);
+  engine.reference_sample("B", 1.0, shadowed, t++);
+  append(events, engine.evaluate(t));
+  ASSERT_EQ(tally(events, AlarmKind::ReferenceTagJump, "B").raised, 1);
+  EXPECT_DOUBLE_EQ(engine.active()[0].limit, 3.0);
+  EXPECT_NEAR(engine.active()[0].value, std::sqrt((0.0 + 81.0) / 2), 1e-9);
+  // A vector of the wrong length is ignored for the signal test.
+  engine.reference_sample("B", 1.0, Eigen::VectorXd::Zero(3), t++);
+  engine.reference_sample("B", 1.0, usual, t++);
+  append(events, engine.evaluate(t));
+  EXPECT_EQ(tally(events, AlarmKind::ReferenceTagJump, "B").cleared, 1);
+}
+
 TEST(AlarmEngine, ValueHoveringAtTheLimitDoesNotFlap) {
   const Site site = small_site();
   AlarmEngine engine(site, {});
@@ -210,7 +232,7 @@ TEST(AlarmEngine, ValueHoveringAtTheLimitDoesNotFlap) {
 TEST(AlarmEngine, AccuracyBound) {
   const Site site = small_site();
   AlarmThresholds th;
-  th.accuracy_bound_m = 2.0;
+  th.accuracy_bound_m = 2.0;  // explicit: the default may change
   th.accuracy_min_count = 8;
   AlarmEngine engine(site, th);
   auto stats = [](std::size_t count, double p90) {

@@ -3,8 +3,9 @@
 // tested with synthetic or simulated inputs:
 //   - a reader not heard for longer than a threshold;
 //   - a reference tag not heard for longer than a threshold (broken, flat battery);
-//   - a reference tag whose leave-one-out error jumps against its own learnt
-//     baseline (moved, broken or blocked: the paper's partition case, 5.4);
+//   - a reference tag that jumps against its own learnt baseline (moved,
+//     broken or blocked: the paper's partition case, 5.4), seen in its
+//     leave-one-out error or in the signal vector the readers report for it;
 //   - overall accuracy (p90 of the error) worse than a configured bound;
 //   - a tracking tag not heard for longer than a threshold.
 // Each alarm is raised once when its cause appears and cleared once when the
@@ -43,18 +44,26 @@ struct AlarmThresholds {
   double reference_silent_s = 120.0;
   double tracking_silent_s = 60.0;
 
-  // Leave-one-out jump: the first `baseline_samples` errors of a reference tag
-  // give its baseline b (their median); afterwards an error above
-  // max(jump_factor * b, b + jump_margin_m) is a jump.
+  // Reference tag jump. The first `baseline_samples` samples of a reference
+  // tag give its baseline: b, the median of its leave-one-out errors, and
+  // its mean signal vector. Afterwards a sample is a jump when its error is
+  // above max(jump_factor * b, b + jump_margin_m), or when its signal vector
+  // is more than signal_jump (RMS over the readers) away from the baseline
+  // one. The signal test matters where multipath makes leave-one-out errors
+  // large anyway: a moved or shadowed tag then changes its fingerprint far
+  // more than its error.
   std::size_t baseline_samples = 5;
   double jump_factor = 2.0;
   double jump_margin_m = 0.75;
+  // In the site's signal unit; 0 = by the site's signal: 3 dB for RSSI_DBM,
+  // 1.5 levels for POWER_LEVEL.
+  double signal_jump = 0;
   // While healthy the baseline follows slow drift (exponential average).
   double baseline_follow = 0.05;
 
   // Overall accuracy: p90 of the error above this bound, once at least
   // `accuracy_min_count` errors make up the figure.
-  double accuracy_bound_m = 2.0;
+  double accuracy_bound_m = 3.0;
   std::size_t accuracy_min_count = 8;
 
   // Hysteresis. A value alarm is raised after `raise_after` consecutive bad
@@ -68,6 +77,12 @@ struct AlarmThresholds {
 
 // Throws std::invalid_argument naming the field when a threshold is unusable.
 void validate(const AlarmThresholds& thresholds);
+
+// Defaults with the silence limits scaled to how often detections arrive:
+// report_interval_s is the locator's window (for power-level readers at least
+// one scan cycle). Silent = not heard for kSilentIntervals intervals.
+inline constexpr double kSilentIntervals = 3.0;
+AlarmThresholds thresholds_for_interval(double report_interval_s);
 
 struct Alarm {
   AlarmKind kind = AlarmKind::ReaderSilent;
@@ -90,7 +105,13 @@ class AlarmEngine {
   // reference tags; unknown tags are taken as tracking tags once heard.
   void reader_heard(std::string_view reader_id, double t_s);
   void tag_heard(std::string_view tag_id, double t_s);
-  void reference_error(std::string_view reference_id, double error_m, double t_s);
+  // One leave-one-out sample of a reference tag: its error and, optionally,
+  // its current signal vector (readers in site order; empty = not known).
+  void reference_sample(std::string_view reference_id, double loo_error_m,
+                        const Eigen::VectorXd& signal, double t_s);
+  void reference_error(std::string_view reference_id, double loo_error_m, double t_s) {
+    reference_sample(reference_id, loo_error_m, Eigen::VectorXd(), t_s);
+  }
   void accuracy(std::string_view scope, const ErrorStats& stats, double t_s);
 
   // Checks the silence alarms at site time now_s and returns every alarm
@@ -114,7 +135,9 @@ class AlarmEngine {
   };
   struct Reference {
     std::vector<double> learning;
+    std::vector<Eigen::VectorXd> learning_signals;
     std::optional<double> baseline;
+    Eigen::VectorXd baseline_signal;  // empty when no signals were given
     Value value;
   };
   using Key = std::tuple<AlarmKind, std::string>;
@@ -122,9 +145,10 @@ class AlarmEngine {
   void note_time(double t_s);
   void check_silence(AlarmKind kind, const std::string& subject, const Silence& s, double limit,
                      double now_s);
-  // Feeds one sample into a value alarm; returns nothing, records transitions.
-  void assess_value(AlarmKind kind, const std::string& subject, Value& state, double value,
-                    double limit, double clear_level, double t_s, const std::string& what);
+  // Feeds one sample into a value alarm: bad counts towards raising, good
+  // towards clearing, neither resets both runs. Records transitions.
+  void assess_value(AlarmKind kind, const std::string& subject, Value& state, bool bad, bool good,
+                    double value, double limit, double t_s, const std::string& what);
   bool is_active(AlarmKind kind, const std::string& subject) const;
   void raise(AlarmKind kind, const std::string& subject, double value, double limit, double t_s,
              std::string message);
@@ -132,6 +156,7 @@ class AlarmEngine {
 
   const Site* site_;
   AlarmThresholds thresholds_;
+  double signal_jump_;  // resolved for the site's signal
   std::optional<double> start_s_;
   std::map<std::string, Silence, std::less<>> readers_;
   std::map<std::string, Silence, std::less<>> reference_silence_;
@@ -148,6 +173,7 @@ class AlarmEngine {
 struct ReferenceLooError {
   std::uint32_t reference = 0;  // site index
   double error_m = 0;
+  Vec3 estimate = Vec3::Zero();  // where the others place it
 };
 std::vector<ReferenceLooError> leave_one_out_errors(const CalibrationTable& table, const Site& site,
                                                     int k);

@@ -56,7 +56,7 @@ int main(int argc, char** argv) {
   std::string site_path, readings_path, truth_path, host = "127.0.0.1", log_level = "info";
   double window_s = 10, speed = 20;
   int http_port = 8080;
-  AlarmThresholds thresholds;
+  std::optional<double> reader_silent_s, tag_silent_s, accuracy_bound_m;
   app.add_option("--site", site_path, "site file (JSON)")->required()->check(CLI::ExistingFile);
   app.add_option("--readings", readings_path, "readings CSV")->required()->check(CLI::ExistingFile);
   app.add_option("--truth", truth_path, "ground truth CSV (default: the site's tag positions)")
@@ -66,12 +66,10 @@ int main(int argc, char** argv) {
       ->capture_default_str();
   app.add_option("--http-port", http_port, "HTTP port; 0 picks a free one")->capture_default_str();
   app.add_option("--http-host", host, "address to listen on")->capture_default_str();
-  app.add_option("--reader-silent", thresholds.reader_silent_s, "reader silent alarm, seconds")
-      ->capture_default_str();
-  app.add_option("--tag-silent", thresholds.tracking_silent_s, "tracking tag silent alarm, seconds")
-      ->capture_default_str();
-  app.add_option("--accuracy-bound", thresholds.accuracy_bound_m, "p90 error bound, metres")
-      ->capture_default_str();
+  app.add_option("--reader-silent", reader_silent_s,
+                 "reader silent alarm, seconds (default: 3 windows)");
+  app.add_option("--tag-silent", tag_silent_s, "tag silent alarm, seconds (default: 3 windows)");
+  app.add_option("--accuracy-bound", accuracy_bound_m, "p90 error bound, metres (default 2)");
   app.add_option("--log-level", log_level, "trace, debug, info, warn, error or off")
       ->capture_default_str()
       ->check(CLI::IsMember({"trace", "debug", "info", "warn", "error", "critical", "off"}));
@@ -100,6 +98,10 @@ int main(int argc, char** argv) {
     tags = TagTable(site);
     readings = read_readings(readings_path, site, tags);
     if (!truth_path.empty()) truth = read_truth(truth_path);
+    auto thresholds = thresholds_for_interval(window_s);
+    if (reader_silent_s) thresholds.reader_silent_s = *reader_silent_s;
+    if (tag_silent_s) thresholds.tracking_silent_s = thresholds.reference_silent_s = *tag_silent_s;
+    if (accuracy_bound_m) thresholds.accuracy_bound_m = *accuracy_bound_m;
     engine.emplace(site, thresholds);
   } catch (const std::exception& e) {
     std::cerr << "landmarc-dashboard-demo: error: " << e.what() << "\n";
