@@ -41,3 +41,8 @@ add_library(landmarc_calibration_aggregator STATIC
 target_include_directories(landmarc_calibration_aggregator PUBLIC calibration_aggregator/include)
 target_link_libraries(landmarc_calibration_aggregator PUBLIC landmarc_dds PRIVATE landmarc_warnings)
 landmarc_service(calibration_aggregator landmarc-aggregator)
+
+add_library(landmarc_locator STATIC locator/src/locator_service.cpp)
+target_include_directories(landmarc_locator PUBLIC locator/include)
+target_link_libraries(landmarc_locator PUBLIC landmarc_dds PRIVATE landmarc_warnings)
+landmarc_service(locator landmarc-locator)

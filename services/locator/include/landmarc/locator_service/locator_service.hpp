@@ -1,0 +1,96 @@
+#pragma once
+// The locator service: CONTRACT 5 LANDMARC on the aggregator's tracking-tag
+// vectors against the calibration snapshot they were computed with;
+// publishes landmarc/locations. Its only state is the latest calibration
+// (plus a few recent epochs), so instances can come and go at any time.
+
+#include <atomic>
+#include <deque>
+#include <map>
+#include <memory>
+#include <string>
+
+#include "landmarc/dds/health.hpp"
+#include "landmarc/dds/node.hpp"
+#include "landmarc/dds/service.hpp"
+#include "landmarc/locator.hpp"
+#include "landmarc/site.hpp"
+#include "landmarc.h"
+#include "landmarcPubSubTypes.h"
+#include "landmarc_internalPubSubTypes.h"
+
+namespace landmarc::locator_service {
+
+struct LocatorOptions {
+  int k = 0;                  // 0: the site's k
+  int strength = 0;           // ownership strength of landmarc/locations
+  std::string shard = "0/1";  // i/N: this instance serves tags with hash(tag_id) % N == i
+  double wait_calibration_s = 5;
+};
+
+void add_locator_options(CLI::App& app, LocatorOptions& options);
+
+// Stable across processes, builds and machines: FNV-1a 64 of the id bytes.
+std::uint64_t shard_hash(std::string_view tag_id);
+// "i/N" with 0 <= i < N; throws dds::ConfigError.
+std::pair<std::uint32_t, std::uint32_t> parse_shard(const std::string& text);
+
+struct LocatorCounters {
+  std::atomic<std::uint64_t> snapshots_in{0};
+  std::atomic<std::uint64_t> snapshots_rejected{0};
+  std::atomic<std::uint64_t> signals_in{0};
+  std::atomic<std::uint64_t> vectors_in{0};
+  std::atomic<std::uint64_t> vectors_other_shard{0};
+  std::atomic<std::uint64_t> estimates_out{0};
+  std::atomic<std::uint64_t> no_calibration{0};  // vectors dropped: no calibration at all
+  std::atomic<std::uint64_t> stale_calibration{0};  // exact epoch gone, newest used instead
+};
+
+class LocatorService {
+ public:
+  LocatorService(const dds::CommonOptions& common, const LocatorOptions& options, Site site);
+  ~LocatorService();
+  int run(dds::StopSource& stop);
+  const LocatorCounters& counters() const { return counters_; }
+
+  // Detection-to-estimate latency of sliding estimates, in microseconds:
+  // p50 and p99 over everything published so far (0 when none).
+  std::pair<double, double> latency_us() const;
+
+ private:
+  struct Calibration {
+    std::uint64_t epoch;
+    std::shared_ptr<const LandmarcLocator> locator;
+  };
+  void on_snapshot(const bus::CalibrationSnapshot& s);
+  void on_signals(const bus::TrackingSignals& s);
+  // Locates now if the calibration is at hand; false to retry later.
+  bool try_locate(const bus::TrackingSignals& s, bool force);
+  void locate(const bus::TrackingSignals& s, const LandmarcLocator& locator);
+  void tick();
+
+  dds::CommonOptions common_;
+  LocatorOptions options_;
+  Site site_;
+  int k_;
+  std::uint32_t shard_index_ = 0, shard_count_ = 1;
+  std::map<std::uint64_t, std::shared_ptr<const LandmarcLocator>> calibrations_;  // by epoch
+  struct Pending {
+    bus::TrackingSignals signals;
+    std::chrono::steady_clock::time_point since;
+  };
+  std::deque<Pending> pending_;
+
+  std::unique_ptr<dds::Node> node_;
+  dds::Reader<bus::CalibrationSnapshot> snapshots_;
+  dds::Reader<bus::TrackingSignals> signals_;
+  dds::Writer<LocationEstimate> locations_;
+  std::unique_ptr<dds::HealthPublisher> health_;
+  LocatorCounters counters_;
+  LocationEstimate estimate_;
+  std::vector<std::uint32_t> latency_samples_us_;
+};
+
+int locator_main(int argc, char** argv);
+
+}  // namespace landmarc::locator_service
