@@ -10,6 +10,8 @@ add_library(landmarc_core STATIC
   src/offline.cpp
   src/evaluation.cpp
   src/cdf_plot.cpp
+  src/simulator.cpp
+  src/simulator_experiments.cpp
   src/alarms.cpp
 )
 target_include_directories(landmarc_core PUBLIC include)

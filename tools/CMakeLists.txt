@@ -3,5 +3,8 @@ add_executable(landmarc
   landmarc/cli_support.cpp
   landmarc/cmd_locate.cpp
   landmarc/cmd_evaluate.cpp
+  landmarc/cmd_simulate.cpp
+  landmarc/cmd_paper.cpp
 )
 target_link_libraries(landmarc PRIVATE landmarc_core CLI11::CLI11 landmarc_warnings)
+target_compile_definitions(landmarc PRIVATE LANDMARC_SITES_DIR="${PROJECT_SOURCE_DIR}/deploy/sites")

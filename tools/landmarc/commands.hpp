@@ -26,6 +26,8 @@ inline constexpr int kExitUsage = 2;    // bad command line, site or input file
 
 Action add_locate_command(CLI::App& root);
 Action add_evaluate_command(CLI::App& root);
+Action add_simulate_command(CLI::App& root);
+Action add_paper_command(CLI::App& root);
 
 // "1,2,3" -> {1,2,3}; every k in 1..32.
 std::vector<int> parse_k_list(const std::string& text);

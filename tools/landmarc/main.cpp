@@ -28,6 +28,8 @@ int main(int argc, char** argv) {
   };
   add(add_locate_command);
   add(add_evaluate_command);
+  add(add_simulate_command);
+  add(add_paper_command);
   for (auto& [sub, _] : commands) sub->fallthrough();
 
   try {
