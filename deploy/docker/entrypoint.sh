@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Entry point of the LANDMARC image: the first argument picks what runs.
 #   gateway | aggregator | locator | monitor   a LANDMARC service (landmarc-<name>)
-#   discovery                                  the Fast DDS discovery server (fastdds discovery)
+#   discovery                                  the Fast DDS discovery server (fast-discovery-server,
+#                                              what `fastdds discovery` runs)
 #   landmarc                                   the command-line tool
 #   anything else                              run as given (e.g. bash)
 # Services get --qos-profiles "$LANDMARC_QOS_PROFILES" unless the command line
@@ -46,7 +47,7 @@ case "$service" in
     exec "$exe" "$@" "${extra[@]}"
     ;;
   discovery)
-    exec fastdds discovery "$@"
+    exec fast-discovery-server "$@"
     ;;
   landmarc)
     exec "$BIN_DIR/landmarc" "$@"

@@ -10,3 +10,7 @@ set_tests_properties(deploy.compose_config PROPERTIES LABELS unit TIMEOUT 120)
 add_test(NAME deploy.image_entrypoint
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/test_entrypoint.sh ${PROJECT_SOURCE_DIR})
 set_tests_properties(deploy.image_entrypoint PROPERTIES LABELS unit TIMEOUT 60)
+
+# A subscriber and forger of LANDMARC topics for the multihost and security tests.
+add_executable(landmarc-dds-probe dds_probe.cpp)
+target_link_libraries(landmarc-dds-probe PRIVATE landmarc_dds_types CLI11::CLI11 landmarc_warnings)
