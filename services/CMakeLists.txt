@@ -46,3 +46,8 @@ add_library(landmarc_locator STATIC locator/src/locator_service.cpp)
 target_include_directories(landmarc_locator PUBLIC locator/include)
 target_link_libraries(landmarc_locator PUBLIC landmarc_dds PRIVATE landmarc_warnings)
 landmarc_service(locator landmarc-locator)
+
+add_library(landmarc_accuracy_monitor STATIC accuracy_monitor/src/monitor.cpp)
+target_include_directories(landmarc_accuracy_monitor PUBLIC accuracy_monitor/include)
+target_link_libraries(landmarc_accuracy_monitor PUBLIC landmarc_dds PRIVATE landmarc_warnings)
+landmarc_service(accuracy_monitor landmarc-monitor)

@@ -4,7 +4,7 @@ find_package(nlohmann_json 3 REQUIRED)
 find_package(PkgConfig REQUIRED)
 # Debian builds cpp-httplib as a library whose ABI depends on its feature
 # macros, so its compile flags come from pkg-config.
-pkg_check_modules(HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
+pkg_check_modules(HTTPLIB REQUIRED IMPORTED_TARGET GLOBAL cpp-httplib)
 
 # The dashboard's static files are compiled in: the monitor needs no files
 # beside it and works offline.

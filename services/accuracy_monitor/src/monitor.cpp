@@ -1,0 +1,252 @@
+#include "landmarc/monitor/monitor.hpp"
+
+#include <fmt/format.h>
+#include <spdlog/spdlog.h>
+
+#include <cmath>
+
+namespace landmarc::monitor {
+
+void add_monitor_options(CLI::App& app, MonitorOptions& o) {
+  app.add_option("--window", o.window_s,
+                 "Window length of the estimates (tumbling): truth is averaged over "
+                 "[t0, t0+W) as CONTRACT 6 says");
+  app.add_option("--truth", o.truth,
+                 "Ground truth CSV (time_s,tag_id,x,y,z); default: the truth topic of a "
+                 "simulating gateway, else the site's tracking-tag positions");
+  app.add_option("--report-period", o.report_period_s, "Seconds between AccuracyReports")
+      ->capture_default_str()
+      ->check(CLI::PositiveNumber);
+  app.add_option("--summary-period", o.summary_period_s, "Seconds between summary log lines")
+      ->capture_default_str()
+      ->check(CLI::PositiveNumber);
+  app.add_option("--max-errors", o.max_errors,
+                 "Errors kept per scope; beyond it the oldest are forgotten")
+      ->capture_default_str()
+      ->check(CLI::Range(std::size_t{1}, std::size_t{100'000'000}));
+  app.add_option("--k", o.k, "k for leave-one-out (default: the site's k)")
+      ->check(CLI::Range(1, kMaxK));
+}
+
+std::vector<double> leave_one_out_errors(const Site& site, const Eigen::MatrixXd& theta,
+                                         const std::vector<std::uint32_t>& heard, int k) {
+  std::vector<double> errors;
+  if (heard.size() < 2) return errors;
+  const auto readers = theta.rows();
+  const auto m = static_cast<Eigen::Index>(heard.size());
+  for (Eigen::Index left_out = 0; left_out < m; ++left_out) {
+    ReferenceSet refs;
+    refs.signals.resize(m - 1, readers);
+    refs.positions.resize(m - 1, 3);
+    Eigen::Index row = 0;
+    for (Eigen::Index i = 0; i < m; ++i) {
+      if (i == left_out) continue;
+      const auto j = heard[static_cast<std::size_t>(i)];
+      refs.site_index.push_back(j);
+      refs.signals.row(row) = theta.col(i).transpose();
+      refs.positions.row(row) = site.reference_tags[j].position->transpose();
+      ++row;
+    }
+    LandmarcLocator locator(k, std::move(refs));
+    const auto loc = locator.locate(theta.col(left_out));
+    const auto j = heard[static_cast<std::size_t>(left_out)];
+    errors.push_back((loc.position - *site.reference_tags[j].position).norm());
+  }
+  return errors;
+}
+
+void Monitor::Scope::add(double e, std::size_t cap, std::uint64_t stamp) {
+  if (errors.size() < cap) {
+    errors.push_back(e);
+  } else {
+    errors[next] = e;
+    next = (next + 1) % cap;
+  }
+  stamp_ns = std::max(stamp_ns, stamp);
+  changed = true;
+}
+
+Monitor::Monitor(const dds::CommonOptions& common, const MonitorOptions& options, Site site)
+    : common_(common), options_(options), site_(std::move(site)) {
+  k_ = options_.k ? options_.k : site_.k;
+  if (options_.window_s && !(std::isfinite(*options_.window_s) && *options_.window_s > 0))
+    throw dds::ConfigError("--window: must be a positive number of seconds");
+  if (!options_.truth.empty()) {
+    truth_ = read_truth(options_.truth);
+    if (truth_.rejected.total())
+      spdlog::warn("{}: {}", options_.truth, truth_.rejected.summary());
+  } else {
+    for (const auto& t : site_.tracking_tags)
+      if (t.position) truth_.by_tag[t.id].push_back({0.0, *t.position});
+  }
+  node_ = std::make_unique<dds::Node>(
+      dds::NodeOptions{common_.domain, "landmarc-monitor/" + common_.id, common_.transport});
+  locations_ = node_->reader<LocationEstimatePubSubType>(dds::kLocations);
+  snapshots_ = node_->reader<bus::CalibrationSnapshotPubSubType>(dds::kCalibration);
+  truth_reader_ = node_->reader<bus::TruthPositionPubSubType>(dds::kTruth);
+  accuracy_ = node_->writer<AccuracyReportPubSubType>(dds::kAccuracy);
+  health_ = std::make_unique<dds::HealthPublisher>(*node_, "monitor", common_.id);
+}
+
+Monitor::~Monitor() {
+  health_.reset();
+  node_.reset();
+}
+
+void Monitor::on_truth(const bus::TruthPosition& t) {
+  if (!options_.truth.empty()) return;  // a truth file wins
+  if (!truth_from_topic_) {
+    // The simulator's truth replaces the site's static positions.
+    truth_.by_tag.clear();
+    truth_from_topic_ = true;
+  }
+  auto& rows = truth_.by_tag[t.tag_id().to_string()];
+  const double time_s = static_cast<double>(t.stamp_ns()) / 1e9;
+  if (!rows.empty() && rows.back().time_s >= time_s) return;  // redelivered
+  rows.push_back({time_s, Vec3(t.x(), t.y(), t.z())});
+}
+
+void Monitor::on_estimate(const LocationEstimate& e) {
+  counters_.estimates_in.fetch_add(1, std::memory_order_relaxed);
+  const std::string tag = e.tag_id().to_string();
+  if (!seen_.emplace(tag, e.stamp_ns()).second) {
+    counters_.duplicates.fetch_add(1, std::memory_order_relaxed);
+    return;
+  }
+  if (seen_.size() > 4 * options_.max_errors) seen_.erase(seen_.begin());
+  double t0 = static_cast<double>(e.stamp_ns()) / 1e9;
+  // Recover the exact window start j*W the offline evaluation uses.
+  if (options_.window_s) t0 = std::round(t0 / *options_.window_s) * *options_.window_s;
+  const auto truth = truth_for(truth_, tag, t0, options_.window_s ? options_.window_s
+                                                                  : std::optional<double>(0.0));
+  if (!truth) {
+    counters_.without_truth.fetch_add(1, std::memory_order_relaxed);
+    return;
+  }
+  const Vec3 p(e.position().x(), e.position().y(), e.position().z());
+  const double err = (p - *truth).norm();
+  scopes_["all"].add(err, options_.max_errors, e.stamp_ns());
+  scopes_[tag].add(err, options_.max_errors, e.stamp_ns());
+}
+
+void Monitor::on_snapshot(const bus::CalibrationSnapshot& s) {
+  counters_.snapshots_in.fetch_add(1, std::memory_order_relaxed);
+  latest_snapshot_ = s;
+  loo_due_ = true;
+}
+
+void Monitor::publish_reports() {
+  if (loo_due_ && latest_snapshot_) {
+    // Leave-one-out on the newest calibration only: its figures describe the
+    // current state of the site, not history.
+    loo_due_ = false;
+    const auto& s = *latest_snapshot_;
+    std::vector<std::uint32_t> heard;
+    Eigen::MatrixXd theta(static_cast<Eigen::Index>(site_.reader_count()),
+                          static_cast<Eigen::Index>(s.references().size()));
+    bool ok = s.reader_ids().size() == site_.reader_count();
+    for (const auto& ref : s.references()) {
+      auto j = site_.reference_index(ref.tag_id().to_string());
+      if (!ok || !j || ref.theta().size() != site_.reader_count()) {
+        ok = false;
+        break;
+      }
+      const auto col = static_cast<Eigen::Index>(heard.size());
+      for (std::size_t r = 0; r < site_.reader_count(); ++r)
+        theta(static_cast<Eigen::Index>(r), col) = ref.theta()[r];
+      heard.push_back(*j);
+    }
+    if (ok) {
+      auto& loo = scopes_["reference-loo"];
+      loo.errors = leave_one_out_errors(site_, theta, heard, k_);
+      loo.next = 0;
+      loo.stamp_ns = dds::to_stamp_ns(s.time_s());
+      loo.changed = true;
+    } else {
+      spdlog::warn("calibration epoch {} does not match site '{}'; no leave-one-out", s.epoch(),
+                   site_.name);
+    }
+  }
+  AccuracyReport r;
+  for (auto& [name, scope] : scopes_) {
+    if (!scope.changed || scope.errors.empty()) continue;
+    scope.changed = false;
+    const auto st = summarize(scope.errors);
+    r.scope(name);
+    r.count(static_cast<std::uint32_t>(st.count));
+    r.mean_m(st.mean_m);
+    r.p50_m(st.p50_m);
+    r.p90_m(st.p90_m);
+    r.max_m(st.max_m);
+    r.stamp_ns(scope.stamp_ns);
+    if (accuracy_.write(r)) counters_.reports_out.fetch_add(1, std::memory_order_relaxed);
+  }
+}
+
+void Monitor::log_summary() {
+  auto line = [this](const char* name) -> std::string {
+    auto it = scopes_.find(name);
+    if (it == scopes_.end() || it->second.errors.empty()) return fmt::format("{}: none yet", name);
+    const auto st = summarize(it->second.errors);
+    return fmt::format("{}: {} mean {:.3f} m, p50 {:.3f}, p90 {:.3f}, max {:.3f}", name, st.count,
+                       st.mean_m, st.p50_m, st.p90_m, st.max_m);
+  };
+  spdlog::info("accuracy {}; {}", line("all"), line("reference-loo"));
+}
+
+int Monitor::run(dds::StopSource& stop) {
+  dds::Dispatcher dispatcher;
+  stop.on_stop([&dispatcher] { dispatcher.stop(); });
+  auto drain_all = [this] {
+    truth_reader_.drain([this](const bus::TruthPosition& t, const auto&) { on_truth(t); });
+    snapshots_.drain([this](const bus::CalibrationSnapshot& s, const auto&) { on_snapshot(s); });
+    locations_.drain([this](const LocationEstimate& e, const auto&) { on_estimate(e); });
+  };
+  dispatcher.add(locations_.get(), drain_all);
+  dispatcher.add(snapshots_.get(), drain_all);
+  dispatcher.add(truth_reader_.get(), drain_all);
+  spdlog::info("monitoring site '{}' ({}), domain {}", site_.name,
+               options_.truth.empty() ? "truth: site positions or simulator" : options_.truth,
+               common_.domain);
+  using Clock = std::chrono::steady_clock;
+  auto last_report = Clock::now(), last_summary = Clock::now();
+  dispatcher.run(std::chrono::milliseconds(100), [&] {
+    const auto now = Clock::now();
+    if (now - last_report >= std::chrono::duration<double>(options_.report_period_s)) {
+      publish_reports();
+      last_report = now;
+    }
+    if (now - last_summary >= std::chrono::duration<double>(options_.summary_period_s)) {
+      log_summary();
+      last_summary = now;
+    }
+    health_->maybe_publish(counters_.estimates_in.load(), counters_.without_truth.load(),
+                           fmt::format("{} estimates, {} reports", counters_.estimates_in.load(),
+                                       counters_.reports_out.load()));
+  });
+  drain_all();
+  publish_reports();
+  log_summary();
+  accuracy_.get()->wait_for_acknowledgments(eprosima::fastrtps::Duration_t(2, 0));
+  spdlog::info("stopped: {} estimates ({} duplicates, {} without truth), {} reports; peak RSS {} "
+               "KiB",
+               counters_.estimates_in.load(), counters_.duplicates.load(),
+               counters_.without_truth.load(), counters_.reports_out.load(), dds::peak_rss_kib());
+  return dds::kExitOk;
+}
+
+int monitor_main(int argc, char** argv) {
+  CLI::App app{"LANDMARC accuracy monitor: publishes AccuracyReport on landmarc/accuracy",
+               "landmarc-monitor"};
+  dds::CommonOptions common;
+  MonitorOptions options;
+  dds::add_common_options(app, common);
+  add_monitor_options(app, options);
+  return dds::run_service(app, argc, argv, "monitor", common, [&](dds::StopSource& stop) {
+    dds::load_qos_profiles(common.qos_profiles);
+    Monitor monitor(common, options, load_site(common.site));
+    return monitor.run(stop);
+  });
+}
+
+}  // namespace landmarc::monitor
