@@ -7,7 +7,7 @@
 // Exit codes: 0 done (listen: every expected tag seen), 1 runtime failure
 // (e.g. the participant could not be created), 2 usage, 3 listen timed out,
 // 4 the local access control refused the reader or writer, 5 listen
-// received an estimate from a forbidden locator id.
+// received an estimate from a forbidden locator id or of a forbidden tag.
 
 #include <fastdds/dds/domain/DomainParticipant.hpp>
 #include <fastdds/dds/domain/DomainParticipantFactory.hpp>
@@ -72,6 +72,7 @@ struct Options {
   std::string expect;
   std::string require_locator;
   std::string forbid_locators;
+  std::string forbid_tags;
   double hold_s = 0;
   std::string tags;
   std::string locator_id = "forger";
@@ -137,7 +138,7 @@ class Participant {
 // Prints one line per (tag, locator) pair the first time it is seen; exits
 // once every expected tag has been seen (from the required locator, if one
 // is named) and `hold` more seconds have passed, or at once with kForbidden
-// when a sample from a forbidden locator id arrives.
+// when a sample from a forbidden locator id or of a forbidden tag arrives.
 int listen_locations(const Options& o) {
   Participant p(o);
   auto* topic = p.topic("landmarc/locations", new landmarc::LocationEstimatePubSubType());
@@ -149,6 +150,8 @@ int listen_locations(const Options& o) {
   const auto expected_list = split(o.expect);
   const auto forbidden_list = split(o.forbid_locators);
   const std::set<std::string> forbidden(forbidden_list.begin(), forbidden_list.end());
+  const auto forbidden_tag_list = split(o.forbid_tags);
+  const std::set<std::string> forbidden_tags(forbidden_tag_list.begin(), forbidden_tag_list.end());
   std::set<std::string> missing(expected_list.begin(), expected_list.end());
   std::set<std::pair<std::string, std::string>> seen;
   auto deadline = Clock::now() + std::chrono::duration<double>(o.timeout_s);
@@ -165,7 +168,7 @@ int listen_locations(const Options& o) {
       if (seen.emplace(tag, locator).second)
         std::cout << "location " << tag << " " << locator << " " << sample.position().x() << " "
                   << sample.position().y() << std::endl;
-      if (forbidden.count(locator)) {
+      if (forbidden.count(locator) || forbidden_tags.count(tag)) {
         std::cout << "forbidden: accepted an estimate of " << tag << " from " << locator
                   << std::endl;
         return kForbidden;
@@ -285,6 +288,8 @@ int main(int argc, char** argv) {
                  "listen: count only estimates from this locator id");
   app.add_option("--forbid-locators", o.forbid_locators,
                  "listen: comma-separated locator ids whose estimates are an error");
+  app.add_option("--forbid-tags", o.forbid_tags,
+                 "listen: comma-separated tag ids whose estimates are an error");
   app.add_option("--hold", o.hold_s, "listen: keep listening this long after the last tag");
   app.add_option("--tags", o.tags, "write: comma-separated tag ids");
   app.add_option("--locator-id", o.locator_id, "write-locations: locator_id field");
