@@ -10,8 +10,10 @@
 #     container-profiles/<name>.xml, the same naming /etc/landmarc/security.
 #
 # Usage: make-pki.sh [--out DIR] [--base QOS.xml] [--org ORG] [--days N]
-#                    [--identities "gateway aggregator ..."]
+#                    [--identities "gateway aggregator ..."] [--owner UID]
 # Default: --out deploy/security/out, every identity of permissions.xml.in.
+# --owner: hand the identity keys (mode 600) to that user, e.g. 10001, the
+# image's user, for bind mounts into containers.
 # The CA private keys stay in DIR/private (mode 700); never mount that folder.
 set -euo pipefail
 HERE=$(cd "$(dirname "$0")" && pwd)
@@ -21,6 +23,7 @@ ORG=LANDMARC
 DAYS=3650
 IDENTITIES="gateway aggregator locator monitor client guest"
 CONTAINER_PATH=/etc/landmarc/security
+OWNER=""
 
 while [ $# -gt 0 ]; do
   case "$1" in
@@ -29,7 +32,8 @@ while [ $# -gt 0 ]; do
     --org) ORG=$2; shift 2 ;;
     --days) DAYS=$2; shift 2 ;;
     --identities) IDENTITIES=$2; shift 2 ;;
-    -h | --help) sed -n '2,17p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
+    --owner) OWNER=$2; shift 2 ;;
+    -h | --help) sed -n '2,21p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
     *) echo "make-pki: unknown argument '$1' (see --help)" >&2; exit 2 ;;
   esac
 done
@@ -107,5 +111,8 @@ for doc in governance permissions; do
   openssl smime -verify -in "$OUT/$doc.smime" -CAfile "$OUT/permissions_ca.cert.pem" \
     -out /dev/null 2>/dev/null
 done
+if [ -n "$OWNER" ]; then
+  for id in $IDENTITIES; do chown "$OWNER:$OWNER" "$OUT/$id.key.pem"; done
+fi
 echo "make-pki: CAs, $(echo $IDENTITIES | wc -w) identities ($IDENTITIES), signed documents" \
   "and profiles in $OUT"

@@ -106,9 +106,33 @@ def main():
         sdoc = config(src, ["docker-compose.yml", "deploy/compose/docker-compose.secure.yml"],
                       ["readers"])
         for svc in LANDMARC:
-            env = sdoc.get("services", {}).get(svc, {}).get("environment", {})
-            check(env.get("LANDMARC_PARTICIPANT_PROFILE", "").startswith("landmarc_secure"),
-                  f"secure variant: {svc} does not use a secure participant profile")
+            spec = sdoc.get("services", {}).get(svc, {})
+            env = spec.get("environment", {})
+            profile = env.get("FASTRTPS_DEFAULT_PROFILES_FILE", "")
+            check(profile == "/etc/landmarc/security/profile.xml",
+                  f"secure variant: {svc} does not load the secured profiles file")
+            identity = {"gateway-tcp": "gateway", "locator-primary": "locator",
+                        "locator-standby": "locator"}.get(svc, svc)
+            targets = {}
+            for v in spec.get("volumes", []):
+                if isinstance(v, dict):
+                    targets[v.get("target")] = v.get("source")
+                else:
+                    parts = v.split(":")
+                    targets[parts[1]] = parts[0]
+            src_profile = targets.get(profile, "")
+            check(src_profile.endswith(f"container-profiles/{identity}.xml"),
+                  f"secure variant: {svc} mounts {src_profile or 'no profile'}, "
+                  f"not {identity}'s")
+            for f in ("identity_ca.cert.pem", "permissions_ca.cert.pem", "governance.smime",
+                      "permissions.smime", f"{identity}.cert.pem", f"{identity}.key.pem"):
+                check(f"/etc/landmarc/security/{f}" in targets,
+                      f"secure variant: {svc} lacks /etc/landmarc/security/{f}")
+            check(not any("/private" in (s or "") for s in targets.values()),
+                  f"secure variant: {svc} mounts a CA private key")
+            keys = [t for t in targets if t.endswith(".key.pem")]
+            check(keys == [f"/etc/landmarc/security/{identity}.key.pem"],
+                  f"secure variant: {svc} gets keys other than its own: {keys}")
 
     if failures:
         for f in failures:

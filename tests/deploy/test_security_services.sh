@@ -1,0 +1,85 @@
+#!/usr/bin/env bash
+# The secured LANDMARC system end to end, each service on its own host
+# (network namespace), each with its own certificate and the profiles file
+# make-pki.sh derived for it: a client identity on another host must receive
+# landmarc/locations for every tracking tag. Meanwhile forged detections for
+# made-up tags are written to landmarc/internal/readings by a participant
+# without a certificate, by one certified by another CA (impersonating a
+# gateway) and by a guest (valid certificate, no write permission); none of
+# them may become an estimate, and none of the three may read
+# landmarc/locations. tests/deploy/test_multihost.sh shows the same forgery
+# succeeding on an unsecured system.
+#
+# Usage: test_security_services.sh SOURCE_DIR BIN_DIR PROBE [SITE]
+DEPLOY_SRC=$1
+BIN=$2
+PROBE=$3
+SITE=${4:-$DEPLOY_SRC/deploy/sites/paper-standard.json}
+source "$DEPLOY_SRC/tests/deploy/lib.sh"
+require_root
+for exe in landmarc-gateway landmarc-aggregator landmarc-locator; do
+  [ -x "$BIN/$exe" ] || { echo "FAIL: $BIN/$exe is not built"; exit 1; }
+done
+
+NET=lmss$$
+net_up "$NET" 6
+PKI=$TMP/pki
+ROGUE=$TMP/rogue
+"$DEPLOY_SRC/deploy/security/make-pki.sh" --out "$PKI" >"$TMP/pki.log" 2>&1 ||
+  { echo "FAIL make-pki"; cat "$TMP/pki.log"; exit 1; }
+"$DEPLOY_SRC/deploy/security/make-pki.sh" --out "$ROGUE" --identities "gateway client" \
+  >"$TMP/rogue-pki.log" 2>&1 || { echo "FAIL rogue make-pki"; exit 1; }
+PLAIN=$DEPLOY_SRC/deploy/qos/landmarc_qos.xml
+TAGS=$(tracking_tags "$SITE")
+READER=$(first_reader "$SITE")
+export LANDMARC_DOMAIN_ID=0
+svc() {  # svc IDENTITY: the flags of a secured service
+  echo --site "$SITE" --transport udp --qos-profiles "$PKI/profiles/$1.xml"
+}
+
+# shellcheck disable=SC2046
+start "$NET" 1 gateway "$BIN/landmarc-gateway" $(svc gateway) --id gw1 --source sim --speed 10
+# shellcheck disable=SC2046
+start "$NET" 2 aggregator "$BIN/landmarc-aggregator" $(svc aggregator) --id agg1 --window 2
+# shellcheck disable=SC2046
+start "$NET" 3 locator "$BIN/landmarc-locator" $(svc locator) --id locator-1 --strength 10
+if [ -x "$BIN/landmarc-monitor" ]; then
+  # shellcheck disable=SC2046
+  start "$NET" 4 monitor "$BIN/landmarc-monitor" $(svc monitor) --id monitor
+fi
+
+FORGED=FORGED-NOCERT,FORGED-ROGUE,FORGED-GUEST
+start "$NET" 6 forge-nocert "$PROBE" write-readings --profiles "$PLAIN" --gateway-id forger \
+  --tags FORGED-NOCERT --reader-id "$READER" --value 1 --duration 120
+start "$NET" 6 forge-rogue "$PROBE" write-readings --profiles "$ROGUE/profiles/gateway.xml" \
+  --gateway-id gw1 --tags FORGED-ROGUE --reader-id "$READER" --value 1 --duration 120
+start "$NET" 6 forge-guest "$PROBE" write-readings --profiles "$PKI/profiles/guest.xml" \
+  --gateway-id gw1 --tags FORGED-GUEST --reader-id "$READER" --value 1 --duration 120
+guest_writer=$LAST_PID
+
+start "$NET" 5 client "$PROBE" listen-locations --profiles "$PKI/profiles/client.xml" \
+  --expect "$TAGS" --require-locator locator-1 --forbid-tags "$FORGED" --hold 8 --timeout 120
+client=$LAST_PID
+start "$NET" 6 listen-nocert "$PROBE" listen-locations --profiles "$PLAIN" --expect "$TAGS" \
+  --timeout 20
+nocert=$LAST_PID
+start "$NET" 6 listen-rogue "$PROBE" listen-locations --profiles "$ROGUE/profiles/client.xml" \
+  --expect "$TAGS" --timeout 20
+rogue=$LAST_PID
+start "$NET" 6 listen-guest "$PROBE" listen-locations --profiles "$PKI/profiles/guest.xml" \
+  --expect "$TAGS" --timeout 20
+guest=$LAST_PID
+
+wait_exit "$client" 130; rc=$?
+check "secured system: the client receives every tracking tag, no forged tag (rc $rc)" \
+  [ $rc -eq 0 ]
+wait_exit "$guest_writer" 30; rc=$?
+check "guest may not create a readings writer (rc $rc)" [ $rc -eq 4 ]
+wait_exit "$nocert" 40; rc=$?
+check "participant without a certificate reads no estimate (rc $rc)" [ $rc -eq 3 ]
+check "  (not one location line)" bash -c "! grep -q '^location' '$TMP/listen-nocert.log'"
+wait_exit "$rogue" 40; rc=$?
+check "participant certified by another CA reads no estimate (rc $rc)" [ $rc -eq 3 ]
+wait_exit "$guest" 40; rc=$?
+check "guest may not create a locations reader (rc $rc)" [ $rc -eq 4 ]
+finish
