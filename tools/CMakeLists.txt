@@ -5,6 +5,10 @@ add_executable(landmarc
   landmarc/cmd_evaluate.cpp
   landmarc/cmd_simulate.cpp
   landmarc/cmd_paper.cpp
+  landmarc/cmd_up.cpp
 )
 target_link_libraries(landmarc PRIVATE landmarc_core CLI11::CLI11 landmarc_warnings)
 target_compile_definitions(landmarc PRIVATE LANDMARC_SITES_DIR="${PROJECT_SOURCE_DIR}/deploy/sites")
+# `landmarc up` talks DDS and starts the service executables.
+target_link_libraries(landmarc PRIVATE landmarc_dds)
+target_compile_definitions(landmarc PRIVATE LANDMARC_SERVICE_DIR="${LANDMARC_SERVICE_BIN_DIR}")

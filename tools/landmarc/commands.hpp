@@ -28,6 +28,7 @@ Action add_locate_command(CLI::App& root);
 Action add_evaluate_command(CLI::App& root);
 Action add_simulate_command(CLI::App& root);
 Action add_paper_command(CLI::App& root);
+Action add_up_command(CLI::App& root);
 
 // "1,2,3" -> {1,2,3}; every k in 1..32.
 std::vector<int> parse_k_list(const std::string& text);

@@ -30,6 +30,7 @@ int main(int argc, char** argv) {
   add(add_evaluate_command);
   add(add_simulate_command);
   add(add_paper_command);
+  add(add_up_command);
   for (auto& [sub, _] : commands) sub->fallthrough();
 
   try {

@@ -1,0 +1,391 @@
+// landmarc up: the whole system on this machine, each service its own
+// process, supervised, with a live table of estimates (CONTRACT 7).
+#include <fcntl.h>
+#include <fmt/format.h>
+#include <signal.h>
+#include <spdlog/spdlog.h>
+#include <sys/prctl.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <cmath>
+#include <csignal>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <map>
+#include <thread>
+
+#include "commands.hpp"
+#include "landmarc.h"
+#include "landmarcPubSubTypes.h"
+#include "landmarc/dds/node.hpp"
+#include "landmarc/dds/service.hpp"
+#include "landmarc/site.hpp"
+#include "landmarc_internalPubSubTypes.h"
+
+#ifndef LANDMARC_SITES_DIR
+#define LANDMARC_SITES_DIR "deploy/sites"
+#endif
+
+namespace landmarc::cli {
+namespace {
+
+namespace fs = std::filesystem;
+using Clock = std::chrono::steady_clock;
+
+// Where the service executables are: beside this one, in the build tree's
+// bin/, or on PATH.
+std::string find_service(const std::string& name) {
+  std::error_code ec;
+  const fs::path self = fs::read_symlink("/proc/self/exe", ec);
+  std::vector<fs::path> candidates;
+  if (!ec) {
+    candidates.push_back(self.parent_path() / name);
+    candidates.push_back(self.parent_path().parent_path() / "bin" / name);
+    candidates.push_back(self.parent_path().parent_path().parent_path() / "bin" / name);
+  }
+#ifdef LANDMARC_SERVICE_DIR
+  candidates.push_back(fs::path(LANDMARC_SERVICE_DIR) / name);
+#endif
+  for (const auto& c : candidates)
+    if (fs::is_regular_file(c, ec) && ::access(c.c_str(), X_OK) == 0) return c.string();
+  return name;  // execvp searches PATH
+}
+
+struct Child {
+  std::string name;  // landmarc-gateway, ...
+  std::vector<std::string> args;
+  fs::path log;
+  pid_t pid = -1;
+  int restarts = 0;
+  bool done = false;  // exited 0 on its own (end of a replay): not restarted
+  Clock::time_point restart_at{};
+  Clock::duration backoff = std::chrono::seconds(1);
+};
+
+void spawn(Child& c) {
+  const std::string exe = find_service(c.name);
+  const pid_t parent = ::getpid();
+  const pid_t pid = ::fork();
+  if (pid < 0) throw std::runtime_error(fmt::format("fork {}: {}", c.name, std::strerror(errno)));
+  if (pid == 0) {
+    // Own process group: a terminal Ctrl-C reaches `up` only, which then
+    // stops the services in order. If `up` dies, the services follow.
+    ::setpgid(0, 0);
+    ::prctl(PR_SET_PDEATHSIG, SIGTERM);
+    if (::getppid() != parent) ::_exit(1);
+    sigset_t none;
+    sigemptyset(&none);
+    ::sigprocmask(SIG_SETMASK, &none, nullptr);
+    const int fd = ::open(c.log.c_str(), O_WRONLY | O_CREAT | O_APPEND | O_CLOEXEC, 0644);
+    if (fd >= 0) {
+      ::dup2(fd, STDOUT_FILENO);
+      ::dup2(fd, STDERR_FILENO);
+    }
+    std::vector<char*> argv;
+    argv.push_back(const_cast<char*>(exe.c_str()));
+    for (auto& a : c.args) argv.push_back(const_cast<char*>(a.c_str()));
+    argv.push_back(nullptr);
+    ::execvp(exe.c_str(), argv.data());
+    std::fprintf(stderr, "cannot start %s: %s\n", exe.c_str(), std::strerror(errno));
+    ::_exit(127);
+  }
+  c.pid = pid;
+}
+
+std::string last_line(const fs::path& log) {
+  std::ifstream f(log);
+  std::string line, last;
+  while (std::getline(f, line))
+    if (!line.empty()) last = line;
+  return last;
+}
+
+std::string describe_exit(int status) {
+  if (WIFEXITED(status)) return fmt::format("exited with status {}", WEXITSTATUS(status));
+  if (WIFSIGNALED(status)) return fmt::format("killed by signal {}", WTERMSIG(status));
+  return "stopped";
+}
+
+// Stops children in pipeline order (sources first so that nothing is lost
+// in between), SIGTERM then SIGKILL after a grace period.
+void stop_all(std::vector<Child>& children) {
+  for (auto& c : children) {
+    if (c.pid <= 0) continue;
+    ::kill(c.pid, SIGTERM);
+    const auto deadline = Clock::now() + std::chrono::seconds(5);
+    int status = 0;
+    while (::waitpid(c.pid, &status, WNOHANG) == 0) {
+      if (Clock::now() > deadline) {
+        std::fprintf(stderr, "landmarc up: %s did not stop in 5 s, killing it\n", c.name.c_str());
+        ::kill(c.pid, SIGKILL);
+        ::waitpid(c.pid, &status, 0);
+        break;
+      }
+      std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    }
+    c.pid = -1;
+  }
+}
+
+struct Row {
+  LocationEstimate estimate;
+  Clock::time_point received;
+};
+
+}  // namespace
+
+Action add_up_command(CLI::App& root) {
+  struct Options {
+    std::string site, readings, qos_profiles, transport = "shm", log_dir, window_mode = "tumbling";
+    std::optional<double> window, speed;
+    double run_for = 0;
+    int domain = 0;
+    bool plain = false;
+    std::uint64_t seed = 1;
+  };
+  auto o = std::make_shared<Options>();
+  if (const char* env = std::getenv("LANDMARC_DOMAIN_ID"); env && *env)
+    o->domain = std::atoi(env);
+  auto* cmd = root.add_subcommand(
+      "up", "Run the whole system here: gateway, aggregator, locator and monitor as supervised "
+            "processes, with a live table of estimates");
+  cmd->add_option("--site", o->site,
+                  "Site file (default: deploy/sites/paper-standard.json, the paper's testbed)");
+  cmd->add_option("--readings", o->readings,
+                  "Replay this readings CSV instead of simulating the site");
+  cmd->add_option("--speed", o->speed,
+                  "Simulated (or replayed) clock as a multiple of real time (default: 60 for "
+                  "the simulator, so a 4-minute power-level scan takes 4 s; 1 for a replay)")
+      ->check(CLI::PositiveNumber);
+  cmd->add_option("--window", o->window,
+                  "Window length in seconds (default: one power-level scan cycle, or 15 s "
+                  "for RSSI sites)")
+      ->check(CLI::PositiveNumber);
+  cmd->add_option("--window-mode", o->window_mode, "tumbling or sliding")
+      ->capture_default_str()
+      ->check(CLI::IsMember({"tumbling", "sliding"}));
+  cmd->add_option("--domain", o->domain, "DDS domain (default: LANDMARC_DOMAIN_ID, else 0)")
+      ->check(CLI::Range(0, 232));
+  cmd->add_option("--qos-profiles", o->qos_profiles, "Fast DDS XML profiles for every service");
+  cmd->add_option("--transport", o->transport, "shm or udp")
+      ->capture_default_str()
+      ->check(CLI::IsMember({"shm", "udp"}));
+  cmd->add_option("--seed", o->seed, "Simulator seed")->capture_default_str();
+  cmd->add_option("--log-dir", o->log_dir,
+                  "Where the services' logs go (default: a new folder under /tmp)");
+  cmd->add_option("--run-for", o->run_for, "Stop after this many seconds (default: until Ctrl-C)")
+      ->check(CLI::NonNegativeNumber);
+  cmd->add_flag("--plain", o->plain,
+                "Print the table every few seconds instead of redrawing the screen");
+
+  return [o]() -> int {
+    if (o->site.empty()) {
+      o->site = "deploy/sites/paper-standard.json";
+      if (!fs::exists(o->site)) o->site = std::string(LANDMARC_SITES_DIR) + "/paper-standard.json";
+    }
+    Site site = load_site(o->site);
+    const bool replay = !o->readings.empty();
+    if (replay && !fs::is_regular_file(o->readings))
+      throw UsageError(fmt::format("--readings: '{}' does not exist", o->readings));
+    const double speed = o->speed.value_or(replay ? 1.0 : 60.0);
+    double window = 15;
+    if (site.signal == SignalKind::PowerLevel) {
+      const double dwell =
+          site.simulation.has_range_dwell_s() ? site.simulation.range_dwell_s() : 30.0;
+      const int ranges =
+          site.simulation.range_thresholds_dbm_size() ? site.simulation.range_thresholds_dbm_size() : 8;
+      window = dwell * ranges;
+    }
+    window = o->window.value_or(window);
+    if (o->log_dir.empty())
+      o->log_dir = (fs::temp_directory_path() / fmt::format("landmarc-up-{}", ::getpid())).string();
+    fs::create_directories(o->log_dir);
+
+    const std::string domain = std::to_string(o->domain);
+    std::vector<std::string> common{"--site", fs::absolute(o->site).string(), "--domain", domain,
+                                    "--transport", o->transport};
+    if (!o->qos_profiles.empty()) {
+      common.push_back("--qos-profiles");
+      common.push_back(fs::absolute(o->qos_profiles).string());
+    }
+    auto with = [&](std::vector<std::string> extra) {
+      extra.insert(extra.begin(), common.begin(), common.end());
+      return extra;
+    };
+    const std::string w = fmt::format("{}", window);
+    const std::string speed_text = fmt::format("{}", speed);
+    // Stop order = this order: the source first, the monitor last.
+    std::vector<Child> children;
+    if (replay)
+      children.push_back({"landmarc-gateway",
+                          with({"--id", "gateway", "--source", "replay", "--readings",
+                                fs::absolute(o->readings).string(), "--speed", speed_text})});
+    else
+      children.push_back({"landmarc-gateway",
+                          with({"--id", "gateway", "--source", "sim", "--speed", speed_text,
+                                "--seed", std::to_string(o->seed)})});
+    children.push_back({"landmarc-aggregator", with({"--id", "aggregator", "--window", w,
+                                                     "--window-mode", o->window_mode})});
+    children.push_back({"landmarc-locator", with({"--id", "locator-1"})});
+    std::vector<std::string> monitor_args{"--id", "monitor"};
+    if (o->window_mode == "tumbling") {
+      monitor_args.push_back("--window");
+      monitor_args.push_back(w);
+    }
+    children.push_back({"landmarc-monitor", with(monitor_args)});
+    for (auto& c : children) c.log = fs::path(o->log_dir) / (c.name.substr(9) + ".log");
+
+    // Signals are taken synchronously in the loop below; blocked before the
+    // DDS threads exist so that none of them receives one.
+    sigset_t signals;
+    sigemptyset(&signals);
+    sigaddset(&signals, SIGINT);
+    sigaddset(&signals, SIGTERM);
+    pthread_sigmask(SIG_BLOCK, &signals, nullptr);
+
+    dds::load_qos_profiles(o->qos_profiles);
+    dds::Node node({o->domain, "landmarc-up", o->transport});
+    auto locations = node.reader<LocationEstimatePubSubType>(dds::kLocations);
+    auto accuracy = node.reader<AccuracyReportPubSubType>(dds::kAccuracy);
+    auto health = node.reader<bus::HeartbeatPubSubType>(dds::kHealth);
+    auto truth = node.reader<bus::TruthPositionPubSubType>(dds::kTruth);
+
+    for (auto& c : children) spawn(c);
+    const bool tty = ::isatty(STDOUT_FILENO) && !o->plain;
+    std::printf("landmarc up: site '%s' (%s, %zu readers, %zu reference, %zu tracking tags) on "
+                "DDS domain %d\n",
+                site.name.c_str(), std::string(to_string(site.signal)).c_str(),
+                site.reader_count(), site.reference_tags.size(), site.tracking_tags.size(),
+                o->domain);
+    std::printf("  %s, %s windows of %g s; service logs in %s\n",
+                replay ? fmt::format("replaying {} at {}x real time", o->readings, speed).c_str()
+                       : fmt::format("SIMULATED clock running {}x faster than real time", speed)
+                             .c_str(),
+                o->window_mode.c_str(), window, o->log_dir.c_str());
+    std::fflush(stdout);
+
+    std::map<std::string, Row> rows;
+    std::map<std::string, AccuracyReport> reports;
+    std::map<std::string, std::pair<bus::Heartbeat, Clock::time_point>> beats;
+    std::map<std::string, Vec3> truth_now;
+    for (const auto& t : site.tracking_tags)
+      if (t.position) truth_now[t.id] = *t.position;
+    std::uint64_t estimates = 0;
+    const auto started = Clock::now();
+    auto last_draw = started - std::chrono::seconds(10);
+    int exit_code = kExitOk;
+    bool running = true;
+    while (running) {
+      timespec tick{0, 100'000'000};
+      const int sig = sigtimedwait(&signals, nullptr, &tick);
+      if (sig == SIGINT || sig == SIGTERM) {
+        std::printf("\nlandmarc up: %s, stopping the services\n", sig == SIGINT ? "Ctrl-C" : "SIGTERM");
+        break;
+      }
+      if (o->run_for > 0 && Clock::now() - started > std::chrono::duration<double>(o->run_for))
+        break;
+      locations.drain([&](const LocationEstimate& e, const auto&) {
+        rows[e.tag_id().to_string()] = {e, Clock::now()};
+        ++estimates;
+      });
+      accuracy.drain([&](const AccuracyReport& r, const auto&) { reports[r.scope().to_string()] = r; });
+      health.drain([&](const bus::Heartbeat& h, const auto&) {
+        beats[h.role().to_string()] = {h, Clock::now()};
+      });
+      truth.drain([&](const bus::TruthPosition& t, const auto&) {
+        truth_now[t.tag_id().to_string()] = Vec3(t.x(), t.y(), t.z());
+      });
+
+      // Supervision: a crashed service is restarted with back-off; one that
+      // rejects its configuration (exit 2) is not, since it would fail again.
+      for (auto& c : children) {
+        if (c.pid > 0) {
+          int status = 0;
+          if (::waitpid(c.pid, &status, WNOHANG) != c.pid) continue;
+          c.pid = -1;
+          if (WIFEXITED(status) && WEXITSTATUS(status) == 0) {
+            c.done = true;
+            std::printf("\nlandmarc up: %s finished\n", c.name.c_str());
+            continue;
+          }
+          std::printf("\nlandmarc up: %s %s: %s\n", c.name.c_str(), describe_exit(status).c_str(),
+                      last_line(c.log).c_str());
+          if (WIFEXITED(status) && WEXITSTATUS(status) == kExitUsage) {
+            std::printf("landmarc up: %s rejected its configuration; see %s\n", c.name.c_str(),
+                        c.log.c_str());
+            exit_code = kExitUsage;
+            running = false;
+            break;
+          }
+          c.restart_at = Clock::now() + c.backoff;
+          std::printf("landmarc up: restarting %s in %.0f s\n", c.name.c_str(),
+                      std::chrono::duration<double>(c.backoff).count());
+          c.backoff = std::min<Clock::duration>(c.backoff * 2, std::chrono::seconds(30));
+        } else if (!c.done && Clock::now() >= c.restart_at) {
+          ++c.restarts;
+          spawn(c);
+        }
+      }
+      std::fflush(stdout);
+
+      const auto now = Clock::now();
+      if (now - last_draw < std::chrono::seconds(tty ? 1 : 5)) continue;
+      last_draw = now;
+      std::string out;
+      if (tty) out += "\033[H\033[2J";
+      out += fmt::format("landmarc up - site '{}', {} - Ctrl-C stops everything\n", site.name,
+                         replay ? fmt::format("replay at {}x", speed)
+                                : fmt::format("SIMULATED clock {}x real time", speed));
+      out += fmt::format("{:<12} {:>9} {:>9} {:>9} {:>7}  {}\n", "tag", "x (m)", "y (m)",
+                         "error (m)", "age (s)", "neighbours");
+      std::size_t shown = 0;
+      for (const auto& [tag, row] : rows) {
+        if (++shown > 40) {
+          out += fmt::format("... and {} more tags\n", rows.size() - 40);
+          break;
+        }
+        const auto& p = row.estimate.position();
+        std::string err = "-";
+        if (auto t = truth_now.find(tag); t != truth_now.end())
+          err = fmt::format("{:.2f}", (Vec3(p.x(), p.y(), p.z()) - t->second).norm());
+        std::string nb;
+        for (const auto& n : row.estimate.neighbors()) nb += (nb.empty() ? "" : ",") + n.to_string();
+        out += fmt::format("{:<12} {:>9.2f} {:>9.2f} {:>9} {:>7.1f}  {}\n", tag, p.x(), p.y(), err,
+                           std::chrono::duration<double>(now - row.received).count(), nb);
+      }
+      if (rows.empty())
+        out += fmt::format("(no estimates yet: the first window closes after {} s of site time, "
+                           "about {:.0f} s from start)\n",
+                           window, window / speed + 1);
+      std::string health_line;
+      for (const auto& c : children) {
+        std::string state = c.done ? "done" : c.pid > 0 ? "up" : "restarting";
+        const std::string role = c.name.substr(9);
+        if (auto b = beats.find(role); b != beats.end() && c.pid > 0 &&
+                                       now - b->second.second > std::chrono::seconds(3))
+          state = "silent";
+        health_line += fmt::format("{} {}{}  ", role, state,
+                                   c.restarts ? fmt::format(" ({} restarts)", c.restarts) : "");
+      }
+      out += fmt::format("services: {}\n", health_line);
+      std::string acc = "accuracy: none yet";
+      if (auto a = reports.find("all"); a != reports.end())
+        acc = fmt::format("accuracy: {} estimates, mean {:.2f} m, p90 {:.2f} m", a->second.count(),
+                          a->second.mean_m(), a->second.p90_m());
+      if (auto a = reports.find("reference-loo"); a != reports.end())
+        acc += fmt::format("; reference leave-one-out mean {:.2f} m", a->second.mean_m());
+      out += fmt::format("{}; {} estimates received, up {:.0f} s\n", acc, estimates,
+                         std::chrono::duration<double>(now - started).count());
+      std::fputs(out.c_str(), stdout);
+      std::fflush(stdout);
+    }
+    stop_all(children);
+    std::printf("landmarc up: all services stopped; logs in %s\n", o->log_dir.c_str());
+    return exit_code;
+  };
+}
+
+}  // namespace landmarc::cli
