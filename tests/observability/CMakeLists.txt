@@ -11,3 +11,25 @@ target_link_libraries(observability_unit_tests
 target_compile_definitions(observability_unit_tests PRIVATE
   LANDMARC_SITES_DIR="${PROJECT_SOURCE_DIR}/deploy/sites")
 gtest_discover_tests(observability_unit_tests PROPERTIES LABELS unit)
+
+# Metrics, health, JSON API and live stream over real HTTP (127.0.0.1).
+add_executable(observability_http_tests test_http.cpp)
+target_link_libraries(observability_http_tests
+  PRIVATE landmarc_observability PkgConfig::HTTPLIB GTest::gtest_main landmarc_warnings)
+gtest_discover_tests(observability_http_tests PROPERTIES LABELS unit)
+
+# The dashboard in real headless Chromium (Debian's chromium package).
+if(EXISTS ${PROJECT_SOURCE_DIR}/common/src/simulator.cpp)
+  find_package(nlohmann_json 3 REQUIRED)
+  add_executable(observability_browser_tests test_dashboard_browser.cpp)
+  target_link_libraries(observability_browser_tests
+    PRIVATE landmarc_core nlohmann_json::nlohmann_json GTest::gtest_main landmarc_warnings)
+  target_compile_definitions(observability_browser_tests PRIVATE
+    LANDMARC_SITES_DIR="${PROJECT_SOURCE_DIR}/deploy/sites"
+    LANDMARC_DASHBOARD_DEMO="$<TARGET_FILE:landmarc-dashboard-demo>"
+    LANDMARC_TEST_ARTIFACT_DIR="${CMAKE_CURRENT_BINARY_DIR}/artifacts")
+  add_dependencies(observability_browser_tests landmarc-dashboard-demo)
+  # One browser at a time: the machines running the suite may be small.
+  gtest_discover_tests(observability_browser_tests
+    PROPERTIES LABELS browser RESOURCE_LOCK chromium TIMEOUT 300)
+endif()

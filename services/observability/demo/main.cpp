@@ -70,6 +70,9 @@ int main(int argc, char** argv) {
                  "reader silent alarm, seconds (default: 3 windows)");
   app.add_option("--tag-silent", tag_silent_s, "tag silent alarm, seconds (default: 3 windows)");
   app.add_option("--accuracy-bound", accuracy_bound_m, "p90 error bound, metres (default 2)");
+  bool wait_for_viewer = false;
+  app.add_flag("--wait-for-viewer", wait_for_viewer,
+               "start the replay once a dashboard has its live stream open");
   app.add_option("--log-level", log_level, "trace, debug, info, warn, error or off")
       ->capture_default_str()
       ->check(CLI::IsMember({"trace", "debug", "info", "warn", "error", "critical", "off"}));
@@ -131,6 +134,10 @@ int main(int argc, char** argv) {
     return kExitFailure;
   }
 
+  if (wait_for_viewer) {
+    spdlog::info("waiting for a dashboard to open the live stream");
+    while (!g_stop && state->open_streams() == 0) pause_for(0.05);
+  }
   const auto windows =
       window_signals(readings.readings, site.reader_count(), site.missing_value, window_s);
   CalibrationTable calibration(site);

@@ -66,14 +66,13 @@ void install_dashboard(HttpServer& http, std::shared_ptr<DashboardState> state) 
                       "/api/events", "/metrics", "/healthz"}}});
   });
 
-  auto streams = std::make_shared<std::atomic<std::size_t>>(0);
-  server.Get("/api/events", [state, streams](const httplib::Request&, httplib::Response& res) {
-    if (streams->fetch_add(1) >= state->limits().max_streams) {
-      streams->fetch_sub(1);
+  server.Get("/api/events", [state](const httplib::Request&, httplib::Response& res) {
+    if (state->open_streams() >= state->limits().max_streams) {
       res.status = 503;
       send_json(res, {{"error", "too many live streams open"}});
       return;
     }
+    state->stream_opened();
     res.set_header("Cache-Control", "no-store");
     res.set_header("X-Accel-Buffering", "no");
     constexpr auto kNever = std::numeric_limits<std::uint64_t>::max();
@@ -99,7 +98,7 @@ void install_dashboard(HttpServer& http, std::shared_ptr<DashboardState> state) 
           }
           return sink.write(message.data(), message.size());
         },
-        [streams](bool) { streams->fetch_sub(1); });
+        [state](bool) { state->stream_closed(); });
   });
 }
 

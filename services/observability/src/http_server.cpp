@@ -2,6 +2,7 @@
 
 #include <fmt/format.h>
 #include <httplib.h>
+#include <sys/socket.h>
 #include <spdlog/spdlog.h>
 
 #include <chrono>
@@ -19,6 +20,12 @@ HttpServer::HttpServer(std::shared_ptr<ServiceMetrics> metrics, HealthCheck heal
       health_(std::move(health)),
       server_(std::make_unique<httplib::Server>()) {
   server_->new_task_queue = [] { return new httplib::ThreadPool(kWorkerThreads); };
+  // SO_REUSEADDR only: httplib's default also sets SO_REUSEPORT, which lets a
+  // second service bind a port in use and silently share its traffic.
+  server_->set_socket_options([](int sock) {
+    int yes = 1;
+    ::setsockopt(sock, SOL_SOCKET, SO_REUSEADDR, &yes, sizeof yes);
+  });
   server_->set_keep_alive_timeout(2);
   server_->set_read_timeout(5);
   server_->set_write_timeout(5);

@@ -74,20 +74,20 @@ function drawSite() {
   const grid = el("g", { class: "grid" }, svg);
   for (let x = Math.ceil(f.minX / step) * step; x <= f.maxX; x += step) {
     el("line", { x1: mx(x), y1: my(f.minY), x2: mx(x), y2: my(f.maxY), class: "grid-line" }, grid);
-    text(grid, mx(x) + 0.05, my(f.minY) - 0.08, `${x}`, "grid-label").setAttribute("font-size", 0.28 * step);
+    text(grid, mx(x) + 0.05, my(f.minY) - 0.08, `${x}`, "grid-label").setAttribute("font-size", 0.2 * step);
   }
   for (let y = Math.ceil(f.minY / step) * step; y <= f.maxY; y += step) {
     el("line", { x1: mx(f.minX), y1: my(y), x2: mx(f.maxX), y2: my(y), class: "grid-line" }, grid);
-    text(grid, mx(f.minX) + 0.05, my(y) - 0.05, `${y}`, "grid-label").setAttribute("font-size", 0.28 * step);
+    text(grid, mx(f.minX) + 0.05, my(y) - 0.05, `${y}`, "grid-label").setAttribute("font-size", 0.2 * step);
   }
-  const size = Math.max(0.12, span / 60);
+  const size = Math.max(0.06, span / 90);
   const refs = el("g", { id: "references" }, svg);
   for (const r of view.site.reference_tags) {
     if (!r.position) continue;
     el("circle", { cx: mx(r.position.x), cy: my(r.position.y), r: size, class: "reference",
                    "data-reference-id": r.id }, refs);
-    text(refs, mx(r.position.x) + size * 1.3, my(r.position.y) + size * 0.5, r.id, "ref-label")
-      .setAttribute("font-size", size * 2.2);
+    text(refs, mx(r.position.x) + size * 1.3, my(r.position.y) + size * 2.6, r.id, "ref-label")
+      .setAttribute("font-size", size * 1.9);
   }
   const readers = el("g", { id: "readers" }, svg);
   for (const r of view.site.readers) {
@@ -120,16 +120,16 @@ function drawEstimates(estimates) {
     if (tag.truth) {
       const t = tag.truth;
       el("line", { x1: mx(p.x), y1: my(p.y), x2: mx(t.x), y2: my(t.y), class: "error-line" }, g);
-      const c = s * 1.2;
+      const c = s * 1.1;
       el("path", { class: "truth-mark",
                    d: `M${mx(t.x) - c} ${my(t.y) - c}L${mx(t.x) + c} ${my(t.y) + c}` +
                       `M${mx(t.x) + c} ${my(t.y) - c}L${mx(t.x) - c} ${my(t.y) + c}` }, g);
     }
-    el("circle", { cx: mx(p.x), cy: my(p.y), r: s * 1.8, class: "estimate", fill: colour }, g);
-    const label = text(g, mx(p.x) + s * 2.2, my(p.y) - s * 1.6, tag.tag_id, "tag-label");
+    el("circle", { cx: mx(p.x), cy: my(p.y), r: s * 1.6, class: "estimate", fill: colour }, g);
+    const label = text(g, mx(p.x) + s * 1.9, my(p.y) - s * 1.2, tag.tag_id, "tag-label");
     label.setAttribute("fill", colour);
-    label.setAttribute("font-size", s * 3.2);
-    label.setAttribute("stroke-width", s * 0.6);
+    label.setAttribute("font-size", s * 2.8);
+    label.setAttribute("stroke-width", s * 0.5);
   }
 }
 
@@ -211,8 +211,8 @@ function drawCdf(series) {
       prev = f;
     }
     el("path", { d, class: "cdf-line", stroke: s.colour, "data-series": s.name }, svg);
-    const t = text(svg, x(maxErr) - 4, y(0.08 + 0.09 * i), s.name, "cdf-text");
-    t.setAttribute("text-anchor", "end");
+    // Top left stays clear: a CDF rises to the right.
+    const t = text(svg, x(0) + 8, y(0.95 - 0.09 * i), s.name, "cdf-text");
     t.setAttribute("fill", s.colour);
   });
 }
@@ -345,8 +345,10 @@ function follow() {
   const source = new EventSource("/api/events");
   source.addEventListener("open", () => { view.connection = "live"; updateStatus(); });
   source.addEventListener("error", () => { view.connection = "lost"; updateStatus(); });
+  let snapshots = 0;
   source.addEventListener("snapshot", (event) => {
     view.connection = "live";
+    document.body.dataset.snapshots = String(++snapshots);
     render(JSON.parse(event.data));
   });
 }

@@ -13,6 +13,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include <atomic>
 #include <chrono>
 #include <condition_variable>
 #include <cstdint>
@@ -68,6 +69,11 @@ class DashboardState {
   void close();
   bool closed() const;
 
+  // Live streams (/api/events clients) open now.
+  std::size_t open_streams() const { return open_streams_.load(); }
+  void stream_opened() { ++open_streams_; }
+  void stream_closed() { --open_streams_; }
+
   const Site& site() const { return site_; }
   const DashboardLimits& limits() const { return limits_; }
 
@@ -93,6 +99,7 @@ class DashboardState {
   mutable std::condition_variable cv_;
   std::uint64_t version_ = 0;
   bool closed_ = false;
+  std::atomic<std::size_t> open_streams_{0};
   std::map<std::string, TagView, std::less<>> tags_;
   std::deque<double> errors_;
   std::map<std::string, ScopeView, std::less<>> scopes_;
