@@ -19,6 +19,8 @@ PACKAGES=(
   procps iproute2 netcat-openbsd
   # deployment: compose file validation, DDS Security PKI
   docker-compose python3-yaml openssl
+  # observability: Prometheus metrics, HTTP server, dashboard tests in headless Chromium
+  prometheus-cpp-dev libcpp-httplib-dev chromium fonts-dejavu-core
 )
 
 missing=()
