@@ -29,6 +29,11 @@ target_compile_options(landmarc_warnings INTERFACE -Wall -Wextra -Wpedantic)
 # mixing flags across objects would break its ABI.
 if(LANDMARC_NATIVE)
   add_compile_options(-march=native)
+  # GCC 12 raises a false -Wmaybe-uninitialized inside Eigen's AVX-512
+  # reductions and matrix kernels (avx512fintrin.h) wherever they inline.
+  if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU" AND CMAKE_CXX_COMPILER_VERSION VERSION_LESS 13)
+    add_compile_options(-Wno-maybe-uninitialized)
+  endif()
 endif()
 
 add_subdirectory(idl)

@@ -19,6 +19,3 @@ target_link_libraries(landmarc_core
   PUBLIC landmarc_proto Eigen3::Eigen spdlog::spdlog
   PRIVATE landmarc_warnings)
 set_target_properties(landmarc_core PROPERTIES POSITION_INDEPENDENT_CODE ON)
-# GCC 12 raises a false -Wmaybe-uninitialized inside Eigen's AVX-512 matrix
-# product kernels (avx512fintrin.h) once they are inlined into the locator.
-set_source_files_properties(src/locator.cpp PROPERTIES COMPILE_OPTIONS -Wno-maybe-uninitialized)
