@@ -453,13 +453,22 @@ Simulator::Impl::Impl(const Site& site, std::uint64_t seed)
     }
     tag.first_link = static_cast<std::uint32_t>(links.size());
     // A static tag keeps only the readers that can ever decode it: a beacon
-    // 5 fading sigmas above the mean is all but impossible.
-    const double margin =
-        5.0 * std::max(p.day.fading_sigma_db, p.night.fading_sigma_db);
+    // 4.5 fading sigmas above its mean (probability 3e-6) is taken as never.
+    // Cheaper tests first skip readers that even a +4 sigma shadowing and a
+    // +6 dB standing-wave peak would leave out of reach (large sites).
+    const double margin = 4.5 * std::max(p.day.fading_sigma_db, p.night.fading_sigma_db);
+    const double random_peak = 4.0 * p.shadowing_sigma_db + (p.multipath_components ? 6.0 : 0.0);
     for (std::uint32_t r = 0; r < readers.size(); ++r) {
       Link link{r};
       if (!tag.moving) {
-        const double mean = mean_power_dbm(tag, readers[r], tag.position);
+        const Reader& reader = readers[r];
+        const double deterministic = p.reference_power_dbm + tag.power_offset_db -
+                                     path_loss_db(reader.position, tag.position) -
+                                     wall_loss_db(reader.position, tag.position);
+        if (deterministic + random_peak + margin < weakest_dbm) continue;
+        const double shadowed = deterministic + shadowing_db(reader, tag.position);
+        if (shadowed + random_peak - 4.0 * p.shadowing_sigma_db + margin < weakest_dbm) continue;
+        const double mean = shadowed + multipath_db(reader, tag.position);
         if (mean + margin < weakest_dbm) continue;
         link.static_dbm = static_cast<float>(mean);
       }

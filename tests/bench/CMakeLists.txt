@@ -10,3 +10,9 @@ add_test(NAME bench_locator_smoke
 add_test(NAME bench_locator_vs_sklearn
   COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/compare_sklearn.py $<TARGET_FILE:bench_locator>)
 set_tests_properties(bench_locator_smoke bench_locator_vs_sklearn PROPERTIES LABELS bench)
+
+# Simulator throughput (prints its figures; see docs/simulator.md).
+add_executable(bench_simulate bench_simulate.cpp)
+target_link_libraries(bench_simulate PRIVATE landmarc_core landmarc_warnings)
+target_compile_definitions(bench_simulate PRIVATE
+  LANDMARC_SITES_DIR="${PROJECT_SOURCE_DIR}/deploy/sites")

@@ -4,6 +4,8 @@ add_executable(unit_tests
   test_locator.cpp
   test_evaluation.cpp
   test_cli.cpp
+  test_simulator.cpp
+  test_paper.cpp
 )
 target_include_directories(unit_tests PRIVATE ${PROJECT_SOURCE_DIR}/tests/support)
 target_link_libraries(unit_tests PRIVATE landmarc_core GTest::gtest_main landmarc_warnings)
@@ -12,3 +14,7 @@ target_compile_definitions(unit_tests PRIVATE
   LANDMARC_DATASETS_DIR="${LANDMARC_DATASETS_DIR}")
 add_dependencies(unit_tests landmarc)
 gtest_discover_tests(unit_tests PROPERTIES LABELS unit DISCOVERY_TIMEOUT 60)
+target_compile_definitions(unit_tests PRIVATE LANDMARC_SITES_DIR="${PROJECT_SOURCE_DIR}/deploy/sites")
+# The reproduction program itself, reduced to 12 one-hour groups.
+add_test(NAME paper_reduced COMMAND landmarc --log-level warn paper --hours 12 --only fig5 --check)
+set_tests_properties(paper_reduced PROPERTIES LABELS unit)

@@ -36,7 +36,7 @@ void print_figures(const std::vector<PaperFigure>& figures) {
 Action add_paper_command(CLI::App& root) {
   struct Options {
     std::string sites = LANDMARC_SITES_DIR, out;
-    std::uint64_t seed = 1;
+    std::uint64_t seed = kPaperDefaultSeed;
     int hours = 48;
     int seeds = 1;
     std::vector<std::string> only;

@@ -15,6 +15,9 @@
 namespace landmarc {
 
 inline constexpr double kGroupSeconds = 3600.0;
+// The environment the reproduction reports by default (docs/simulator.md
+// gives the figures over other seeds too).
+inline constexpr std::uint64_t kPaperDefaultSeed = 3;
 
 // Errors of one simulated run, per estimate, with the window each came from.
 struct GroupedErrors {
@@ -46,7 +49,7 @@ struct PaperFigure {
 
 struct PaperOptions {
   std::filesystem::path sites_dir;  // holds the paper-*.json sites
-  std::uint64_t seed = 1;
+  std::uint64_t seed = kPaperDefaultSeed;
   int hours = 48;                    // groups per run (the paper: 48)
   std::vector<std::string> only;     // figure ids to run; empty = all
 };

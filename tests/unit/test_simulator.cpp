@@ -1,0 +1,401 @@
+// The radio simulator: determinism, the physics of each model part, scan
+// decoding, moving tags' truth, and rejection of bad parameters.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <map>
+#include <numeric>
+#include <set>
+#include <algorithm>
+
+#include "landmarc/simulator.hpp"
+
+namespace landmarc {
+namespace {
+
+// One reader at the origin and static tags at the given positions; the
+// `simulation` section is spliced in verbatim.
+std::string site_json(const std::string& signal, const std::vector<Vec3>& tags,
+                      const std::string& simulation, bool tracking = true) {
+  std::string list;
+  for (std::size_t i = 0; i < tags.size(); ++i)
+    list += (i ? "," : "") + std::string("{\"id\":\"T") + std::to_string(i) + "\",\"position\":{\"x\":" +
+            std::to_string(tags[i].x()) + ",\"y\":" + std::to_string(tags[i].y()) +
+            ",\"z\":" + std::to_string(tags[i].z()) + "}}";
+  return "{\"name\":\"test\",\"signal\":\"" + signal +
+         "\",\"readers\":[{\"id\":\"R\",\"position\":{\"x\":0,\"y\":0}}]," +
+         (tracking ? "\"tracking_tags\":[" : "\"reference_tags\":[") + list + "]," +
+         "\"simulation\":{" + simulation + "}}";
+}
+
+// Everything random switched off except what a test turns back on: the
+// defaults below, overridden key by key by `changes`.
+std::string quiet(const std::map<std::string, std::string>& changes = {}) {
+  std::map<std::string, std::string> keys{
+      {"shadowing_sigma_db", "0"},
+      {"multipath_components", "0"},
+      {"tag_power_sigma_db", "0"},
+      {"beacon_loss_probability", "0"},
+      {"sensitivity_dbm", "-200"},
+      {"rssi_step_db", "0.001"},
+      {"day", R"({"blockage_rate_per_hour":0,"fading_sigma_db":0})"},
+      {"night", R"({"blockage_rate_per_hour":0,"fading_sigma_db":0})"}};
+  for (const auto& [k, v] : changes) keys[k] = v;
+  std::string out;
+  for (const auto& [k, v] : keys) out += (out.empty() ? "\"" : ",\"") + k + "\":" + v;
+  return out;
+}
+
+std::vector<Reading> run(const Site& site, std::uint64_t seed, double duration) {
+  Simulator sim(site, seed);
+  std::vector<Reading> out;
+  sim.advance(duration, out);
+  return out;
+}
+
+// Mean value per tag (TagTable index).
+std::map<std::uint32_t, double> mean_by_tag(const std::vector<Reading>& readings) {
+  std::map<std::uint32_t, std::pair<double, int>> acc;
+  for (const auto& r : readings) {
+    acc[r.tag].first += r.value;
+    acc[r.tag].second += 1;
+  }
+  std::map<std::uint32_t, double> out;
+  for (const auto& [tag, a] : acc) out[tag] = a.first / a.second;
+  return out;
+}
+
+bool same(const std::vector<Reading>& a, const std::vector<Reading>& b) {
+  if (a.size() != b.size()) return false;
+  for (std::size_t i = 0; i < a.size(); ++i)
+    if (a[i].time_s != b[i].time_s || a[i].reader != b[i].reader || a[i].tag != b[i].tag ||
+        a[i].value != b[i].value)
+      return false;
+  return true;
+}
+
+Site paper_site(const std::string& name) {
+  return load_site(std::string(LANDMARC_SITES_DIR) + "/" + name + ".json");
+}
+
+TEST(Simulator, SameSeedSameReadingsWhateverTheChunking) {
+  const Site site = paper_site("paper-standard");
+  const auto once = run(site, 7, 4 * 3600.0);
+  ASSERT_GT(once.size(), 1000u);
+  Simulator sim(site, 7);
+  std::vector<Reading> pieces;
+  for (double t = 0; t < 4 * 3600.0;) {
+    t = std::min(4 * 3600.0, t + 17.3);  // not a multiple of anything in the model
+    sim.advance(t, pieces);
+  }
+  EXPECT_TRUE(same(once, pieces));
+  EXPECT_FALSE(same(once, run(site, 8, 4 * 3600.0)));
+  EXPECT_TRUE(std::is_sorted(once.begin(), once.end(),
+                             [](const Reading& a, const Reading& b) { return a.time_s < b.time_s; }));
+}
+
+TEST(Simulator, RssiSiteIsDeterministicToo) {
+  const Site site = paper_site("paper-standard-rssi");
+  EXPECT_TRUE(same(run(site, 11, 600), run(site, 11, 600)));
+  EXPECT_FALSE(same(run(site, 11, 600), run(site, 12, 600)));
+}
+
+TEST(Simulator, MeanRssiFallsWithDistanceAtTheConfiguredSlope) {
+  std::vector<Vec3> tags;
+  for (double d : {1.0, 2.0, 4.0, 8.0, 16.0, 32.0}) tags.emplace_back(d, 0, 0);
+  const Site site = parse_site(
+      site_json("RSSI_DBM", tags,
+                quiet({{"path_loss_exponent", "2.8"},
+                       {"reference_power_dbm", "-42"},
+                       {"profile", "\"DAY\""},
+                       {"day", R"({"fading_sigma_db":3,"blockage_rate_per_hour":0})"}})),
+      "slope.json");
+  const auto means = mean_by_tag(run(site, 3, 6 * 3600.0));
+  ASSERT_EQ(means.size(), tags.size());
+  // Least-squares line of mean RSSI against 10 log10(d).
+  double sx = 0, sy = 0, sxx = 0, sxy = 0;
+  for (std::uint32_t i = 0; i < tags.size(); ++i) {
+    const double x = 10 * std::log10(tags[i].x()), y = means.at(i);
+    sx += x, sy += y, sxx += x * x, sxy += x * y;
+  }
+  const double n = double(tags.size());
+  const double slope = (n * sxy - sx * sy) / (n * sxx - sx * sx);
+  const double intercept = (sy - slope * sx) / n;
+  EXPECT_NEAR(slope, -2.8, 0.03);
+  EXPECT_NEAR(intercept, -42, 0.3);
+}
+
+TEST(Simulator, PartitionLowersRssiByItsAttenuation) {
+  // Two tags 5 m from the reader; only the second one's path crosses the wall.
+  const Site site = parse_site(
+      site_json("RSSI_DBM", {Vec3(5, 0, 0), Vec3(0, 5, 0)},
+                quiet({{"profile", "\"NIGHT\""},
+                       {"night", R"({"fading_sigma_db":2,"blockage_rate_per_hour":0})"},
+                       {"walls", R"([{"id":"w","from":{"x":-1,"y":2},"to":{"x":1,"y":2},)"
+                                 R"("attenuation_db":7.5}])"}})),
+      "wall.json");
+  const auto means = mean_by_tag(run(site, 5, 4 * 3600.0));
+  EXPECT_NEAR(means.at(0) - means.at(1), 7.5, 0.25);
+}
+
+TEST(Simulator, DayFadesMoreThanNight) {
+  auto spread = [](const std::string& profile) {
+    const Site site = parse_site(
+        site_json("RSSI_DBM", {Vec3(3, 0, 0)},
+                  quiet({{"profile", "\"" + profile + "\""},
+                         {"day", R"({"fading_sigma_db":3,"blockage_rate_per_hour":0})"},
+                         {"night", R"({"fading_sigma_db":1,"blockage_rate_per_hour":0})"}})),
+        "activity.json");
+    const auto readings = run(site, 9, 4 * 3600.0);
+    double sum = 0, sq = 0;
+    for (const auto& r : readings) sum += r.value, sq += r.value * r.value;
+    const double n = double(readings.size());
+    return std::sqrt(sq / n - (sum / n) * (sum / n));
+  };
+  const double day = spread("DAY"), night = spread("NIGHT");
+  EXPECT_NEAR(day, 3.0, 0.2);
+  EXPECT_NEAR(night, 1.0, 0.1);
+}
+
+TEST(Simulator, BlockingPeopleLowerTheMeanOnlyWhenPresent) {
+  auto mean_rssi = [](double rate) {
+    const Site site = parse_site(
+        site_json("RSSI_DBM", {Vec3(3, 0, 0)},
+                  quiet({{"profile", "\"DAY\""},
+                         {"blockage_attenuation_db", "10"},
+                         {"blockage_duration_s", "120"},
+                         {"day", "{\"fading_sigma_db\":0,\"blockage_rate_per_hour\":" +
+                                     std::to_string(rate) + "}"}})),
+        "blocking.json");
+    return mean_by_tag(run(site, 4, 48 * 3600.0)).at(0);
+  };
+  // Blockings arrive as a Poisson process and overlap: blocked a fraction
+  // 1 - exp(-rate * duration) of the time.
+  const double rate = 3.0;
+  const double expected_drop = 10.0 * (1 - std::exp(-rate * 120 / 3600.0));
+  EXPECT_NEAR(mean_rssi(0) - mean_rssi(rate), expected_drop, 0.35 * expected_drop);
+}
+
+TEST(Simulator, TagsAtOneSpotDifferByTheirTransmitPower) {
+  const std::vector<Vec3> spot(6, Vec3(2, 1, 0));
+  auto spread = [&](double sigma) {
+    const Site site = parse_site(
+        site_json("RSSI_DBM", spot, quiet({{"tag_power_sigma_db", std::to_string(sigma)}})),
+        "power.json");
+    auto means = mean_by_tag(run(site, 21, 3600.0));
+    auto [lo, hi] = std::minmax_element(means.begin(), means.end(),
+                                        [](auto& a, auto& b) { return a.second < b.second; });
+    return hi->second - lo->second;
+  };
+  EXPECT_LT(spread(0), 1e-9);
+  EXPECT_GT(spread(3), 1.0);
+}
+
+TEST(Simulator, ShadowingIsSpatiallyCorrelated) {
+  // Static power (no fading) of tags along a line: neighbours 0.2 m apart see
+  // similar shadowing, tags 20 m apart independent offsets.
+  std::vector<Vec3> tags;
+  for (int i = 0; i < 200; ++i) tags.emplace_back(10 + 0.2 * i, 5, 0);
+  const Site site = parse_site(
+      site_json("RSSI_DBM", tags,
+                quiet({{"shadowing_sigma_db", "6"},
+                       {"shadowing_correlation_m", "2"},
+                       {"path_loss_exponent", "0.000001"}})),
+      "shadow.json");
+  const auto means = mean_by_tag(run(site, 2, 60.0));
+  ASSERT_EQ(means.size(), tags.size());
+  double near = 0, far = 0;
+  int n_near = 0, n_far = 0;
+  for (std::uint32_t i = 0; i + 1 < tags.size(); ++i, ++n_near)
+    near += std::pow(means.at(i) - means.at(i + 1), 2);
+  for (std::uint32_t i = 0; i + 100 < tags.size(); ++i, ++n_far)
+    far += std::pow(means.at(i) - means.at(i + 100), 2);
+  // Exponential correlation: E[diff^2] = 2 sigma^2 (1 - exp(-d / dc)).
+  EXPECT_LT(near / n_near, 0.5 * far / n_far);
+  EXPECT_GT(far / n_far, 2 * 36 * 0.3);
+}
+
+TEST(Simulator, ScanReportsTheLowestDetectingRangeOncePerCycle) {
+  // 9 m at exponent 2.5 from -40 dBm: -63.9 dBm, between the thresholds of
+  // range 4 (-60) and range 5 (-65).
+  const Site site = parse_site(site_json("POWER_LEVEL", {Vec3(9, 0, 0)}, quiet()), "scan.json");
+  const auto readings = run(site, 1, 10 * 240.0);
+  ASSERT_EQ(readings.size(), 9u);  // the cycle ending at 2400 s is not in [0, 2400)
+  for (std::size_t i = 0; i < readings.size(); ++i) {
+    EXPECT_EQ(readings[i].value, 5.0);  // -63.9 >= -65 (range 5), < -60 (range 4)
+    EXPECT_DOUBLE_EQ(readings[i].time_s, 240.0 * double(i + 1));
+  }
+}
+
+TEST(Simulator, ScanWithCustomRangesAndDwell) {
+  const Site site = parse_site(
+      site_json("POWER_LEVEL", {Vec3(1, 0, 0), Vec3(4, 0, 0)},
+                quiet({{"range_thresholds_dbm", "[-30,-50,-70]"},
+                       {"range_dwell_s", "10"},
+                       {"beacon_interval_s", "2"}})),
+      "scan3.json");
+  // 1 m: -40 dBm -> range 2; 4 m: -55 dBm -> range 3. Cycles of 30 s.
+  const auto readings = run(site, 1, 301.0);
+  ASSERT_EQ(readings.size(), 20u);
+  for (const auto& r : readings) {
+    EXPECT_EQ(r.value, r.tag == 0 ? 2.0 : 3.0);
+    EXPECT_EQ(std::fmod(r.time_s, 30.0), 0.0);
+  }
+}
+
+TEST(Simulator, BeaconsAverageTheConfiguredInterval) {
+  const Site site = parse_site(site_json("RSSI_DBM", {Vec3(2, 0, 0)}, quiet()), "beacons.json");
+  const auto readings = run(site, 6, 20 * 3600.0);
+  EXPECT_NEAR(double(readings.size()), 20 * 3600.0 / 7.5, 0.03 * 20 * 3600.0 / 7.5);
+  for (std::size_t i = 1; i < readings.size(); ++i) {
+    const double gap = readings[i].time_s - readings[i - 1].time_s;
+    EXPECT_GE(gap, 3.75 - 1e-9);
+    EXPECT_LE(gap, 11.25 + 1e-9);
+  }
+}
+
+TEST(Simulator, ReaderDecodesAtMostItsCapacityPerWindow) {
+  const std::vector<Vec3> many(40, Vec3(1, 1, 0));
+  const Site site = parse_site(
+      site_json("RSSI_DBM", many, quiet({{"reader_capacity", "10"}, {"capacity_window_s", "7.5"}})),
+      "capacity.json");
+  const auto readings = run(site, 8, 600.0);
+  std::map<std::int64_t, int> per_window;
+  for (const auto& r : readings) ++per_window[std::int64_t(std::floor(r.time_s / 7.5))];
+  ASSERT_FALSE(per_window.empty());
+  for (const auto& [w, n] : per_window) EXPECT_LE(n, 10) << "window " << w;
+  EXPECT_GE(per_window.size(), 75u);  // saturated: every window full
+}
+
+TEST(Simulator, LostBeaconsFollowTheLossProbability) {
+  auto count = [](double loss) {
+    const Site site = parse_site(
+        site_json("RSSI_DBM", {Vec3(2, 0, 0)},
+                  quiet({{"beacon_loss_probability", std::to_string(loss)}})),
+        "loss.json");
+    return double(run(site, 10, 20 * 3600.0).size());
+  };
+  EXPECT_NEAR(count(0.3) / count(0), 0.7, 0.03);
+}
+
+TEST(Simulator, MovingTagFollowsItsPathAndTruthMatches) {
+  const Site site = parse_site(R"({"readers":[{"id":"R","position":{"x":0,"y":0}}],
+      "reference_tags":[{"id":"A","position":{"x":1,"y":1}}],
+      "tracking_tags":[{"id":"M","position":{"x":0,"y":0},"path":[{"x":10,"y":0},{"x":10,"y":5}],
+                        "speed_mps":0.5},
+                       {"id":"S","position":{"x":3,"y":3}}],
+      "simulation":{"truth_interval_s":2,"beacon_interval_s":1}})",
+                               "moving.json");
+  Simulator sim(site, 1);
+  ASSERT_TRUE(sim.is_moving(0));
+  ASSERT_FALSE(sim.is_moving(1));
+  EXPECT_TRUE(sim.true_position(0, 0).isApprox(Vec3(0, 0, 0)));
+  EXPECT_TRUE(sim.true_position(0, 10).isApprox(Vec3(5, 0, 0)));
+  EXPECT_TRUE(sim.true_position(0, 24).isApprox(Vec3(10, 2, 0)));
+  EXPECT_TRUE(sim.true_position(0, 30).isApprox(Vec3(10, 5, 0)));  // end of the route ...
+  EXPECT_TRUE(sim.true_position(0, 36).isApprox(Vec3(10, 2, 0)));  // ... and back
+  EXPECT_TRUE(sim.true_position(0, 60).isApprox(Vec3(0, 0, 0)));
+  EXPECT_TRUE(sim.true_position(1, 1234).isApprox(Vec3(3, 3, 0)));
+
+  const TruthFile truth = simulated_truth(sim, site, 100);
+  const auto& rows = truth.by_tag.at("M");
+  ASSERT_EQ(rows.size(), 50u);  // every 2 s in [0, 100)
+  for (const auto& row : rows)
+    EXPECT_TRUE(row.position.isApprox(sim.true_position(0, row.time_s), 1e-12)) << row.time_s;
+  ASSERT_EQ(truth.by_tag.at("S").size(), 1u);
+
+  // Readings of the moving tag get weaker as it walks away from the reader.
+  std::vector<Reading> readings;
+  sim.advance(30, readings);
+  double early = 0, late = 0;
+  int n_early = 0, n_late = 0;
+  for (const auto& r : readings) {
+    if (r.tag != 1) continue;  // TagTable: A = 0, M = 1, S = 2
+    if (r.time_s < 8) early += r.value, ++n_early;
+    if (r.time_s > 22) late += r.value, ++n_late;
+  }
+  ASSERT_GT(n_early, 0);
+  ASSERT_GT(n_late, 0);
+  EXPECT_GT(early / n_early, late / n_late + 5);
+}
+
+// Expects the Simulator to reject `simulation` with a message naming `field`.
+void expect_rejected(const std::string& simulation, const std::string& field) {
+  const Site site = parse_site(site_json("POWER_LEVEL", {Vec3(1, 1, 0)}, simulation), "bad.json");
+  try {
+    Simulator sim(site, 1);
+    FAIL() << "accepted " << simulation;
+  } catch (const SiteError& e) {
+    EXPECT_NE(std::string(e.what()).find(field), std::string::npos) << e.what();
+    EXPECT_EQ(std::string(e.what()).find('\n'), std::string::npos);
+  }
+}
+
+TEST(Simulator, RejectsBadParametersNamingTheField) {
+  expect_rejected("\"path_loss_exponent\":-1", "simulation.path_loss_exponent");
+  expect_rejected("\"path_loss_exponent\":0", "simulation.path_loss_exponent");
+  expect_rejected("\"reference_distance_m\":0", "simulation.reference_distance_m");
+  expect_rejected("\"shadowing_sigma_db\":-2", "simulation.shadowing_sigma_db");
+  expect_rejected("\"shadowing_correlation_m\":0", "simulation.shadowing_correlation_m");
+  expect_rejected("\"shadowing_components\":0", "simulation.shadowing_components");
+  expect_rejected("\"tag_power_sigma_db\":\"NaN\"", "simulation.tag_power_sigma_db");
+  expect_rejected("\"beacon_interval_s\":0", "simulation.beacon_interval_s");
+  expect_rejected("\"beacon_jitter\":1", "simulation.beacon_jitter");
+  expect_rejected("\"beacon_loss_probability\":1", "simulation.beacon_loss_probability");
+  expect_rejected("\"reader_capacity\":0", "simulation.reader_capacity");
+  expect_rejected("\"range_thresholds_dbm\":[-40,-40]", "simulation.range_thresholds_dbm[1]");
+  expect_rejected("\"range_thresholds_dbm\":[-40,\"Infinity\"]", "simulation.range_thresholds_dbm[1]");
+  expect_rejected("\"range_dwell_s\":0", "simulation.range_dwell_s");
+  expect_rejected("\"rssi_step_db\":0", "simulation.rssi_step_db");
+  expect_rejected("\"day_start_h\":20,\"day_end_h\":8", "simulation.day_end_h");
+  expect_rejected("\"day\":{\"fading_sigma_db\":-1}", "simulation.day.fading_sigma_db");
+  expect_rejected("\"night\":{\"blockage_rate_per_hour\":-1}",
+                  "simulation.night.blockage_rate_per_hour");
+  expect_rejected("\"blockage_duration_s\":0", "simulation.blockage_duration_s");
+  expect_rejected("\"walls\":[{\"from\":{\"x\":1,\"y\":1},\"to\":{\"x\":1,\"y\":1},\"attenuation_db\":3}]",
+                  "simulation.walls[0].to");
+  expect_rejected("\"walls\":[{\"from\":{\"x\":0,\"y\":1},\"to\":{\"x\":1,\"y\":1},\"attenuation_db\":-3}]",
+                  "simulation.walls[0].attenuation_db");
+  expect_rejected("\"carrier_frequency_hz\":0", "simulation.carrier_frequency_hz");
+  expect_rejected("\"multipath_components\":5000", "simulation.multipath_components");
+  expect_rejected("\"truth_interval_s\":0", "simulation.truth_interval_s");
+}
+
+TEST(Simulator, RejectsUnknownSimulationKeyAndMissingPositions) {
+  EXPECT_THROW(parse_site(site_json("RSSI_DBM", {Vec3(1, 1, 0)}, "\"path_loss\":2"), "x.json"),
+               SiteError);
+  const Site no_reader_position = parse_site(
+      R"({"readers":[{"id":"R"}],"reference_tags":[{"id":"A","position":{"x":1,"y":1}}]})", "x");
+  try {
+    Simulator sim(no_reader_position, 1);
+    FAIL();
+  } catch (const SiteError& e) {
+    EXPECT_NE(std::string(e.what()).find("readers[0].position"), std::string::npos) << e.what();
+  }
+  const Site no_truth = parse_site(
+      R"({"readers":[{"id":"R","position":{"x":0,"y":0}}],"tracking_tags":[{"id":"T"}]})", "x");
+  try {
+    Simulator sim(no_truth, 1);
+    FAIL();
+  } catch (const SiteError& e) {
+    EXPECT_NE(std::string(e.what()).find("tracking_tags[0].position"), std::string::npos) << e.what();
+  }
+}
+
+TEST(Simulator, BuiltInSitesLoadAndSimulate) {
+  for (const char* name : {"paper-standard", "paper-placement2", "paper-3readers", "paper-dense",
+                           "paper-dense-2", "paper-sparse", "paper-sparse-2", "paper-partition",
+                           "paper-standard-rssi", "shelf-3d"}) {
+    SCOPED_TRACE(name);
+    const Site site = paper_site(name);
+    EXPECT_FALSE(site.comment.empty());
+    EXPECT_EQ(site.name, name);
+    const auto readings = run(site, 1, 1200);
+    std::set<std::uint32_t> heard;
+    for (const auto& r : readings) heard.insert(r.tag);
+    EXPECT_EQ(heard.size(), site.reference_tags.size() + site.tracking_tags.size());
+  }
+}
+
+}  // namespace
+}  // namespace landmarc
