@@ -89,6 +89,6 @@ if [ "${BASH_SOURCE[0]}" = "$0" ]; then
     # Replaces this shell, so that the caller's $! is the command itself.
     exec) exec ip netns exec "$1-h$2" "${@:3}" ;;
     addr) lmnet_addr "$@" ;;
-    *) sed -n '2,16p' "$0" | sed 's/^# \{0,1\}//'; exit 2 ;;
+    *) awk 'NR > 1 && !/^#/ {exit} NR > 1 {sub(/^# ?/, ""); print}' "$0"; exit 2 ;;
   esac
 fi

@@ -33,7 +33,7 @@ while [ $# -gt 0 ]; do
     --days) DAYS=$2; shift 2 ;;
     --identities) IDENTITIES=$2; shift 2 ;;
     --owner) OWNER=$2; shift 2 ;;
-    -h | --help) sed -n '2,21p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
+    -h | --help) awk 'NR > 1 && !/^#/ {exit} NR > 1 {sub(/^# ?/, ""); print}' "$0"; exit 0 ;;
     *) echo "make-pki: unknown argument '$1' (see --help)" >&2; exit 2 ;;
   esac
 done

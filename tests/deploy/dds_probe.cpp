@@ -81,6 +81,9 @@ struct Options {
   std::string gateway_id = "forger";
   std::string reader_id = "R1";
   double value = 1;
+  double clock_rate = 1;
+  double clock_lead = 0;
+  bool follow_time = false;
 };
 
 // One participant with a publisher and a subscriber, torn down in order.
@@ -239,6 +242,15 @@ int write_readings(const Options& o) {
     std::cout << "denied: cannot create a writer of landmarc/internal/readings" << std::endl;
     return kDenied;
   }
+  // follow_time: stamp the forged detections with the newest event time of
+  // the other gateways' detections, as a forger that can read the topic would,
+  // so that they fall into the window being collected. Without read access
+  // (or before anything was read) the clock below is used.
+  fdds::DataReader* reader = nullptr;
+  if (o.follow_time) reader = p.reader(topic, "readings_reader");
+  double newest = -1;
+  landmarc::bus::ReadingBatch seen;
+  fdds::SampleInfo info;
   const auto tags = split(o.tags);
   std::uint64_t seq = 0;
   int max_matched = 0;
@@ -247,11 +259,20 @@ int write_readings(const Options& o) {
     fdds::PublicationMatchedStatus st;
     writer->get_publication_matched_status(st);
     max_matched = std::max(max_matched, st.current_count);
+    while (reader && reader->take_next_sample(&seen, &info) == ReturnCode_t::RETCODE_OK) {
+      if (!info.valid_data || seen.gateway_id() == o.gateway_id) continue;
+      for (const auto& d : seen.detections()) newest = std::max(newest, d.time_s());
+    }
     landmarc::bus::ReadingBatch batch;
     batch.gateway_id(o.gateway_id);
     batch.sequence_number(++seq);
     batch.end_of_stream(false);
-    const double t = std::chrono::duration<double>(Clock::now() - t0).count();
+    // Event time of a gateway started with this probe at --speed clock_rate,
+    // plus a lead: the forged detections fall into a window still open.
+    const double t =
+        newest >= 0 ? newest
+                    : o.clock_lead +
+                          o.clock_rate * std::chrono::duration<double>(Clock::now() - t0).count();
     for (const auto& tag : tags) {
       landmarc::bus::Detection d;
       d.reader_id(o.reader_id);
@@ -299,6 +320,13 @@ int main(int argc, char** argv) {
   app.add_option("--gateway-id", o.gateway_id, "write-readings: gateway_id field");
   app.add_option("--reader-id", o.reader_id, "write-readings: reader id of the detections");
   app.add_option("--value", o.value, "write-readings: signal value");
+  app.add_option("--clock-rate", o.clock_rate,
+                 "write-readings: event seconds per real second since the start")
+      ->capture_default_str();
+  app.add_option("--clock-lead", o.clock_lead, "write-readings: event seconds added")
+      ->capture_default_str();
+  app.add_flag("--follow-time", o.follow_time,
+               "write-readings: stamp with the newest event time read on the topic");
   if (const char* env = std::getenv("LANDMARC_DOMAIN_ID"); env && *env) o.domain = std::atoi(env);
   CLI11_PARSE(app, argc, argv);
 

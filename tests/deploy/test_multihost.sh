@@ -32,6 +32,8 @@ QOS=$DEPLOY_SRC/deploy/qos/landmarc_qos.xml
 TAGS=$(tracking_tags "$SITE")
 READER=$(first_reader "$SITE")
 export LANDMARC_DOMAIN_ID=0
+# The paper testbed scans 8 power levels for 30 s each: at 40x a report every 6 s.
+SPEED=40
 COMMON=(--site "$SITE" --qos-profiles "$QOS" --transport udp)
 SUB_PROFILES=$QOS
 case "$MODE" in
@@ -52,7 +54,7 @@ esac
 echo "hosts: $(for i in 1 2 3 4 5 6 7; do printf '%s ' "$(lmnet_addr "$NET" $i)"; done)"
 echo "tracking tags: $TAGS"
 
-start "$NET" 1 gateway "$BIN/landmarc-gateway" "${COMMON[@]}" --id gw1 --source sim --speed 10
+start "$NET" 1 gateway "$BIN/landmarc-gateway" "${COMMON[@]}" --id gw1 --source sim --speed "$SPEED"
 start "$NET" 2 aggregator "$BIN/landmarc-aggregator" "${COMMON[@]}" --id agg1 --window 2
 start "$NET" 3 locator-primary "$BIN/landmarc-locator" "${COMMON[@]}" --id locator-primary \
   --strength 10
@@ -60,9 +62,14 @@ primary=$LAST_PID
 start "$NET" 4 locator-standby "$BIN/landmarc-locator" "${COMMON[@]}" --id locator-standby \
   --strength 5
 monitor=""
+http=0
 if [ -x "$BIN/landmarc-monitor" ]; then
-  start "$NET" 5 monitor "$BIN/landmarc-monitor" "${COMMON[@]}" --id monitor \
-    --http-host 0.0.0.0 --http-port 8080
+  http_flags=()
+  if "$BIN/landmarc-monitor" --help 2>/dev/null | grep -q -- --http-port; then
+    http=1
+    http_flags=(--http-host 0.0.0.0 --http-port 8080)
+  fi
+  start "$NET" 5 monitor "$BIN/landmarc-monitor" "${COMMON[@]}" --id monitor "${http_flags[@]}"
   monitor=$LAST_PID
 fi
 
@@ -78,7 +85,7 @@ fi
 if [ "$MODE" = multicast ]; then
   # Control for the security test: an unknown participant's forged detections.
   start "$NET" 6 forger "$PROBE" write-readings --profiles "$QOS" --gateway-id forger \
-    --tags FORGED-1 --reader-id "$READER" --value 1 --duration 90
+    --tags FORGED-1 --reader-id "$READER" --value 1 --follow-time --duration 90
   forger=$LAST_PID
 fi
 
@@ -99,6 +106,9 @@ if [ "$MODE" = multicast ]; then
   kill "$forger" 2>/dev/null
 fi
 if [ -n "$monitor" ]; then
+  check "the monitor runs on its host" kill -0 "$monitor"
+fi
+if [ "$http" = 1 ]; then
   ok=1
   for _ in $(seq 100); do
     "$LMNET" exec "$NET" 6 bash "$DEPLOY_SRC/deploy/docker/healthcheck.sh" 8080 \

@@ -33,14 +33,20 @@ PLAIN=$DEPLOY_SRC/deploy/qos/landmarc_qos.xml
 TAGS=$(tracking_tags "$SITE")
 READER=$(first_reader "$SITE")
 export LANDMARC_DOMAIN_ID=0
+# The paper testbed scans 8 power levels for 30 s each: at 40x a report every 6 s.
+SPEED=40
 svc() {  # svc IDENTITY: the flags of a secured service
   echo --site "$SITE" --transport udp --qos-profiles "$PKI/profiles/$1.xml"
 }
 
 # shellcheck disable=SC2046
-start "$NET" 1 gateway "$BIN/landmarc-gateway" $(svc gateway) --id gw1 --source sim --speed 10
+# 2400 s of site time: ten scan cycles, a minute at 40x; then end of stream.
+start "$NET" 1 gateway "$BIN/landmarc-gateway" $(svc gateway) --id gw1 --source sim \
+  --speed "$SPEED" --duration 2400
+gateway=$LAST_PID
 # shellcheck disable=SC2046
 start "$NET" 2 aggregator "$BIN/landmarc-aggregator" $(svc aggregator) --id agg1 --window 2
+aggregator=$LAST_PID
 # shellcheck disable=SC2046
 start "$NET" 3 locator "$BIN/landmarc-locator" $(svc locator) --id locator-1 --strength 10
 if [ -x "$BIN/landmarc-monitor" ]; then
@@ -50,11 +56,14 @@ fi
 
 FORGED=FORGED-NOCERT,FORGED-ROGUE,FORGED-GUEST
 start "$NET" 6 forge-nocert "$PROBE" write-readings --profiles "$PLAIN" --gateway-id forger \
-  --tags FORGED-NOCERT --reader-id "$READER" --value 1 --duration 120
+  --tags FORGED-NOCERT --reader-id "$READER" --value 1 --follow-time \
+  --clock-rate "$SPEED" --clock-lead 10 --duration 120
 start "$NET" 6 forge-rogue "$PROBE" write-readings --profiles "$ROGUE/profiles/gateway.xml" \
-  --gateway-id gw1 --tags FORGED-ROGUE --reader-id "$READER" --value 1 --duration 120
+  --gateway-id gw1 --tags FORGED-ROGUE --reader-id "$READER" --value 1 --follow-time \
+  --clock-rate "$SPEED" --clock-lead 10 --duration 120
 start "$NET" 6 forge-guest "$PROBE" write-readings --profiles "$PKI/profiles/guest.xml" \
-  --gateway-id gw1 --tags FORGED-GUEST --reader-id "$READER" --value 1 --duration 120
+  --gateway-id gw1 --tags FORGED-GUEST --reader-id "$READER" --value 1 --follow-time \
+  --clock-rate "$SPEED" --clock-lead 10 --duration 120
 guest_writer=$LAST_PID
 
 start "$NET" 5 client "$PROBE" listen-locations --profiles "$PKI/profiles/client.xml" \
@@ -82,4 +91,19 @@ wait_exit "$rogue" 40; rc=$?
 check "participant certified by another CA reads no estimate (rc $rc)" [ $rc -eq 3 ]
 wait_exit "$guest" 40; rc=$?
 check "guest may not create a locations reader (rc $rc)" [ $rc -eq 4 ]
+
+# Not one forged detection even reached the aggregator: it received exactly
+# what the gateway published (a forged one would count, late or not).
+wait_exit "$gateway" 120; rc=$?
+check "gateway ends its stream (rc $rc)" [ $rc -eq 0 ]
+sleep 1
+kill -TERM "$aggregator"
+wait_exit "$aggregator" 20
+published=$(sed -n 's/.*end of stream announced after \([0-9]*\) detections.*/\1/p' \
+  "$TMP/gateway.log")
+received=$(sed -n 's/.*stopped: \([0-9]*\) detections in.*/\1/p' "$TMP/aggregator.log")
+counts_ok=1
+[ -n "$published" ] && [ "$published" -gt 0 ] && [ "$received" = "$published" ] && counts_ok=0
+check "aggregator received only the gateway's detections ($received of $published)" \
+  [ $counts_ok -eq 0 ]
 finish
