@@ -3,7 +3,7 @@
 # --- DDS types (fastddsgen) -------------------------------------------------
 find_program(FASTDDSGEN fastddsgen REQUIRED)
 set(IDL_OUT ${CMAKE_CURRENT_BINARY_DIR}/dds)
-set(LANDMARC_IDL_FILES landmarc.idl landmarc_internal.idl)
+set(LANDMARC_IDL_FILES landmarc.idl landmarc_internal.idl landmarc_alarms.idl)
 set(IDL_GENERATED)
 foreach(idl ${LANDMARC_IDL_FILES})
   get_filename_component(base ${idl} NAME_WE)

@@ -49,5 +49,5 @@ landmarc_service(locator landmarc-locator)
 
 add_library(landmarc_accuracy_monitor STATIC accuracy_monitor/src/monitor.cpp)
 target_include_directories(landmarc_accuracy_monitor PUBLIC accuracy_monitor/include)
-target_link_libraries(landmarc_accuracy_monitor PUBLIC landmarc_dds PRIVATE landmarc_warnings)
+target_link_libraries(landmarc_accuracy_monitor PUBLIC landmarc_dds landmarc_observability PRIVATE landmarc_warnings)
 landmarc_service(accuracy_monitor landmarc-monitor)

@@ -26,6 +26,8 @@ add_library(landmarc_observability STATIC
   src/http_server.cpp
   src/dashboard_state.cpp
   src/dashboard_routes.cpp
+  src/service_http.cpp
+  src/accuracy_observer.cpp
   ${WEB_ASSETS_CPP}
 )
 target_include_directories(landmarc_observability
@@ -33,7 +35,7 @@ target_include_directories(landmarc_observability
   PRIVATE src)
 target_link_libraries(landmarc_observability
   PUBLIC landmarc_core prometheus-cpp::core nlohmann_json::nlohmann_json spdlog::spdlog
-         Threads::Threads
+         CLI11::CLI11 Threads::Threads
   PRIVATE PkgConfig::HTTPLIB landmarc_warnings)
 set_target_properties(landmarc_observability PROPERTIES POSITION_INDEPENDENT_CODE ON)
 

@@ -26,6 +26,7 @@ void add_monitor_options(CLI::App& app, MonitorOptions& o) {
       ->check(CLI::Range(std::size_t{1}, std::size_t{100'000'000}));
   app.add_option("--k", o.k, "k for leave-one-out (default: the site's k)")
       ->check(CLI::Range(1, kMaxK));
+  obs::add_observer_options(app, o.observe);
 }
 
 std::vector<double> leave_one_out_errors(const Site& site, const Eigen::MatrixXd& theta,
@@ -86,9 +87,18 @@ Monitor::Monitor(const dds::CommonOptions& common, const MonitorOptions& options
   truth_reader_ = node_->reader<bus::TruthPositionPubSubType>(dds::kTruth);
   accuracy_ = node_->writer<AccuracyReportPubSubType>(dds::kAccuracy);
   health_ = std::make_unique<dds::HealthPublisher>(*node_, "monitor", common_.id);
+  readings_ = node_->reader<bus::ReadingBatchPubSubType>(dds::kReadings);
+  alarm_writer_ = node_->writer<AlarmReportPubSubType>(dds::kAlarms);
+  try {
+    observer_ = std::make_unique<obs::AccuracyObserver>(site_, options_.observe, options_.window_s,
+                                                        [this] { return health(); });
+  } catch (const std::invalid_argument& e) {
+    throw dds::ConfigError(fmt::format("alarm thresholds: {}", e.what()));
+  }
 }
 
 Monitor::~Monitor() {
+  observer_.reset();  // its HTTP handlers read this monitor
   health_.reset();
   node_.reset();
 }
@@ -121,9 +131,20 @@ void Monitor::on_estimate(const LocationEstimate& e) {
                                                                   : std::optional<double>(0.0));
   if (!truth) {
     counters_.without_truth.fetch_add(1, std::memory_order_relaxed);
+    if (observer_) {
+      std::vector<std::string> neighbors;
+      for (const auto& n : e.neighbors()) neighbors.push_back(n.to_string());
+      observer_->on_estimate(tag, t0, Vec3(e.position().x(), e.position().y(), e.position().z()),
+                             std::move(neighbors), std::nullopt);
+    }
     return;
   }
   const Vec3 p(e.position().x(), e.position().y(), e.position().z());
+  if (observer_) {
+    std::vector<std::string> neighbors;
+    for (const auto& n : e.neighbors()) neighbors.push_back(n.to_string());
+    observer_->on_estimate(tag, t0, p, std::move(neighbors), truth);
+  }
   const double err = (p - *truth).norm();
   scopes_["all"].add(err, options_.max_errors, e.stamp_ns());
   scopes_[tag].add(err, options_.max_errors, e.stamp_ns());
@@ -162,6 +183,7 @@ void Monitor::publish_reports() {
       loo.next = 0;
       loo.stamp_ns = dds::to_stamp_ns(s.time_s());
       loo.changed = true;
+      if (observer_) observer_->on_reference_loo(heard, theta, loo.errors, s.time_s());
     } else {
       spdlog::warn("calibration epoch {} does not match site '{}'; no leave-one-out", s.epoch(),
                    site_.name);
@@ -179,6 +201,7 @@ void Monitor::publish_reports() {
     r.p90_m(st.p90_m);
     r.max_m(st.max_m);
     r.stamp_ns(scope.stamp_ns);
+    if (observer_) observer_->on_accuracy(name, st, static_cast<double>(scope.stamp_ns) / 1e9);
     if (accuracy_.write(r)) counters_.reports_out.fetch_add(1, std::memory_order_relaxed);
   }
 }
@@ -205,6 +228,13 @@ int Monitor::run(dds::StopSource& stop) {
   dispatcher.add(locations_.get(), drain_all);
   dispatcher.add(snapshots_.get(), drain_all);
   dispatcher.add(truth_reader_.get(), drain_all);
+  dispatcher.add(readings_.get(), [this] {
+    readings_.drain([this](const bus::ReadingBatch& b, const auto&) {
+      for (const auto& d : b.detections())
+        observer_->on_detection(d.reader_id().to_string(), d.tag_id().to_string(), d.time_s());
+    });
+  });
+  observer_->start();
   spdlog::info("monitoring site '{}' ({}), domain {}", site_.name,
                options_.truth.empty() ? "truth: site positions or simulator" : options_.truth,
                common_.domain);
@@ -220,6 +250,7 @@ int Monitor::run(dds::StopSource& stop) {
       log_summary();
       last_summary = now;
     }
+    observe_tick();
     health_->maybe_publish(counters_.estimates_in.load(), counters_.without_truth.load(),
                            fmt::format("{} estimates, {} reports", counters_.estimates_in.load(),
                                        counters_.reports_out.load()));
@@ -227,12 +258,53 @@ int Monitor::run(dds::StopSource& stop) {
   drain_all();
   publish_reports();
   log_summary();
+  observe_tick();
+  observer_->stop();
   accuracy_.get()->wait_for_acknowledgments(eprosima::fastrtps::Duration_t(2, 0));
+  alarm_writer_.get()->wait_for_acknowledgments(eprosima::fastrtps::Duration_t(2, 0));
   spdlog::info("stopped: {} estimates ({} duplicates, {} without truth), {} reports; peak RSS {} "
                "KiB",
                counters_.estimates_in.load(), counters_.duplicates.load(),
                counters_.without_truth.load(), counters_.reports_out.load(), dds::peak_rss_kib());
   return dds::kExitOk;
+}
+
+void Monitor::observe_tick() {
+  matched_locations_ = locations_.matched();
+  last_tick_ns_ = static_cast<std::int64_t>(dds::monotonic_ns());
+  auto& m = observer_->metrics();
+  m.set_matched(std::string(dds::kLocations.topic), "reader", locations_.matched());
+  m.set_matched(std::string(dds::kCalibration.topic), "reader", snapshots_.matched());
+  m.set_matched(std::string(dds::kReadings.topic), "reader", readings_.matched());
+  m.set_matched(std::string(dds::kAccuracy.topic), "writer", accuracy_.matched());
+  m.set_matched(std::string(dds::kAlarms.topic), "writer", alarm_writer_.matched());
+  for (const auto& a : observer_->tick()) publish_alarm(a);
+}
+
+void Monitor::publish_alarm(const landmarc::Alarm& a) {
+  AlarmReport r;
+  r.kind(std::string(to_string(a.kind)));
+  r.subject(a.subject.substr(0, 64));
+  r.active(a.active);
+  r.value(a.value);
+  r.limit(a.limit);
+  r.raised_ns(dds::to_stamp_ns(a.raised_s));
+  r.cleared_ns(a.cleared_s ? dds::to_stamp_ns(*a.cleared_s) : 0);
+  r.monitor_id(common_.id.substr(0, 64));
+  r.message(a.message.substr(0, 256));
+  if (!alarm_writer_.write(r)) spdlog::warn("could not publish alarm {} {}", r.kind(), r.subject());
+}
+
+obs::Health Monitor::health() const {
+  // Processing: the worker loop ticks at least every 100 ms.
+  const auto since_tick_s =
+      (static_cast<double>(dds::monotonic_ns()) - static_cast<double>(last_tick_ns_.load())) / 1e9;
+  if (last_tick_ns_.load() == 0 || since_tick_s > 5)
+    return {false, "worker loop not running"};
+  if (matched_locations_.load() == 0)
+    return {false, fmt::format("no locator matched on {}", dds::kLocations.topic)};
+  return {true, fmt::format("{} locator(s) matched, {} estimates", matched_locations_.load(),
+                            counters_.estimates_in.load())};
 }
 
 int monitor_main(int argc, char** argv) {

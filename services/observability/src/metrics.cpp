@@ -153,6 +153,11 @@ void ServiceMetrics::set_matched(const std::string& topic, const std::string& ro
 
 void ServiceMetrics::set_healthy(bool healthy) { healthy_.Add({}).Set(healthy ? 1 : 0); }
 
+prometheus::Counter& ServiceMetrics::counter(const std::string& name, const std::string& help) {
+  return BuildCounter().Name(name).Help(help).Labels(service_label(service_)).Register(*registry_).Add(
+      {});
+}
+
 std::string ServiceMetrics::scrape() {
   {
     const auto second = std::chrono::duration_cast<std::chrono::seconds>(

@@ -16,8 +16,10 @@
 #include "landmarc/dds/service.hpp"
 #include "landmarc/evaluation.hpp"
 #include "landmarc/locator.hpp"
+#include "landmarc/observability/accuracy_observer.hpp"
 #include "landmarc/site.hpp"
 #include "landmarc.h"
+#include "landmarc_alarmsPubSubTypes.h"
 #include "landmarcPubSubTypes.h"
 #include "landmarc_internalPubSubTypes.h"
 
@@ -30,6 +32,7 @@ struct MonitorOptions {
   double summary_period_s = 10;
   std::size_t max_errors = 1'000'000;  // per scope; older errors are forgotten beyond it
   int k = 0;
+  obs::ObserverOptions observe;  // alarms, dashboard, /metrics, /healthz
 };
 
 void add_monitor_options(CLI::App& app, MonitorOptions& options);
@@ -60,6 +63,10 @@ class Monitor {
   void on_truth(const bus::TruthPosition& t);
   void publish_reports();
   void log_summary();
+  // Alarms, dashboard and metrics (docs/observability.md).
+  void observe_tick();
+  void publish_alarm(const landmarc::Alarm& alarm);
+  obs::Health health() const;
 
   struct Scope {
     std::vector<double> errors;  // ring buffer once max_errors is reached
@@ -87,6 +94,12 @@ class Monitor {
   dds::Writer<AccuracyReport> accuracy_;
   std::unique_ptr<dds::HealthPublisher> health_;
   MonitorCounters counters_;
+
+  std::unique_ptr<obs::AccuracyObserver> observer_;
+  dds::Reader<bus::ReadingBatch> readings_;  // detections, for the silence alarms
+  dds::Writer<AlarmReport> alarm_writer_;
+  std::atomic<int> matched_locations_{0};
+  std::atomic<std::int64_t> last_tick_ns_{0};
 };
 
 int monitor_main(int argc, char** argv);

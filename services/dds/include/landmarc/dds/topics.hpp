@@ -16,6 +16,9 @@ struct TopicSpec {
 inline constexpr TopicSpec kLocations{"landmarc/locations", "locations_writer",
                                       "locations_reader"};
 inline constexpr TopicSpec kAccuracy{"landmarc/accuracy", "accuracy_writer", "accuracy_reader"};
+// Alarms of the accuracy monitor (idl/landmarc_alarms.idl): the same QoS as
+// the accuracy reports, latest state per (kind, subject).
+inline constexpr TopicSpec kAlarms{"landmarc/alarms", "accuracy_writer", "accuracy_reader"};
 
 // The project's own.
 inline constexpr TopicSpec kReadings{"landmarc/internal/readings", "readings_writer",

@@ -50,6 +50,9 @@ class ServiceMetrics {
   // 1 when the health check last passed.
   void set_healthy(bool healthy);
 
+  // A service-specific counter, labelled like the rest.
+  prometheus::Counter& counter(const std::string& name, const std::string& help);
+
   // Everything in the Prometheus text exposition format (version 0.0.4).
   std::string scrape();
 
