@@ -1,3 +1,36 @@
 # Integration tests: real service processes on their own DDS domain.
 add_executable(location_recorder location_recorder.cpp)
 target_link_libraries(location_recorder PRIVATE landmarc_dds landmarc_warnings)
+
+find_package(nlohmann_json REQUIRED)
+set(_integration_defs
+  LANDMARC_SERVICE_DIR="${LANDMARC_SERVICE_BIN_DIR}"
+  LANDMARC_CLI="$<TARGET_FILE:landmarc>"
+  LANDMARC_RECORDER="$<TARGET_FILE:location_recorder>"
+  LANDMARC_QOS_FILE="${PROJECT_SOURCE_DIR}/deploy/qos/landmarc_qos.xml"
+  LANDMARC_FIXTURES="${PROJECT_SOURCE_DIR}/tests/fixtures"
+  LANDMARC_SITES_DIR="${PROJECT_SOURCE_DIR}/deploy/sites")
+
+add_executable(services_integration_tests test_pipeline.cpp)
+target_link_libraries(services_integration_tests PRIVATE
+  landmarc_core GTest::gtest_main nlohmann_json::nlohmann_json fmt::fmt landmarc_warnings)
+target_compile_definitions(services_integration_tests PRIVATE ${_integration_defs})
+add_dependencies(services_integration_tests landmarc landmarc-gateway landmarc-aggregator
+  landmarc-locator landmarc-monitor location_recorder)
+gtest_discover_tests(services_integration_tests PROPERTIES LABELS integration TIMEOUT 300
+  DISCOVERY_TIMEOUT 30)
+
+add_executable(services_tcp_tests test_tcp_ingest.cpp)
+target_link_libraries(services_tcp_tests PRIVATE
+  landmarc_reader_gateway GTest::gtest_main fmt::fmt landmarc_warnings)
+target_compile_definitions(services_tcp_tests PRIVATE ${_integration_defs})
+add_dependencies(services_tcp_tests landmarc landmarc-gateway landmarc-aggregator
+  landmarc-locator location_recorder)
+gtest_discover_tests(services_tcp_tests PROPERTIES LABELS integration TIMEOUT 120
+  DISCOVERY_TIMEOUT 30)
+
+add_executable(services_unit_tests test_services_unit.cpp)
+target_link_libraries(services_unit_tests PRIVATE
+  landmarc_reader_gateway landmarc_calibration_aggregator landmarc_locator GTest::gtest_main
+  landmarc_warnings)
+gtest_discover_tests(services_unit_tests PROPERTIES LABELS unit DISCOVERY_TIMEOUT 30)

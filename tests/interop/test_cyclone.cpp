@@ -1,0 +1,70 @@
+// Any DDS client can subscribe: a Cyclone DDS subscriber, built from our
+// IDL with Cyclone's own code generator, receives landmarc/locations from the
+// Fast DDS services and decodes the same estimates `landmarc locate` computes.
+
+#include <fmt/format.h>
+#include <gtest/gtest.h>
+
+#include <fstream>
+#include <sstream>
+
+#include "pipeline_support.hpp"
+
+namespace landmarc::test {
+namespace {
+
+TEST(CycloneInterop, CycloneSubscriberDecodesLocations) {
+  const auto dir = scratch_dir("cyclone");
+  const std::string domain = std::to_string(own_domain());
+  const std::string site = LANDMARC_FIXTURES "/small-power.json";
+  const std::string readings = LANDMARC_FIXTURES "/small-power-readings.csv";
+  ASSERT_EQ(run(LANDMARC_CLI,
+                {"locate", "--site", site, "--readings", readings, "--window", "15", "--out",
+                 (dir / "offline.csv").string()},
+                dir / "locate.log"),
+            0);
+  const auto offline = read_estimates(dir / "offline.csv").estimates;
+  ASSERT_FALSE(offline.empty());
+  auto common = [&](const std::string& id, std::vector<std::string> extra) {
+    std::vector<std::string> a{"--site", site, "--domain", domain, "--id", id,
+                               "--qos-profiles", LANDMARC_QOS_FILE};
+    a.insert(a.end(), extra.begin(), extra.end());
+    return a;
+  };
+  // UDP between the two implementations: Fast DDS shared memory is its own.
+  Process subscriber(LANDMARC_CYCLONE_SUBSCRIBER, {domain, std::to_string(offline.size()), "60"},
+                     dir / "cyclone.out");
+  Process aggregator(service("landmarc-aggregator"), common("agg", {"--window", "15"}),
+                     dir / "agg.log");
+  Process locator(service("landmarc-locator"), common("fast-dds-locator", {}), dir / "loc.log");
+  std::this_thread::sleep_for(std::chrono::seconds(2));  // discovery across implementations
+  Process gateway(service("landmarc-gateway"),
+                  common("gw", {"--source", "replay", "--readings", readings, "--speed", "max"}),
+                  dir / "gw.log");
+  ASSERT_EQ(gateway.wait(std::chrono::seconds(60)), std::optional<int>(0)) << gateway.log();
+  ASSERT_EQ(subscriber.wait(std::chrono::seconds(70)), std::optional<int>(0))
+      << subscriber.log() << locator.log();
+
+  // tag_id,x,y,z,stamp_ns,neighbours,locator_id,algorithm -> estimates CSV.
+  std::istringstream out(subscriber.log());
+  std::ofstream csv(dir / "cyclone.csv");
+  csv << "window_start_s,tag_id,x,y,z,neighbors\n";
+  std::string line;
+  std::size_t decoded = 0;
+  while (std::getline(out, line)) {
+    std::vector<std::string> f;
+    std::stringstream ss(line);
+    for (std::string field; std::getline(ss, field, ',');) f.push_back(field);
+    if (f.size() != 8) continue;  // Cyclone's own log lines
+    EXPECT_EQ(f[6], "fast-dds-locator");
+    EXPECT_EQ(f[7], "landmarc");
+    csv << fmt::format("{},{},{},{},{},{}\n", std::stod(f[4]) / 1e9, f[0], f[1], f[2], f[3], f[5]);
+    ++decoded;
+  }
+  csv.close();
+  EXPECT_EQ(decoded, offline.size());
+  expect_same_estimates(dir / "offline.csv", dir / "cyclone.csv");
+}
+
+}  // namespace
+}  // namespace landmarc::test
