@@ -154,9 +154,11 @@ SimulationParameters resolve_simulation(const Site& site) {
   SimulationParameters p;
   Checker c;
   if (s.has_reference_power_dbm())
-    p.reference_power_dbm = c.range(s.reference_power_dbm(), "reference_power_dbm", -200, 100, true);
+    p.reference_power_dbm =
+        c.range(s.reference_power_dbm(), "reference_power_dbm", -200, 100, true);
   if (s.has_reference_distance_m())
-    p.reference_distance_m = c.range(s.reference_distance_m(), "reference_distance_m", 0, 1000, false);
+    p.reference_distance_m =
+        c.range(s.reference_distance_m(), "reference_distance_m", 0, 1000, false);
   if (s.has_path_loss_exponent())
     p.path_loss_exponent = c.range(s.path_loss_exponent(), "path_loss_exponent", 0, 10, false);
   if (s.has_shadowing_sigma_db())
@@ -166,7 +168,8 @@ SimulationParameters resolve_simulation(const Site& site) {
         c.range(s.shadowing_correlation_m(), "shadowing_correlation_m", 0, 1e6, false);
   if (s.has_shadowing_components()) {
     if (s.shadowing_components() < 1 || s.shadowing_components() > 4096)
-      c.fail("shadowing_components", fmt::format("must be in 1..4096, got {}", s.shadowing_components()));
+      c.fail("shadowing_components",
+             fmt::format("must be in 1..4096, got {}", s.shadowing_components()));
     p.shadowing_components = s.shadowing_components();
   }
   if (s.has_tag_power_sigma_db())
@@ -186,21 +189,23 @@ SimulationParameters resolve_simulation(const Site& site) {
   if (s.has_day_start_h()) p.day_start_h = c.range(s.day_start_h(), "day_start_h", 0, 24, true);
   if (s.has_day_end_h()) p.day_end_h = c.range(s.day_end_h(), "day_end_h", 0, 24, true);
   if (p.day_end_h < p.day_start_h)
-    c.fail("day_end_h", fmt::format("must not be before day_start_h ({} < {})", p.day_end_h,
-                                    p.day_start_h));
+    c.fail("day_end_h",
+           fmt::format("must not be before day_start_h ({} < {})", p.day_end_h, p.day_start_h));
   auto activity = [&](const config::Activity& a, SimulationParameters::Activity& out,
                       std::string_view name) {
     if (a.has_fading_sigma_db())
       out.fading_sigma_db =
           c.range(a.fading_sigma_db(), fmt::format("{}.fading_sigma_db", name), 0, 30, true);
     if (a.has_blockage_rate_per_hour())
-      out.blockage_rate_per_hour = c.range(a.blockage_rate_per_hour(),
-                                           fmt::format("{}.blockage_rate_per_hour", name), 0, 3600, true);
+      out.blockage_rate_per_hour =
+          c.range(a.blockage_rate_per_hour(), fmt::format("{}.blockage_rate_per_hour", name), 0,
+                  3600, true);
   };
   activity(s.day(), p.day, "day");
   activity(s.night(), p.night, "night");
   if (s.has_blockage_duration_s())
-    p.blockage_duration_s = c.range(s.blockage_duration_s(), "blockage_duration_s", 0, 86400, false);
+    p.blockage_duration_s =
+        c.range(s.blockage_duration_s(), "blockage_duration_s", 0, 86400, false);
   if (s.has_blockage_attenuation_db())
     p.blockage_attenuation_db =
         c.range(s.blockage_attenuation_db(), "blockage_attenuation_db", 0, 200, true);
@@ -225,7 +230,8 @@ SimulationParameters resolve_simulation(const Site& site) {
     p.capacity_window_s = c.range(s.capacity_window_s(), "capacity_window_s", 0.001, 86400, true);
   if (s.range_thresholds_dbm_size() > 0) {
     if (s.range_thresholds_dbm_size() > 32)
-      c.fail("range_thresholds_dbm", fmt::format("at most 32 ranges, got {}", s.range_thresholds_dbm_size()));
+      c.fail("range_thresholds_dbm",
+             fmt::format("at most 32 ranges, got {}", s.range_thresholds_dbm_size()));
     for (int i = 0; i < s.range_thresholds_dbm_size(); ++i) {
       const std::string f = fmt::format("range_thresholds_dbm[{}]", i);
       const double v = c.finite(s.range_thresholds_dbm(i), f);
@@ -241,28 +247,34 @@ SimulationParameters resolve_simulation(const Site& site) {
     p.range_dwell_s = c.range(s.range_dwell_s(), "range_dwell_s", 0.001, 86400, true);
   if (s.has_sensitivity_dbm())
     p.sensitivity_dbm = c.range(s.sensitivity_dbm(), "sensitivity_dbm", -300, 100, true);
-  if (s.has_rssi_step_db()) p.rssi_step_db = c.range(s.rssi_step_db(), "rssi_step_db", 0, 20, false);
+  if (s.has_rssi_step_db())
+    p.rssi_step_db = c.range(s.rssi_step_db(), "rssi_step_db", 0, 20, false);
   if (s.has_truth_interval_s())
     p.truth_interval_s = c.range(s.truth_interval_s(), "truth_interval_s", 0.001, 86400, true);
   if (s.has_carrier_frequency_hz())
-    p.carrier_frequency_hz = c.range(s.carrier_frequency_hz(), "carrier_frequency_hz", 1e6, 1e12, true);
+    p.carrier_frequency_hz =
+        c.range(s.carrier_frequency_hz(), "carrier_frequency_hz", 1e6, 1e12, true);
   if (s.has_multipath_k_factor_db())
-    p.multipath_k_factor_db = c.range(s.multipath_k_factor_db(), "multipath_k_factor_db", -30, 60, true);
+    p.multipath_k_factor_db =
+        c.range(s.multipath_k_factor_db(), "multipath_k_factor_db", -30, 60, true);
   if (s.has_multipath_components()) {
     if (s.multipath_components() > 4096)
-      c.fail("multipath_components", fmt::format("must be in 0..4096, got {}", s.multipath_components()));
+      c.fail("multipath_components",
+             fmt::format("must be in 0..4096, got {}", s.multipath_components()));
     p.multipath_components = s.multipath_components();
   }
 
   for (std::size_t i = 0; i < site.readers.size(); ++i)
     if (!site.readers[i].position)
-      throw SiteError(fmt::format("readers[{}].position: reader '{}' needs a position to be simulated",
-                                  i, site.readers[i].id));
+      throw SiteError(
+          fmt::format("readers[{}].position: reader '{}' needs a position to be simulated", i,
+                      site.readers[i].id));
   for (std::size_t i = 0; i < site.tracking_tags.size(); ++i) {
     const auto& t = site.tracking_tags[i];
     if (!t.position && t.path.empty())
       throw SiteError(fmt::format(
-          "tracking_tags[{}].position: tag '{}' needs a position or a path to be simulated", i, t.id));
+          "tracking_tags[{}].position: tag '{}' needs a position or a path to be simulated", i,
+          t.id));
   }
   return p;
 }
@@ -276,7 +288,7 @@ struct Simulator::Impl {
     std::uint8_t best_range = kNoRange;  // lowest range detected in this scan cycle
     float static_dbm = 0;                // mean received power (static tags)
     double blocked_until = -kInf;
-    double next_blockage = kInf;         // next candidate blocking (thinned Poisson)
+    double next_blockage = kInf;  // next candidate blocking (thinned Poisson)
   };
   static constexpr std::uint8_t kNoRange = 0xff;
 
@@ -293,8 +305,8 @@ struct Simulator::Impl {
 
   struct Reader {
     Vec3 position;
-    std::vector<Eigen::Vector3d> wave;  // shadowing field: wave vectors ...
-    std::vector<double> phase;          // ... and phases
+    std::vector<Eigen::Vector3d> wave;     // shadowing field: wave vectors ...
+    std::vector<double> phase;             // ... and phases
     std::vector<Eigen::Vector3d> scatter;  // multipath: scattered plane waves ...
     std::vector<double> scatter_phase;     // ... and their phases
     std::int64_t capacity_window = -1;
@@ -312,7 +324,7 @@ struct Simulator::Impl {
   std::int64_t dwell_ticks, cycle_ticks, capacity_ticks;
   std::int64_t now_ticks = 0;
   double now_s = 0;
-  std::int64_t next_cycle_end;  // POWER_LEVEL
+  std::int64_t next_cycle_end;                           // POWER_LEVEL
   using Event = std::pair<std::int64_t, std::uint32_t>;  // beacon tick, tag
   std::priority_queue<Event, std::vector<Event>, std::greater<>> beacons;
 
@@ -388,7 +400,8 @@ struct Simulator::Impl {
       const double start = link.next_blockage;
       const double rate = p.activity_at(start).blockage_rate_per_hour / 3600.0;
       if (rng.uniform() * blockage_peak_per_s < rate)
-        link.blocked_until = std::max(link.blocked_until, start + rng.exponential(p.blockage_duration_s));
+        link.blocked_until =
+            std::max(link.blocked_until, start + rng.exponential(p.blockage_duration_s));
       link.next_blockage = start + rng.exponential(1.0 / blockage_peak_per_s);
     }
     return t < link.blocked_until;
@@ -472,7 +485,8 @@ Simulator::Impl::Impl(const Site& site, std::uint64_t seed)
         if (mean + margin < weakest_dbm) continue;
         link.static_dbm = static_cast<float>(mean);
       }
-      if (blockage_peak_per_s > 0) link.next_blockage = tag.rng.exponential(1.0 / blockage_peak_per_s);
+      if (blockage_peak_per_s > 0)
+        link.next_blockage = tag.rng.exponential(1.0 / blockage_peak_per_s);
       links.push_back(link);
     }
     tag.link_count = static_cast<std::uint32_t>(links.size()) - tag.first_link;
@@ -487,7 +501,8 @@ Simulator::Impl::Impl(const Site& site, std::uint64_t seed)
   for (const auto& t : site.tracking_tags) add_tag(t, true);
 }
 
-void Simulator::Impl::beacon(std::int64_t tick, std::uint32_t tag_index, std::vector<Reading>& out) {
+void Simulator::Impl::beacon(std::int64_t tick, std::uint32_t tag_index,
+                             std::vector<Reading>& out) {
   Tag& tag = tags[tag_index];
   const double t = to_seconds(tick);
   const auto& activity = p.activity_at(t);
@@ -509,7 +524,8 @@ void Simulator::Impl::beacon(std::int64_t tick, std::uint32_t tag_index, std::ve
     if (reader.decoded_in_window >= p.reader_capacity) continue;
     ++reader.decoded_in_window;
     if (signal == SignalKind::RssiDbm) {
-      out.push_back({t, link.reader, tag_index, std::round(power / p.rssi_step_db) * p.rssi_step_db});
+      out.push_back(
+          {t, link.reader, tag_index, std::round(power / p.rssi_step_db) * p.rssi_step_db});
     } else if (power >= p.range_thresholds_dbm[range] && range < link.best_range) {
       link.best_range = static_cast<std::uint8_t>(range);
     }
@@ -532,7 +548,8 @@ void Simulator::Impl::end_cycle(std::vector<Reading>& out) {
   next_cycle_end += cycle_ticks;
 }
 
-Simulator::Simulator(const Site& site, std::uint64_t seed) : impl_(std::make_unique<Impl>(site, seed)) {}
+Simulator::Simulator(const Site& site, std::uint64_t seed)
+    : impl_(std::make_unique<Impl>(site, seed)) {}
 Simulator::~Simulator() = default;
 Simulator::Simulator(Simulator&&) noexcept = default;
 Simulator& Simulator::operator=(Simulator&&) noexcept = default;

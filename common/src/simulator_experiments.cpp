@@ -86,8 +86,8 @@ std::vector<GroupedErrors> simulate_and_evaluate(const Site& site, std::uint64_t
 }
 
 std::vector<std::string> paper_site_names() {
-  return {"paper-standard", "paper-placement2", "paper-3readers", "paper-dense",
-          "paper-dense-2",  "paper-sparse",     "paper-sparse-2", "paper-partition",
+  return {"paper-standard",      "paper-placement2", "paper-3readers", "paper-dense",
+          "paper-dense-2",       "paper-sparse",     "paper-sparse-2", "paper-partition",
           "paper-standard-rssi", "shelf-3d"};
 }
 
@@ -100,7 +100,8 @@ std::vector<PaperFigure> run_paper_experiments(const PaperOptions& o) {
   const std::string standard = "paper-standard";
 
   if (wanted("fig5")) {
-    PaperFigure f{"fig5", "k = 1..5, standard placement",
+    PaperFigure f{"fig5",
+                  "k = 1..5, standard placement",
                   "k = 4 works best; p50 about 1 m, max below 2 m",
                   "k = 4 within 5% of the best mean error",
                   false,
@@ -115,7 +116,8 @@ std::vector<PaperFigure> run_paper_experiments(const PaperOptions& o) {
   }
   if (wanted("fig6")) {
     const auto& g = runs.errors(standard, 4);
-    PaperFigure f{"fig6", "day (10-15 h) vs night (0-5 h) groups of the standard run, k = 4",
+    PaperFigure f{"fig6",
+                  "day (10-15 h) vs night (0-5 h) groups of the standard run, k = 4",
                   "not much difference between day and night",
                   "mean errors within 25% of each other",
                   false,
@@ -125,7 +127,8 @@ std::vector<PaperFigure> run_paper_experiments(const PaperOptions& o) {
     figures.push_back(std::move(f));
   }
   if (wanted("fig7")) {
-    PaperFigure f{"fig7", "tracking-tag placement 1 vs 2 (figure 4), k = 4",
+    PaperFigure f{"fig7",
+                  "tracking-tag placement 1 vs 2 (figure 4), k = 4",
                   "the distribution changes but the accuracy stays at the same level",
                   "mean errors within 25% of each other",
                   false,
@@ -135,7 +138,9 @@ std::vector<PaperFigure> run_paper_experiments(const PaperOptions& o) {
     figures.push_back(std::move(f));
   }
   if (wanted("fig8")) {
-    PaperFigure f{"fig8", "4 readers vs 3 readers, k = 4", "more readers give better accuracy",
+    PaperFigure f{"fig8",
+                  "4 readers vs 3 readers, k = 4",
+                  "more readers give better accuracy",
                   "4 readers have the lower mean error",
                   false,
                   {series("4 readers", runs.errors(standard, 4).errors),
@@ -144,7 +149,8 @@ std::vector<PaperFigure> run_paper_experiments(const PaperOptions& o) {
     figures.push_back(std::move(f));
   }
   if (wanted("fig12")) {
-    PaperFigure f{"fig12", "higher reference density (figure 11: Near 1, Near 2), k = 4",
+    PaperFigure f{"fig12",
+                  "higher reference density (figure 11: Near 1, Near 2), k = 4",
                   "accuracy improves, though less than expected",
                   "both higher-density runs have a lower mean error than the standard",
                   false,
@@ -156,7 +162,8 @@ std::vector<PaperFigure> run_paper_experiments(const PaperOptions& o) {
     figures.push_back(std::move(f));
   }
   if (wanted("fig14")) {
-    PaperFigure f{"fig14", "lower reference density (figure 13: Far 1, Far 2), k = 4",
+    PaperFigure f{"fig14",
+                  "lower reference density (figure 13: Far 1, Far 2), k = 4",
                   "accuracy drops quite significantly",
                   "both lower-density runs have a mean error at least 20% above the standard",
                   false,
@@ -168,7 +175,8 @@ std::vector<PaperFigure> run_paper_experiments(const PaperOptions& o) {
     figures.push_back(std::move(f));
   }
   if (wanted("fig9")) {
-    PaperFigure f{"fig9", "a partition shadowing two reference tags (figure 9), k = 4",
+    PaperFigure f{"fig9",
+                  "a partition shadowing two reference tags (figure 9), k = 4",
                   "the partition makes neighbour selection worse: more error",
                   "the partitioned site has the higher mean error",
                   false,
@@ -178,7 +186,8 @@ std::vector<PaperFigure> run_paper_experiments(const PaperOptions& o) {
     figures.push_back(std::move(f));
   }
   if (wanted("rssi")) {
-    PaperFigure f{"rssi", "power levels vs RSSI readers (section 6, first problem), k = 4",
+    PaperFigure f{"rssi",
+                  "power levels vs RSSI readers (section 6, first problem), k = 4",
                   "reporting signal strength directly would reduce errors",
                   "RSSI readers have the lower mean error",
                   false,
@@ -188,7 +197,8 @@ std::vector<PaperFigure> run_paper_experiments(const PaperOptions& o) {
     figures.push_back(std::move(f));
   }
   if (wanted("3d")) {
-    PaperFigure f{"3d", "two shelf levels, 3D positions: k = 4 vs k = 8 (section 6)",
+    PaperFigure f{"3d",
+                  "two shelf levels, 3D positions: k = 4 vs k = 8 (section 6)",
                   "in 3D the number of neighbours is likely to increase from 4 to 8",
                   "k = 8 has a mean error no worse than 5% above k = 4",
                   false,

@@ -2,11 +2,11 @@
 // decoding, moving tags' truth, and rejection of bad parameters.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <map>
 #include <numeric>
 #include <set>
-#include <algorithm>
 
 #include "landmarc/simulator.hpp"
 
@@ -19,9 +19,10 @@ std::string site_json(const std::string& signal, const std::vector<Vec3>& tags,
                       const std::string& simulation, bool tracking = true) {
   std::string list;
   for (std::size_t i = 0; i < tags.size(); ++i)
-    list += (i ? "," : "") + std::string("{\"id\":\"T") + std::to_string(i) + "\",\"position\":{\"x\":" +
-            std::to_string(tags[i].x()) + ",\"y\":" + std::to_string(tags[i].y()) +
-            ",\"z\":" + std::to_string(tags[i].z()) + "}}";
+    list += (i ? "," : "") + std::string("{\"id\":\"T") + std::to_string(i) +
+            "\",\"position\":{\"x\":" + std::to_string(tags[i].x()) +
+            ",\"y\":" + std::to_string(tags[i].y()) + ",\"z\":" + std::to_string(tags[i].z()) +
+            "}}";
   return "{\"name\":\"test\",\"signal\":\"" + signal +
          "\",\"readers\":[{\"id\":\"R\",\"position\":{\"x\":0,\"y\":0}}]," +
          (tracking ? "\"tracking_tags\":[" : "\"reference_tags\":[") + list + "]," +
@@ -90,8 +91,9 @@ TEST(Simulator, SameSeedSameReadingsWhateverTheChunking) {
   }
   EXPECT_TRUE(same(once, pieces));
   EXPECT_FALSE(same(once, run(site, 8, 4 * 3600.0)));
-  EXPECT_TRUE(std::is_sorted(once.begin(), once.end(),
-                             [](const Reading& a, const Reading& b) { return a.time_s < b.time_s; }));
+  EXPECT_TRUE(std::is_sorted(once.begin(), once.end(), [](const Reading& a, const Reading& b) {
+    return a.time_s < b.time_s;
+  }));
 }
 
 TEST(Simulator, RssiSiteIsDeterministicToo) {
@@ -103,13 +105,13 @@ TEST(Simulator, RssiSiteIsDeterministicToo) {
 TEST(Simulator, MeanRssiFallsWithDistanceAtTheConfiguredSlope) {
   std::vector<Vec3> tags;
   for (double d : {1.0, 2.0, 4.0, 8.0, 16.0, 32.0}) tags.emplace_back(d, 0, 0);
-  const Site site = parse_site(
-      site_json("RSSI_DBM", tags,
-                quiet({{"path_loss_exponent", "2.8"},
-                       {"reference_power_dbm", "-42"},
-                       {"profile", "\"DAY\""},
-                       {"day", R"({"fading_sigma_db":3,"blockage_rate_per_hour":0})"}})),
-      "slope.json");
+  const Site site =
+      parse_site(site_json("RSSI_DBM", tags,
+                           quiet({{"path_loss_exponent", "2.8"},
+                                  {"reference_power_dbm", "-42"},
+                                  {"profile", "\"DAY\""},
+                                  {"day", R"({"fading_sigma_db":3,"blockage_rate_per_hour":0})"}})),
+                 "slope.json");
   const auto means = mean_by_tag(run(site, 3, 6 * 3600.0));
   ASSERT_EQ(means.size(), tags.size());
   // Least-squares line of mean RSSI against 10 log10(d).
@@ -159,14 +161,14 @@ TEST(Simulator, DayFadesMoreThanNight) {
 
 TEST(Simulator, BlockingPeopleLowerTheMeanOnlyWhenPresent) {
   auto mean_rssi = [](double rate) {
-    const Site site = parse_site(
-        site_json("RSSI_DBM", {Vec3(3, 0, 0)},
-                  quiet({{"profile", "\"DAY\""},
-                         {"blockage_attenuation_db", "10"},
-                         {"blockage_duration_s", "120"},
-                         {"day", "{\"fading_sigma_db\":0,\"blockage_rate_per_hour\":" +
-                                     std::to_string(rate) + "}"}})),
-        "blocking.json");
+    const Site site =
+        parse_site(site_json("RSSI_DBM", {Vec3(3, 0, 0)},
+                             quiet({{"profile", "\"DAY\""},
+                                    {"blockage_attenuation_db", "10"},
+                                    {"blockage_duration_s", "120"},
+                                    {"day", "{\"fading_sigma_db\":0,\"blockage_rate_per_hour\":" +
+                                                std::to_string(rate) + "}"}})),
+                   "blocking.json");
     return mean_by_tag(run(site, 4, 48 * 3600.0)).at(0);
   };
   // Blockings arrive as a Poisson process and overlap: blocked a fraction
@@ -196,12 +198,11 @@ TEST(Simulator, ShadowingIsSpatiallyCorrelated) {
   // similar shadowing, tags 20 m apart independent offsets.
   std::vector<Vec3> tags;
   for (int i = 0; i < 200; ++i) tags.emplace_back(10 + 0.2 * i, 5, 0);
-  const Site site = parse_site(
-      site_json("RSSI_DBM", tags,
-                quiet({{"shadowing_sigma_db", "6"},
-                       {"shadowing_correlation_m", "2"},
-                       {"path_loss_exponent", "0.000001"}})),
-      "shadow.json");
+  const Site site = parse_site(site_json("RSSI_DBM", tags,
+                                         quiet({{"shadowing_sigma_db", "6"},
+                                                {"shadowing_correlation_m", "2"},
+                                                {"path_loss_exponent", "0.000001"}})),
+                               "shadow.json");
   const auto means = mean_by_tag(run(site, 2, 60.0));
   ASSERT_EQ(means.size(), tags.size());
   double near = 0, far = 0;
@@ -228,12 +229,11 @@ TEST(Simulator, ScanReportsTheLowestDetectingRangeOncePerCycle) {
 }
 
 TEST(Simulator, ScanWithCustomRangesAndDwell) {
-  const Site site = parse_site(
-      site_json("POWER_LEVEL", {Vec3(1, 0, 0), Vec3(4, 0, 0)},
-                quiet({{"range_thresholds_dbm", "[-30,-50,-70]"},
-                       {"range_dwell_s", "10"},
-                       {"beacon_interval_s", "2"}})),
-      "scan3.json");
+  const Site site = parse_site(site_json("POWER_LEVEL", {Vec3(1, 0, 0), Vec3(4, 0, 0)},
+                                         quiet({{"range_thresholds_dbm", "[-30,-50,-70]"},
+                                                {"range_dwell_s", "10"},
+                                                {"beacon_interval_s", "2"}})),
+                               "scan3.json");
   // 1 m: -40 dBm -> range 2; 4 m: -55 dBm -> range 3. Cycles of 30 s.
   const auto readings = run(site, 1, 301.0);
   ASSERT_EQ(readings.size(), 20u);
@@ -269,10 +269,10 @@ TEST(Simulator, ReaderDecodesAtMostItsCapacityPerWindow) {
 
 TEST(Simulator, LostBeaconsFollowTheLossProbability) {
   auto count = [](double loss) {
-    const Site site = parse_site(
-        site_json("RSSI_DBM", {Vec3(2, 0, 0)},
-                  quiet({{"beacon_loss_probability", std::to_string(loss)}})),
-        "loss.json");
+    const Site site =
+        parse_site(site_json("RSSI_DBM", {Vec3(2, 0, 0)},
+                             quiet({{"beacon_loss_probability", std::to_string(loss)}})),
+                   "loss.json");
     return double(run(site, 10, 20 * 3600.0).size());
   };
   EXPECT_NEAR(count(0.3) / count(0), 0.7, 0.03);
@@ -344,7 +344,8 @@ TEST(Simulator, RejectsBadParametersNamingTheField) {
   expect_rejected("\"beacon_loss_probability\":1", "simulation.beacon_loss_probability");
   expect_rejected("\"reader_capacity\":0", "simulation.reader_capacity");
   expect_rejected("\"range_thresholds_dbm\":[-40,-40]", "simulation.range_thresholds_dbm[1]");
-  expect_rejected("\"range_thresholds_dbm\":[-40,\"Infinity\"]", "simulation.range_thresholds_dbm[1]");
+  expect_rejected("\"range_thresholds_dbm\":[-40,\"Infinity\"]",
+                  "simulation.range_thresholds_dbm[1]");
   expect_rejected("\"range_dwell_s\":0", "simulation.range_dwell_s");
   expect_rejected("\"rssi_step_db\":0", "simulation.rssi_step_db");
   expect_rejected("\"day_start_h\":20,\"day_end_h\":8", "simulation.day_end_h");
@@ -352,10 +353,12 @@ TEST(Simulator, RejectsBadParametersNamingTheField) {
   expect_rejected("\"night\":{\"blockage_rate_per_hour\":-1}",
                   "simulation.night.blockage_rate_per_hour");
   expect_rejected("\"blockage_duration_s\":0", "simulation.blockage_duration_s");
-  expect_rejected("\"walls\":[{\"from\":{\"x\":1,\"y\":1},\"to\":{\"x\":1,\"y\":1},\"attenuation_db\":3}]",
-                  "simulation.walls[0].to");
-  expect_rejected("\"walls\":[{\"from\":{\"x\":0,\"y\":1},\"to\":{\"x\":1,\"y\":1},\"attenuation_db\":-3}]",
-                  "simulation.walls[0].attenuation_db");
+  expect_rejected(
+      "\"walls\":[{\"from\":{\"x\":1,\"y\":1},\"to\":{\"x\":1,\"y\":1},\"attenuation_db\":3}]",
+      "simulation.walls[0].to");
+  expect_rejected(
+      "\"walls\":[{\"from\":{\"x\":0,\"y\":1},\"to\":{\"x\":1,\"y\":1},\"attenuation_db\":-3}]",
+      "simulation.walls[0].attenuation_db");
   expect_rejected("\"carrier_frequency_hz\":0", "simulation.carrier_frequency_hz");
   expect_rejected("\"multipath_components\":5000", "simulation.multipath_components");
   expect_rejected("\"truth_interval_s\":0", "simulation.truth_interval_s");
@@ -378,14 +381,15 @@ TEST(Simulator, RejectsUnknownSimulationKeyAndMissingPositions) {
     Simulator sim(no_truth, 1);
     FAIL();
   } catch (const SiteError& e) {
-    EXPECT_NE(std::string(e.what()).find("tracking_tags[0].position"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("tracking_tags[0].position"), std::string::npos)
+        << e.what();
   }
 }
 
 TEST(Simulator, BuiltInSitesLoadAndSimulate) {
-  for (const char* name : {"paper-standard", "paper-placement2", "paper-3readers", "paper-dense",
-                           "paper-dense-2", "paper-sparse", "paper-sparse-2", "paper-partition",
-                           "paper-standard-rssi", "shelf-3d"}) {
+  for (const char* name :
+       {"paper-standard", "paper-placement2", "paper-3readers", "paper-dense", "paper-dense-2",
+        "paper-sparse", "paper-sparse-2", "paper-partition", "paper-standard-rssi", "shelf-3d"}) {
     SCOPED_TRACE(name);
     const Site site = paper_site(name);
     EXPECT_FALSE(site.comment.empty());

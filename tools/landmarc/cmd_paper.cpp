@@ -24,10 +24,11 @@ void print_figures(const std::vector<PaperFigure>& figures) {
     for (std::size_t i = 0; i < f.series.size(); ++i) {
       const auto& s = f.series[i];
       fmt::print("{:<6} {:<20} {:>6} {:>7.3f} {:>7.3f} {:>7.3f} {:>7.3f}  {}\n", i == 0 ? f.id : "",
-                 s.label, s.stats.count, s.stats.mean_m, s.stats.p50_m, s.stats.p90_m, s.stats.max_m,
-                 i == 0 ? f.paper_says : "");
+                 s.label, s.stats.count, s.stats.mean_m, s.stats.p50_m, s.stats.p90_m,
+                 s.stats.max_m, i == 0 ? f.paper_says : "");
     }
-    fmt::print("{:<6} finding: {}: {}\n", "", f.finding, f.finding_holds ? "holds" : "DOES NOT HOLD");
+    fmt::print("{:<6} finding: {}: {}\n", "", f.finding,
+               f.finding_holds ? "holds" : "DOES NOT HOLD");
   }
 }
 
@@ -57,7 +58,8 @@ Action add_paper_command(CLI::App& root) {
       ->capture_default_str()
       ->check(CLI::Range(1, 1000));
   cmd->add_option("--only", o->only, "Figures to run: fig5 fig6 fig7 fig8 fig12 fig14 fig9 rssi 3d")
-      ->check(CLI::IsMember({"fig5", "fig6", "fig7", "fig8", "fig12", "fig14", "fig9", "rssi", "3d"}));
+      ->check(
+          CLI::IsMember({"fig5", "fig6", "fig7", "fig8", "fig12", "fig14", "fig9", "rssi", "3d"}));
   cmd->add_option("--out", o->out, "Directory for the CDF plots (<figure>.svg); none if absent");
   cmd->add_flag("--check", o->check,
                 "Exit 1 unless k = 4 on the standard placement has a median error in 0.8-1.2 m "
@@ -111,7 +113,8 @@ Action add_paper_command(CLI::App& root) {
       fmt::print("  fig5 k = 4 median in 0.8-1.2 m: {}/{}; worst in 1.5-2.5 m: {}/{}\n", median_ok,
                  o->seeds, max_ok, o->seeds);
       for (const auto& [id, n] : holds) {
-        fmt::print("  {:<6} finding holds {:>3}/{}; mean error averaged over seeds:", id, n, o->seeds);
+        fmt::print("  {:<6} finding holds {:>3}/{}; mean error averaged over seeds:", id, n,
+                   o->seeds);
         for (const auto& [label, m] : mean_sum[id]) fmt::print(" {} {:.3f};", label, m);
         fmt::print("\n");
       }
@@ -124,9 +127,10 @@ Action add_paper_command(CLI::App& root) {
       bool ok = s.p50_m >= 0.8 && s.p50_m <= 1.2;
       if (o->hours >= 48) ok = ok && s.max_m >= 1.5 && s.max_m <= 2.5;
       if (!ok) {
-        spdlog::error("k = 4 on the standard placement: p50 {:.3f} m, max {:.3f} m: outside the "
-                      "paper's range",
-                      s.p50_m, s.max_m);
+        spdlog::error(
+            "k = 4 on the standard placement: p50 {:.3f} m, max {:.3f} m: outside the "
+            "paper's range",
+            s.p50_m, s.max_m);
         return kExitFailure;
       }
       spdlog::info("k = 4 on the standard placement: p50 {:.3f} m, max {:.3f} m: as the paper",

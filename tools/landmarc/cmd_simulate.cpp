@@ -21,10 +21,14 @@ extern "C" void request_stop(int) { g_stop = 1; }
 // Applies --profile over the site file's own choice.
 void apply_profile(Site& site, const std::string& profile) {
   if (profile.empty()) return;
-  if (profile == "daily") site.simulation.set_profile(config::DAILY);
-  else if (profile == "day") site.simulation.set_profile(config::DAY);
-  else if (profile == "night") site.simulation.set_profile(config::NIGHT);
-  else throw UsageError(fmt::format("--profile: unknown profile '{}' (daily, day, night)", profile));
+  if (profile == "daily")
+    site.simulation.set_profile(config::DAILY);
+  else if (profile == "day")
+    site.simulation.set_profile(config::DAY);
+  else if (profile == "night")
+    site.simulation.set_profile(config::NIGHT);
+  else
+    throw UsageError(fmt::format("--profile: unknown profile '{}' (daily, day, night)", profile));
 }
 
 class CsvSink {
@@ -76,10 +80,11 @@ Action add_simulate_command(CLI::App& root) {
 
   return [o] {
     if (!(std::isfinite(o->duration) && o->duration > 0))
-      throw UsageError(fmt::format("--duration: must be a positive number of seconds, got {}",
-                                   o->duration));
+      throw UsageError(
+          fmt::format("--duration: must be a positive number of seconds, got {}", o->duration));
     if (!(std::isfinite(o->chunk_s) && o->chunk_s > 0))
-      throw UsageError(fmt::format("--chunk: must be a positive number of seconds, got {}", o->chunk_s));
+      throw UsageError(
+          fmt::format("--chunk: must be a positive number of seconds, got {}", o->chunk_s));
     Site site = load_site(o->site);
     apply_profile(site, o->profile);
     std::unique_ptr<Simulator> sim;
@@ -89,10 +94,11 @@ Action add_simulate_command(CLI::App& root) {
       throw SiteError(fmt::format("{}: {}", o->site, e.what()));
     }
     const TagTable tags(site);
-    spdlog::info("simulating '{}': {} readers, {} reference + {} tracking tags, {} reader-tag paths, "
-                 "{} s, seed {}",
-                 site.name, site.readers.size(), site.reference_tags.size(),
-                 site.tracking_tags.size(), sim->link_count(), o->duration, o->seed);
+    spdlog::info(
+        "simulating '{}': {} readers, {} reference + {} tracking tags, {} reader-tag paths, "
+        "{} s, seed {}",
+        site.name, site.readers.size(), site.reference_tags.size(), site.tracking_tags.size(),
+        sim->link_count(), o->duration, o->seed);
 
     g_stop = 0;
     auto old_int = std::signal(SIGINT, request_stop);
@@ -122,8 +128,8 @@ Action add_simulate_command(CLI::App& root) {
       chunk.clear();
       sim->advance(std::min(o->duration, sim->now() + o->chunk_s), chunk);
       for (const auto& r : chunk)
-        fmt::format_to(std::back_inserter(buf), "{},{},{},{}\n", r.time_s, site.readers[r.reader].id,
-                       tags.id(r.tag), r.value);
+        fmt::format_to(std::back_inserter(buf), "{},{},{},{}\n", r.time_s,
+                       site.readers[r.reader].id, tags.id(r.tag), r.value);
       readings.write(buf);
       buf.clear();
       total += chunk.size();

@@ -39,10 +39,10 @@ struct PaperSeries {
 };
 
 struct PaperFigure {
-  std::string id;           // "fig5"
-  std::string title;        // what is compared
-  std::string paper_says;   // the paper's statement for this figure
-  std::string finding;      // the qualitative finding checked
+  std::string id;          // "fig5"
+  std::string title;       // what is compared
+  std::string paper_says;  // the paper's statement for this figure
+  std::string finding;     // the qualitative finding checked
   bool finding_holds = false;
   std::vector<PaperSeries> series;
 };
@@ -50,8 +50,8 @@ struct PaperFigure {
 struct PaperOptions {
   std::filesystem::path sites_dir;  // holds the paper-*.json sites
   std::uint64_t seed = kPaperDefaultSeed;
-  int hours = 48;                    // groups per run (the paper: 48)
-  std::vector<std::string> only;     // figure ids to run; empty = all
+  int hours = 48;                 // groups per run (the paper: 48)
+  std::vector<std::string> only;  // figure ids to run; empty = all
 };
 
 // Site names the experiments read from sites_dir (without ".json").
