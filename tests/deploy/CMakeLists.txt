@@ -21,3 +21,17 @@ add_test(NAME deploy.security_probes
                  $<TARGET_FILE:landmarc-dds-probe>)
 set_tests_properties(deploy.security_probes PROPERTIES LABELS security TIMEOUT 180
                      SKIP_RETURN_CODE 77 RUN_SERIAL TRUE)
+
+# The real services across network namespaces (see tests/deploy/test_multihost.sh).
+foreach(mode multicast discovery)
+  add_test(NAME deploy.multihost_${mode}
+           COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/test_multihost.sh ${PROJECT_SOURCE_DIR}
+                   ${LANDMARC_SERVICE_BIN_DIR} $<TARGET_FILE:landmarc-dds-probe> ${mode})
+  set_tests_properties(deploy.multihost_${mode} PROPERTIES LABELS multihost TIMEOUT 300
+                       SKIP_RETURN_CODE 77 RUN_SERIAL TRUE)
+endforeach()
+add_test(NAME deploy.security_services
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/test_security_services.sh ${PROJECT_SOURCE_DIR}
+                 ${LANDMARC_SERVICE_BIN_DIR} $<TARGET_FILE:landmarc-dds-probe>)
+set_tests_properties(deploy.security_services PROPERTIES LABELS security TIMEOUT 300
+                     SKIP_RETURN_CODE 77 RUN_SERIAL TRUE)

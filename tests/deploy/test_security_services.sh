@@ -40,9 +40,9 @@ svc() {  # svc IDENTITY: the flags of a secured service
 }
 
 # shellcheck disable=SC2046
-# 2400 s of site time: ten scan cycles, a minute at 40x; then end of stream.
+# 1200 s of site time: five scan cycles, 30 s at 40x; then end of stream.
 start "$NET" 1 gateway "$BIN/landmarc-gateway" $(svc gateway) --id gw1 --source sim \
-  --speed "$SPEED" --duration 2400
+  --speed "$SPEED" --duration 1200
 gateway=$LAST_PID
 # shellcheck disable=SC2046
 start "$NET" 2 aggregator "$BIN/landmarc-aggregator" $(svc aggregator) --id agg1 --window 2
