@@ -1,12 +1,19 @@
 // The radio simulator: determinism, the physics of each model part, scan
 // decoding, moving tags' truth, and rejection of bad parameters.
+#include <fmt/format.h>
 #include <gtest/gtest.h>
 
+#include <sys/wait.h>
+#include <unistd.h>
 #include <algorithm>
+
 #include <cmath>
+#include <cstdlib>
+#include <fstream>
 #include <map>
 #include <numeric>
 #include <set>
+#include <sstream>
 
 #include "landmarc/simulator.hpp"
 
@@ -19,14 +26,12 @@ std::string site_json(const std::string& signal, const std::vector<Vec3>& tags,
                       const std::string& simulation, bool tracking = true) {
   std::string list;
   for (std::size_t i = 0; i < tags.size(); ++i)
-    list += (i ? "," : "") + std::string("{\"id\":\"T") + std::to_string(i) +
-            "\",\"position\":{\"x\":" + std::to_string(tags[i].x()) +
-            ",\"y\":" + std::to_string(tags[i].y()) + ",\"z\":" + std::to_string(tags[i].z()) +
-            "}}";
-  return "{\"name\":\"test\",\"signal\":\"" + signal +
-         "\",\"readers\":[{\"id\":\"R\",\"position\":{\"x\":0,\"y\":0}}]," +
-         (tracking ? "\"tracking_tags\":[" : "\"reference_tags\":[") + list + "]," +
-         "\"simulation\":{" + simulation + "}}";
+    list += fmt::format(R"({}{{"id":"T{}","position":{{"x":{},"y":{},"z":{}}}}})", i ? "," : "", i,
+                        tags[i].x(), tags[i].y(), tags[i].z());
+  return fmt::format(
+      R"({{"name":"test","signal":"{}","readers":[{{"id":"R","position":{{"x":0,"y":0}}}}],)"
+      R"("{}":[{}],"simulation":{{{}}}}})",
+      signal, tracking ? "tracking_tags" : "reference_tags", list, simulation);
 }
 
 // Everything random switched off except what a test turns back on: the
@@ -399,6 +404,61 @@ TEST(Simulator, BuiltInSitesLoadAndSimulate) {
     for (const auto& r : readings) heard.insert(r.tag);
     EXPECT_EQ(heard.size(), site.reference_tags.size() + site.tracking_tags.size());
   }
+}
+
+}  // namespace
+}  // namespace landmarc
+
+namespace landmarc {
+namespace {
+
+std::string slurp(const std::filesystem::path& p) {
+  std::ifstream in(p, std::ios::binary);
+  std::ostringstream s;
+  s << in.rdbuf();
+  return s.str();
+}
+
+int run_cli(const std::string& args, const std::filesystem::path& err) {
+  const std::string cmd = std::string(LANDMARC_CLI_PATH) + " " + args + " 2>" + err.string();
+  const int status = std::system(cmd.c_str());
+  return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+}
+
+TEST(SimulateCommand, SameSeedSameBytesAndBadParametersExit2) {
+  const auto dir =
+      std::filesystem::temp_directory_path() / ("landmarc-sim-" + std::to_string(::getpid()));
+  std::filesystem::create_directories(dir);
+  const std::string site = std::string(LANDMARC_SITES_DIR) + "/paper-standard.json";
+  auto simulate = [&](const std::string& tag, int seed) {
+    return run_cli("simulate --site " + site + " --duration 7200 --seed " + std::to_string(seed) +
+                       " --readings " + (dir / (tag + "-r.csv")).string() + " --truth " +
+                       (dir / (tag + "-t.csv")).string(),
+                   dir / "err.txt");
+  };
+  ASSERT_EQ(simulate("a", 4), 0);
+  ASSERT_EQ(simulate("b", 4), 0);
+  ASSERT_EQ(simulate("c", 5), 0);
+  EXPECT_EQ(slurp(dir / "a-r.csv"), slurp(dir / "b-r.csv"));
+  EXPECT_EQ(slurp(dir / "a-t.csv"), slurp(dir / "b-t.csv"));
+  EXPECT_NE(slurp(dir / "a-r.csv"), slurp(dir / "c-r.csv"));
+  EXPECT_EQ(slurp(dir / "a-r.csv").rfind("time_s,reader_id,tag_id,value\n", 0), 0u);
+
+  std::ofstream(dir / "bad.json") << R"({"readers":[{"id":"R","position":{"x":0,"y":0}}],
+      "reference_tags":[{"id":"A","position":{"x":1,"y":1}}],
+      "simulation":{"path_loss_exponent":-2}})";
+  EXPECT_EQ(run_cli("simulate --site " + (dir / "bad.json").string() +
+                        " --duration 60 --seed 1 --readings " + (dir / "x.csv").string() +
+                        " --truth " + (dir / "y.csv").string(),
+                    dir / "err.txt"),
+            2);
+  const std::string err = slurp(dir / "err.txt");
+  EXPECT_NE(err.find("bad.json"), std::string::npos) << err;
+  EXPECT_NE(err.find("simulation.path_loss_exponent"), std::string::npos) << err;
+  EXPECT_EQ(run_cli("simulate --site " + site + " --duration -5 --seed 1 --readings x --truth y",
+                    dir / "err.txt"),
+            2);
+  std::filesystem::remove_all(dir);
 }
 
 }  // namespace

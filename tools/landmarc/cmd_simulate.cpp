@@ -85,6 +85,19 @@ Action add_simulate_command(CLI::App& root) {
     if (!(std::isfinite(o->chunk_s) && o->chunk_s > 0))
       throw UsageError(
           fmt::format("--chunk: must be a positive number of seconds, got {}", o->chunk_s));
+    // Installed first: setting up a large site takes a while, and a stop
+    // request during it should still end the run cleanly.
+    g_stop = 0;
+    auto old_int = std::signal(SIGINT, request_stop);
+    auto old_term = std::signal(SIGTERM, request_stop);
+    struct Restore {
+      decltype(old_int) i, t;
+      ~Restore() {
+        std::signal(SIGINT, i);
+        std::signal(SIGTERM, t);
+      }
+    } restore{old_int, old_term};
+
     Site site = load_site(o->site);
     apply_profile(site, o->profile);
     std::unique_ptr<Simulator> sim;
@@ -100,17 +113,10 @@ Action add_simulate_command(CLI::App& root) {
         site.name, site.readers.size(), site.reference_tags.size(), site.tracking_tags.size(),
         sim->link_count(), o->duration, o->seed);
 
-    g_stop = 0;
-    auto old_int = std::signal(SIGINT, request_stop);
-    auto old_term = std::signal(SIGTERM, request_stop);
-    struct Restore {
-      decltype(old_int) i, t;
-      ~Restore() {
-        std::signal(SIGINT, i);
-        std::signal(SIGTERM, t);
-      }
-    } restore{old_int, old_term};
-
+    if (g_stop) {
+      spdlog::error("interrupted while setting up; nothing written");
+      return kExitFailure;
+    }
     const auto started = std::chrono::steady_clock::now();
     CsvSink readings(o->readings);
     fmt::memory_buffer buf;
