@@ -54,22 +54,33 @@ esac
 echo "hosts: $(for i in 1 2 3 4 5 6 7; do printf '%s ' "$(lmnet_addr "$NET" $i)"; done)"
 echo "tracking tags: $TAGS"
 
-start "$NET" 1 gateway "$BIN/landmarc-gateway" "${COMMON[@]}" --id gw1 --source sim --speed "$SPEED"
-start "$NET" 2 aggregator "$BIN/landmarc-aggregator" "${COMMON[@]}" --id agg1 --window 2
-start "$NET" 3 locator-primary "$BIN/landmarc-locator" "${COMMON[@]}" --id locator-primary \
-  --strength 10
-primary=$LAST_PID
-start "$NET" 4 locator-standby "$BIN/landmarc-locator" "${COMMON[@]}" --id locator-standby \
-  --strength 5
-monitor=""
-http=0
-if [ -x "$BIN/landmarc-monitor" ]; then
-  http_flags=()
-  if "$BIN/landmarc-monitor" --help 2>/dev/null | grep -q -- --http-port; then
-    http=1
-    http_flags=(--http-host 0.0.0.0 --http-port 8080)
+# Services that serve /healthz do so on 0.0.0.0:8080 of their own host, as
+# in the compose file; HTTP_HOSTS lists "name host" of those.
+HTTP_HOSTS=()
+http_for() {  # http_for NAME HOST EXE: sets HF to the HTTP flags of EXE
+  HF=()
+  if "$3" --help 2>/dev/null | grep -q -- --http-port; then
+    HTTP_HOSTS+=("$1 $2")
+    HF=(--http-host 0.0.0.0 --http-port 8080)
   fi
-  start "$NET" 5 monitor "$BIN/landmarc-monitor" "${COMMON[@]}" --id monitor "${http_flags[@]}"
+}
+http_for gateway 1 "$BIN/landmarc-gateway"
+start "$NET" 1 gateway "$BIN/landmarc-gateway" "${COMMON[@]}" --id gw1 --source sim \
+  --speed "$SPEED" "${HF[@]}"
+http_for aggregator 2 "$BIN/landmarc-aggregator"
+start "$NET" 2 aggregator "$BIN/landmarc-aggregator" "${COMMON[@]}" --id agg1 --window 2 \
+  "${HF[@]}"
+http_for locator-primary 3 "$BIN/landmarc-locator"
+start "$NET" 3 locator-primary "$BIN/landmarc-locator" "${COMMON[@]}" --id locator-primary \
+  --strength 10 "${HF[@]}"
+primary=$LAST_PID
+http_for locator-standby 4 "$BIN/landmarc-locator"
+start "$NET" 4 locator-standby "$BIN/landmarc-locator" "${COMMON[@]}" --id locator-standby \
+  --strength 5 "${HF[@]}"
+monitor=""
+if [ -x "$BIN/landmarc-monitor" ]; then
+  http_for monitor 5 "$BIN/landmarc-monitor"
+  start "$NET" 5 monitor "$BIN/landmarc-monitor" "${COMMON[@]}" --id monitor "${HF[@]}"
   monitor=$LAST_PID
 fi
 
@@ -108,15 +119,16 @@ fi
 if [ -n "$monitor" ]; then
   check "the monitor runs on its host" kill -0 "$monitor"
 fi
-if [ "$http" = 1 ]; then
+for entry in "${HTTP_HOSTS[@]}"; do
+  read -r name host <<<"$entry"
   ok=1
   for _ in $(seq 100); do
     "$LMNET" exec "$NET" 6 bash "$DEPLOY_SRC/deploy/docker/healthcheck.sh" 8080 \
-      "$(lmnet_addr "$NET" 5)" 2>/dev/null && { ok=0; break; }
+      "$(lmnet_addr "$NET" "$host")" 2>/dev/null && { ok=0; break; }
     sleep 0.3
   done
-  check "the monitor's /healthz answers 200 to another host" [ $ok -eq 0 ]
-fi
+  check "the $name's /healthz (the compose health check) answers 200 to another host" [ $ok -eq 0 ]
+done
 
 # Hot standby: stop the primary; the standby's estimates take over.
 kill -TERM "$primary"

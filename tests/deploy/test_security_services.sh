@@ -49,9 +49,12 @@ start "$NET" 2 aggregator "$BIN/landmarc-aggregator" $(svc aggregator) --id agg1
 aggregator=$LAST_PID
 # shellcheck disable=SC2046
 start "$NET" 3 locator "$BIN/landmarc-locator" $(svc locator) --id locator-1 --strength 10
+locator=$LAST_PID
+monitor=""
 if [ -x "$BIN/landmarc-monitor" ]; then
   # shellcheck disable=SC2046
   start "$NET" 4 monitor "$BIN/landmarc-monitor" $(svc monitor) --id monitor
+  monitor=$LAST_PID
 fi
 
 FORGED=FORGED-NOCERT,FORGED-ROGUE,FORGED-GUEST
@@ -91,6 +94,12 @@ wait_exit "$rogue" 40; rc=$?
 check "participant certified by another CA reads no estimate (rc $rc)" [ $rc -eq 3 ]
 wait_exit "$guest" 40; rc=$?
 check "guest may not create a locations reader (rc $rc)" [ $rc -eq 4 ]
+
+# Every service's permissions cover what it reads and writes: none quit.
+if [ -n "$monitor" ]; then
+  check "the secured monitor is running (its permissions allow its topics)" kill -0 "$monitor"
+fi
+check "the secured locator is running" kill -0 "$locator"
 
 # Not one forged detection even reached the aggregator: it received exactly
 # what the gateway published (a forged one would count, late or not).
