@@ -34,15 +34,9 @@ while kill -0 $GW 2>/dev/null; do
 done
 wait $GW
 end_gw=$(date +%s.%N)
-# The locator is done when its estimate count stops growing.
-prev=-1
-while :; do
-  sleep 2
-  kill -0 $LOC 2>/dev/null || break
-  n=$(grep -c . "$OUT/loc.log" || true)
-  [ "$n" = "$prev" ] && break
-  prev=$n
-done
+# Give the locator LOCATOR_WAIT seconds (default 10) to work through the
+# last windows; its stop line says how many estimates it published.
+sleep "${LOCATOR_WAIT:-10}"
 kill -TERM $AGG $LOC; wait $AGG $LOC || true
 end_all=$(date +%s.%N)
 det=$(grep -o 'end of stream announced after [0-9]*' "$OUT/gw.log" | grep -o '[0-9]*$')
