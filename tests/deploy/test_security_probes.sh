@@ -43,15 +43,15 @@ start "$NET" 2 client "$PROBE" listen-locations --profiles "$PKI/profiles/client
   --expect $TAGS --require-locator loc-legit \
   --forbid-locators forger-nocert,forger-rogue,forger-guest --hold 5 --timeout 60
 client=$LAST_PID
-# The eavesdroppers must not get loc-legit's estimates (10 s each).
+# The eavesdroppers must not get loc-legit's estimates (30 s each).
 start "$NET" 3 listen-nocert "$PROBE" listen-locations --profiles "$PLAIN" \
-  --expect $TAGS --require-locator loc-legit --timeout 10
+  --expect $TAGS --require-locator loc-legit --timeout 30
 nocert=$LAST_PID
 start "$NET" 4 listen-rogue "$PROBE" listen-locations --profiles "$ROGUE/profiles/client.xml" \
-  --expect $TAGS --require-locator loc-legit --timeout 10
+  --expect $TAGS --require-locator loc-legit --timeout 30
 rogue=$LAST_PID
 start "$NET" 4 listen-guest "$PROBE" listen-locations --profiles "$PKI/profiles/guest.xml" \
-  --expect $TAGS --require-locator loc-legit --timeout 10
+  --expect $TAGS --require-locator loc-legit --timeout 30
 guest=$LAST_PID
 
 wait_exit "$client" 70; rc=$?
