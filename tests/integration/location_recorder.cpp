@@ -13,10 +13,10 @@
 #include <map>
 #include <thread>
 
+#include "landmarc.h"
 #include "landmarc/csv.hpp"
 #include "landmarc/dds/node.hpp"
 #include "landmarc/dds/service.hpp"
-#include "landmarc.h"
 #include "landmarcPubSubTypes.h"
 
 using namespace landmarc;
@@ -58,7 +58,8 @@ int main(int argc, char** argv) {
         ++by_locator[e.locator_id().to_string()];
         last = Clock::now();
       });
-      accuracy.drain([&](const AccuracyReport& r, const auto&) { reports[r.scope().to_string()] = r; });
+      accuracy.drain(
+          [&](const AccuracyReport& r, const auto&) { reports[r.scope().to_string()] = r; });
     };
     dispatcher.add(locations.get(), drain);
     dispatcher.add(accuracy.get(), drain);

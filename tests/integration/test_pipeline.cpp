@@ -64,20 +64,19 @@ class PipelineTest : public ::testing::Test {
       monitor_args.push_back(r.truth);
     }
     auto monitor = start("landmarc-monitor", args("mon", monitor_args), "mon.log");
-    Process recorder(LANDMARC_RECORDER,
-                     {"--domain", domain_, "--qos-profiles", LANDMARC_QOS_FILE, "--out",
-                      (dir_ / "online.csv").string(), "--accuracy-out",
-                      (dir_ / "accuracy.jsonl").string(), "--expect",
-                      std::to_string(offline.size()), "--timeout", "90"},
-                     dir_ / "recorder.log");
-    auto gateway = start("landmarc-gateway",
-                         args("gw", {"--source", "replay", "--readings", r.readings, "--speed",
-                                     "max"}),
-                         "gw.log");
+    Process recorder(
+        LANDMARC_RECORDER,
+        {"--domain", domain_, "--qos-profiles", LANDMARC_QOS_FILE, "--out",
+         (dir_ / "online.csv").string(), "--accuracy-out", (dir_ / "accuracy.jsonl").string(),
+         "--expect", std::to_string(offline.size()), "--timeout", "90"},
+        dir_ / "recorder.log");
+    auto gateway = start(
+        "landmarc-gateway",
+        args("gw", {"--source", "replay", "--readings", r.readings, "--speed", "max"}), "gw.log");
     ASSERT_EQ(gateway.wait(std::chrono::seconds(90)), std::optional<int>(0)) << gateway.log();
     const auto recorded = recorder.wait(std::chrono::seconds(100));
-    ASSERT_EQ(recorded, std::optional<int>(0)) << recorder.log() << aggregator.log()
-                                               << locator.log();
+    ASSERT_EQ(recorded, std::optional<int>(0))
+        << recorder.log() << aggregator.log() << locator.log();
     expect_same_estimates(dir_ / "offline.csv", dir_ / "online.csv");
     // Every service stops cleanly on SIGTERM.
     EXPECT_EQ(locator.stop(), 0) << locator.log();
@@ -150,9 +149,8 @@ TEST_F(PipelineTest, SimulatedPaperTestbedEstimatesAllTrackingTags) {
   };
   auto aggregator = start("landmarc-aggregator", args("agg", {"--window", "240"}), "agg.log");
   auto locator = start("landmarc-locator", args("loc-1", {}), "loc.log");
-  auto monitor =
-      start("landmarc-monitor", args("mon", {"--window", "240", "--report-period", "0.2"}),
-            "mon.log");
+  auto monitor = start("landmarc-monitor",
+                       args("mon", {"--window", "240", "--report-period", "0.2"}), "mon.log");
   // Five scan cycles of site time at 240x real time: about 5 s.
   auto gateway =
       start("landmarc-gateway",

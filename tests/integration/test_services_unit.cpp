@@ -118,8 +118,8 @@ TEST(PowerScan, EachTagGetsTheShortestRangeThatHeardIt) {
 }
 
 TEST(TumblingWindows, MatchesTheOfflineWindowsAndCountsLateReadings) {
-  std::vector<Reading> readings{{0.5, 0, 0, 2}, {1.5, 1, 2, 4}, {0.7, 0, 0, 3},
-                                {2.2, 0, 1, 5}, {3.9, 1, 2, 1}};
+  std::vector<Reading> readings{
+      {0.5, 0, 0, 2}, {1.5, 1, 2, 4}, {0.7, 0, 0, 3}, {2.2, 0, 1, 5}, {3.9, 1, 2, 1}};
   // In event-time order, as the gateway replays them.
   std::stable_sort(readings.begin(), readings.end(),
                    [](const Reading& a, const Reading& b) { return a.time_s < b.time_s; });

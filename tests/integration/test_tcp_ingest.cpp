@@ -58,7 +58,8 @@ class Client {
   // True once the server closed the connection, within `timeout_s`.
   bool closed_by_server(double timeout_s) {
     pollfd p{fd_, POLLIN, 0};
-    const auto deadline = std::chrono::steady_clock::now() + std::chrono::duration<double>(timeout_s);
+    const auto deadline =
+        std::chrono::steady_clock::now() + std::chrono::duration<double>(timeout_s);
     while (std::chrono::steady_clock::now() < deadline) {
       if (::poll(&p, 1, 50) > 0) {
         char c;
@@ -88,7 +89,8 @@ bool wait_for_log(Process& p, const std::string& needle, double timeout_s) {
 
 std::size_t count(const std::string& text, const std::string& needle) {
   std::size_t n = 0;
-  for (auto pos = text.find(needle); pos != std::string::npos; pos = text.find(needle, pos + 1)) ++n;
+  for (auto pos = text.find(needle); pos != std::string::npos; pos = text.find(needle, pos + 1))
+    ++n;
   return n;
 }
 
@@ -98,8 +100,8 @@ TEST(TcpIngest, BothFramingsWithMisbehavingClients) {
   const std::string domain = std::to_string(own_domain());
   const std::string site = LANDMARC_FIXTURES "/small-power.json";
   auto common = [&](const std::string& id) {
-    return std::vector<std::string>{"--site", site, "--domain", domain, "--id", id,
-                                    "--qos-profiles", LANDMARC_QOS_FILE};
+    return std::vector<std::string>{"--site", site, "--domain",       domain,
+                                    "--id",   id,   "--qos-profiles", LANDMARC_QOS_FILE};
   };
   auto with = [](std::vector<std::string> a, std::vector<std::string> b) {
     a.insert(a.end(), b.begin(), b.end());
@@ -116,7 +118,8 @@ TEST(TcpIngest, BothFramingsWithMisbehavingClients) {
   for (int t = 0; t < 11; ++t)
     for (int r = 0; r < 3; ++r)
       for (int rep = 0; rep < 2; ++rep)
-        rows.emplace_back(1.0 + rep * 3 + r * 0.1, readers[r], tags[t], 1 + (t * 3 + r * 5 + rep) % 8);
+        rows.emplace_back(1.0 + rep * 3 + r * 0.1, readers[r], tags[t],
+                          1 + (t * 3 + r * 5 + rep) % 8);
   // The scan of R4 at t = 5: REF1 and T1 heard from range 2 up, the rest from 5 up.
   ingest::ReaderReport scan_report;
   scan_report.set_reader_id("R4");
@@ -150,18 +153,18 @@ TEST(TcpIngest, BothFramingsWithMisbehavingClients) {
   Process aggregator(service("landmarc-aggregator"), with(common("agg"), {"--window", "10"}),
                      dir / "agg.log");
   Process locator(service("landmarc-locator"), common("loc"), dir / "loc.log");
-  Process recorder(LANDMARC_RECORDER,
-                   {"--domain", domain, "--qos-profiles", LANDMARC_QOS_FILE, "--out",
-                    (dir / "online.csv").string(), "--expect", std::to_string(expected),
-                    "--timeout", "60"},
-                   dir / "recorder.log");
-  Process gateway(service("landmarc-gateway"),
-                  with(common("gw"),
-                       {"--source", "tcp", "--listen", fmt::format("127.0.0.1:{}", text_port),
-                        "--listen-proto", fmt::format("127.0.0.1:{}", proto_port),
-                        "--stall-timeout", "1", "--max-frame-bytes", "4096", "--max-line-bytes",
-                        "256", "--log-level", "debug"}),
-                  dir / "gw.log");
+  Process recorder(
+      LANDMARC_RECORDER,
+      {"--domain", domain, "--qos-profiles", LANDMARC_QOS_FILE, "--out",
+       (dir / "online.csv").string(), "--expect", std::to_string(expected), "--timeout", "60"},
+      dir / "recorder.log");
+  Process gateway(
+      service("landmarc-gateway"),
+      with(common("gw"),
+           {"--source", "tcp", "--listen", fmt::format("127.0.0.1:{}", text_port), "--listen-proto",
+            fmt::format("127.0.0.1:{}", proto_port), "--stall-timeout", "1", "--max-frame-bytes",
+            "4096", "--max-line-bytes", "256", "--log-level", "debug"}),
+      dir / "gw.log");
   ASSERT_TRUE(wait_for_log(gateway, fmt::format("port {}", proto_port), 20)) << gateway.log();
   std::this_thread::sleep_for(std::chrono::seconds(1));  // DDS discovery
 

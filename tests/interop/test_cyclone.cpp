@@ -26,8 +26,8 @@ TEST(CycloneInterop, CycloneSubscriberDecodesLocations) {
   const auto offline = read_estimates(dir / "offline.csv").estimates;
   ASSERT_FALSE(offline.empty());
   auto common = [&](const std::string& id, std::vector<std::string> extra) {
-    std::vector<std::string> a{"--site", site, "--domain", domain, "--id", id,
-                               "--qos-profiles", LANDMARC_QOS_FILE};
+    std::vector<std::string> a{"--site", site, "--domain",       domain,
+                               "--id",   id,   "--qos-profiles", LANDMARC_QOS_FILE};
     a.insert(a.end(), extra.begin(), extra.end());
     return a;
   };

@@ -19,10 +19,10 @@
 
 #include "commands.hpp"
 #include "landmarc.h"
-#include "landmarcPubSubTypes.h"
 #include "landmarc/dds/node.hpp"
 #include "landmarc/dds/service.hpp"
 #include "landmarc/site.hpp"
+#include "landmarcPubSubTypes.h"
 #include "landmarc_internalPubSubTypes.h"
 
 #ifndef LANDMARC_SITES_DIR
@@ -147,11 +147,11 @@ Action add_up_command(CLI::App& root) {
     std::uint64_t seed = 1;
   };
   auto o = std::make_shared<Options>();
-  if (const char* env = std::getenv("LANDMARC_DOMAIN_ID"); env && *env)
-    o->domain = std::atoi(env);
+  if (const char* env = std::getenv("LANDMARC_DOMAIN_ID"); env && *env) o->domain = std::atoi(env);
   auto* cmd = root.add_subcommand(
-      "up", "Run the whole system here: gateway, aggregator, locator and monitor as supervised "
-            "processes, with a live table of estimates");
+      "up",
+      "Run the whole system here: gateway, aggregator, locator and monitor as supervised "
+      "processes, with a live table of estimates");
   cmd->add_option("--site", o->site,
                   "Site file (default: deploy/sites/paper-standard.json, the paper's testbed)");
   cmd->add_option("--readings", o->readings,
@@ -195,8 +195,9 @@ Action add_up_command(CLI::App& root) {
     if (site.signal == SignalKind::PowerLevel) {
       const double dwell =
           site.simulation.has_range_dwell_s() ? site.simulation.range_dwell_s() : 30.0;
-      const int ranges =
-          site.simulation.range_thresholds_dbm_size() ? site.simulation.range_thresholds_dbm_size() : 8;
+      const int ranges = site.simulation.range_thresholds_dbm_size()
+                             ? site.simulation.range_thresholds_dbm_size()
+                             : 8;
       window = dwell * ranges;
     }
     window = o->window.value_or(window);
@@ -205,8 +206,8 @@ Action add_up_command(CLI::App& root) {
     fs::create_directories(o->log_dir);
 
     const std::string domain = std::to_string(o->domain);
-    std::vector<std::string> common{"--site", fs::absolute(o->site).string(), "--domain", domain,
-                                    "--transport", o->transport};
+    std::vector<std::string> common{
+        "--site", fs::absolute(o->site).string(), "--domain", domain, "--transport", o->transport};
     if (!o->qos_profiles.empty()) {
       common.push_back("--qos-profiles");
       common.push_back(fs::absolute(o->qos_profiles).string());
@@ -220,13 +221,13 @@ Action add_up_command(CLI::App& root) {
     // Stop order = this order: the source first, the monitor last.
     std::vector<Child> children;
     if (replay)
-      children.push_back({"landmarc-gateway",
-                          with({"--id", "gateway", "--source", "replay", "--readings",
-                                fs::absolute(o->readings).string(), "--speed", speed_text})});
+      children.push_back(
+          {"landmarc-gateway", with({"--id", "gateway", "--source", "replay", "--readings",
+                                     fs::absolute(o->readings).string(), "--speed", speed_text})});
     else
-      children.push_back({"landmarc-gateway",
-                          with({"--id", "gateway", "--source", "sim", "--speed", speed_text,
-                                "--seed", std::to_string(o->seed)})});
+      children.push_back(
+          {"landmarc-gateway", with({"--id", "gateway", "--source", "sim", "--speed", speed_text,
+                                     "--seed", std::to_string(o->seed)})});
     children.push_back({"landmarc-aggregator", with({"--id", "aggregator", "--window", w,
                                                      "--window-mode", o->window_mode})});
     children.push_back({"landmarc-locator", with({"--id", "locator-1"})});
@@ -255,16 +256,16 @@ Action add_up_command(CLI::App& root) {
 
     for (auto& c : children) spawn(c);
     const bool tty = ::isatty(STDOUT_FILENO) && !o->plain;
-    std::printf("landmarc up: site '%s' (%s, %zu readers, %zu reference, %zu tracking tags) on "
-                "DDS domain %d\n",
-                site.name.c_str(), std::string(to_string(site.signal)).c_str(),
-                site.reader_count(), site.reference_tags.size(), site.tracking_tags.size(),
-                o->domain);
-    std::printf("  %s, %s windows of %g s; service logs in %s\n",
-                replay ? fmt::format("replaying {} at {}x real time", o->readings, speed).c_str()
-                       : fmt::format("SIMULATED clock running {}x faster than real time", speed)
-                             .c_str(),
-                o->window_mode.c_str(), window, o->log_dir.c_str());
+    std::printf(
+        "landmarc up: site '%s' (%s, %zu readers, %zu reference, %zu tracking tags) on "
+        "DDS domain %d\n",
+        site.name.c_str(), std::string(to_string(site.signal)).c_str(), site.reader_count(),
+        site.reference_tags.size(), site.tracking_tags.size(), o->domain);
+    std::printf(
+        "  %s, %s windows of %g s; service logs in %s\n",
+        replay ? fmt::format("replaying {} at {}x real time", o->readings, speed).c_str()
+               : fmt::format("SIMULATED clock running {}x faster than real time", speed).c_str(),
+        o->window_mode.c_str(), window, o->log_dir.c_str());
     std::fflush(stdout);
 
     std::map<std::string, Row> rows;
@@ -282,7 +283,8 @@ Action add_up_command(CLI::App& root) {
       timespec tick{0, 100'000'000};
       const int sig = sigtimedwait(&signals, nullptr, &tick);
       if (sig == SIGINT || sig == SIGTERM) {
-        std::printf("\nlandmarc up: %s, stopping the services\n", sig == SIGINT ? "Ctrl-C" : "SIGTERM");
+        std::printf("\nlandmarc up: %s, stopping the services\n",
+                    sig == SIGINT ? "Ctrl-C" : "SIGTERM");
         break;
       }
       if (o->run_for > 0 && Clock::now() - started > std::chrono::duration<double>(o->run_for))
@@ -291,7 +293,8 @@ Action add_up_command(CLI::App& root) {
         rows[e.tag_id().to_string()] = {e, Clock::now()};
         ++estimates;
       });
-      accuracy.drain([&](const AccuracyReport& r, const auto&) { reports[r.scope().to_string()] = r; });
+      accuracy.drain(
+          [&](const AccuracyReport& r, const auto&) { reports[r.scope().to_string()] = r; });
       health.drain([&](const bus::Heartbeat& h, const auto&) {
         beats[h.role().to_string()] = {h, Clock::now()};
       });
@@ -352,20 +355,22 @@ Action add_up_command(CLI::App& root) {
         if (auto t = truth_now.find(tag); t != truth_now.end())
           err = fmt::format("{:.2f}", (Vec3(p.x(), p.y(), p.z()) - t->second).norm());
         std::string nb;
-        for (const auto& n : row.estimate.neighbors()) nb += (nb.empty() ? "" : ",") + n.to_string();
+        for (const auto& n : row.estimate.neighbors())
+          nb += (nb.empty() ? "" : ",") + n.to_string();
         out += fmt::format("{:<12} {:>9.2f} {:>9.2f} {:>9} {:>7.1f}  {}\n", tag, p.x(), p.y(), err,
                            std::chrono::duration<double>(now - row.received).count(), nb);
       }
       if (rows.empty())
-        out += fmt::format("(no estimates yet: the first window closes after {} s of site time, "
-                           "about {:.0f} s from start)\n",
-                           window, window / speed + 1);
+        out += fmt::format(
+            "(no estimates yet: the first window closes after {} s of site time, "
+            "about {:.0f} s from start)\n",
+            window, window / speed + 1);
       std::string health_line;
       for (const auto& c : children) {
         std::string state = c.done ? "done" : c.pid > 0 ? "up" : "restarting";
         const std::string role = c.name.substr(9);
-        if (auto b = beats.find(role); b != beats.end() && c.pid > 0 &&
-                                       now - b->second.second > std::chrono::seconds(3))
+        if (auto b = beats.find(role);
+            b != beats.end() && c.pid > 0 && now - b->second.second > std::chrono::seconds(3))
           state = "silent";
         health_line += fmt::format("{} {}{}  ", role, state,
                                    c.restarts ? fmt::format(" ({} restarts)", c.restarts) : "");

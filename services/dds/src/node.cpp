@@ -1,11 +1,11 @@
 #include "landmarc/dds/node.hpp"
 
+#include <fmt/format.h>
+#include <spdlog/spdlog.h>
 #include <fastdds/dds/domain/DomainParticipantFactory.hpp>
 #include <fastdds/dds/domain/qos/DomainParticipantQos.hpp>
 #include <fastdds/dds/log/Log.hpp>
 #include <fastdds/dds/topic/qos/TopicQos.hpp>
-#include <fmt/format.h>
-#include <spdlog/spdlog.h>
 
 #include <cstdlib>
 #include <filesystem>
@@ -56,7 +56,8 @@ std::string load_qos_profiles(const std::string& flag_path) {
   load_file(LANDMARC_DEFAULT_QOS_FILE, "built-in default");
   return LANDMARC_DEFAULT_QOS_FILE;
 #else
-  throw ConfigError("no QoS profiles: pass --qos-profiles FILE or set FASTRTPS_DEFAULT_PROFILES_FILE");
+  throw ConfigError(
+      "no QoS profiles: pass --qos-profiles FILE or set FASTRTPS_DEFAULT_PROFILES_FILE");
 #endif
 }
 
@@ -65,7 +66,7 @@ Node::Node(const NodeOptions& options) {
   if (options.transport != "shm" && options.transport != "udp")
     throw ConfigError(fmt::format("--transport: '{}' is not shm or udp", options.transport));
   const std::string profile(options.transport == "udp" ? kParticipantProfileUdp
-                                                        : kParticipantProfile);
+                                                       : kParticipantProfile);
   fdds::DomainParticipantQos qos;
   if (factory->get_participant_qos_from_profile(profile, qos) != ReturnCode_t::RETCODE_OK)
     throw ConfigError(fmt::format("QoS profile '{}' not found in the profiles file", profile));

@@ -11,16 +11,26 @@ namespace landmarc::gateway {
 
 std::string_view to_string(Reject r) {
   switch (r) {
-    case Reject::None: return "none";
-    case Reject::MissingField: return "missing field";
-    case Reject::BadValue: return "bad value";
-    case Reject::BadTime: return "bad time";
-    case Reject::EmptyId: return "bad id";
-    case Reject::UnknownReader: return "unknown reader";
-    case Reject::MalformedFrame: return "malformed frame";
-    case Reject::BadPowerLevel: return "bad power level";
-    case Reject::Truncated: return "truncated";
-    case Reject::kCount: break;
+    case Reject::None:
+      return "none";
+    case Reject::MissingField:
+      return "missing field";
+    case Reject::BadValue:
+      return "bad value";
+    case Reject::BadTime:
+      return "bad time";
+    case Reject::EmptyId:
+      return "bad id";
+    case Reject::UnknownReader:
+      return "unknown reader";
+    case Reject::MalformedFrame:
+      return "malformed frame";
+    case Reject::BadPowerLevel:
+      return "bad power level";
+    case Reject::Truncated:
+      return "truncated";
+    case Reject::kCount:
+      break;
   }
   return "?";
 }
@@ -66,8 +76,8 @@ Reject parse_text_line(std::string_view line, const Site& site, double now_s, Ra
   while (true) {
     const auto comma = line.find(',', start);
     if (n == 4) return Reject::MissingField;  // a fifth field
-    fields[n++] = trim(line.substr(start, comma == std::string_view::npos ? line.npos
-                                                                           : comma - start));
+    fields[n++] =
+        trim(line.substr(start, comma == std::string_view::npos ? line.npos : comma - start));
     if (comma == std::string_view::npos) break;
     start = comma + 1;
   }
@@ -108,7 +118,8 @@ Reject decode_report(const ingest::ReaderReport& report, const Site& site, doubl
   // the shortest of them says.
   std::map<std::string, std::uint32_t> level_of;
   for (const auto& scan : report.scan()) {
-    if (scan.power_level() < 1 || scan.power_level() > 8) return out.resize(first), Reject::BadPowerLevel;
+    if (scan.power_level() < 1 || scan.power_level() > 8)
+      return out.resize(first), Reject::BadPowerLevel;
     for (const auto& tag : scan.tag_ids()) {
       if (!valid_id(tag)) return out.resize(first), Reject::EmptyId;
       auto [it, inserted] = level_of.try_emplace(tag, scan.power_level());

@@ -4,6 +4,7 @@
 // the XML profiles, and a WaitSet dispatcher so that samples are taken and
 // handled on the service's own worker thread (no work in DDS callbacks).
 
+#include <chrono>
 #include <fastdds/dds/core/condition/GuardCondition.hpp>
 #include <fastdds/dds/core/condition/WaitSet.hpp>
 #include <fastdds/dds/domain/DomainParticipant.hpp>
@@ -14,7 +15,6 @@
 #include <fastdds/dds/subscriber/Subscriber.hpp>
 #include <fastdds/dds/topic/Topic.hpp>
 #include <fastdds/dds/topic/TypeSupport.hpp>
-#include <chrono>
 #include <functional>
 #include <map>
 #include <memory>
@@ -44,8 +44,8 @@ std::string load_qos_profiles(const std::string& flag_path);
 
 struct NodeOptions {
   int domain = 0;
-  std::string name;                 // participant name, e.g. "landmarc-gateway/gw1"
-  std::string transport = "shm";    // "shm" (built-in: shared memory + UDP) or "udp"
+  std::string name;               // participant name, e.g. "landmarc-gateway/gw1"
+  std::string transport = "shm";  // "shm" (built-in: shared memory + UDP) or "udp"
 };
 
 class Node;
@@ -110,10 +110,9 @@ class Node {
   Node& operator=(const Node&) = delete;
 
   template <class PubSubType>
-  Writer<typename PubSubType::type> writer(const TopicSpec& spec,
-                                           const std::function<void(
-                                               eprosima::fastdds::dds::DataWriterQos&)>& adjust =
-                                               {}) {
+  Writer<typename PubSubType::type> writer(
+      const TopicSpec& spec,
+      const std::function<void(eprosima::fastdds::dds::DataWriterQos&)>& adjust = {}) {
     auto* topic = topic_for(spec, [] { return new PubSubType(); });
     return Writer<typename PubSubType::type>(create_writer(topic, spec, adjust));
   }

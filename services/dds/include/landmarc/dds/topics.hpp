@@ -13,8 +13,7 @@ struct TopicSpec {
 };
 
 // Public (CONTRACT section 8).
-inline constexpr TopicSpec kLocations{"landmarc/locations", "locations_writer",
-                                      "locations_reader"};
+inline constexpr TopicSpec kLocations{"landmarc/locations", "locations_writer", "locations_reader"};
 inline constexpr TopicSpec kAccuracy{"landmarc/accuracy", "accuracy_writer", "accuracy_reader"};
 // Alarms of the accuracy monitor (idl/landmarc_alarms.idl): the same QoS as
 // the accuracy reports, latest state per (kind, subject).
