@@ -27,7 +27,7 @@ add_library(landmarc_reader_gateway STATIC
   reader_gateway/src/gateway.cpp
 )
 target_include_directories(landmarc_reader_gateway PUBLIC reader_gateway/include)
-target_link_libraries(landmarc_reader_gateway PUBLIC landmarc_dds PRIVATE landmarc_warnings)
+target_link_libraries(landmarc_reader_gateway PUBLIC landmarc_dds landmarc_observability PRIVATE landmarc_warnings)
 # The simulator source is built when the core provides the simulator.
 if(EXISTS ${PROJECT_SOURCE_DIR}/common/src/simulator.cpp)
   target_compile_definitions(landmarc_reader_gateway PRIVATE LANDMARC_HAVE_SIMULATOR)
@@ -39,12 +39,12 @@ add_library(landmarc_calibration_aggregator STATIC
   calibration_aggregator/src/aggregator.cpp
 )
 target_include_directories(landmarc_calibration_aggregator PUBLIC calibration_aggregator/include)
-target_link_libraries(landmarc_calibration_aggregator PUBLIC landmarc_dds PRIVATE landmarc_warnings)
+target_link_libraries(landmarc_calibration_aggregator PUBLIC landmarc_dds landmarc_observability PRIVATE landmarc_warnings)
 landmarc_service(calibration_aggregator landmarc-aggregator)
 
 add_library(landmarc_locator STATIC locator/src/locator_service.cpp)
 target_include_directories(landmarc_locator PUBLIC locator/include)
-target_link_libraries(landmarc_locator PUBLIC landmarc_dds PRIVATE landmarc_warnings)
+target_link_libraries(landmarc_locator PUBLIC landmarc_dds landmarc_observability PRIVATE landmarc_warnings)
 landmarc_service(locator landmarc-locator)
 
 add_library(landmarc_accuracy_monitor STATIC accuracy_monitor/src/monitor.cpp)

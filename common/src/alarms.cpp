@@ -118,11 +118,27 @@ void AlarmEngine::reference_sample(std::string_view reference_id, double loo_err
     if (has_signal) ref.learning_signals.push_back(signal);
     if (ref.learning.size() >= thresholds_.baseline_samples) {
       ref.baseline = median(ref.learning);
-      // A signal baseline only when every learning sample had a signal.
+      // A signal baseline only when every learning sample had a signal:
+      // per reader, the mean of the values heard.
       if (ref.learning_signals.size() == ref.learning.size()) {
-        ref.baseline_signal = Eigen::VectorXd::Zero(signal.size());
-        for (const auto& v : ref.learning_signals) ref.baseline_signal += v;
-        ref.baseline_signal /= static_cast<double>(ref.learning_signals.size());
+        const auto n = signal.size();
+        ref.baseline_signal = Eigen::VectorXd::Constant(n, std::nan(""));
+        for (Eigen::Index r = 0; r < n; ++r) {
+          double sum = 0;
+          int heard = 0;
+          for (const auto& v : ref.learning_signals)
+            if (v[r] != site_->missing_value) sum += v[r], ++heard;
+          if (heard) ref.baseline_signal[r] = sum / heard;
+        }
+        double sq = 0;
+        int terms = 0;
+        for (const auto& v : ref.learning_signals)
+          for (Eigen::Index r = 0; r < n; ++r)
+            if (v[r] != site_->missing_value && std::isfinite(ref.baseline_signal[r])) {
+              sq += (v[r] - ref.baseline_signal[r]) * (v[r] - ref.baseline_signal[r]);
+              ++terms;
+            }
+        ref.signal_spread = terms ? std::sqrt(sq / terms) : 0.0;
       }
       ref.learning.clear();
       ref.learning_signals.clear();
@@ -132,28 +148,40 @@ void AlarmEngine::reference_sample(std::string_view reference_id, double loo_err
   const double b = *ref.baseline;
   const double limit = std::max(thresholds_.jump_factor * b, b + thresholds_.jump_margin_m);
   const double clear_level = b + thresholds_.clear_ratio * (limit - b);
-  const bool use_signal = has_signal && ref.baseline_signal.size() == signal.size();
-  const double shift =
-      use_signal ? std::sqrt((signal - ref.baseline_signal).squaredNorm() /
-                             static_cast<double>(signal.size()))
-                 : 0.0;
-  const bool error_bad = loo_error_m > limit, signal_bad = use_signal && shift > signal_jump_;
+  // Signal shift over the readers that heard the tag now and while learning;
+  // judged only when at least half of the readers can be compared.
+  double sq = 0;
+  Eigen::Index compared = 0;
+  if (has_signal && ref.baseline_signal.size() == signal.size()) {
+    for (Eigen::Index r = 0; r < signal.size(); ++r)
+      if (signal[r] != site_->missing_value && std::isfinite(ref.baseline_signal[r])) {
+        sq += (signal[r] - ref.baseline_signal[r]) * (signal[r] - ref.baseline_signal[r]);
+        ++compared;
+      }
+  }
+  const bool use_signal = compared > 0 && 2 * compared >= signal.size();
+  const double shift = use_signal ? std::sqrt(sq / static_cast<double>(compared)) : 0.0;
+  const double signal_limit = std::max(signal_jump_, 3.0 * ref.signal_spread);
+  const bool error_bad = loo_error_m > limit, signal_bad = use_signal && shift > signal_limit;
   const bool good =
-      loo_error_m <= clear_level && (!use_signal || shift <= thresholds_.clear_ratio * signal_jump_);
+      loo_error_m <= clear_level && (!use_signal || shift <= thresholds_.clear_ratio * signal_limit);
   const std::string_view unit = site_->signal == SignalKind::RssiDbm ? "dB" : "levels";
   // The alarm reports the test that fired: the signal shift when it did.
   const bool report_signal = signal_bad && !error_bad;
   assess_value(AlarmKind::ReferenceTagJump, it->first, ref.value, error_bad || signal_bad, good,
-               report_signal ? shift : loo_error_m, report_signal ? signal_jump_ : limit, t_s,
+               report_signal ? shift : loo_error_m, report_signal ? signal_limit : limit, t_s,
                fmt::format("reference tag {}: leave-one-out error {:.2f} m (baseline {:.2f} m, "
                            "limit {:.2f} m), signal {:.1f} {} from its usual vector (limit {:.1f}):"
                            " moved, broken or blocked?",
-                           it->first, loo_error_m, b, limit, shift, unit, signal_jump_));
+                           it->first, loo_error_m, b, limit, shift, unit, signal_limit));
   // Follow slow drift only while healthy, so a moved tag never becomes normal.
   if (!is_active(AlarmKind::ReferenceTagJump, it->first) && good) {
     const double a = thresholds_.baseline_follow;
     ref.baseline = (1 - a) * b + a * loo_error_m;
-    if (use_signal) ref.baseline_signal = (1 - a) * ref.baseline_signal + a * signal;
+    if (use_signal)
+      for (Eigen::Index r = 0; r < signal.size(); ++r)
+        if (signal[r] != site_->missing_value && std::isfinite(ref.baseline_signal[r]))
+          ref.baseline_signal[r] = (1 - a) * ref.baseline_signal[r] + a * signal[r];
   }
 }
 

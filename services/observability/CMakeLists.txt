@@ -28,6 +28,7 @@ add_library(landmarc_observability STATIC
   src/dashboard_routes.cpp
   src/service_http.cpp
   src/accuracy_observer.cpp
+  src/service_observer.cpp
   ${WEB_ASSETS_CPP}
 )
 target_include_directories(landmarc_observability

@@ -49,9 +49,11 @@ struct AlarmThresholds {
   // its mean signal vector. Afterwards a sample is a jump when its error is
   // above max(jump_factor * b, b + jump_margin_m), or when its signal vector
   // is more than signal_jump (RMS over the readers) away from the baseline
-  // one. The signal test matters where multipath makes leave-one-out errors
-  // large anyway: a moved or shadowed tag then changes its fingerprint far
-  // more than its error.
+  // one (or 3 times the scatter seen while learning, if larger). Readers
+  // that did not hear the tag (missing_value) are left out of the signal test:
+  // a silent reader has its own alarm. The signal test matters where
+  // multipath makes leave-one-out errors large anyway: a moved or shadowed
+  // tag then changes its fingerprint far more than its error.
   std::size_t baseline_samples = 5;
   double jump_factor = 2.0;
   double jump_margin_m = 0.75;
@@ -137,7 +139,8 @@ class AlarmEngine {
     std::vector<double> learning;
     std::vector<Eigen::VectorXd> learning_signals;
     std::optional<double> baseline;
-    Eigen::VectorXd baseline_signal;  // empty when no signals were given
+    Eigen::VectorXd baseline_signal;  // per reader; NaN where never heard; empty: no signals
+    double signal_spread = 0;         // RMS scatter of the learning samples about it
     Value value;
   };
   using Key = std::tuple<AlarmKind, std::string>;

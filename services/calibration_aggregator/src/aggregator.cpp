@@ -8,6 +8,7 @@
 namespace landmarc::aggregator {
 
 void add_aggregator_options(CLI::App& app, AggregatorOptions& o) {
+  obs::add_http_options(app, o.http, -1);
   app.add_option("--window-mode", o.mode,
                  "tumbling: exact CONTRACT 5 windows; sliding: updated as readings arrive")
       ->capture_default_str()
@@ -49,6 +50,24 @@ Aggregator::Aggregator(const dds::CommonOptions& common, const AggregatorOptions
   calibration_writer_ = node_->writer<bus::CalibrationSnapshotPubSubType>(dds::kCalibration);
   signals_writer_ = node_->writer<bus::TrackingSignalsPubSubType>(dds::kSignals);
   health_ = std::make_unique<dds::HealthPublisher>(*node_, "aggregator", common_.id);
+  observer_ = std::make_unique<obs::ServiceObserver>("aggregator", options_.http, [this] {
+    const auto tick = last_tick_ns_.load();
+    if (tick == 0 || dds::monotonic_ns() - tick > 5'000'000'000ull)
+      return obs::Health{false, "worker loop not running"};
+    if (readings_.matched() == 0)
+      return obs::Health{false, fmt::format("no gateway matched on {}", dds::kReadings.topic)};
+    return obs::Health{true, fmt::format("{} detections", counters_.detections_in.load())};
+  });
+  observer_->on_scrape([this](obs::ServiceMetrics& m) {
+    obs::mirror(m.detections_in(), counters_.detections_in.load());
+    obs::mirror(m.detections_out(), counters_.detections_used.load());
+    obs::mirror(m.detections_rejected("late"), counters_.late.load());
+    obs::mirror(m.detections_rejected("unknown_reader"), counters_.unknown_reader.load());
+    obs::mirror(m.detections_rejected("missing_batch"), counters_.sequence_gaps.load());
+    m.set_matched(std::string(dds::kReadings.topic), "reader", readings_.matched());
+    m.set_matched(std::string(dds::kCalibration.topic), "writer", calibration_writer_.matched());
+    m.set_matched(std::string(dds::kSignals.topic), "writer", signals_writer_.matched());
+  });
   snapshot_.aggregator_id(common_.id);
   for (const auto& r : site_.readers) snapshot_.reader_ids().push_back(r.id);
   signals_.aggregator_id(common_.id);
@@ -216,6 +235,7 @@ void Aggregator::publish_sliding(std::uint64_t ingest_ns) {
 }
 
 void Aggregator::tick() {
+  last_tick_ns_ = dds::monotonic_ns();
   // A snapshot held back by the sliding rate limit goes out when due.
   if (sliding_ && calibration_dirty_) publish_sliding(pending_ingest_ns_);
   health_->maybe_publish(
@@ -235,7 +255,9 @@ int Aggregator::run(dds::StopSource& stop) {
   });
   spdlog::info("aggregating site '{}' in {} windows of {} s (grace {} s) on domain {}",
                site_.name, options_.mode, options_.window_s, options_.grace_s, common_.domain);
+  observer_->start();
   dispatcher.run(std::chrono::milliseconds(50), [this] { tick(); });
+  observer_->stop();
   // In-flight work: whatever already arrived is processed before leaving.
   readings_.drain([this](const bus::ReadingBatch& b, const auto&) { on_batch(b); });
   signals_writer_.get()->wait_for_acknowledgments(eprosima::fastrtps::Duration_t(2, 0));

@@ -13,6 +13,7 @@ namespace landmarc::locator_service {
 namespace fdds = eprosima::fastdds::dds;
 
 void add_locator_options(CLI::App& app, LocatorOptions& o) {
+  obs::add_http_options(app, o.http, -1);
   app.add_option("--k", o.k, "Nearest reference tags used (default: the site's k)")
       ->check(CLI::Range(1, kMaxK));
   app.add_option("--strength", o.strength,
@@ -64,6 +65,23 @@ LocatorService::LocatorService(const dds::CommonOptions& common, const LocatorOp
   locations_ = node_->writer<LocationEstimatePubSubType>(
       dds::kLocations, [strength](fdds::DataWriterQos& q) { q.ownership_strength().value = static_cast<std::uint32_t>(strength); });
   health_ = std::make_unique<dds::HealthPublisher>(*node_, "locator", common_.id);
+  observer_ = std::make_unique<obs::ServiceObserver>("locator", options_.http, [this] {
+    const auto tick = last_tick_ns_.load();
+    if (tick == 0 || dds::monotonic_ns() - tick > 5'000'000'000ull)
+      return obs::Health{false, "worker loop not running"};
+    if (signals_.matched() == 0)
+      return obs::Health{false, fmt::format("no aggregator matched on {}", dds::kSignals.topic)};
+    return obs::Health{true, fmt::format("{} estimates", counters_.estimates_out.load())};
+  });
+  observer_->on_scrape([this](obs::ServiceMetrics& m) {
+    obs::mirror(m.detections_in(), counters_.vectors_in.load());
+    obs::mirror(m.detections_rejected("no_calibration"), counters_.no_calibration.load());
+    obs::mirror(m.detections_rejected("other_shard"), counters_.vectors_other_shard.load());
+    obs::mirror(m.detections_rejected("snapshot_rejected"), counters_.snapshots_rejected.load());
+    m.set_matched(std::string(dds::kSignals.topic), "reader", signals_.matched());
+    m.set_matched(std::string(dds::kCalibration.topic), "reader", snapshots_.matched());
+    m.set_matched(std::string(dds::kLocations.topic), "writer", locations_.matched());
+  });
   estimate_.locator_id(common_.id);
   estimate_.algorithm("landmarc");
 }
@@ -192,10 +210,12 @@ void LocatorService::locate(const bus::TrackingSignals& s, const LandmarcLocator
     locations_.write(estimate_);
   }
   counters_.estimates_out.fetch_add(mine.size(), std::memory_order_relaxed);
+  observer_->metrics().estimates_published(mine.size());
   if (!s.tumbling() && s.ingest_ns()) {
     const auto us = (dds::monotonic_ns() - s.ingest_ns()) / 1000;
     if (latency_samples_us_.size() < 4'000'000)
       latency_samples_us_.push_back(static_cast<std::uint32_t>(std::min<std::uint64_t>(us, UINT32_MAX)));
+    observer_->metrics().estimate_latency().Observe(static_cast<double>(us) / 1e6);
   }
 }
 
@@ -206,6 +226,8 @@ std::pair<double, double> LocatorService::latency_us() const {
 }
 
 void LocatorService::tick() {
+  last_tick_ns_ = dds::monotonic_ns();
+  observer_->metrics().queue_depth("pending_windows").Set(static_cast<double>(pending_.size()));
   const auto now = std::chrono::steady_clock::now();
   const auto limit = std::chrono::duration<double>(options_.wait_calibration_s);
   while (!pending_.empty() && now - pending_.front().since > limit) {
@@ -235,7 +257,9 @@ int LocatorService::run(dds::StopSource& stop) {
   dispatcher.add(signals_.get(), drain_all);
   spdlog::info("locating site '{}' with k={} as '{}' (shard {}, strength {}) on domain {}",
                site_.name, k_, common_.id, options_.shard, options_.strength, common_.domain);
+  observer_->start();
   dispatcher.run(std::chrono::milliseconds(50), [this] { tick(); });
+  observer_->stop();
   drain_all();
   while (!pending_.empty()) {
     try_locate(pending_.front().signals, true);

@@ -158,7 +158,16 @@ prometheus::Counter& ServiceMetrics::counter(const std::string& name, const std:
       {});
 }
 
+void ServiceMetrics::on_scrape(std::function<void(ServiceMetrics&)> hook) {
+  std::lock_guard lock(hooks_mutex_);
+  scrape_hooks_.push_back(std::move(hook));
+}
+
 std::string ServiceMetrics::scrape() {
+  {
+    std::lock_guard lock(hooks_mutex_);
+    for (auto& hook : scrape_hooks_) hook(*this);
+  }
   {
     const auto second = std::chrono::duration_cast<std::chrono::seconds>(
                             std::chrono::steady_clock::now() - started_)

@@ -31,6 +31,7 @@ namespace landmarc::gateway {
 using Clock = std::chrono::steady_clock;
 
 void add_gateway_options(CLI::App& app, GatewayOptions& o) {
+  obs::add_http_options(app, o.http, -1);
   app.add_option("--source", o.source, "Where detections come from: sim, replay or tcp")
       ->capture_default_str()
       ->check(CLI::IsMember({"sim", "replay", "tcp"}));
@@ -453,6 +454,24 @@ Gateway::Gateway(const dds::CommonOptions& common, const GatewayOptions& options
   batcher_ = std::make_unique<Batcher>(*node_, common_.id, counters_, options_, site_);
   truth_writer_ = node_->writer<bus::TruthPositionPubSubType>(dds::kTruth);
   health_ = std::make_unique<dds::HealthPublisher>(*node_, "gateway", common_.id);
+  observer_ = std::make_unique<obs::ServiceObserver>("gateway", options_.http, [this] {
+    if (!running_) return obs::Health{false, "not running"};
+    if (batcher_->writer().matched() == 0)
+      return obs::Health{false, fmt::format("no aggregator matched on {}", dds::kReadings.topic)};
+    return obs::Health{true, fmt::format("{} detections out", counters_.detections_out.load())};
+  });
+  observer_->on_scrape([this](obs::ServiceMetrics& m) {
+    const auto unknown = counters_.unknown_reader.load();
+    const auto rejected = counters_.rejected.load();
+    obs::mirror(m.detections_in(), counters_.detections_in.load());
+    obs::mirror(m.detections_out(), counters_.detections_out.load());
+    obs::mirror(m.detections_rejected("unknown_reader"), unknown);
+    obs::mirror(m.detections_rejected("bad_input"), rejected > unknown ? rejected - unknown : 0);
+    obs::mirror(m.detections_rejected("write_failed"), counters_.write_failures.load());
+    m.queue_depth("connections").Set(static_cast<double>(counters_.connections_open.load()) -
+                                     static_cast<double>(counters_.connections_closed.load()));
+    m.set_matched(std::string(dds::kReadings.topic), "writer", batcher_->writer().matched());
+  });
   if (options_.source == "tcp") tcp_ = std::make_unique<TcpServer>(options_, site_, counters_);
 }
 
@@ -497,9 +516,14 @@ void Gateway::finish_stream() {
 }
 
 int Gateway::run(dds::StopSource& stop) {
-  if (options_.source == "replay") return run_replay(stop);
-  if (options_.source == "tcp") return run_tcp(stop);
-  return run_sim(stop);
+  observer_->start();
+  running_ = true;
+  const int rc = options_.source == "replay" ? run_replay(stop)
+                 : options_.source == "tcp"  ? run_tcp(stop)
+                                             : run_sim(stop);
+  running_ = false;
+  observer_->stop();
+  return rc;
 }
 
 int Gateway::run_replay(dds::StopSource& stop) {

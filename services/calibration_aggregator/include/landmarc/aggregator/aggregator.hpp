@@ -14,6 +14,7 @@
 #include "landmarc/dds/health.hpp"
 #include "landmarc/dds/node.hpp"
 #include "landmarc/dds/service.hpp"
+#include "landmarc/observability/service_observer.hpp"
 #include "landmarc/site.hpp"
 #include "landmarc/tag_table.hpp"
 #include "landmarc_internalPubSubTypes.h"
@@ -21,6 +22,7 @@
 namespace landmarc::aggregator {
 
 struct AggregatorOptions {
+  obs::HttpOptions http;  // /metrics and /healthz (docs/observability.md)
   std::string mode = "tumbling";  // tumbling | sliding
   double window_s = 60;
   double grace_s = 0;
@@ -82,6 +84,8 @@ class Aggregator {
   dds::Writer<bus::CalibrationSnapshot> calibration_writer_;
   dds::Writer<bus::TrackingSignals> signals_writer_;
   std::unique_ptr<dds::HealthPublisher> health_;
+  std::unique_ptr<obs::ServiceObserver> observer_;
+  std::atomic<std::uint64_t> last_tick_ns_{0};
   bus::CalibrationSnapshot snapshot_;
   bus::TrackingSignals signals_;
   AggregatorCounters counters_;

@@ -14,6 +14,7 @@
 #include "landmarc/dds/node.hpp"
 #include "landmarc/dds/service.hpp"
 #include "landmarc/locator.hpp"
+#include "landmarc/observability/service_observer.hpp"
 #include "landmarc/site.hpp"
 #include "landmarc.h"
 #include "landmarcPubSubTypes.h"
@@ -26,6 +27,7 @@ struct LocatorOptions {
   int strength = 0;           // ownership strength of landmarc/locations
   std::string shard = "0/1";  // i/N: this instance serves tags with hash(tag_id) % N == i
   double wait_calibration_s = 5;
+  obs::HttpOptions http;  // /metrics and /healthz (docs/observability.md)
 };
 
 void add_locator_options(CLI::App& app, LocatorOptions& options);
@@ -89,6 +91,8 @@ class LocatorService {
   LocatorCounters counters_;
   LocationEstimate estimate_;
   std::vector<std::uint32_t> latency_samples_us_;
+  std::unique_ptr<obs::ServiceObserver> observer_;
+  std::atomic<std::uint64_t> last_tick_ns_{0};
 };
 
 int locator_main(int argc, char** argv);

@@ -14,9 +14,11 @@
 #include <array>
 #include <chrono>
 #include <cstdint>
+#include <functional>
 #include <memory>
 #include <mutex>
 #include <string>
+#include <vector>
 
 namespace landmarc::obs {
 
@@ -50,6 +52,10 @@ class ServiceMetrics {
   // 1 when the health check last passed.
   void set_healthy(bool healthy);
 
+  // Called at the start of every scrape, e.g. to copy a service's own
+  // counters into these metrics.
+  void on_scrape(std::function<void(ServiceMetrics&)> hook);
+
   // A service-specific counter, labelled like the rest.
   prometheus::Counter& counter(const std::string& name, const std::string& help);
 
@@ -78,6 +84,9 @@ class ServiceMetrics {
   prometheus::Counter* estimates_total_;
   prometheus::Gauge* estimates_per_second_;
   prometheus::Histogram* latency_histogram_;
+
+  std::mutex hooks_mutex_;
+  std::vector<std::function<void(ServiceMetrics&)>> scrape_hooks_;
 
   // Estimates counted per wall-clock second, for the rate.
   std::mutex rate_mutex_;

@@ -8,6 +8,7 @@
 #include <string>
 #include <vector>
 
+#include "landmarc/observability/service_observer.hpp"
 #include "landmarc/dds/health.hpp"
 #include "landmarc/dds/node.hpp"
 #include "landmarc/dds/service.hpp"
@@ -34,6 +35,7 @@ struct GatewayOptions {
   std::uint64_t seed = 1;     // sim
   double truth_period_s = 1;  // sim: ground truth published every this much site time
   bool wait_for_subscriber = true;
+  obs::HttpOptions http;  // /metrics and /healthz (docs/observability.md)
 };
 
 void add_gateway_options(CLI::App& app, GatewayOptions& options);
@@ -81,6 +83,8 @@ class Gateway {
   std::unique_ptr<TcpServer> tcp_;
   GatewayCounters counters_;
   double speed_ = 1;  // 0 = as fast as possible
+  std::unique_ptr<obs::ServiceObserver> observer_;
+  std::atomic<bool> running_{false};
 };
 
 int gateway_main(int argc, char** argv);
