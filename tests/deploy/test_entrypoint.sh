@@ -43,8 +43,8 @@ expect "any other command" "hello" "$(run "$EP" echo hello)"
 
 # Health check against a tiny HTTP server answering 200, then 503.
 HC="$SRC/deploy/docker/healthcheck.sh"
-serve() {  # serve STATUS -> prints the port
-  python3 - "$1" >"$tmp/port.$1" <<'PY' &
+serve() {  # serve STATUS: sets PORT (not in a subshell: its pid must be kept)
+  python3 - "$1" >"$tmp/port.$1" 2>/dev/null <<'PY' &
 import http.server, sys
 code = int(sys.argv[1])
 class H(http.server.BaseHTTPRequestHandler):
@@ -60,10 +60,12 @@ s.serve_forever()
 PY
   pids+=($!)
   for _ in $(seq 100); do [ -s "$tmp/port.$1" ] && break; sleep 0.05; done
-  cat "$tmp/port.$1"
+  PORT=$(cat "$tmp/port.$1")
 }
-p200=$(serve 200)
-p503=$(serve 503)
+serve 200
+p200=$PORT
+serve 503
+p503=$PORT
 "$HC" "$p200" 127.0.0.1 2>/dev/null; expect "health check passes on 200" 0 $?
 "$HC" "$p503" 127.0.0.1 2>/dev/null; expect "health check fails on 503" 1 $?
 closed=$(python3 -c 'import socket;s=socket.socket();s.bind(("127.0.0.1",0));print(s.getsockname()[1])')
