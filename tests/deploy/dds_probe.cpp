@@ -221,10 +221,9 @@ int write_locations(const Options& o) {
       e.tag_id(tag);
       e.position().x(o.x);
       e.position().y(o.y);
-      e.stamp_ns(static_cast<std::uint64_t>(
-          std::chrono::duration_cast<std::chrono::nanoseconds>(
-              std::chrono::system_clock::now().time_since_epoch())
-              .count()));
+      e.stamp_ns(static_cast<std::uint64_t>(std::chrono::duration_cast<std::chrono::nanoseconds>(
+                                                std::chrono::system_clock::now().time_since_epoch())
+                                                .count()));
       e.locator_id(o.locator_id);
       e.algorithm("landmarc");
       if (writer->write(&e)) ++written;
