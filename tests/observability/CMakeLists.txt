@@ -33,3 +33,20 @@ if(EXISTS ${PROJECT_SOURCE_DIR}/common/src/simulator.cpp)
   gtest_discover_tests(observability_browser_tests
     PROPERTIES LABELS browser RESOURCE_LOCK chromium TIMEOUT 300)
 endif()
+
+# The endpoints and the dashboard against the running services.
+if(TARGET landmarc-monitor AND TARGET landmarc-gateway)
+  add_executable(observability_system_tests test_running_system.cpp)
+  target_link_libraries(observability_system_tests
+    PRIVATE landmarc_core nlohmann_json::nlohmann_json PkgConfig::HTTPLIB GTest::gtest_main
+            landmarc_warnings)
+  target_compile_definitions(observability_system_tests PRIVATE
+    LANDMARC_SITES_DIR="${PROJECT_SOURCE_DIR}/deploy/sites"
+    LANDMARC_SERVICE_BIN="${LANDMARC_SERVICE_BIN_DIR}"
+    LANDMARC_QOS_FILE="${PROJECT_SOURCE_DIR}/deploy/qos/landmarc_qos.xml"
+    LANDMARC_TEST_ARTIFACT_DIR="${CMAKE_CURRENT_BINARY_DIR}/artifacts")
+  add_dependencies(observability_system_tests
+    landmarc-gateway landmarc-aggregator landmarc-locator landmarc-monitor)
+  gtest_discover_tests(observability_system_tests
+    PROPERTIES LABELS "browser;integration" RESOURCE_LOCK chromium TIMEOUT 300)
+endif()
