@@ -63,8 +63,15 @@ int main(int argc, char** argv) {
     };
     dispatcher.add(locations.get(), drain);
     dispatcher.add(accuracy.get(), drain);
+    bool announced = false;
     dispatcher.run(std::chrono::milliseconds(20), [&] {
       const auto now = Clock::now();
+      // Tests start the data source only after this line: estimates written
+      // before the match would reach us only as the newest per tag.
+      if (!announced && locations.matched() > 0) {
+        spdlog::info("matched {} locator(s)", locations.matched());
+        announced = true;
+      }
       if ((expect && got.size() >= expect) ||
           (idle_s > 0 && !got.empty() && now - last > std::chrono::duration<double>(idle_s)) ||
           now - start > std::chrono::duration<double>(timeout_s))

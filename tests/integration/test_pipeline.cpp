@@ -70,6 +70,7 @@ class PipelineTest : public ::testing::Test {
          (dir_ / "online.csv").string(), "--accuracy-out", (dir_ / "accuracy.jsonl").string(),
          "--expect", std::to_string(offline.size()), "--timeout", "90"},
         dir_ / "recorder.log");
+    wait_until_matched(recorder);
     auto gateway = start(
         "landmarc-gateway",
         args("gw", {"--source", "replay", "--readings", r.readings, "--speed", "max"}), "gw.log");
@@ -119,6 +120,16 @@ class PipelineTest : public ::testing::Test {
       EXPECT_NEAR((*all)[k].get<double>(), offline[k].get<double>(), 1e-9) << k;
   }
 
+  // The recorder has discovered the locator; discovery between the other
+  // services (started at the same time) is given two more seconds.
+  static void wait_until_matched(Process& recorder) {
+    const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(30);
+    while (recorder.log().find("matched") == std::string::npos &&
+           std::chrono::steady_clock::now() < deadline)
+      std::this_thread::sleep_for(std::chrono::milliseconds(50));
+    std::this_thread::sleep_for(std::chrono::seconds(2));
+  }
+
   fs::path dir_;
   std::string domain_;
 };
@@ -151,16 +162,18 @@ TEST_F(PipelineTest, SimulatedPaperTestbedEstimatesAllTrackingTags) {
   auto locator = start("landmarc-locator", args("loc-1", {}), "loc.log");
   auto monitor = start("landmarc-monitor",
                        args("mon", {"--window", "240", "--report-period", "0.2"}), "mon.log");
-  // Five scan cycles of site time at 240x real time: about 5 s.
-  auto gateway =
-      start("landmarc-gateway",
-            args("gw", {"--source", "sim", "--speed", "240", "--duration", "1200", "--seed", "3"}),
-            "gw.log");
   Process recorder(LANDMARC_RECORDER,
                    {"--domain", domain_, "--qos-profiles", LANDMARC_QOS_FILE, "--out",
                     (dir_ / "online.csv").string(), "--accuracy-out",
                     (dir_ / "accuracy.jsonl").string(), "--idle", "3", "--timeout", "60"},
                    dir_ / "recorder.log");
+  wait_until_matched(recorder);
+  // Five scan cycles of site time at 240x real time: about 5 s.
+  auto gateway =
+      start("landmarc-gateway",
+            args("gw", {"--source", "sim", "--speed", "240", "--duration", "1200", "--seed", "3"}),
+            "gw.log");
+
   ASSERT_EQ(gateway.wait(std::chrono::seconds(60)), std::optional<int>(0)) << gateway.log();
   ASSERT_EQ(recorder.wait(std::chrono::seconds(70)), std::optional<int>(0)) << recorder.log();
   const auto estimates = read_estimates(dir_ / "online.csv").estimates;

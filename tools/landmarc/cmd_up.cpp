@@ -220,24 +220,29 @@ Action add_up_command(CLI::App& root) {
     const std::string speed_text = fmt::format("{}", speed);
     // Stop order = this order: the source first, the monitor last.
     std::vector<Child> children;
+    auto add_child = [&](std::string name, std::vector<std::string> args) {
+      Child c;
+      c.name = std::move(name);
+      c.args = std::move(args);
+      c.log = fs::path(o->log_dir) / (c.name.substr(9) + ".log");
+      children.push_back(std::move(c));
+    };
     if (replay)
-      children.push_back(
-          {"landmarc-gateway", with({"--id", "gateway", "--source", "replay", "--readings",
-                                     fs::absolute(o->readings).string(), "--speed", speed_text})});
+      add_child("landmarc-gateway",
+                with({"--id", "gateway", "--source", "replay", "--readings",
+                      fs::absolute(o->readings).string(), "--speed", speed_text}));
     else
-      children.push_back(
-          {"landmarc-gateway", with({"--id", "gateway", "--source", "sim", "--speed", speed_text,
-                                     "--seed", std::to_string(o->seed)})});
-    children.push_back({"landmarc-aggregator", with({"--id", "aggregator", "--window", w,
-                                                     "--window-mode", o->window_mode})});
-    children.push_back({"landmarc-locator", with({"--id", "locator-1"})});
+      add_child("landmarc-gateway", with({"--id", "gateway", "--source", "sim", "--speed",
+                                          speed_text, "--seed", std::to_string(o->seed)}));
+    add_child("landmarc-aggregator",
+              with({"--id", "aggregator", "--window", w, "--window-mode", o->window_mode}));
+    add_child("landmarc-locator", with({"--id", "locator-1"}));
     std::vector<std::string> monitor_args{"--id", "monitor"};
     if (o->window_mode == "tumbling") {
       monitor_args.push_back("--window");
       monitor_args.push_back(w);
     }
-    children.push_back({"landmarc-monitor", with(monitor_args)});
-    for (auto& c : children) c.log = fs::path(o->log_dir) / (c.name.substr(9) + ".log");
+    add_child("landmarc-monitor", with(monitor_args));
 
     // Signals are taken synchronously in the loop below; blocked before the
     // DDS threads exist so that none of them receives one.
