@@ -360,8 +360,10 @@ Action add_up_command(CLI::App& root) {
         if (auto t = truth_now.find(tag); t != truth_now.end())
           err = fmt::format("{:.2f}", (Vec3(p.x(), p.y(), p.z()) - t->second).norm());
         std::string nb;
-        for (const auto& n : row.estimate.neighbors())
-          nb += (nb.empty() ? "" : ",") + n.to_string();
+        for (const auto& n : row.estimate.neighbors()) {
+          if (!nb.empty()) nb += ',';
+          nb += n.to_string();
+        }
         out += fmt::format("{:<12} {:>9.2f} {:>9.2f} {:>9} {:>7.1f}  {}\n", tag, p.x(), p.y(), err,
                            std::chrono::duration<double>(now - row.received).count(), nb);
       }
