@@ -73,7 +73,9 @@ class PipelineTest : public ::testing::Test {
     wait_until_matched(recorder);
     auto gateway = start(
         "landmarc-gateway",
-        args("gw", {"--source", "replay", "--readings", r.readings, "--speed", "max"}), "gw.log");
+        args("gw", {"--source", "replay", "--readings", r.readings, "--speed", "max",
+                    "--wait-readers", "2"}),  // aggregator and monitor
+        "gw.log");
     ASSERT_EQ(gateway.wait(std::chrono::seconds(90)), std::optional<int>(0)) << gateway.log();
     const auto recorded = recorder.wait(std::chrono::seconds(100));
     ASSERT_EQ(recorded, std::optional<int>(0))
@@ -171,7 +173,8 @@ TEST_F(PipelineTest, SimulatedPaperTestbedEstimatesAllTrackingTags) {
   // Five scan cycles of site time at 240x real time: about 5 s.
   auto gateway =
       start("landmarc-gateway",
-            args("gw", {"--source", "sim", "--speed", "240", "--duration", "1200", "--seed", "3"}),
+            args("gw", {"--source", "sim", "--speed", "240", "--duration", "1200", "--seed", "3",
+                        "--wait-readers", "2"}),
             "gw.log");
 
   ASSERT_EQ(gateway.wait(std::chrono::seconds(60)), std::optional<int>(0)) << gateway.log();

@@ -230,10 +230,12 @@ Action add_up_command(CLI::App& root) {
     if (replay)
       add_child("landmarc-gateway",
                 with({"--id", "gateway", "--source", "replay", "--readings",
-                      fs::absolute(o->readings).string(), "--speed", speed_text}));
+                      fs::absolute(o->readings).string(), "--speed", speed_text,
+                      "--wait-readers", "2"}));  // aggregator and monitor read readings
     else
-      add_child("landmarc-gateway", with({"--id", "gateway", "--source", "sim", "--speed",
-                                          speed_text, "--seed", std::to_string(o->seed)}));
+      add_child("landmarc-gateway",
+                with({"--id", "gateway", "--source", "sim", "--speed", speed_text, "--seed",
+                      std::to_string(o->seed), "--wait-readers", "2"}));
     add_child("landmarc-aggregator",
               with({"--id", "aggregator", "--window", w, "--window-mode", o->window_mode}));
     add_child("landmarc-locator", with({"--id", "locator-1"}));

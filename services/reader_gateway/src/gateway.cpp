@@ -75,6 +75,12 @@ void add_gateway_options(CLI::App& app, GatewayOptions& o) {
       ->check(CLI::PositiveNumber);
   app.add_flag("!--no-wait", o.wait_for_subscriber,
                "replay/sim: start at once instead of waiting for an aggregator");
+  // Readings are VOLATILE: a subscriber that is not matched yet misses them.
+  // The monitor reads them too, so one match may not be the aggregator's.
+  app.add_option("--wait-readers", o.wait_readers,
+                 "replay/sim: readings subscribers (aggregator, monitor) to wait for")
+      ->capture_default_str()
+      ->check(CLI::PositiveNumber);
 }
 
 // Collects detections into ReadingBatch samples and writes them.
@@ -496,7 +502,8 @@ void Gateway::heartbeat(bool force) {
 void Gateway::wait_for_subscriber(dds::StopSource& stop) {
   if (!options_.wait_for_subscriber) return;
   auto last_log = Clock::now();
-  while (!stop.stop_requested() && batcher_->writer().matched() == 0) {
+  while (!stop.stop_requested() &&
+         batcher_->writer().matched() < options_.wait_readers) {
     if (Clock::now() - last_log > std::chrono::seconds(5)) {
       spdlog::info("waiting for an aggregator on domain {}", common_.domain);
       last_log = Clock::now();

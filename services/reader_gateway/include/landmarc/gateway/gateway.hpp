@@ -35,6 +35,7 @@ struct GatewayOptions {
   std::uint64_t seed = 1;     // sim
   double truth_period_s = 1;  // sim: ground truth published every this much site time
   bool wait_for_subscriber = true;
+  int wait_readers = 1;  // readings readers that must be matched before a replay/sim starts
   obs::HttpOptions http;  // /metrics and /healthz (docs/observability.md)
 };
 
