@@ -1,4 +1,5 @@
 #include "landmarc/monitor/monitor.hpp"
+#include "landmarc/dds/service_main.hpp"
 
 #include <fmt/format.h>
 #include <spdlog/spdlog.h>
@@ -74,8 +75,7 @@ Monitor::Monitor(const dds::CommonOptions& common, const MonitorOptions& options
     throw dds::ConfigError("--window: must be a positive number of seconds");
   if (!options_.truth.empty()) {
     truth_ = read_truth(options_.truth);
-    if (truth_.rejected.total())
-      spdlog::warn("{}: {}", options_.truth, truth_.rejected.summary());
+    if (truth_.rejected.total()) spdlog::warn("{}: {}", options_.truth, truth_.rejected.summary());
   } else {
     for (const auto& t : site_.tracking_tags)
       if (t.position) truth_.by_tag[t.id].push_back({0.0, *t.position});
@@ -127,8 +127,8 @@ void Monitor::on_estimate(const LocationEstimate& e) {
   double t0 = static_cast<double>(e.stamp_ns()) / 1e9;
   // Recover the exact window start j*W the offline evaluation uses.
   if (options_.window_s) t0 = std::round(t0 / *options_.window_s) * *options_.window_s;
-  const auto truth = truth_for(truth_, tag, t0, options_.window_s ? options_.window_s
-                                                                  : std::optional<double>(0.0));
+  const auto truth = truth_for(truth_, tag, t0,
+                               options_.window_s ? options_.window_s : std::optional<double>(0.0));
   if (!truth) {
     counters_.without_truth.fetch_add(1, std::memory_order_relaxed);
     if (observer_) {
@@ -262,10 +262,11 @@ int Monitor::run(dds::StopSource& stop) {
   observer_->stop();
   accuracy_.get()->wait_for_acknowledgments(eprosima::fastrtps::Duration_t(2, 0));
   alarm_writer_.get()->wait_for_acknowledgments(eprosima::fastrtps::Duration_t(2, 0));
-  spdlog::info("stopped: {} estimates ({} duplicates, {} without truth), {} reports; peak RSS {} "
-               "KiB",
-               counters_.estimates_in.load(), counters_.duplicates.load(),
-               counters_.without_truth.load(), counters_.reports_out.load(), dds::peak_rss_kib());
+  spdlog::info(
+      "stopped: {} estimates ({} duplicates, {} without truth), {} reports; peak RSS {} "
+      "KiB",
+      counters_.estimates_in.load(), counters_.duplicates.load(), counters_.without_truth.load(),
+      counters_.reports_out.load(), dds::peak_rss_kib());
   return dds::kExitOk;
 }
 
@@ -299,8 +300,7 @@ obs::Health Monitor::health() const {
   // Processing: the worker loop ticks at least every 100 ms.
   const auto since_tick_s =
       (static_cast<double>(dds::monotonic_ns()) - static_cast<double>(last_tick_ns_.load())) / 1e9;
-  if (last_tick_ns_.load() == 0 || since_tick_s > 5)
-    return {false, "worker loop not running"};
+  if (last_tick_ns_.load() == 0 || since_tick_s > 5) return {false, "worker loop not running"};
   if (matched_locations_.load() == 0)
     return {false, fmt::format("no locator matched on {}", dds::kLocations.topic)};
   return {true, fmt::format("{} locator(s) matched, {} estimates", matched_locations_.load(),
@@ -308,17 +308,9 @@ obs::Health Monitor::health() const {
 }
 
 int monitor_main(int argc, char** argv) {
-  CLI::App app{"LANDMARC accuracy monitor: publishes AccuracyReport on landmarc/accuracy",
-               "landmarc-monitor"};
-  dds::CommonOptions common;
-  MonitorOptions options;
-  dds::add_common_options(app, common);
-  add_monitor_options(app, options);
-  return dds::run_service(app, argc, argv, "monitor", common, [&](dds::StopSource& stop) {
-    dds::load_qos_profiles(common.qos_profiles);
-    Monitor monitor(common, options, load_site(common.site));
-    return monitor.run(stop);
-  });
+  return dds::service_main<Monitor, MonitorOptions>(
+      argc, argv, "LANDMARC accuracy monitor: publishes AccuracyReport on landmarc/accuracy",
+      "landmarc-monitor", "monitor", add_monitor_options);
 }
 
 }  // namespace landmarc::monitor

@@ -1,4 +1,5 @@
 #include "landmarc/aggregator/aggregator.hpp"
+#include "landmarc/dds/service_main.hpp"
 
 #include <fmt/format.h>
 #include <spdlog/spdlog.h>
@@ -97,16 +98,18 @@ void Aggregator::on_batch(const bus::ReadingBatch& batch) {
   counters_.detections_in.fetch_add(ds.size(), std::memory_order_relaxed);
   std::uint64_t used = 0;
   for (const auto& d : ds) {
-    const auto reader = site_.reader_index(std::string_view(d.reader_id().c_str(),
-                                                            d.reader_id().size()));
+    const auto reader =
+        site_.reader_index(std::string_view(d.reader_id().c_str(), d.reader_id().size()));
     if (!reader) {
       counters_.unknown_reader.fetch_add(1, std::memory_order_relaxed);
       continue;
     }
     const auto tag = tags_.intern(std::string_view(d.tag_id().c_str(), d.tag_id().size()));
     if (tumbling_) {
-      if (tumbling_->add(tag, *reader, d.value(), d.time_s())) ++used;
-      else counters_.late.fetch_add(1, std::memory_order_relaxed);
+      if (tumbling_->add(tag, *reader, d.value(), d.time_s()))
+        ++used;
+      else
+        counters_.late.fetch_add(1, std::memory_order_relaxed);
     } else {
       sliding_->add(tag, *reader, d.value(), d.time_s());
       ++used;
@@ -165,8 +168,7 @@ void Aggregator::close_windows(bool everything) {
     signals_.calibration_epoch(epoch_);
     signals_.ingest_ns(0);
     if (!signals_writer_.write(signals_)) {
-      spdlog::error("window {}: tracking signals not published (locators not keeping up)",
-                    w.index);
+      spdlog::error("window {}: tracking signals not published (locators not keeping up)", w.index);
       continue;
     }
     counters_.signals_out.fetch_add(1, std::memory_order_relaxed);
@@ -253,36 +255,28 @@ int Aggregator::run(dds::StopSource& stop) {
   dispatcher.add(readings_.get(), [this] {
     readings_.drain([this](const bus::ReadingBatch& b, const auto&) { on_batch(b); });
   });
-  spdlog::info("aggregating site '{}' in {} windows of {} s (grace {} s) on domain {}",
-               site_.name, options_.mode, options_.window_s, options_.grace_s, common_.domain);
+  spdlog::info("aggregating site '{}' in {} windows of {} s (grace {} s) on domain {}", site_.name,
+               options_.mode, options_.window_s, options_.grace_s, common_.domain);
   observer_->start();
   dispatcher.run(std::chrono::milliseconds(50), [this] { tick(); });
   observer_->stop();
   // In-flight work: whatever already arrived is processed before leaving.
   readings_.drain([this](const bus::ReadingBatch& b, const auto&) { on_batch(b); });
   signals_writer_.get()->wait_for_acknowledgments(eprosima::fastrtps::Duration_t(2, 0));
-  spdlog::info("stopped: {} detections in {} batches ({} used, {} late, {} unknown reader, {} "
-               "missing batches), {} windows, {} snapshots, {} tag vectors out; peak RSS {} KiB",
-               counters_.detections_in.load(), counters_.batches_in.load(),
-               counters_.detections_used.load(), counters_.late.load(),
-               counters_.unknown_reader.load(), counters_.sequence_gaps.load(),
-               counters_.windows_closed.load(), counters_.snapshots_out.load(),
-               counters_.tag_vectors_out.load(), dds::peak_rss_kib());
+  spdlog::info(
+      "stopped: {} detections in {} batches ({} used, {} late, {} unknown reader, {} "
+      "missing batches), {} windows, {} snapshots, {} tag vectors out; peak RSS {} KiB",
+      counters_.detections_in.load(), counters_.batches_in.load(), counters_.detections_used.load(),
+      counters_.late.load(), counters_.unknown_reader.load(), counters_.sequence_gaps.load(),
+      counters_.windows_closed.load(), counters_.snapshots_out.load(),
+      counters_.tag_vectors_out.load(), dds::peak_rss_kib());
   return dds::kExitOk;
 }
 
 int aggregator_main(int argc, char** argv) {
-  CLI::App app{"LANDMARC calibration aggregator: windows detections into signal vectors",
-               "landmarc-aggregator"};
-  dds::CommonOptions common;
-  AggregatorOptions options;
-  dds::add_common_options(app, common);
-  add_aggregator_options(app, options);
-  return dds::run_service(app, argc, argv, "aggregator", common, [&](dds::StopSource& stop) {
-    dds::load_qos_profiles(common.qos_profiles);
-    Aggregator aggregator(common, options, load_site(common.site));
-    return aggregator.run(stop);
-  });
+  return dds::service_main<Aggregator, AggregatorOptions>(
+      argc, argv, "LANDMARC calibration aggregator: windows detections into signal vectors",
+      "landmarc-aggregator", "aggregator", add_aggregator_options);
 }
 
 }  // namespace landmarc::aggregator

@@ -1,4 +1,5 @@
 #include "landmarc/locator_service/locator_service.hpp"
+#include "landmarc/dds/service_main.hpp"
 
 #include <fmt/format.h>
 #include <spdlog/spdlog.h>
@@ -63,7 +64,9 @@ LocatorService::LocatorService(const dds::CommonOptions& common, const LocatorOp
   signals_ = node_->reader<bus::TrackingSignalsPubSubType>(dds::kSignals);
   const int strength = options_.strength;
   locations_ = node_->writer<LocationEstimatePubSubType>(
-      dds::kLocations, [strength](fdds::DataWriterQos& q) { q.ownership_strength().value = static_cast<std::uint32_t>(strength); });
+      dds::kLocations, [strength](fdds::DataWriterQos& q) {
+        q.ownership_strength().value = static_cast<std::uint32_t>(strength);
+      });
   health_ = std::make_unique<dds::HealthPublisher>(*node_, "locator", common_.id);
   observer_ = std::make_unique<obs::ServiceObserver>("locator", options_.http, [this] {
     const auto tick = last_tick_ns_.load();
@@ -99,9 +102,10 @@ void LocatorService::on_snapshot(const bus::CalibrationSnapshot& s) {
     readers_match = ids[r].to_string() == site_.readers[r].id;
   if (!readers_match) {
     counters_.snapshots_rejected.fetch_add(1);
-    spdlog::error("calibration epoch {} from {}: its readers differ from site '{}' (same site "
-                  "file on every service?); ignored",
-                  s.epoch(), s.aggregator_id().to_string(), site_.name);
+    spdlog::error(
+        "calibration epoch {} from {}: its readers differ from site '{}' (same site "
+        "file on every service?); ignored",
+        s.epoch(), s.aggregator_id().to_string(), site_.name);
     return;
   }
   std::vector<std::pair<std::uint32_t, const bus::ReferenceVector*>> rows;
@@ -109,15 +113,17 @@ void LocatorService::on_snapshot(const bus::CalibrationSnapshot& s) {
     auto j = site_.reference_index(ref.tag_id().to_string());
     if (!j || ref.theta().size() != site_.reader_count()) {
       counters_.snapshots_rejected.fetch_add(1);
-      spdlog::error("calibration epoch {}: reference tag '{}' unknown or of the wrong length; "
-                    "ignored",
-                    s.epoch(), ref.tag_id().to_string());
+      spdlog::error(
+          "calibration epoch {}: reference tag '{}' unknown or of the wrong length; "
+          "ignored",
+          s.epoch(), ref.tag_id().to_string());
       return;
     }
     rows.emplace_back(*j, &ref);
   }
   // Candidates in site order: ties between equal distances go to the earlier tag.
-  std::sort(rows.begin(), rows.end(), [](const auto& a, const auto& b) { return a.first < b.first; });
+  std::sort(rows.begin(), rows.end(),
+            [](const auto& a, const auto& b) { return a.first < b.first; });
   ReferenceSet refs;
   const auto m = static_cast<Eigen::Index>(rows.size());
   refs.signals.resize(m, static_cast<Eigen::Index>(site_.reader_count()));
@@ -214,7 +220,8 @@ void LocatorService::locate(const bus::TrackingSignals& s, const LandmarcLocator
   if (!s.tumbling() && s.ingest_ns()) {
     const auto us = (dds::monotonic_ns() - s.ingest_ns()) / 1000;
     if (latency_samples_us_.size() < 4'000'000)
-      latency_samples_us_.push_back(static_cast<std::uint32_t>(std::min<std::uint64_t>(us, UINT32_MAX)));
+      latency_samples_us_.push_back(
+          static_cast<std::uint32_t>(std::min<std::uint64_t>(us, UINT32_MAX)));
     observer_->metrics().estimate_latency().Observe(static_cast<double>(us) / 1e6);
   }
 }
@@ -231,17 +238,18 @@ void LocatorService::tick() {
   const auto now = std::chrono::steady_clock::now();
   const auto limit = std::chrono::duration<double>(options_.wait_calibration_s);
   while (!pending_.empty() && now - pending_.front().since > limit) {
-    spdlog::warn("window {} waited {} s for calibration epoch {}", pending_.front().signals.window_index(),
-                 options_.wait_calibration_s, pending_.front().signals.calibration_epoch());
+    spdlog::warn("window {} waited {} s for calibration epoch {}",
+                 pending_.front().signals.window_index(), options_.wait_calibration_s,
+                 pending_.front().signals.calibration_epoch());
     try_locate(pending_.front().signals, true);
     pending_.pop_front();
   }
-  health_->maybe_publish(counters_.estimates_out.load(),
-                         counters_.no_calibration.load() + counters_.stale_calibration.load(),
-                         fmt::format("shard {}, strength {}: {} estimates, calibration epoch {}",
-                                     options_.shard, options_.strength,
-                                     counters_.estimates_out.load(),
-                                     calibrations_.empty() ? 0 : calibrations_.rbegin()->first));
+  health_->maybe_publish(
+      counters_.estimates_out.load(),
+      counters_.no_calibration.load() + counters_.stale_calibration.load(),
+      fmt::format("shard {}, strength {}: {} estimates, calibration epoch {}", options_.shard,
+                  options_.strength, counters_.estimates_out.load(),
+                  calibrations_.empty() ? 0 : calibrations_.rbegin()->first));
 }
 
 int LocatorService::run(dds::StopSource& stop) {
@@ -267,28 +275,20 @@ int LocatorService::run(dds::StopSource& stop) {
   }
   locations_.get()->wait_for_acknowledgments(eprosima::fastrtps::Duration_t(2, 0));
   const auto [p50, p99] = latency_us();
-  spdlog::info("stopped: {} signal samples ({} vectors), {} estimates published, {} without "
-               "calibration, {} with a newer epoch; sliding latency p50 {:.0f} us p99 {:.0f} us "
-               "over {} samples; peak RSS {} KiB",
-               counters_.signals_in.load(), counters_.vectors_in.load(),
-               counters_.estimates_out.load(), counters_.no_calibration.load(),
-               counters_.stale_calibration.load(), p50, p99, latency_samples_us_.size(),
-               dds::peak_rss_kib());
+  spdlog::info(
+      "stopped: {} signal samples ({} vectors), {} estimates published, {} without "
+      "calibration, {} with a newer epoch; sliding latency p50 {:.0f} us p99 {:.0f} us "
+      "over {} samples; peak RSS {} KiB",
+      counters_.signals_in.load(), counters_.vectors_in.load(), counters_.estimates_out.load(),
+      counters_.no_calibration.load(), counters_.stale_calibration.load(), p50, p99,
+      latency_samples_us_.size(), dds::peak_rss_kib());
   return dds::kExitOk;
 }
 
 int locator_main(int argc, char** argv) {
-  CLI::App app{"LANDMARC locator: publishes tag positions on landmarc/locations",
-               "landmarc-locator"};
-  dds::CommonOptions common;
-  LocatorOptions options;
-  dds::add_common_options(app, common);
-  add_locator_options(app, options);
-  return dds::run_service(app, argc, argv, "locator", common, [&](dds::StopSource& stop) {
-    dds::load_qos_profiles(common.qos_profiles);
-    LocatorService locator(common, options, load_site(common.site));
-    return locator.run(stop);
-  });
+  return dds::service_main<LocatorService, LocatorOptions>(
+      argc, argv, "LANDMARC locator: publishes tag positions on landmarc/locations",
+      "landmarc-locator", "locator", add_locator_options);
 }
 
 }  // namespace landmarc::locator_service

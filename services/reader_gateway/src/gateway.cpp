@@ -1,4 +1,5 @@
 #include "landmarc/gateway/gateway.hpp"
+#include "landmarc/dds/service_main.hpp"
 
 #include <arpa/inet.h>
 #include <fcntl.h>
@@ -45,8 +46,7 @@ void add_gateway_options(CLI::App& app, GatewayOptions& o) {
   app.add_option("--listen", o.listen, "tcp: HOST:PORT for the text line protocol (repeatable)");
   app.add_option("--listen-proto", o.listen_proto,
                  "tcp: HOST:PORT for length-delimited Protobuf ReaderReport frames (repeatable)");
-  app.add_option("--max-frame-bytes", o.max_frame_bytes,
-                 "tcp: larger frames close the connection")
+  app.add_option("--max-frame-bytes", o.max_frame_bytes, "tcp: larger frames close the connection")
       ->capture_default_str()
       ->check(CLI::Range(16, 16 * 1024 * 1024));
   app.add_option("--max-line-bytes", o.max_line_bytes, "tcp: longer lines close the connection")
@@ -191,8 +191,8 @@ class Gateway::TcpServer {
   // Waits at most `timeout` for socket activity and handles it.
   void poll(Clock::duration timeout, Batcher& batcher) {
     epoll_event events[64];
-    const int ms = static_cast<int>(
-        std::chrono::duration_cast<std::chrono::milliseconds>(timeout).count());
+    const int ms =
+        static_cast<int>(std::chrono::duration_cast<std::chrono::milliseconds>(timeout).count());
     const int n = epoll_wait(epoll_, events, 64, std::max(ms, 0));
     for (int i = 0; i < n; ++i) {
       const int fd = events[i].data.fd;
@@ -251,10 +251,9 @@ class Gateway::TcpServer {
     sockaddr_storage bound{};
     socklen_t len = sizeof bound;
     getsockname(fd, reinterpret_cast<sockaddr*>(&bound), &len);
-    const int bound_port =
-        bound.ss_family == AF_INET6
-            ? ntohs(reinterpret_cast<sockaddr_in6*>(&bound)->sin6_port)
-            : ntohs(reinterpret_cast<sockaddr_in*>(&bound)->sin_port);
+    const int bound_port = bound.ss_family == AF_INET6
+                               ? ntohs(reinterpret_cast<sockaddr_in6*>(&bound)->sin6_port)
+                               : ntohs(reinterpret_cast<sockaddr_in*>(&bound)->sin_port);
     epoll_event ev{};
     ev.events = EPOLLIN;
     ev.data.fd = fd;
@@ -268,16 +267,15 @@ class Gateway::TcpServer {
     while (true) {
       sockaddr_storage addr{};
       socklen_t len = sizeof addr;
-      const int fd = ::accept4(l.fd, reinterpret_cast<sockaddr*>(&addr), &len,
-                               SOCK_NONBLOCK | SOCK_CLOEXEC);
+      const int fd =
+          ::accept4(l.fd, reinterpret_cast<sockaddr*>(&addr), &len, SOCK_NONBLOCK | SOCK_CLOEXEC);
       if (fd < 0) return;  // EAGAIN: all accepted
       char host[NI_MAXHOST] = "?", serv[NI_MAXSERV] = "?";
       getnameinfo(reinterpret_cast<sockaddr*>(&addr), len, host, sizeof host, serv, sizeof serv,
                   NI_NUMERICHOST | NI_NUMERICSERV);
       const std::string peer = fmt::format("{}:{}", host, serv);
       if (connections_.size() >= options_.max_connections) {
-        spdlog::warn("connection from {} refused: {} connections open", peer,
-                     connections_.size());
+        spdlog::warn("connection from {} refused: {} connections open", peer, connections_.size());
         ::close(fd);
         continue;
       }
@@ -306,9 +304,10 @@ class Gateway::TcpServer {
       // Logged once per reader id; the set is bounded so a hostile client
       // cannot grow it without limit.
       if (unknown_logged_.size() < 1024 && unknown_logged_.insert(unknown).second)
-        spdlog::warn("{}: reader '{}' is not in site '{}' (its detections are counted and "
-                     "dropped; logged once)",
-                     c.peer, unknown, site_.name);
+        spdlog::warn(
+            "{}: reader '{}' is not in site '{}' (its detections are counted and "
+            "dropped; logged once)",
+            c.peer, unknown, site_.name);
     } else if (c.rejects.total() <= 3) {
       spdlog::warn("{}: rejected input ({})", c.peer, to_string(r));
     }
@@ -327,10 +326,14 @@ class Gateway::TcpServer {
           return;  // closed
         continue;
       }
-      if (n == 0) eof = true;
-      else if (errno == EAGAIN || errno == EWOULDBLOCK) break;
-      else if (errno == EINTR) continue;
-      else eof = true;
+      if (n == 0)
+        eof = true;
+      else if (errno == EAGAIN || errno == EWOULDBLOCK)
+        break;
+      else if (errno == EINTR)
+        continue;
+      else
+        eof = true;
       break;
     }
     if (eof) {
@@ -474,8 +477,9 @@ Gateway::Gateway(const dds::CommonOptions& common, const GatewayOptions& options
     obs::mirror(m.detections_rejected("unknown_reader"), unknown);
     obs::mirror(m.detections_rejected("bad_input"), rejected > unknown ? rejected - unknown : 0);
     obs::mirror(m.detections_rejected("write_failed"), counters_.write_failures.load());
-    m.queue_depth("connections").Set(static_cast<double>(counters_.connections_open.load()) -
-                                     static_cast<double>(counters_.connections_closed.load()));
+    m.queue_depth("connections")
+        .Set(static_cast<double>(counters_.connections_open.load()) -
+             static_cast<double>(counters_.connections_closed.load()));
     m.set_matched(std::string(dds::kReadings.topic), "writer", batcher_->writer().matched());
   });
   if (options_.source == "tcp") tcp_ = std::make_unique<TcpServer>(options_, site_, counters_);
@@ -502,8 +506,7 @@ void Gateway::heartbeat(bool force) {
 void Gateway::wait_for_subscriber(dds::StopSource& stop) {
   if (!options_.wait_for_subscriber) return;
   auto last_log = Clock::now();
-  while (!stop.stop_requested() &&
-         batcher_->writer().matched() < options_.wait_readers) {
+  while (!stop.stop_requested() && batcher_->writer().matched() < options_.wait_readers) {
     if (Clock::now() - last_log > std::chrono::seconds(5)) {
       spdlog::info("waiting for an aggregator on domain {}", common_.domain);
       last_log = Clock::now();
@@ -536,8 +539,7 @@ int Gateway::run(dds::StopSource& stop) {
 int Gateway::run_replay(dds::StopSource& stop) {
   TagTable tags(site_);
   auto file = read_readings(options_.readings, site_, tags);
-  if (file.rejected.total())
-    spdlog::warn("{}: {}", options_.readings, file.rejected.summary());
+  if (file.rejected.total()) spdlog::warn("{}: {}", options_.readings, file.rejected.summary());
   counters_.rejected += file.rejected.total();
   counters_.unknown_reader += file.rejected.of(RejectReason::UnknownReader);
   auto& rows = file.readings;
@@ -546,24 +548,26 @@ int Gateway::run_replay(dds::StopSource& stop) {
   std::stable_sort(rows.begin(), rows.end(),
                    [](const Reading& a, const Reading& b) { return a.time_s < b.time_s; });
   spdlog::info("replaying {} detections from {} at {}", rows.size(), options_.readings,
-               options_.rate > 0   ? fmt::format("{} detections/s", options_.rate)
-               : speed_ == 0       ? std::string("maximum speed")
-                                   : fmt::format("{}x real time", speed_));
+               options_.rate > 0 ? fmt::format("{} detections/s", options_.rate)
+               : speed_ == 0     ? std::string("maximum speed")
+                                 : fmt::format("{}x real time", speed_));
   wait_for_subscriber(stop);
   const auto start = Clock::now();
   const double t0 = rows.empty() ? 0 : rows.front().time_s;
   for (std::size_t i = 0; i < rows.size() && !stop.stop_requested(); ++i) {
     const auto& r = rows[i];
     double due_s = -1;
-    if (options_.rate > 0) due_s = static_cast<double>(i) / options_.rate;
-    else if (speed_ > 0) due_s = (r.time_s - t0) / speed_;
+    if (options_.rate > 0)
+      due_s = static_cast<double>(i) / options_.rate;
+    else if (speed_ > 0)
+      due_s = (r.time_s - t0) / speed_;
     if (due_s >= 0) {
-      const auto due = start + std::chrono::duration_cast<Clock::duration>(
-                                   std::chrono::duration<double>(due_s));
+      const auto due =
+          start + std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(due_s));
       while (Clock::now() < due && !stop.stop_requested()) {
         batcher_->maybe_flush(&stop);
-        std::this_thread::sleep_for(std::min<Clock::duration>(due - Clock::now(),
-                                                              batcher_->time_to_flush()));
+        std::this_thread::sleep_for(
+            std::min<Clock::duration>(due - Clock::now(), batcher_->time_to_flush()));
       }
     }
     batcher_->add(r.reader, tags.id(r.tag), r.value, r.time_s, &stop);
@@ -651,18 +655,9 @@ int Gateway::run_sim(dds::StopSource& stop) {
 }
 
 int gateway_main(int argc, char** argv) {
-  CLI::App app{"LANDMARC reader gateway: publishes reader detections on DDS",
-               "landmarc-gateway"};
-  dds::CommonOptions common;
-  GatewayOptions options;
-  dds::add_common_options(app, common);
-  add_gateway_options(app, options);
-  return dds::run_service(app, argc, argv, "gateway", common, [&](dds::StopSource& stop) {
-    const auto qos = dds::load_qos_profiles(common.qos_profiles);
-    spdlog::debug("QoS profiles from {}", qos);
-    Gateway gateway(common, options, load_site(common.site));
-    return gateway.run(stop);
-  });
+  return dds::service_main<Gateway, GatewayOptions>(
+      argc, argv, "LANDMARC reader gateway: publishes reader detections on DDS", "landmarc-gateway",
+      "gateway", add_gateway_options);
 }
 
 }  // namespace landmarc::gateway
