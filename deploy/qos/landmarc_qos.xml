@@ -194,6 +194,34 @@
       </qos>
     </data_reader>
 
+    <!-- landmarc/internal/handover: the planned-swap handshake between two
+         locators. Latest state per (sender, receiver), kept for a peer that
+         matches late. -->
+    <data_writer profile_name="handover_writer">
+      <topic>
+        <historyQos><kind>KEEP_LAST</kind><depth>1</depth></historyQos>
+      </topic>
+      <qos>
+        <reliability><kind>RELIABLE</kind></reliability>
+        <durability><kind>TRANSIENT_LOCAL</kind></durability>
+      </qos>
+      <times>
+        <heartbeatPeriod><sec>0</sec><nanosec>20000000</nanosec></heartbeatPeriod>
+      </times>
+    </data_writer>
+    <data_reader profile_name="handover_reader">
+      <topic>
+        <historyQos><kind>KEEP_LAST</kind><depth>4</depth></historyQos>
+      </topic>
+      <qos>
+        <reliability><kind>RELIABLE</kind></reliability>
+        <durability><kind>TRANSIENT_LOCAL</kind></durability>
+      </qos>
+      <times>
+        <heartbeatResponseDelay><sec>0</sec><nanosec>0</nanosec></heartbeatResponseDelay>
+      </times>
+    </data_reader>
+
     <!-- landmarc/locations (public, CONTRACT 8): RELIABLE, TRANSIENT_LOCAL,
          KEEP_LAST 1, EXCLUSIVE ownership. A 500 ms liveliness lease lets a
          standby locator take a tag over well within a second of the owner dying. -->
@@ -206,9 +234,8 @@
         <durability><kind>TRANSIENT_LOCAL</kind></durability>
         <ownership><kind>EXCLUSIVE</kind></ownership>
         <liveliness>
-          <kind>AUTOMATIC</kind>
+          <kind>MANUAL_BY_TOPIC</kind>
           <lease_duration><sec>0</sec><nanosec>500000000</nanosec></lease_duration>
-          <announcement_period><sec>0</sec><nanosec>100000000</nanosec></announcement_period>
         </liveliness>
       </qos>
       <times>

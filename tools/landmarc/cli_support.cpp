@@ -1,13 +1,35 @@
 #include <fmt/format.h>
+#include <unistd.h>
 
 #include <charconv>
 #include <cmath>
+#include <filesystem>
 
 #include "commands.hpp"
 #include "landmarc/csv.hpp"
 #include "landmarc/site.hpp"
 
 namespace landmarc::cli {
+
+// Where the service executables are: beside this one, in the build tree's
+// bin/, or on PATH.
+std::string find_service(const std::string& name) {
+  std::error_code ec;
+  const std::filesystem::path self = std::filesystem::read_symlink("/proc/self/exe", ec);
+  std::vector<std::filesystem::path> candidates;
+  if (!ec) {
+    candidates.push_back(self.parent_path() / name);
+    candidates.push_back(self.parent_path().parent_path() / "bin" / name);
+    candidates.push_back(self.parent_path().parent_path().parent_path() / "bin" / name);
+  }
+#ifdef LANDMARC_SERVICE_DIR
+  candidates.push_back(std::filesystem::path(LANDMARC_SERVICE_DIR) / name);
+#endif
+  for (const auto& c : candidates)
+    if (std::filesystem::is_regular_file(c, ec) && ::access(c.c_str(), X_OK) == 0)
+      return c.string();
+  return name;  // execvp searches PATH
+}
 
 std::vector<int> parse_k_list(const std::string& text) {
   std::vector<int> out;

@@ -35,25 +35,6 @@ namespace {
 namespace fs = std::filesystem;
 using Clock = std::chrono::steady_clock;
 
-// Where the service executables are: beside this one, in the build tree's
-// bin/, or on PATH.
-std::string find_service(const std::string& name) {
-  std::error_code ec;
-  const fs::path self = fs::read_symlink("/proc/self/exe", ec);
-  std::vector<fs::path> candidates;
-  if (!ec) {
-    candidates.push_back(self.parent_path() / name);
-    candidates.push_back(self.parent_path().parent_path() / "bin" / name);
-    candidates.push_back(self.parent_path().parent_path().parent_path() / "bin" / name);
-  }
-#ifdef LANDMARC_SERVICE_DIR
-  candidates.push_back(fs::path(LANDMARC_SERVICE_DIR) / name);
-#endif
-  for (const auto& c : candidates)
-    if (fs::is_regular_file(c, ec) && ::access(c.c_str(), X_OK) == 0) return c.string();
-  return name;  // execvp searches PATH
-}
-
 struct Child {
   std::string name;  // landmarc-gateway, ...
   std::vector<std::string> args;
@@ -230,8 +211,8 @@ Action add_up_command(CLI::App& root) {
     if (replay)
       add_child("landmarc-gateway",
                 with({"--id", "gateway", "--source", "replay", "--readings",
-                      fs::absolute(o->readings).string(), "--speed", speed_text,
-                      "--wait-readers", "2"}));  // aggregator and monitor read readings
+                      fs::absolute(o->readings).string(), "--speed", speed_text, "--wait-readers",
+                      "2"}));  // aggregator and monitor read readings
     else
       add_child("landmarc-gateway",
                 with({"--id", "gateway", "--source", "sim", "--speed", speed_text, "--seed",

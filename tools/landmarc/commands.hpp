@@ -29,6 +29,11 @@ Action add_evaluate_command(CLI::App& root);
 Action add_simulate_command(CLI::App& root);
 Action add_paper_command(CLI::App& root);
 Action add_up_command(CLI::App& root);
+Action add_swap_locator_command(CLI::App& root);
+
+// A service executable beside this one, in the build tree's bin/, or the
+// bare name for PATH.
+std::string find_service(const std::string& name);
 
 // "1,2,3" -> {1,2,3}; every k in 1..32.
 std::vector<int> parse_k_list(const std::string& text);

@@ -31,6 +31,7 @@ int main(int argc, char** argv) {
   add(add_simulate_command);
   add(add_paper_command);
   add(add_up_command);
+  add(add_swap_locator_command);
   for (auto& [sub, _] : commands) sub->fallthrough();
 
   try {

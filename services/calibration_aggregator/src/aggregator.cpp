@@ -4,6 +4,7 @@
 #include <fmt/format.h>
 #include <spdlog/spdlog.h>
 
+#include <algorithm>
 #include <cmath>
 
 namespace landmarc::aggregator {
@@ -26,6 +27,10 @@ void add_aggregator_options(CLI::App& app, AggregatorOptions& o) {
                  "sliding: minimum wall time between calibration snapshots")
       ->capture_default_str()
       ->check(CLI::NonNegativeNumber);
+  app.add_option("--tags-per-sample", o.tags_per_sample,
+                 "Tracking-tag vectors per signals sample; a larger window is split into chunks")
+      ->capture_default_str()
+      ->check(CLI::Range(1, 65536));
 }
 
 Aggregator::Aggregator(const dds::CommonOptions& common, const AggregatorOptions& options,
@@ -72,6 +77,7 @@ Aggregator::Aggregator(const dds::CommonOptions& common, const AggregatorOptions
   snapshot_.aggregator_id(common_.id);
   for (const auto& r : site_.readers) snapshot_.reader_ids().push_back(r.id);
   signals_.aggregator_id(common_.id);
+  signals_.incarnation(dds::wall_ns());
   signals_.tumbling(tumbling_.has_value());
 }
 
@@ -154,26 +160,42 @@ void Aggregator::close_windows(bool everything) {
     std::size_t first = 0;
     while (first < w.tags.size() && tags_.is_reference(w.tags[first])) ++first;
     if (first == w.tags.size()) continue;
-    auto& out = signals_.tags();
-    out.clear();
-    for (std::size_t c = first; c < w.tags.size(); ++c) {
-      out.emplace_back();
-      auto& s = out.back();
-      s.tag_id(tags_.id(w.tags[c]));
-      s.time_s(w.start_s);
-      const auto col = w.vectors.col(static_cast<Eigen::Index>(c));
-      s.values().assign(col.data(), col.data() + col.size());
-    }
+    const std::size_t tracking = w.tags.size() - first;
+    const std::size_t chunks = (tracking + options_.tags_per_sample - 1) / options_.tags_per_sample;
     signals_.window_index(w.index);
     signals_.calibration_epoch(epoch_);
     signals_.ingest_ns(0);
-    if (!signals_writer_.write(signals_)) {
-      spdlog::error("window {}: tracking signals not published (locators not keeping up)", w.index);
-      continue;
+    signals_.chunk_count(static_cast<std::uint32_t>(chunks));
+    for (std::size_t k = 0; k < chunks; ++k) {
+      auto& out = signals_.tags();
+      out.clear();
+      const std::size_t from = first + k * options_.tags_per_sample;
+      const std::size_t to = std::min(w.tags.size(), from + options_.tags_per_sample);
+      for (std::size_t c = from; c < to; ++c) {
+        out.emplace_back();
+        auto& s = out.back();
+        s.tag_id(tags_.id(w.tags[c]));
+        s.time_s(w.start_s);
+        const auto col = w.vectors.col(static_cast<Eigen::Index>(c));
+        s.values().assign(col.data(), col.data() + col.size());
+      }
+      signals_.chunk(static_cast<std::uint32_t>(k));
+      write_signals(fmt::format("window {} chunk {}/{}", w.index, k + 1, chunks));
     }
-    counters_.signals_out.fetch_add(1, std::memory_order_relaxed);
-    counters_.tag_vectors_out.fetch_add(out.size(), std::memory_order_relaxed);
   }
+}
+
+// Every signals sample gets the next sequence number, published or not, so
+// a missing number tells a locator that something was lost.
+bool Aggregator::write_signals(const std::string& what) {
+  signals_.sequence_number(++signals_sequence_);
+  if (!signals_writer_.write(signals_)) {
+    spdlog::error("{}: tracking signals not published (locators not keeping up)", what);
+    return false;
+  }
+  counters_.signals_out.fetch_add(1, std::memory_order_relaxed);
+  counters_.tag_vectors_out.fetch_add(signals_.tags().size(), std::memory_order_relaxed);
+  return true;
 }
 
 void Aggregator::publish_snapshot(double time_s) {
@@ -210,6 +232,12 @@ void Aggregator::publish_sliding(std::uint64_t ingest_ns) {
     calibration_dirty_ = false;
   }
   if (touched_.empty() || calibration_.heard_count() == 0) return;
+  signals_.window_index(0);
+  signals_.calibration_epoch(epoch_);
+  signals_.ingest_ns(ingest_ns);
+  signals_.chunk(0);
+  signals_.chunk_count(1);
+  pending_ingest_ns_ = 0;
   auto& out = signals_.tags();
   out.clear();
   for (auto tag : touched_) {
@@ -221,19 +249,13 @@ void Aggregator::publish_sliding(std::uint64_t ingest_ns) {
     s.tag_id(tags_.id(tag));
     s.time_s(newest);
     s.values().assign(vec.data(), vec.data() + vec.size());
+    if (out.size() >= options_.tags_per_sample) {
+      write_signals(fmt::format("sliding update of {} tags", out.size()));
+      out.clear();
+    }
   }
   touched_.clear();
-  signals_.window_index(0);
-  signals_.calibration_epoch(epoch_);
-  signals_.ingest_ns(ingest_ns);
-  pending_ingest_ns_ = 0;
-  if (out.empty()) return;
-  if (!signals_writer_.write(signals_)) {
-    spdlog::warn("sliding signals of {} tags not published (locators not keeping up)", out.size());
-    return;
-  }
-  counters_.signals_out.fetch_add(1, std::memory_order_relaxed);
-  counters_.tag_vectors_out.fetch_add(out.size(), std::memory_order_relaxed);
+  if (!out.empty()) write_signals(fmt::format("sliding update of {} tags", out.size()));
 }
 
 void Aggregator::tick() {

@@ -71,6 +71,14 @@ Node::Node(const NodeOptions& options) {
   if (factory->get_participant_qos_from_profile(profile, qos) != ReturnCode_t::RETCODE_OK)
     throw ConfigError(fmt::format("QoS profile '{}' not found in the profiles file", profile));
   qos.name(options.name);
+  if (options.lease_s > 0) {
+    // How soon the others drop this participant (and its writers) when it
+    // goes silent, e.g. after kill -9; announced four times per lease.
+    auto& discovery = qos.wire_protocol().builtin.discovery_config;
+    discovery.leaseDuration = eprosima::fastrtps::Duration_t(options.lease_s);
+    discovery.leaseDuration_announcementperiod =
+        eprosima::fastrtps::Duration_t(options.lease_s / 4);
+  }
   if (options.domain < 0 || options.domain > 232)
     throw ConfigError(fmt::format("--domain: {} is outside 0..232", options.domain));
   participant_ = factory->create_participant(static_cast<fdds::DomainId_t>(options.domain), qos);

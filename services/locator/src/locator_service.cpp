@@ -29,6 +29,18 @@ void add_locator_options(CLI::App& app, LocatorOptions& o) {
                  "Seconds a window waits for the calibration epoch it was computed with")
       ->capture_default_str()
       ->check(CLI::NonNegativeNumber);
+  app.add_option("--lease", o.lease_s,
+                 "Participant lease in seconds: how soon subscribers drop a crashed locator and "
+                 "follow the standby")
+      ->capture_default_str()
+      ->check(CLI::Range(0.2, 300.0));
+  app.add_option("--replace", o.replace,
+                 "Planned swap: take over from the running locator with this --id without a gap "
+                 "or a duplicate; it exits once this instance publishes (docs/services.md)");
+  app.add_option("--handover-timeout", o.handover_timeout_s,
+                 "Seconds a swap step may wait for the other locator before it is given up")
+      ->capture_default_str()
+      ->check(CLI::PositiveNumber);
 }
 
 std::uint64_t shard_hash(std::string_view tag_id) {
@@ -58,15 +70,22 @@ LocatorService::LocatorService(const dds::CommonOptions& common, const LocatorOp
     : common_(common), options_(options), site_(std::move(site)) {
   k_ = options_.k ? options_.k : site_.k;
   std::tie(shard_index_, shard_count_) = parse_shard(options_.shard);
-  node_ = std::make_unique<dds::Node>(
-      dds::NodeOptions{common_.domain, "landmarc-locator/" + common_.id, common_.transport});
+  // Fast DDS 2.9 hands a tag to the standby only once the owner's writer is
+  // gone (not when its liveliness lapses), so a crashed locator must be
+  // dropped fast: its participant lease is short.
+  node_ = std::make_unique<dds::Node>(dds::NodeOptions{
+      common_.domain, "landmarc-locator/" + common_.id, common_.transport, options_.lease_s});
   snapshots_ = node_->reader<bus::CalibrationSnapshotPubSubType>(dds::kCalibration);
   signals_ = node_->reader<bus::TrackingSignalsPubSubType>(dds::kSignals);
-  const int strength = options_.strength;
-  locations_ = node_->writer<LocationEstimatePubSubType>(
-      dds::kLocations, [strength](fdds::DataWriterQos& q) {
-        q.ownership_strength().value = static_cast<std::uint32_t>(strength);
-      });
+  if (options_.replace == common_.id)
+    throw dds::ConfigError(fmt::format("--replace: '{}' is this instance's own --id", common_.id));
+  handover_in_ = node_->reader<bus::LocatorHandoverPubSubType>(dds::kHandover);
+  handover_out_ = node_->writer<bus::LocatorHandoverPubSubType>(dds::kHandover);
+  // Joining a swap, the writer waits for the old instance's strength.
+  if (options_.replace.empty())
+    create_locations_writer(options_.strength);
+  else
+    role_ = Role::Joining;
   health_ = std::make_unique<dds::HealthPublisher>(*node_, "locator", common_.id);
   observer_ = std::make_unique<obs::ServiceObserver>("locator", options_.http, [this] {
     const auto tick = last_tick_ns_.load();
@@ -74,6 +93,8 @@ LocatorService::LocatorService(const dds::CommonOptions& common, const LocatorOp
       return obs::Health{false, "worker loop not running"};
     if (signals_.matched() == 0)
       return obs::Health{false, fmt::format("no aggregator matched on {}", dds::kSignals.topic)};
+    if (role_ == Role::Joining)
+      return obs::Health{true, fmt::format("joining: taking over from '{}'", options_.replace)};
     return obs::Health{true, fmt::format("{} estimates", counters_.estimates_out.load())};
   });
   observer_->on_scrape([this](obs::ServiceMetrics& m) {
@@ -83,10 +104,19 @@ LocatorService::LocatorService(const dds::CommonOptions& common, const LocatorOp
     obs::mirror(m.detections_rejected("snapshot_rejected"), counters_.snapshots_rejected.load());
     m.set_matched(std::string(dds::kSignals.topic), "reader", signals_.matched());
     m.set_matched(std::string(dds::kCalibration.topic), "reader", snapshots_.matched());
-    m.set_matched(std::string(dds::kLocations.topic), "writer", locations_.matched());
+    m.set_matched(std::string(dds::kLocations.topic), "writer",
+                  locations_.get() ? locations_.matched() : 0);
   });
   estimate_.locator_id(common_.id);
   estimate_.algorithm("landmarc");
+}
+
+void LocatorService::create_locations_writer(int strength) {
+  strength_ = strength;
+  locations_ = node_->writer<LocationEstimatePubSubType>(
+      dds::kLocations, [strength](fdds::DataWriterQos& q) {
+        q.ownership_strength().value = static_cast<std::uint32_t>(strength);
+      });
 }
 
 LocatorService::~LocatorService() {
@@ -144,6 +174,24 @@ void LocatorService::on_snapshot(const bus::CalibrationSnapshot& s) {
 void LocatorService::on_signals(const bus::TrackingSignals& s) {
   counters_.signals_in.fetch_add(1, std::memory_order_relaxed);
   counters_.vectors_in.fetch_add(s.tags().size(), std::memory_order_relaxed);
+  if (s.incarnation() == last_incarnation_ && s.sequence_number() > last_sequence_ + 1) {
+    counters_.sequence_gaps.fetch_add(s.sequence_number() - last_sequence_ - 1);
+    spdlog::warn("signals samples {}..{} of aggregator {} never arrived", last_sequence_ + 1,
+                 s.sequence_number() - 1, s.aggregator_id().to_string());
+  }
+  last_incarnation_ = s.incarnation();
+  last_sequence_ = s.sequence_number();
+  if (role_ == Role::Joining) {
+    // Bounded: the old instance answers within a handover timeout, and only
+    // the samples from its boundary on are needed.
+    held_.push_back(s);
+    if (held_.size() > 1024) held_.pop_front();
+    return;
+  }
+  locate_when_calibrated(s);
+}
+
+void LocatorService::locate_when_calibrated(const bus::TrackingSignals& s) {
   // Keep window order: nothing overtakes a window that is still waiting.
   if (!pending_.empty() || !try_locate(s, false)) {
     pending_.push_back({s, std::chrono::steady_clock::now()});
@@ -194,6 +242,10 @@ void LocatorService::locate(const bus::TrackingSignals& s, const LandmarcLocator
     mine.push_back(c);
   }
   if (mine.empty() || locator.reference_count() == 0) return;
+  if (!may_publish(s)) {
+    counters_.vectors_handed_over.fetch_add(mine.size(), std::memory_order_relaxed);
+    return;
+  }
   Eigen::MatrixXd vectors(readers, static_cast<Eigen::Index>(mine.size()));
   for (std::size_t i = 0; i < mine.size(); ++i)
     vectors.col(static_cast<Eigen::Index>(i)) =
@@ -226,6 +278,170 @@ void LocatorService::locate(const bus::TrackingSignals& s, const LandmarcLocator
   }
 }
 
+bool LocatorService::may_publish(const bus::TrackingSignals& s) const {
+  if (!has_boundary_) return true;
+  const bool theirs_or_mine = boundary_.belongs_to_new(s.incarnation(), s.sequence_number());
+  return role_ == Role::Yielding ? !theirs_or_mine : theirs_or_mine;
+}
+
+void LocatorService::send_handover(const std::string& to, bus::HandoverState state,
+                                   std::uint64_t session, const std::string& reason) {
+  bus::LocatorHandover h;
+  h.sender(common_.id);
+  h.receiver(to);
+  h.state(state);
+  h.session(session);
+  h.shard(options_.shard);
+  h.strength(static_cast<std::uint32_t>(std::max(strength_, options_.strength)));
+  h.matched_readers(locations_.get() ? static_cast<std::uint32_t>(locations_.matched()) : 0);
+  h.incarnation(boundary_.incarnation);
+  h.from_sequence(boundary_.sequence);
+  h.reason(reason.substr(0, 128));
+  if (!handover_out_.write(h)) spdlog::error("handover message to '{}' not sent", to);
+}
+
+// Publishes everything from now on (and what was held while joining).
+void LocatorService::become_active(const char* why) {
+  if (!locations_.get()) create_locations_writer(options_.strength);
+  role_ = Role::Active;
+  spdlog::info("publishing landmarc/locations: {}", why);
+  auto held = std::move(held_);
+  held_.clear();
+  for (const auto& s : held) locate_when_calibrated(s);
+}
+
+void LocatorService::on_handover(const bus::LocatorHandover& h) {
+  if (h.receiver().to_string() != common_.id) return;
+  const std::string from = h.sender().to_string();
+  const auto now = std::chrono::steady_clock::now();
+  switch (h.state()) {
+    case bus::HANDOVER_REQUEST: {  // we are the old instance
+      if (role_ != Role::Active || (!peer_.empty() && peer_ != from)) {
+        if (h.session() != session_)
+          spdlog::warn("swap request from '{}' ignored: already handing over to '{}'", from, peer_);
+        return;
+      }
+      if (h.session() == session_ && peer_ == from) return;  // repeated
+      session_ = h.session();
+      if (h.shard().to_string() != options_.shard) {
+        spdlog::error("swap request from '{}' refused: it serves shard {}, this one {}", from,
+                      h.shard().to_string(), options_.shard);
+        send_handover(from, bus::HANDOVER_REFUSED, session_,
+                      fmt::format("shard {} differs from '{}''s shard {}", h.shard().to_string(),
+                                  common_.id, options_.shard));
+        return;
+      }
+      peer_ = from;
+      step_since_ = now;
+      spdlog::info("swap requested by '{}': offering strength {}, {} subscriber(s)", from,
+                   strength_, locations_.matched());
+      send_handover(from, bus::HANDOVER_OFFER, session_);
+      return;
+    }
+    case bus::HANDOVER_READY: {  // old instance: go silent from the next sample
+      if (from != peer_ || h.session() != session_ || role_ != Role::Active) return;
+      boundary_ = {last_incarnation_, last_sequence_ + 1};
+      has_boundary_ = true;
+      role_ = Role::Yielding;
+      step_since_ = now;
+      spdlog::info("yielding to '{}' from signals sample {} of aggregator run {}", from,
+                   boundary_.sequence, boundary_.incarnation);
+      send_handover(from, bus::HANDOVER_YIELDED, session_);
+      return;
+    }
+    case bus::HANDOVER_TAKEN: {
+      if (from != peer_ || h.session() != session_ || role_ != Role::Yielding) return;
+      spdlog::info("'{}' publishes from sample {} on: handed over, stopping", from,
+                   boundary_.sequence);
+      if (stop_) stop_->request_stop();
+      return;
+    }
+    case bus::HANDOVER_OFFER: {  // we are the new instance
+      if (role_ != Role::Joining || from != options_.replace || h.session() != session_ ||
+          locations_.get())
+        return;
+      int strength = options_.strength;
+      if (strength <= static_cast<int>(h.strength())) {
+        strength = static_cast<int>(h.strength()) + 1;
+        spdlog::info("strength {} raised to {} to outrank '{}'", options_.strength, strength, from);
+      }
+      create_locations_writer(strength);
+      peer_matched_readers_ = static_cast<int>(h.matched_readers());
+      step_since_ = now;
+      spdlog::info("'{}' offers the handover; waiting for {} subscriber(s) to match", from,
+                   peer_matched_readers_);
+      return;
+    }
+    case bus::HANDOVER_YIELDED: {
+      if (role_ != Role::Joining || from != options_.replace || h.session() != session_ ||
+          !ready_sent_)
+        return;
+      boundary_ = {h.incarnation(), h.from_sequence()};
+      has_boundary_ = true;
+      std::size_t earlier = 0;
+      for (const auto& s : held_)
+        if (!boundary_.belongs_to_new(s.incarnation(), s.sequence_number())) ++earlier;
+      if (!held_.empty() && held_.front().incarnation() == boundary_.incarnation &&
+          held_.front().sequence_number() > boundary_.sequence)
+        spdlog::error("samples {}..{} were dropped while joining: their estimates are lost",
+                      boundary_.sequence, held_.front().sequence_number() - 1);
+      spdlog::info("'{}' yielded from sample {} ({} held samples were its to publish)", from,
+                   boundary_.sequence, earlier);
+      become_active("took over in a planned swap");
+      send_handover(from, bus::HANDOVER_TAKEN, session_);
+      return;
+    }
+    case bus::HANDOVER_REFUSED: {
+      if (from != options_.replace || h.session() != session_) return;
+      spdlog::error("'{}' refused the swap: {}", from, h.reason().to_string());
+      exit_code_ = dds::kExitUsage;
+      if (stop_) stop_->request_stop();
+      return;
+    }
+  }
+}
+
+void LocatorService::handover_tick() {
+  const auto now = std::chrono::steady_clock::now();
+  const auto timeout = std::chrono::duration<double>(options_.handover_timeout_s);
+  if (role_ == Role::Joining) {
+    if (session_ == 0) {
+      session_ = dds::wall_ns();
+      step_since_ = now;
+      spdlog::info("asking '{}' to hand shard {} over", options_.replace, options_.shard);
+      send_handover(options_.replace, bus::HANDOVER_REQUEST, session_);
+    }
+    if (locations_.get() && !ready_sent_) {
+      // The subscribers the old one has must know our writer before it stops.
+      const bool matched = locations_.matched() >= peer_matched_readers_;
+      if (matched && prepared_at_ == std::chrono::steady_clock::time_point{}) prepared_at_ = now;
+      if ((matched && now - prepared_at_ > std::chrono::milliseconds(200)) ||
+          now - step_since_ > timeout / 2) {
+        if (!matched)
+          spdlog::warn("only {} of {} subscribers matched; handing over anyway",
+                       locations_.matched(), peer_matched_readers_);
+        ready_sent_ = true;
+        step_since_ = now;
+        send_handover(options_.replace, bus::HANDOVER_READY, session_);
+      }
+    }
+    if (now - step_since_ > timeout) {
+      spdlog::warn("'{}' did not complete the handover within {} s (gone already?)",
+                   options_.replace, options_.handover_timeout_s);
+      become_active("no answer from the instance it replaces");
+    }
+  } else if (role_ == Role::Yielding && now - step_since_ > timeout) {
+    spdlog::warn("'{}' did not take over within {} s: publishing again", peer_,
+                 options_.handover_timeout_s);
+    role_ = Role::Active;
+    has_boundary_ = false;
+    peer_.clear();
+  } else if (role_ == Role::Active && !peer_.empty() && !has_boundary_ &&
+             now - step_since_ > timeout) {
+    peer_.clear();  // an offer that was never taken up
+  }
+}
+
 std::pair<double, double> LocatorService::latency_us() const {
   if (latency_samples_us_.empty()) return {0, 0};
   std::vector<double> v(latency_samples_us_.begin(), latency_samples_us_.end());
@@ -234,6 +450,10 @@ std::pair<double, double> LocatorService::latency_us() const {
 
 void LocatorService::tick() {
   last_tick_ns_ = dds::monotonic_ns();
+  // MANUAL_BY_TOPIC liveliness: only a worker loop that runs keeps this
+  // instance the owner of its tags (a hung process loses them).
+  if (locations_.get()) locations_.get()->assert_liveliness();
+  handover_tick();
   observer_->metrics().queue_depth("pending_windows").Set(static_cast<double>(pending_.size()));
   const auto now = std::chrono::steady_clock::now();
   const auto limit = std::chrono::duration<double>(options_.wait_calibration_s);
@@ -244,12 +464,11 @@ void LocatorService::tick() {
     try_locate(pending_.front().signals, true);
     pending_.pop_front();
   }
-  health_->maybe_publish(
-      counters_.estimates_out.load(),
-      counters_.no_calibration.load() + counters_.stale_calibration.load(),
-      fmt::format("shard {}, strength {}: {} estimates, calibration epoch {}", options_.shard,
-                  options_.strength, counters_.estimates_out.load(),
-                  calibrations_.empty() ? 0 : calibrations_.rbegin()->first));
+  health_->maybe_publish(counters_.estimates_out.load(),
+                         counters_.no_calibration.load() + counters_.stale_calibration.load(),
+                         fmt::format("shard {}, strength {}: {} estimates, calibration epoch {}",
+                                     options_.shard, strength_, counters_.estimates_out.load(),
+                                     calibrations_.empty() ? 0 : calibrations_.rbegin()->first));
 }
 
 int LocatorService::run(dds::StopSource& stop) {
@@ -257,32 +476,42 @@ int LocatorService::run(dds::StopSource& stop) {
   stop.on_stop([&dispatcher] { dispatcher.stop(); });
   // Snapshots first in every round, so a window never waits for an epoch
   // that is already in the reader's queue.
+  stop_ = &stop;
   auto drain_all = [this] {
     snapshots_.drain([this](const bus::CalibrationSnapshot& s, const auto&) { on_snapshot(s); });
     signals_.drain([this](const bus::TrackingSignals& s, const auto&) { on_signals(s); });
+    handover_in_.drain([this](const bus::LocatorHandover& h, const auto&) { on_handover(h); });
   };
   dispatcher.add(snapshots_.get(), drain_all);
   dispatcher.add(signals_.get(), drain_all);
+  dispatcher.add(handover_in_.get(), drain_all);
   spdlog::info("locating site '{}' with k={} as '{}' (shard {}, strength {}) on domain {}",
                site_.name, k_, common_.id, options_.shard, options_.strength, common_.domain);
   observer_->start();
   dispatcher.run(std::chrono::milliseconds(50), [this] { tick(); });
   observer_->stop();
-  drain_all();
+  snapshots_.drain([this](const bus::CalibrationSnapshot& s, const auto&) { on_snapshot(s); });
+  signals_.drain([this](const bus::TrackingSignals& s, const auto&) { on_signals(s); });
   while (!pending_.empty()) {
     try_locate(pending_.front().signals, true);
     pending_.pop_front();
   }
-  locations_.get()->wait_for_acknowledgments(eprosima::fastrtps::Duration_t(2, 0));
+  if (!held_.empty())
+    spdlog::warn("stopped while joining: {} held signals samples not published", held_.size());
+  if (locations_.get())
+    locations_.get()->wait_for_acknowledgments(eprosima::fastrtps::Duration_t(2, 0));
+  handover_out_.get()->wait_for_acknowledgments(eprosima::fastrtps::Duration_t(1, 0));
   const auto [p50, p99] = latency_us();
   spdlog::info(
-      "stopped: {} signal samples ({} vectors), {} estimates published, {} without "
-      "calibration, {} with a newer epoch; sliding latency p50 {:.0f} us p99 {:.0f} us "
+      "stopped: {} signal samples ({} vectors, {} missing samples), {} estimates published, "
+      "{} left to a swap peer, {} without calibration, {} with a newer epoch; sliding latency p50 "
+      "{:.0f} us p99 {:.0f} us "
       "over {} samples; peak RSS {} KiB",
-      counters_.signals_in.load(), counters_.vectors_in.load(), counters_.estimates_out.load(),
+      counters_.signals_in.load(), counters_.vectors_in.load(), counters_.sequence_gaps.load(),
+      counters_.estimates_out.load(), counters_.vectors_handed_over.load(),
       counters_.no_calibration.load(), counters_.stale_calibration.load(), p50, p99,
       latency_samples_us_.size(), dds::peak_rss_kib());
-  return dds::kExitOk;
+  return exit_code_;
 }
 
 int locator_main(int argc, char** argv) {

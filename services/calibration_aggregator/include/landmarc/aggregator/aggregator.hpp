@@ -22,11 +22,12 @@
 namespace landmarc::aggregator {
 
 struct AggregatorOptions {
-  obs::HttpOptions http;  // /metrics and /healthz (docs/observability.md)
+  obs::HttpOptions http;          // /metrics and /healthz (docs/observability.md)
   std::string mode = "tumbling";  // tumbling | sliding
   double window_s = 60;
   double grace_s = 0;
   double calibration_period_ms = 100;  // sliding: at most one snapshot per period
+  std::size_t tags_per_sample = 512;   // tracking-tag vectors per signals sample (chunking)
 };
 
 void add_aggregator_options(CLI::App& app, AggregatorOptions& options);
@@ -58,6 +59,7 @@ class Aggregator {
   void close_windows(bool everything);
   void publish_snapshot(double time_s);
   void publish_sliding(std::uint64_t ingest_ns);
+  bool write_signals(const std::string& what);
   void tick();
 
   dds::CommonOptions common_;
@@ -88,6 +90,7 @@ class Aggregator {
   std::atomic<std::uint64_t> last_tick_ns_{0};
   bus::CalibrationSnapshot snapshot_;
   bus::TrackingSignals signals_;
+  std::uint64_t signals_sequence_ = 0;
   AggregatorCounters counters_;
 };
 

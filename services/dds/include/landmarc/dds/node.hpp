@@ -46,6 +46,7 @@ struct NodeOptions {
   int domain = 0;
   std::string name;               // participant name, e.g. "landmarc-gateway/gw1"
   std::string transport = "shm";  // "shm" (built-in: shared memory + UDP) or "udp"
+  double lease_s = 0;             // participant lease duration; 0: the profile's
 };
 
 class Node;

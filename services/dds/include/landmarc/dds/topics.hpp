@@ -27,6 +27,8 @@ inline constexpr TopicSpec kCalibration{"landmarc/internal/calibration", "calibr
 inline constexpr TopicSpec kSignals{"landmarc/internal/signals", "signals_writer",
                                     "signals_reader"};
 inline constexpr TopicSpec kTruth{"landmarc/internal/truth", "truth_writer", "truth_reader"};
+inline constexpr TopicSpec kHandover{"landmarc/internal/handover", "handover_writer",
+                                     "handover_reader"};
 inline constexpr TopicSpec kHealth{"landmarc/internal/health", "health_writer", "health_reader"};
 
 inline constexpr std::string_view kParticipantProfile = "landmarc_participant";

@@ -10,13 +10,13 @@
 #include <memory>
 #include <string>
 
+#include "landmarc.h"
 #include "landmarc/dds/health.hpp"
 #include "landmarc/dds/node.hpp"
 #include "landmarc/dds/service.hpp"
 #include "landmarc/locator.hpp"
 #include "landmarc/observability/service_observer.hpp"
 #include "landmarc/site.hpp"
-#include "landmarc.h"
 #include "landmarcPubSubTypes.h"
 #include "landmarc_internalPubSubTypes.h"
 
@@ -27,7 +27,10 @@ struct LocatorOptions {
   int strength = 0;           // ownership strength of landmarc/locations
   std::string shard = "0/1";  // i/N: this instance serves tags with hash(tag_id) % N == i
   double wait_calibration_s = 5;
-  obs::HttpOptions http;  // /metrics and /healthz (docs/observability.md)
+  double lease_s = 0.5;            // participant lease: a killed owner is dropped after this
+  std::string replace;             // planned swap: the locator id this instance takes over from
+  double handover_timeout_s = 10;  // a handover step not answered by then is given up
+  obs::HttpOptions http;           // /metrics and /healthz (docs/observability.md)
 };
 
 void add_locator_options(CLI::App& app, LocatorOptions& options);
@@ -44,8 +47,22 @@ struct LocatorCounters {
   std::atomic<std::uint64_t> vectors_in{0};
   std::atomic<std::uint64_t> vectors_other_shard{0};
   std::atomic<std::uint64_t> estimates_out{0};
-  std::atomic<std::uint64_t> no_calibration{0};  // vectors dropped: no calibration at all
-  std::atomic<std::uint64_t> stale_calibration{0};  // exact epoch gone, newest used instead
+  std::atomic<std::uint64_t> no_calibration{0};       // vectors dropped: no calibration at all
+  std::atomic<std::uint64_t> stale_calibration{0};    // exact epoch gone, newest used instead
+  std::atomic<std::uint64_t> vectors_handed_over{0};  // published by the other side of a swap
+  std::atomic<std::uint64_t> sequence_gaps{0};        // signals samples that never arrived
+};
+
+// Where a planned swap splits the signals stream: samples of aggregator run
+// `incarnation` from `sequence` on belong to the new instance, earlier ones
+// to the old. A sample of another run belongs to the new instance (the old
+// one is gone or leaving); incarnation 0 gives everything to the new one.
+struct HandoverBoundary {
+  std::uint64_t incarnation = 0;
+  std::uint64_t sequence = 0;
+  bool belongs_to_new(std::uint64_t inc, std::uint64_t seq) const {
+    return incarnation == 0 || inc != incarnation || seq >= sequence;
+  }
 };
 
 class LocatorService {
@@ -64,8 +81,19 @@ class LocatorService {
     std::uint64_t epoch;
     std::shared_ptr<const LandmarcLocator> locator;
   };
+  // Role in a planned swap: Joining holds every sample until the old
+  // instance yields; Yielding publishes only samples before the boundary.
+  enum class Role { Active, Joining, Yielding };
+  void create_locations_writer(int strength);
   void on_snapshot(const bus::CalibrationSnapshot& s);
   void on_signals(const bus::TrackingSignals& s);
+  void locate_when_calibrated(const bus::TrackingSignals& s);
+  void on_handover(const bus::LocatorHandover& h);
+  void send_handover(const std::string& to, bus::HandoverState state, std::uint64_t session,
+                     const std::string& reason = {});
+  void become_active(const char* why);
+  void handover_tick();
+  bool may_publish(const bus::TrackingSignals& s) const;
   // Locates now if the calibration is at hand; false to retry later.
   bool try_locate(const bus::TrackingSignals& s, bool force);
   void locate(const bus::TrackingSignals& s, const LandmarcLocator& locator);
@@ -83,10 +111,26 @@ class LocatorService {
   };
   std::deque<Pending> pending_;
 
+  Role role_ = Role::Active;
+  HandoverBoundary boundary_;
+  bool has_boundary_ = false;
+  std::string peer_;              // the other locator of a swap in progress
+  std::uint64_t session_ = 0;     // the swap's id (the new instance's start time)
+  int strength_ = 0;              // actual ownership strength of our writer
+  int peer_matched_readers_ = 0;  // Joining: subscribers the old one had
+  bool ready_sent_ = false;
+  std::chrono::steady_clock::time_point step_since_, prepared_at_;
+  std::deque<bus::TrackingSignals> held_;  // Joining: samples not published yet
+  std::uint64_t last_incarnation_ = 0, last_sequence_ = 0;
+  dds::StopSource* stop_ = nullptr;
+  int exit_code_ = dds::kExitOk;
+
   std::unique_ptr<dds::Node> node_;
   dds::Reader<bus::CalibrationSnapshot> snapshots_;
   dds::Reader<bus::TrackingSignals> signals_;
-  dds::Writer<LocationEstimate> locations_;
+  dds::Writer<LocationEstimate> locations_;  // created late when joining a swap
+  dds::Reader<bus::LocatorHandover> handover_in_;
+  dds::Writer<bus::LocatorHandover> handover_out_;
   std::unique_ptr<dds::HealthPublisher> health_;
   LocatorCounters counters_;
   LocationEstimate estimate_;
