@@ -34,3 +34,14 @@ target_link_libraries(services_unit_tests PRIVATE
   landmarc_reader_gateway landmarc_calibration_aggregator landmarc_locator GTest::gtest_main
   landmarc_warnings)
 gtest_discover_tests(services_unit_tests PROPERTIES LABELS unit DISCOVERY_TIMEOUT 30)
+
+# Failover, planned swap and sharding. They measure gaps in a live stream,
+# so they run alone (RUN_SERIAL) rather than beside CPU-heavy tests.
+add_executable(services_swap_tests test_swap.cpp)
+target_link_libraries(services_swap_tests PRIVATE
+  landmarc_locator landmarc_core GTest::gtest_main fmt::fmt landmarc_warnings)
+target_compile_definitions(services_swap_tests PRIVATE ${_integration_defs})
+add_dependencies(services_swap_tests landmarc landmarc-gateway landmarc-aggregator
+  landmarc-locator location_recorder)
+gtest_discover_tests(services_swap_tests PROPERTIES LABELS integration TIMEOUT 180 RUN_SERIAL TRUE
+  DISCOVERY_TIMEOUT 30)

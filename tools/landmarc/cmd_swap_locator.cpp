@@ -175,7 +175,9 @@ Action add_swap_locator_command(CLI::App& root) {
         t.last_locator = by;
         if (by == o->new_id) t.from_new = true;
         auto [it, fresh] = seen.emplace(std::make_pair(e.tag_id().to_string(), e.stamp_ns()), by);
-        if (!fresh && it->second != by) ++duplicates;
+        // Counted from the start of the swap: on joining, a subscriber may
+        // get one window from a standby and from the owner.
+        if (!fresh && it->second != by && new_started) ++duplicates;
       });
     };
     const auto settle_until = Clock::now() + std::chrono::milliseconds(1500);

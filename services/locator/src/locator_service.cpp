@@ -185,6 +185,8 @@ void LocatorService::on_signals(const bus::TrackingSignals& s) {
     // Bounded: the old instance answers within a handover timeout, and only
     // the samples from its boundary on are needed.
     held_.push_back(s);
+    for (const auto& t : s.tags())
+      if (serves(t.tag_id())) expected_tags_.insert(t.tag_id().to_string());
     if (held_.size() > 1024) held_.pop_front();
     return;
   }
@@ -233,9 +235,7 @@ void LocatorService::locate(const bus::TrackingSignals& s, const LandmarcLocator
   for (std::size_t c = 0; c < s.tags().size(); ++c) {
     const auto& t = s.tags()[c];
     if (t.values().size() != site_.reader_count()) continue;
-    if (shard_count_ > 1 &&
-        shard_hash(std::string_view(t.tag_id().c_str(), t.tag_id().size())) % shard_count_ !=
-            shard_index_) {
+    if (!serves(t.tag_id())) {
       counters_.vectors_other_shard.fetch_add(1, std::memory_order_relaxed);
       continue;
     }
@@ -266,6 +266,7 @@ void LocatorService::locate(const bus::TrackingSignals& s, const LandmarcLocator
     for (int n = 0; n < loc.count; ++n) nb.push_back(site_.reference_tags[loc.neighbors[n]].id);
     (void)refs;
     locations_.write(estimate_);
+    if (taking_over_) expected_tags_.erase(t.tag_id().to_string());
   }
   counters_.estimates_out.fetch_add(mine.size(), std::memory_order_relaxed);
   observer_->metrics().estimates_published(mine.size());
@@ -276,6 +277,11 @@ void LocatorService::locate(const bus::TrackingSignals& s, const LandmarcLocator
           static_cast<std::uint32_t>(std::min<std::uint64_t>(us, UINT32_MAX)));
     observer_->metrics().estimate_latency().Observe(static_cast<double>(us) / 1e6);
   }
+}
+
+bool LocatorService::serves(const eprosima::fastrtps::fixed_string<64>& tag_id) const {
+  return shard_count_ <= 1 ||
+         shard_hash(std::string_view(tag_id.c_str(), tag_id.size())) % shard_count_ == shard_index_;
 }
 
 bool LocatorService::may_publish(const bus::TrackingSignals& s) const {
@@ -387,8 +393,15 @@ void LocatorService::on_handover(const bus::LocatorHandover& h) {
                       boundary_.sequence, held_.front().sequence_number() - 1);
       spdlog::info("'{}' yielded from sample {} ({} held samples were its to publish)", from,
                    boundary_.sequence, earlier);
+      // Every tag the old one served is expected from us before it may go:
+      // until then it stays matched (silent), so no weaker standby takes a
+      // tag over for a window we publish too.
+      for (const auto& s : held_)
+        for (const auto& t : s.tags())
+          if (serves(t.tag_id())) expected_tags_.insert(t.tag_id().to_string());
+      taking_over_ = true;
+      step_since_ = now;
       become_active("took over in a planned swap");
-      send_handover(from, bus::HANDOVER_TAKEN, session_);
       return;
     }
     case bus::HANDOVER_REFUSED: {
@@ -430,6 +443,16 @@ void LocatorService::handover_tick() {
                    options_.replace, options_.handover_timeout_s);
       become_active("no answer from the instance it replaces");
     }
+  } else if (role_ == Role::Active && taking_over_ &&
+             (expected_tags_.empty() || now - step_since_ > timeout / 2)) {
+    if (!expected_tags_.empty())
+      spdlog::warn("{} tag(s) of '{}' not estimated since the handover (e.g. {}); releasing it",
+                   expected_tags_.size(), options_.replace, *expected_tags_.begin());
+    // The subscribers hold our estimates before the old one unmatches.
+    locations_.get()->wait_for_acknowledgments(eprosima::fastrtps::Duration_t(0, 500'000'000));
+    taking_over_ = false;
+    expected_tags_.clear();
+    send_handover(options_.replace, bus::HANDOVER_TAKEN, session_);
   } else if (role_ == Role::Yielding && now - step_since_ > timeout) {
     spdlog::warn("'{}' did not take over within {} s: publishing again", peer_,
                  options_.handover_timeout_s);

@@ -8,6 +8,7 @@
 #include <deque>
 #include <map>
 #include <memory>
+#include <set>
 #include <string>
 
 #include "landmarc.h"
@@ -94,6 +95,7 @@ class LocatorService {
   void become_active(const char* why);
   void handover_tick();
   bool may_publish(const bus::TrackingSignals& s) const;
+  bool serves(const eprosima::fastrtps::fixed_string<64>& tag_id) const;
   // Locates now if the calibration is at hand; false to retry later.
   bool try_locate(const bus::TrackingSignals& s, bool force);
   void locate(const bus::TrackingSignals& s, const LandmarcLocator& locator);
@@ -119,6 +121,8 @@ class LocatorService {
   int strength_ = 0;              // actual ownership strength of our writer
   int peer_matched_readers_ = 0;  // Joining: subscribers the old one had
   bool ready_sent_ = false;
+  bool taking_over_ = false;             // published from the boundary, old one not released yet
+  std::set<std::string> expected_tags_;  // tags still to publish before releasing it
   std::chrono::steady_clock::time_point step_since_, prepared_at_;
   std::deque<bus::TrackingSignals> held_;  // Joining: samples not published yet
   std::uint64_t last_incarnation_ = 0, last_sequence_ = 0;

@@ -1,0 +1,296 @@
+// Locator failover, planned swap and sharding with real processes. An
+// independent subscriber (location_recorder --arrivals) logs every sample
+// of landmarc/locations with its arrival time; the tests read that log.
+//
+// The simulated RSSI testbed runs at 60x real time with 15 s windows, so
+// every tag is estimated every 0.25 s of wall time: that is the "normal
+// update interval" the bounds below are stated in, measured before each
+// event rather than assumed.
+
+#include <fmt/format.h>
+#include <gtest/gtest.h>
+#include <signal.h>
+
+#include <fstream>
+#include <map>
+#include <regex>
+#include <set>
+#include <thread>
+
+#include "landmarc/locator_service/locator_service.hpp"
+#include "landmarc/site.hpp"
+#include "pipeline_support.hpp"
+
+namespace landmarc::test {
+namespace {
+
+namespace fs = std::filesystem;
+using namespace std::chrono_literals;
+
+struct Arrival {
+  std::uint64_t mono_ns;
+  std::string tag;
+  std::uint64_t stamp_ns;
+  std::string locator;
+};
+
+std::uint64_t mono_now() {
+  timespec t{};
+  clock_gettime(CLOCK_MONOTONIC, &t);
+  return static_cast<std::uint64_t>(t.tv_sec) * 1'000'000'000ull +
+         static_cast<std::uint64_t>(t.tv_nsec);
+}
+
+std::vector<Arrival> read_arrivals(const fs::path& file) {
+  std::vector<Arrival> out;
+  std::ifstream in(file);
+  std::string line;
+  std::getline(in, line);  // header
+  while (std::getline(in, line)) {
+    std::stringstream s(line);
+    std::string mono, tag, stamp, locator;
+    if (!std::getline(s, mono, ',') || !std::getline(s, tag, ',') || !std::getline(s, stamp, ',') ||
+        !std::getline(s, locator))
+      continue;  // a line being written right now
+    out.push_back({std::stoull(mono), tag, std::stoull(stamp), locator});
+  }
+  return out;
+}
+
+std::map<std::string, std::vector<Arrival>> by_tag(const std::vector<Arrival>& all) {
+  std::map<std::string, std::vector<Arrival>> out;
+  for (const auto& a : all) out[a.tag].push_back(a);
+  return out;
+}
+
+// Largest time between consecutive samples of one tag that arrived in
+// [from, to), counting the last one before `from` too.
+double largest_gap_s(const std::vector<Arrival>& tag, std::uint64_t from, std::uint64_t to) {
+  double gap = 0;
+  for (std::size_t i = 1; i < tag.size(); ++i) {
+    if (tag[i].mono_ns < from || tag[i].mono_ns >= to) continue;
+    gap = std::max(gap, static_cast<double>(tag[i].mono_ns - tag[i - 1].mono_ns) / 1e9);
+  }
+  return gap;
+}
+
+std::set<std::string> locators_between(const std::vector<Arrival>& tag, std::uint64_t from,
+                                       std::uint64_t to) {
+  std::set<std::string> out;
+  for (const auto& a : tag)
+    if (a.mono_ns >= from && a.mono_ns < to) out.insert(a.locator);
+  return out;
+}
+
+std::uint64_t seconds(double s) { return static_cast<std::uint64_t>(s * 1e9); }
+
+class SwapTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    dir_ = scratch_dir(::testing::UnitTest::GetInstance()->current_test_info()->name());
+    domain_ = std::to_string(own_domain());
+    site_ = std::string(LANDMARC_SITES_DIR) + "/paper-standard-rssi.json";
+    for (const auto& t : load_site(site_).tracking_tags) tags_.insert(t.id);
+  }
+  void TearDown() override { std::system("fastdds shm clean >/dev/null 2>&1"); }
+
+  std::vector<std::string> common(const std::string& id) {
+    return {"--site", site_, "--domain", domain_, "--id", id, "--qos-profiles", LANDMARC_QOS_FILE};
+  }
+  Process start(const std::string& name, const std::string& id, std::vector<std::string> extra) {
+    auto args = common(id);
+    args.insert(args.end(), extra.begin(), extra.end());
+    return Process(service(name), args, dir_ / (id + "-" + std::to_string(++starts_) + ".log"));
+  }
+  Process recorder(double duration_s) {
+    return Process(LANDMARC_RECORDER,
+                   {"--domain", domain_, "--qos-profiles", LANDMARC_QOS_FILE, "--out",
+                    (dir_ / "recorded.csv").string(), "--arrivals", arrivals().string(),
+                    "--duration", fmt::format("{}", duration_s), "--timeout", "600"},
+                   dir_ / "recorder.log");
+  }
+  // The simulated testbed: 60x real time, one window every 0.25 s.
+  Process gateway() {
+    return start("landmarc-gateway", "gw", {"--source", "sim", "--speed", "60", "--seed", "5"});
+  }
+  Process aggregator() { return start("landmarc-aggregator", "agg", {"--window", "15"}); }
+  fs::path arrivals() const { return dir_ / "arrivals.csv"; }
+
+  // Waits until the newest sample of every tracking tag came from `locator`.
+  bool wait_all_from(const std::string& locator, std::chrono::seconds timeout) {
+    const auto deadline = std::chrono::steady_clock::now() + timeout;
+    while (std::chrono::steady_clock::now() < deadline) {
+      std::map<std::string, std::string> newest;
+      for (const auto& a : read_arrivals(arrivals())) newest[a.tag] = a.locator;
+      std::size_t n = 0;
+      for (const auto& t : tags_) n += newest.count(t) && newest[t] == locator;
+      if (n == tags_.size()) return true;
+      std::this_thread::sleep_for(100ms);
+    }
+    return false;
+  }
+
+  fs::path dir_;
+  std::string domain_, site_;
+  std::set<std::string> tags_;
+  int starts_ = 0;
+};
+
+// kill -9 of the owner: the standby's estimates reach an independent
+// subscriber within 1 s plus one update interval. A restarted owner with the
+// higher strength regains its tags; restarted weaker, it leaves them to the
+// standby.
+TEST_F(SwapTest, KilledOwnerFailsOverToStandbyAndRestartedOwnerRegainsOrYields) {
+  auto agg = aggregator();
+  auto primary = start("landmarc-locator", "primary", {"--strength", "10"});
+  auto standby = start("landmarc-locator", "standby", {"--strength", "5"});
+  auto rec = recorder(600);
+  std::this_thread::sleep_for(1500ms);
+  auto gw = gateway();
+  ASSERT_TRUE(wait_all_from("primary", 30s)) << "the primary never owned every tag";
+  std::this_thread::sleep_for(2s);
+
+  const auto t_kill = mono_now();
+  ::kill(primary.pid(), SIGKILL);
+  primary.wait(5s);
+  std::this_thread::sleep_for(3s);
+  const auto t_restart = mono_now();
+  auto again = start("landmarc-locator", "primary", {"--strength", "10"});
+  // A new process needs a few seconds to start and be discovered.
+  EXPECT_TRUE(wait_all_from("primary", 30s)) << "the restarted primary never regained every tag";
+  const auto t_back = mono_now();
+  std::this_thread::sleep_for(2s);
+  const auto t_stop = mono_now();
+  EXPECT_EQ(again.stop(), 0);
+  auto weaker = start("landmarc-locator", "primary", {"--strength", "1"});
+  std::this_thread::sleep_for(7s);
+  const auto t_end = mono_now();
+  EXPECT_EQ(weaker.stop(), 0);
+  EXPECT_EQ(rec.stop(), 0);
+  // The weaker one did publish (and was ignored by the subscriber).
+  std::smatch published;
+  const std::string weaker_log = weaker.log();
+  ASSERT_TRUE(std::regex_search(weaker_log, published, std::regex("([0-9]+) estimates published")))
+      << weaker_log;
+  EXPECT_GT(std::stoul(published[1]), 0u) << weaker_log;
+
+  const auto tags = by_tag(read_arrivals(arrivals()));
+  ASSERT_EQ(tags.size(), tags_.size());
+  for (const auto& [id, trace] : tags) {
+    const double normal = largest_gap_s(trace, t_kill - seconds(2), t_kill);
+    EXPECT_GT(normal, 0) << id;
+    EXPECT_LT(normal, 0.6) << id << ": the steady stream is slower than it should be";
+    const double failover = largest_gap_s(trace, t_kill, t_restart);
+    EXPECT_LE(failover, 1.0 + normal)
+        << id << ": largest gap after kill -9 " << failover << " s (normal " << normal << " s)";
+    EXPECT_EQ(locators_between(trace, t_kill + seconds(1.2), t_restart),
+              std::set<std::string>{"standby"})
+        << id;
+    // The stronger owner, back, takes the tag again ...
+    EXPECT_EQ(locators_between(trace, t_back, t_stop), std::set<std::string>{"primary"}) << id;
+    // ... and restarted weaker than the standby, it does not.
+    EXPECT_EQ(locators_between(trace, t_end - seconds(2.5), t_end),
+              std::set<std::string>{"standby"})
+        << id;
+  }
+}
+
+// landmarc swap-locator: no gap beyond the normal update interval plus
+// 100 ms, no estimate of a window twice, no window missing, and the old
+// instance exits by itself.
+TEST_F(SwapTest, PlannedSwapLosesNothingAndDuplicatesNothing) {
+  auto agg = aggregator();
+  auto old_one = start("landmarc-locator", "loc-old", {"--strength", "10"});
+  auto standby = start("landmarc-locator", "standby", {"--strength", "5"});
+  auto rec = recorder(600);
+  std::this_thread::sleep_for(1500ms);
+  auto gw = gateway();
+  ASSERT_TRUE(wait_all_from("loc-old", 30s)) << "the old locator never owned every tag";
+  std::this_thread::sleep_for(2s);
+
+  const auto t_swap = mono_now();
+  const int rc = run(LANDMARC_CLI,
+                     {"swap-locator", "--site", site_, "--domain", domain_, "--qos-profiles",
+                      LANDMARC_QOS_FILE, "--old", "loc-old", "--new", "loc-new", "--log",
+                      (dir_ / "loc-new.log").string(), "--timeout", "40"},
+                     dir_ / "swap.log", 60);
+  const auto t_swapped = mono_now();
+  std::ifstream swap_log(dir_ / "swap.log");
+  const std::string swap_output((std::istreambuf_iterator<char>(swap_log)), {});
+  std::smatch m;
+  pid_t new_pid = -1;
+  if (std::regex_search(swap_output, m, std::regex("\\(pid ([0-9]+)\\)")))
+    new_pid = std::stoi(m[1]);
+  EXPECT_EQ(rc, 0) << swap_output;
+  EXPECT_NE(swap_output.find("estimates of one window from both: 0"), std::string::npos)
+      << swap_output;
+  const auto old_status = old_one.wait(10s);
+  EXPECT_EQ(old_status, std::optional<int>(0)) << "the old locator did not exit by itself";
+  std::this_thread::sleep_for(3s);
+  const auto t_end = mono_now();
+  EXPECT_EQ(rec.stop(), 0);
+  if (new_pid > 0) {
+    ::kill(new_pid, SIGTERM);
+    for (int i = 0; i < 100 && ::kill(new_pid, 0) == 0; ++i) std::this_thread::sleep_for(50ms);
+  }
+
+  const auto all = read_arrivals(arrivals());
+  std::map<std::pair<std::string, std::uint64_t>, int> windows;
+  // From a second before the swap on (at start-up, before the stronger
+  // writer's first sample, a subscriber may take one window from both).
+  for (const auto& a : all)
+    if (a.mono_ns >= t_swap - seconds(1)) ++windows[{a.tag, a.stamp_ns}];
+  for (const auto& [key, n] : windows)
+    EXPECT_EQ(n, 1) << key.first << " window " << key.second << " arrived " << n << " times";
+  const auto tags = by_tag(all);
+  ASSERT_EQ(tags.size(), tags_.size());
+  for (const auto& [id, trace] : tags) {
+    const double normal = largest_gap_s(trace, t_swap - seconds(2), t_swap);
+    EXPECT_GT(normal, 0) << id;
+    const double during = largest_gap_s(trace, t_swap, t_end);
+    EXPECT_LE(during, normal + 0.1)
+        << id << ": largest gap during the swap " << during << " s (normal " << normal << " s)";
+    // Every window, one after the other, across the swap.
+    std::uint64_t previous = 0;
+    for (const auto& a : trace) {
+      if (a.mono_ns < t_swap - seconds(1)) continue;
+      if (previous) {
+        EXPECT_EQ(a.stamp_ns - previous, 15'000'000'000ull) << id << " after window " << previous;
+      }
+      previous = a.stamp_ns;
+    }
+    EXPECT_EQ(locators_between(trace, t_swapped, t_end), std::set<std::string>{"loc-new"}) << id;
+  }
+}
+
+// --shard i/3 on three locators: each tag comes from exactly one of them,
+// the one its FNV-1a hash names, and together they cover every tag.
+TEST_F(SwapTest, ThreeShardsServeEveryTagExactlyOnce) {
+  auto agg = aggregator();
+  std::vector<Process> shards;
+  for (int i = 0; i < 3; ++i)
+    shards.push_back(
+        start("landmarc-locator", fmt::format("shard-{}", i), {"--shard", fmt::format("{}/3", i)}));
+  auto rec = recorder(8);
+  std::this_thread::sleep_for(1500ms);
+  auto gw = gateway();
+  ASSERT_EQ(rec.wait(60s), std::optional<int>(0));
+
+  const auto tags = by_tag(read_arrivals(arrivals()));
+  std::set<std::string> seen;
+  std::set<std::string> shards_used;
+  for (const auto& [id, trace] : tags) {
+    seen.insert(id);
+    std::set<std::string> from;
+    for (const auto& a : trace) from.insert(a.locator);
+    const auto expected = fmt::format("shard-{}", locator_service::shard_hash(id) % 3);
+    EXPECT_EQ(from, std::set<std::string>{expected}) << id;
+    shards_used.insert(expected);
+  }
+  EXPECT_EQ(seen, tags_) << "the shards together must cover every tracking tag";
+  // The testbed's 8 tags hash onto more than one shard, so the split is real.
+  EXPECT_GE(shards_used.size(), 2u);
+}
+
+}  // namespace
+}  // namespace landmarc::test
