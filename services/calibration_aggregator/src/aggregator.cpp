@@ -87,7 +87,8 @@ Aggregator::~Aggregator() {
 }
 
 void Aggregator::on_batch(const bus::ReadingBatch& batch) {
-  counters_.batches_in.fetch_add(1, std::memory_order_relaxed);
+  if (counters_.batches_in.fetch_add(1, std::memory_order_relaxed) == 0)
+    first_batch_wall_ns_ = dds::wall_ns();
   auto& gw = gateways_[batch.gateway_id().to_string()];
   if (gw.last_sequence && batch.sequence_number() > gw.last_sequence + 1) {
     counters_.sequence_gaps.fetch_add(batch.sequence_number() - gw.last_sequence - 1);
@@ -287,11 +288,13 @@ int Aggregator::run(dds::StopSource& stop) {
   signals_writer_.get()->wait_for_acknowledgments(eprosima::fastrtps::Duration_t(2, 0));
   spdlog::info(
       "stopped: {} detections in {} batches ({} used, {} late, {} unknown reader, {} "
-      "missing batches), {} windows, {} snapshots, {} tag vectors out; peak RSS {} KiB",
+      "missing batches), {} windows, {} snapshots, {} tag vectors out in {} samples; first "
+      "batch at wall {:.6f} s; peak RSS {} KiB",
       counters_.detections_in.load(), counters_.batches_in.load(), counters_.detections_used.load(),
       counters_.late.load(), counters_.unknown_reader.load(), counters_.sequence_gaps.load(),
       counters_.windows_closed.load(), counters_.snapshots_out.load(),
-      counters_.tag_vectors_out.load(), dds::peak_rss_kib());
+      counters_.tag_vectors_out.load(), counters_.signals_out.load(),
+      static_cast<double>(first_batch_wall_ns_) / 1e9, dds::peak_rss_kib());
   return dds::kExitOk;
 }
 

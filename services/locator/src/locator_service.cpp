@@ -269,6 +269,7 @@ void LocatorService::locate(const bus::TrackingSignals& s, const LandmarcLocator
     if (taking_over_) expected_tags_.erase(t.tag_id().to_string());
   }
   counters_.estimates_out.fetch_add(mine.size(), std::memory_order_relaxed);
+  last_estimate_wall_ns_ = dds::wall_ns();
   observer_->metrics().estimates_published(mine.size());
   if (!s.tumbling() && s.ingest_ns()) {
     const auto us = (dds::monotonic_ns() - s.ingest_ns()) / 1000;
@@ -527,12 +528,14 @@ int LocatorService::run(dds::StopSource& stop) {
   const auto [p50, p99] = latency_us();
   spdlog::info(
       "stopped: {} signal samples ({} vectors, {} missing samples), {} estimates published, "
-      "{} left to a swap peer, {} without calibration, {} with a newer epoch; sliding latency p50 "
+      "{} left to a swap peer, {} without calibration, {} with a newer epoch; last estimate at "
+      "wall {:.6f} s; sliding latency p50 "
       "{:.0f} us p99 {:.0f} us "
       "over {} samples; peak RSS {} KiB",
       counters_.signals_in.load(), counters_.vectors_in.load(), counters_.sequence_gaps.load(),
       counters_.estimates_out.load(), counters_.vectors_handed_over.load(),
-      counters_.no_calibration.load(), counters_.stale_calibration.load(), p50, p99,
+      counters_.no_calibration.load(), counters_.stale_calibration.load(),
+      static_cast<double>(last_estimate_wall_ns_) / 1e9, p50, p99,
       latency_samples_us_.size(), dds::peak_rss_kib());
   return exit_code_;
 }

@@ -91,6 +91,7 @@ class Aggregator {
   bus::CalibrationSnapshot snapshot_;
   bus::TrackingSignals signals_;
   std::uint64_t signals_sequence_ = 0;
+  std::uint64_t first_batch_wall_ns_ = 0;  // for throughput figures (stop line)
   AggregatorCounters counters_;
 };
 

@@ -128,6 +128,7 @@ class LocatorService {
   std::uint64_t last_incarnation_ = 0, last_sequence_ = 0;
   dds::StopSource* stop_ = nullptr;
   int exit_code_ = dds::kExitOk;
+  std::uint64_t last_estimate_wall_ns_ = 0;  // for throughput figures (stop line)
 
   std::unique_ptr<dds::Node> node_;
   dds::Reader<bus::CalibrationSnapshot> snapshots_;
