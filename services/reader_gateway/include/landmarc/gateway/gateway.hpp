@@ -8,22 +8,22 @@
 #include <string>
 #include <vector>
 
-#include "landmarc/observability/service_observer.hpp"
 #include "landmarc/dds/health.hpp"
 #include "landmarc/dds/node.hpp"
 #include "landmarc/dds/service.hpp"
 #include "landmarc/gateway/ingest.hpp"
+#include "landmarc/observability/service_observer.hpp"
 #include "landmarc/site.hpp"
 #include "landmarc_internalPubSubTypes.h"
 
 namespace landmarc::gateway {
 
 struct GatewayOptions {
-  std::string source = "sim";  // sim | replay | tcp
-  std::string readings;        // replay
-  std::string speed = "1";     // replay and sim: factor of real time, or "max"
-  double rate = 0;             // replay: detections per second instead of file time (0 = off)
-  std::vector<std::string> listen;        // tcp text line protocol, HOST:PORT
+  std::string source = "sim";       // sim | replay | tcp
+  std::string readings;             // replay
+  std::string speed = "1";          // replay and sim: factor of real time, or "max"
+  double rate = 0;                  // replay: detections per second instead of file time (0 = off)
+  std::vector<std::string> listen;  // tcp text line protocol, HOST:PORT
   std::vector<std::string> listen_proto;  // tcp Protobuf ReaderReport frames, HOST:PORT
   std::size_t max_frame_bytes = 65536;
   std::size_t max_line_bytes = 1024;
@@ -35,7 +35,7 @@ struct GatewayOptions {
   std::uint64_t seed = 1;     // sim
   double truth_period_s = 1;  // sim: ground truth published every this much site time
   bool wait_for_subscriber = true;
-  int wait_readers = 1;  // readings readers that must be matched before a replay/sim starts
+  int wait_readers = 1;   // readings readers that must be matched before a replay/sim starts
   obs::HttpOptions http;  // /metrics and /healthz (docs/observability.md)
 };
 
