@@ -477,9 +477,8 @@ Gateway::Gateway(const dds::CommonOptions& common, const GatewayOptions& options
     obs::mirror(m.detections_rejected("unknown_reader"), unknown);
     obs::mirror(m.detections_rejected("bad_input"), rejected > unknown ? rejected - unknown : 0);
     obs::mirror(m.detections_rejected("write_failed"), counters_.write_failures.load());
-    m.queue_depth("connections")
-        .Set(static_cast<double>(counters_.connections_open.load()) -
-             static_cast<double>(counters_.connections_closed.load()));
+    // connections_open already goes down on close.
+    m.queue_depth("connections").Set(static_cast<double>(counters_.connections_open.load()));
     m.set_matched(std::string(dds::kReadings.topic), "writer", batcher_->writer().matched());
   });
   if (options_.source == "tcp") tcp_ = std::make_unique<TcpServer>(options_, site_, counters_);
