@@ -42,6 +42,11 @@ ServiceMetrics::ServiceMetrics(std::string service)
                     .Help("Detections rejected, by cause")
                     .Labels(service_label(service_))
                     .Register(*registry_)),
+      connections_rejected_(BuildCounter()
+                                .Name("landmarc_connections_rejected_total")
+                                .Help("Connections closed before they could deliver data, by cause")
+                                .Labels(service_label(service_))
+                                .Register(*registry_)),
       queue_depth_(BuildGauge()
                        .Name("landmarc_queue_depth")
                        .Help("Items waiting in a queue")
@@ -111,6 +116,9 @@ prometheus::Counter& ServiceMetrics::detections_in() { return detections_in_.Add
 prometheus::Counter& ServiceMetrics::detections_out() { return detections_out_.Add({}); }
 prometheus::Counter& ServiceMetrics::detections_rejected(const std::string& cause) {
   return rejected_.Add({{"cause", cause}});
+}
+prometheus::Counter& ServiceMetrics::connections_rejected(const std::string& cause) {
+  return connections_rejected_.Add({{"cause", cause}});
 }
 prometheus::Gauge& ServiceMetrics::queue_depth(const std::string& queue) {
   return queue_depth_.Add({{"queue", queue}});

@@ -34,6 +34,9 @@ class ServiceMetrics {
   prometheus::Counter& detections_in();
   prometheus::Counter& detections_out();
   prometheus::Counter& detections_rejected(const std::string& cause);
+  // Connections refused or closed before they could deliver data, by cause
+  // ("not_allowed", "unauthenticated", "tls_failed", ...).
+  prometheus::Counter& connections_rejected(const std::string& cause);
   // Items waiting in a named queue.
   prometheus::Gauge& queue_depth(const std::string& queue);
 
@@ -70,6 +73,7 @@ class ServiceMetrics {
   prometheus::Family<prometheus::Counter>& detections_in_;
   prometheus::Family<prometheus::Counter>& detections_out_;
   prometheus::Family<prometheus::Counter>& rejected_;
+  prometheus::Family<prometheus::Counter>& connections_rejected_;
   prometheus::Family<prometheus::Gauge>& queue_depth_;
   prometheus::Family<prometheus::Counter>& estimates_;
   prometheus::Family<prometheus::Gauge>& estimates_rate_;
