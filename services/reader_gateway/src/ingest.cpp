@@ -29,6 +29,8 @@ std::string_view to_string(Reject r) {
       return "bad power level";
     case Reject::Truncated:
       return "truncated";
+    case Reject::WrongReader:
+      return "wrong reader";
     case Reject::kCount:
       break;
   }

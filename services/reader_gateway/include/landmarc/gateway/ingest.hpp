@@ -32,6 +32,7 @@ enum class Reject {
   MalformedFrame,  // Protobuf frame that does not parse
   BadPowerLevel,   // scan power level outside 1..8
   Truncated,       // connection closed in the middle of a frame or line
+  WrongReader,     // another reader than the one the connection authenticated as
   kCount
 };
 std::string_view to_string(Reject r);
