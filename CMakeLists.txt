@@ -21,6 +21,7 @@ find_package(Protobuf REQUIRED)
 find_package(spdlog REQUIRED)
 find_package(CLI11 REQUIRED)
 find_package(Threads REQUIRED)
+find_package(OpenSSL REQUIRED)
 
 # Warnings apply to our own code only, not to generated sources.
 add_library(landmarc_warnings INTERFACE)

@@ -11,6 +11,8 @@ PACKAGES=(
   # core libraries
   libeigen3-dev libprotobuf-dev protobuf-compiler libspdlog-dev libfmt-dev libcli11-dev
   nlohmann-json3-dev
+  # the gateway's TLS ingest port
+  libssl-dev
   # tests and benchmarks
   libgtest-dev libgmock-dev libbenchmark-dev python3 python3-sklearn python3-numpy
   # interoperability proof: an Eclipse Cyclone DDS subscriber and ddsperf

@@ -24,10 +24,14 @@ endfunction()
 
 add_library(landmarc_reader_gateway STATIC
   reader_gateway/src/ingest.cpp
+  reader_gateway/src/access.cpp
   reader_gateway/src/gateway.cpp
 )
 target_include_directories(landmarc_reader_gateway PUBLIC reader_gateway/include)
-target_link_libraries(landmarc_reader_gateway PUBLIC landmarc_dds landmarc_observability PRIVATE landmarc_warnings)
+# OpenSSL: constant-time comparison of reader tokens.
+target_link_libraries(landmarc_reader_gateway
+  PUBLIC landmarc_dds landmarc_observability
+  PRIVATE OpenSSL::SSL landmarc_warnings)
 # The simulator source is built when the core provides the simulator.
 if(EXISTS ${PROJECT_SOURCE_DIR}/common/src/simulator.cpp)
   target_compile_definitions(landmarc_reader_gateway PRIVATE LANDMARC_HAVE_SIMULATOR)
