@@ -25,10 +25,11 @@ endfunction()
 add_library(landmarc_reader_gateway STATIC
   reader_gateway/src/ingest.cpp
   reader_gateway/src/access.cpp
+  reader_gateway/src/transport.cpp
   reader_gateway/src/gateway.cpp
 )
 target_include_directories(landmarc_reader_gateway PUBLIC reader_gateway/include)
-# OpenSSL: constant-time comparison of reader tokens.
+# OpenSSL: TLS on the ingest port, and constant-time token comparison.
 target_link_libraries(landmarc_reader_gateway
   PUBLIC landmarc_dds landmarc_observability
   PRIVATE OpenSSL::SSL landmarc_warnings)
