@@ -17,12 +17,15 @@
 #include <chrono>
 #include <cmath>
 #include <cstring>
+#include <optional>
 #include <set>
 #include <thread>
 #include <unordered_map>
 
 #include "landmarc/csv.hpp"
+#include "landmarc/gateway/access.hpp"
 #include "landmarc/tag_table.hpp"
+#include "transport.hpp"
 #ifdef LANDMARC_HAVE_SIMULATOR
 #include "landmarc/simulator.hpp"
 #endif
@@ -30,6 +33,24 @@
 namespace landmarc::gateway {
 
 using Clock = std::chrono::steady_clock;
+
+std::string_view cause_label(Refusal r) {
+  switch (r) {
+    case Refusal::NotAllowed:
+      return "not_allowed";
+    case Refusal::AddressLimit:
+      return "address_limit";
+    case Refusal::ConnectionLimit:
+      return "connection_limit";
+    case Refusal::Unauthenticated:
+      return "unauthenticated";
+    case Refusal::TlsFailed:
+      return "tls_failed";
+    case Refusal::kCount:
+      break;
+  }
+  return "?";
+}
 
 void add_gateway_options(CLI::App& app, GatewayOptions& o) {
   obs::add_http_options(app, o.http, -1);
@@ -53,12 +74,27 @@ void add_gateway_options(CLI::App& app, GatewayOptions& o) {
       ->capture_default_str()
       ->check(CLI::Range(16, 1024 * 1024));
   app.add_option("--stall-timeout", o.stall_timeout_s,
-                 "tcp: seconds a half-sent frame or line may wait for the rest")
+                 "tcp: seconds a half-sent frame or line may wait for the rest, and a new "
+                 "connection may take for its TLS handshake and its authentication")
       ->capture_default_str()
       ->check(CLI::PositiveNumber);
   app.add_option("--max-connections", o.max_connections, "tcp: concurrent connections")
       ->capture_default_str()
       ->check(CLI::Range(1, 65536));
+  app.add_option("--max-connections-per-address", o.max_connections_per_address,
+                 "tcp: concurrent connections from one peer address")
+      ->capture_default_str()
+      ->check(CLI::Range(1, 65536));
+  app.add_option("--allow", o.allow,
+                 "tcp: accept connections only from this CIDR range, e.g. 10.0.0.0/8 or ::1/128 "
+                 "(repeatable; default: any address)");
+  app.add_option("--tokens", o.tokens,
+                 "tcp: file of reader_id,token lines; connections must authenticate first");
+  app.add_option("--tls-cert", o.tls_cert,
+                 "tcp: PEM certificate (chain) of the gateway; turns on TLS for every listener");
+  app.add_option("--tls-key", o.tls_key, "tcp: PEM private key of --tls-cert (unencrypted)");
+  app.add_option("--tls-client-ca", o.tls_client_ca,
+                 "tcp: PEM CA file; readers must present a certificate it signed (mutual TLS)");
   app.add_option("--batch-size", o.batch_size, "Detections per published sample (at most 4096)")
       ->capture_default_str()
       ->check(CLI::Range(1, 4096));
@@ -166,18 +202,39 @@ class Gateway::Batcher {
 // ---------------------------------------------------------------------------
 // TCP ingest: one epoll thread (the gateway's), non-blocking sockets. A
 // connection that misbehaves is closed alone; nothing a client does can
-// block the loop.
+// block the loop. A connection passes, in this order, the address allow-list
+// and the connection limits (at accept), the TLS handshake (with
+// --tls-cert) and authentication (with --tokens); only then are its
+// detections taken.
 class Gateway::TcpServer {
  public:
   TcpServer(const GatewayOptions& o, const Site& site, GatewayCounters& counters)
-      : options_(o), site_(site), counters_(counters) {
+      : options_(o), site_(site), counters_(counters), allow_(o.allow) {
+    if (!o.tokens.empty()) tokens_ = TokenTable::load(o.tokens, site);
+    if (!o.tls_cert.empty())
+      tls_ = std::make_unique<TlsContext>(o.tls_cert, o.tls_key, o.tls_client_ca);
     epoll_ = epoll_create1(EPOLL_CLOEXEC);
     if (epoll_ < 0) throw dds::DdsError(fmt::format("epoll_create1: {}", std::strerror(errno)));
     for (const auto& a : o.listen) open_listener(a, false);
     for (const auto& a : o.listen_proto) open_listener(a, true);
+    spdlog::info(
+        "ingest access: {}; {}; {}; at most {} connections, {} per address",
+        allow_.empty() ? std::string("any address")
+                       : fmt::format("{} allowed ranges", allow_.size()),
+        tokens_ ? fmt::format("tokens for {} of {} readers", tokens_->size(), site.reader_count())
+                : std::string("no reader authentication"),
+        !tls_                      ? "plain TCP"
+        : tls_->verifies_clients() ? "TLS with client certificates"
+                                   : "TLS",
+        o.max_connections, o.max_connections_per_address);
+    if (tokens_ && !tls_)
+      spdlog::warn("--tokens without --tls-cert: reader tokens cross the network in clear text");
   }
   ~TcpServer() {
-    for (auto& [fd, c] : connections_) ::close(fd);
+    for (auto& [fd, c] : connections_) {
+      c.transport.reset();
+      ::close(fd);
+    }
     for (auto& l : listeners_) ::close(l.fd);
     if (epoll_ >= 0) ::close(epoll_);
   }
@@ -191,8 +248,9 @@ class Gateway::TcpServer {
   // Waits at most `timeout` for socket activity and handles it.
   void poll(Clock::duration timeout, Batcher& batcher) {
     epoll_event events[64];
-    const int ms =
+    int ms =
         static_cast<int>(std::chrono::duration_cast<std::chrono::milliseconds>(timeout).count());
+    if (!revisit_.empty()) ms = 0;
     const int n = epoll_wait(epoll_, events, 64, std::max(ms, 0));
     for (int i = 0; i < n; ++i) {
       const int fd = events[i].data.fd;
@@ -205,6 +263,11 @@ class Gateway::TcpServer {
       auto it = connections_.find(fd);
       if (it != connections_.end()) service(it->second, batcher);
     }
+    // Connections whose TLS layer still holds decrypted bytes.
+    std::vector<int> again(revisit_.begin(), revisit_.end());
+    revisit_.clear();
+    for (int fd : again)
+      if (auto it = connections_.find(fd); it != connections_.end()) service(it->second, batcher);
     close_stalled();
   }
 
@@ -217,20 +280,62 @@ class Gateway::TcpServer {
   struct Connection {
     int fd = -1;
     bool proto = false;
-    std::string peer;
+    std::string peer;     // address:port, for the log
+    std::string address;  // for the per-address limit
+    std::unique_ptr<Transport> transport;
+    std::uint32_t events = 0;  // epoll interest
+    bool handshake_done = false;
+    bool authenticated = false;
+    std::optional<std::uint32_t> reader;  // the reader it authenticated as
     FrameSplitter frames{0};
     LineSplitter lines{0};
+    Clock::time_point ready_since;  // accept, or the end of the TLS handshake
     Clock::time_point last_progress;
     std::uint64_t accepted = 0;
     RejectTally rejects;
   };
 
+  // The first few refusals per peer address and cause are logged: a scanner
+  // or a reader retrying in a loop must not flood the log. Memory is bounded.
+  class RefusalLog {
+   public:
+    enum class Verdict { Log, LogLast, Quiet };
+    Verdict note(const std::string& key) {
+      auto it = seen_.find(key);
+      if (it == seen_.end()) {
+        if (seen_.size() >= kKeys) return Verdict::Quiet;
+        it = seen_.emplace(key, 0).first;
+      }
+      const int n = ++it->second;
+      if (n > kPerAddress) return Verdict::Quiet;
+      return n == kPerAddress ? Verdict::LogLast : Verdict::Log;
+    }
+
+   private:
+    static constexpr int kPerAddress = 3;
+    static constexpr std::size_t kKeys = 1024;
+    std::unordered_map<std::string, int> seen_;
+  };
+
+  static Clock::duration seconds(double s) {
+    return std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(s));
+  }
+
+  // Client-supplied text for the log: bounded and without control bytes.
+  static std::string printable(std::string_view s) {
+    std::string out;
+    for (const char ch : s.substr(0, kMaxIdLength)) out += ch >= ' ' && ch <= '~' ? ch : '?';
+    return out;
+  }
+
   void open_listener(const std::string& address, bool proto) {
     const auto colon = address.rfind(':');
     if (colon == std::string::npos)
       throw dds::ConfigError(fmt::format("--listen: '{}' is not HOST:PORT", address));
-    const std::string host = address.substr(0, colon);
+    std::string host = address.substr(0, colon);
     const std::string port = address.substr(colon + 1);
+    if (host.size() >= 2 && host.front() == '[' && host.back() == ']')
+      host = host.substr(1, host.size() - 2);  // [::1]:7000
     addrinfo hints{};
     hints.ai_family = AF_UNSPEC;
     hints.ai_socktype = SOCK_STREAM;
@@ -259,8 +364,8 @@ class Gateway::TcpServer {
     ev.data.fd = fd;
     epoll_ctl(epoll_, EPOLL_CTL_ADD, fd, &ev);
     listeners_.push_back({fd, bound_port, proto});
-    spdlog::info("listening on {} port {} ({})", host.empty() ? "*" : host, bound_port,
-                 proto ? "Protobuf ReaderReport frames" : "text lines");
+    spdlog::info("listening on {} port {} ({}{})", host.empty() ? "*" : host, bound_port,
+                 proto ? "Protobuf ReaderReport frames" : "text lines", tls_ ? " over TLS" : "");
   }
 
   void accept_all(const Listener& l) {
@@ -273,32 +378,109 @@ class Gateway::TcpServer {
       char host[NI_MAXHOST] = "?", serv[NI_MAXSERV] = "?";
       getnameinfo(reinterpret_cast<sockaddr*>(&addr), len, host, sizeof host, serv, sizeof serv,
                   NI_NUMERICHOST | NI_NUMERICSERV);
+      std::string address = host;
+      // A dual-stack listener sees IPv4 peers as ::ffff:a.b.c.d.
+      if (address.starts_with("::ffff:") && address.find('.') != std::string::npos)
+        address.erase(0, 7);
       const std::string peer = fmt::format("{}:{}", host, serv);
-      if (connections_.size() >= options_.max_connections) {
-        spdlog::warn("connection from {} refused: {} connections open", peer, connections_.size());
+      std::optional<Refusal> refusal;
+      std::string why;
+      if (!allow_.allows(reinterpret_cast<const sockaddr*>(&addr))) {
+        refusal = Refusal::NotAllowed;
+        why = "address not in --allow";
+      } else if (connections_.size() >= options_.max_connections) {
+        refusal = Refusal::ConnectionLimit;
+        why = fmt::format("{} connections open (--max-connections)", connections_.size());
+      } else if (auto it = per_address_.find(address);
+                 it != per_address_.end() && it->second >= options_.max_connections_per_address) {
+        refusal = Refusal::AddressLimit;
+        why = fmt::format("{} connections open from {} (--max-connections-per-address)", it->second,
+                          address);
+      }
+      if (refusal) {
         ::close(fd);
+        refuse(*refusal, address, fmt::format("connection from {} refused: {}", peer, why));
         continue;
       }
       Connection c;
       c.fd = fd;
       c.proto = l.proto;
       c.peer = peer;
+      c.address = address;
+      c.transport = tls_ ? tls_->accept(fd) : plain_transport(fd);
+      c.handshake_done = !tls_;
+      c.authenticated = !tokens_;
       c.frames = FrameSplitter(options_.max_frame_bytes);
       c.lines = LineSplitter(options_.max_line_bytes);
-      c.last_progress = Clock::now();
+      c.ready_since = c.last_progress = Clock::now();
+      c.events = EPOLLIN | EPOLLRDHUP;
       epoll_event ev{};
-      ev.events = EPOLLIN | EPOLLRDHUP;
+      ev.events = c.events;
       ev.data.fd = fd;
       epoll_ctl(epoll_, EPOLL_CTL_ADD, fd, &ev);
       connections_.emplace(fd, std::move(c));
+      ++per_address_[address];
       counters_.connections_open.fetch_add(1);
       spdlog::info("connection from {} ({})", peer, l.proto ? "protobuf" : "text");
     }
   }
 
+  // Counts a refusal and logs it unless this address was refused often
+  // enough for this cause already.
+  void refuse(Refusal r, const std::string& address, const std::string& message) {
+    counters_.refuse(r);
+    const auto cause = cause_label(r);
+    switch (refusals_logged_.note(fmt::format("{} {}", cause, address))) {
+      case RefusalLog::Verdict::Log:
+        spdlog::warn("{}", message);
+        break;
+      case RefusalLog::Verdict::LogLast:
+        spdlog::warn("{} (further {} refusals from {} are counted, not logged)", message, cause,
+                     address);
+        break;
+      case RefusalLog::Verdict::Quiet:
+        break;
+    }
+  }
+
+  // Closes an accepted connection that did not get as far as detections.
+  void refuse_open(Connection& c, Refusal r, const std::string& why) {
+    refuse(r, c.address, fmt::format("connection {} closed: {}", c.peer, why));
+    close(c, why, /*quiet=*/true);
+  }
+
+  bool fail_auth(Connection& c, const std::string& why) {
+    refuse_open(c, Refusal::Unauthenticated, "authentication failed: " + why);
+    return false;
+  }
+
+  bool authenticate(Connection& c, std::string_view reader_id, std::string_view token) {
+    const auto reader = tokens_->verify(reader_id, token);
+    if (!reader)
+      return fail_auth(
+          c, fmt::format("no token or a wrong one for reader '{}'", printable(reader_id)));
+    c.authenticated = true;
+    c.reader = *reader;
+    spdlog::info("{}: authenticated as reader '{}'", c.peer, site_.readers[*reader].id);
+    return true;
+  }
+
+  void wait_for(Connection& c, Transport::Status s) {
+    // Only what the transport asked for: waiting for input while a write is
+    // blocked would wake the loop for nothing, level-triggered.
+    const std::uint32_t want = s == Transport::Status::WantWrite ? EPOLLOUT : EPOLLIN | EPOLLRDHUP;
+    if (want == c.events) return;
+    c.events = want;
+    epoll_event ev{};
+    ev.events = want;
+    ev.data.fd = c.fd;
+    epoll_ctl(epoll_, EPOLL_CTL_MOD, c.fd, &ev);
+  }
+
   void reject(Connection& c, Reject r, const std::string& unknown) {
     c.rejects.add(r);
     counters_.rejected.fetch_add(1, std::memory_order_relaxed);
+    if (r == Reject::WrongReader) counters_.wrong_reader.fetch_add(1, std::memory_order_relaxed);
     if (r == Reject::UnknownReader) {
       counters_.unknown_reader.fetch_add(1, std::memory_order_relaxed);
       // Logged once per reader id; the set is bounded so a hostile client
@@ -314,33 +496,39 @@ class Gateway::TcpServer {
   }
 
   void service(Connection& c, Batcher& batcher) {
+    using Status = Transport::Status;
+    if (!c.handshake_done) {
+      const auto s = c.transport->handshake();
+      if (s == Status::WantRead || s == Status::WantWrite) return wait_for(c, s);
+      if (s != Status::Ok)
+        return refuse_open(c, Refusal::TlsFailed, "TLS handshake failed: " + c.transport->error());
+      c.handshake_done = true;
+      c.ready_since = c.last_progress = Clock::now();
+      wait_for(c, Status::WantRead);
+      spdlog::info("{}: {}", c.peer, c.transport->describe());
+    }
     char buf[65536];
-    bool eof = false;
     // Bounded reads per wake-up so one busy client cannot starve the others.
     for (int round = 0; round < 16; ++round) {
-      const ssize_t n = ::recv(c.fd, buf, sizeof buf, 0);
-      if (n > 0) {
+      std::size_t got = 0;
+      const auto s = c.transport->read(buf, sizeof buf, got);
+      if (s == Status::Ok) {
         c.last_progress = Clock::now();
-        std::string_view bytes(buf, static_cast<std::size_t>(n));
+        std::string_view bytes(buf, got);
         if (!(c.proto ? consume_frames(c, bytes, batcher) : consume_lines(c, bytes, batcher)))
           return;  // closed
         continue;
       }
-      if (n == 0)
-        eof = true;
-      else if (errno == EAGAIN || errno == EWOULDBLOCK)
-        break;
-      else if (errno == EINTR)
-        continue;
-      else
-        eof = true;
-      break;
-    }
-    if (eof) {
+      if (s == Status::WantRead || s == Status::WantWrite) return wait_for(c, s);
       const std::size_t pending = c.proto ? c.frames.buffered() : c.lines.buffered();
       if (pending) reject(c, Reject::Truncated, {});
-      close(c, pending ? "closed by peer in the middle of a frame" : "closed by peer");
+      std::string why = pending ? "closed by peer in the middle of a frame" : "closed by peer";
+      if (s == Status::Failed) why += fmt::format(" ({})", c.transport->error());
+      return close(c, why);
     }
+    // Level-triggered epoll wakes us again for bytes left in the socket, but
+    // not for bytes TLS already took out of it.
+    if (c.transport->pending()) revisit_.insert(c.fd);
   }
 
   double now_s() const { return static_cast<double>(dds::wall_ns()) / 1e9; }
@@ -359,7 +547,17 @@ class Gateway::TcpServer {
       }
       const auto t = trim(line);
       if (t.empty() || t.front() == '#') continue;
-      const auto r = parse_text_line(t, site_, now_s(), d, &unknown);
+      if (is_auth_line(t)) {
+        std::string_view reader_id, token;
+        if (c.authenticated) continue;  // a repeated AUTH, or a gateway without --tokens
+        if (!parse_auth_line(t, reader_id, token))
+          return fail_auth(c, "expected AUTH reader_id token");
+        if (!authenticate(c, reader_id, token)) return false;
+        continue;
+      }
+      if (!c.authenticated) return fail_auth(c, "a detection before AUTH");
+      auto r = parse_text_line(t, site_, now_s(), d, &unknown);
+      if (r == Reject::None && c.reader && d.reader != *c.reader) r = Reject::WrongReader;
       if (r != Reject::None) {
         reject(c, r, unknown);
         continue;
@@ -386,11 +584,18 @@ class Gateway::TcpServer {
         return false;
       }
       if (!report.ParseFromString(frame)) {
+        if (!c.authenticated) return fail_auth(c, "the first frame is not a ReaderReport");
         reject(c, Reject::MalformedFrame, {});
         continue;
       }
+      if (!c.authenticated) {
+        if (!report.has_auth_token()) return fail_auth(c, "the first frame has no auth_token");
+        if (!authenticate(c, report.reader_id(), report.auth_token())) return false;
+      }
       detections.clear();
-      const auto r = decode_report(report, site_, now_s(), detections, &unknown);
+      auto r = decode_report(report, site_, now_s(), detections, &unknown);
+      if (r == Reject::None && c.reader && report.reader_id() != site_.readers[*c.reader].id)
+        r = Reject::WrongReader;
       if (r != Reject::None) {
         reject(c, r, unknown);
         continue;
@@ -402,13 +607,23 @@ class Gateway::TcpServer {
 
   void close_stalled() {
     const auto now = Clock::now();
-    const auto limit = std::chrono::duration_cast<Clock::duration>(
-        std::chrono::duration<double>(options_.stall_timeout_s));
+    const auto limit = seconds(options_.stall_timeout_s);
+    std::vector<std::pair<int, Refusal>> late;  // handshake or authentication not in time
     std::vector<int> stalled;
     for (auto& [fd, c] : connections_) {
+      if (!c.handshake_done || !c.authenticated) {
+        if (now - c.ready_since > limit)
+          late.emplace_back(fd, c.handshake_done ? Refusal::Unauthenticated : Refusal::TlsFailed);
+        continue;
+      }
       const std::size_t pending = c.proto ? c.frames.buffered() : c.lines.buffered();
       if (pending && now - c.last_progress > limit) stalled.push_back(fd);
     }
+    for (auto [fd, r] : late)
+      refuse_open(connections_.at(fd), r,
+                  fmt::format("{} not finished within {} s",
+                              r == Refusal::TlsFailed ? "TLS handshake" : "authentication",
+                              options_.stall_timeout_s));
     for (int fd : stalled) {
       auto& c = connections_.at(fd);
       reject(c, Reject::Truncated, {});
@@ -416,23 +631,35 @@ class Gateway::TcpServer {
     }
   }
 
-  void close(Connection& c, const std::string& why) {
-    spdlog::info("connection {} closed ({}): {} detections accepted, rejected: {}", c.peer, why,
-                 c.accepted, c.rejects.summary());
-    epoll_ctl(epoll_, EPOLL_CTL_DEL, c.fd, nullptr);
-    ::close(c.fd);
+  void close(Connection& c, const std::string& why, bool quiet = false) {
+    spdlog::log(quiet ? spdlog::level::debug : spdlog::level::info,
+                "connection {} closed ({}): {} detections accepted, rejected: {}", c.peer, why,
+                c.accepted, c.rejects.summary());
+    const int fd = c.fd;
+    c.transport->shutdown();
+    epoll_ctl(epoll_, EPOLL_CTL_DEL, fd, nullptr);
+    ::close(fd);
     counters_.connections_open.fetch_sub(1);
     counters_.connections_closed.fetch_add(1);
-    connections_.erase(c.fd);
+    if (auto it = per_address_.find(c.address); it != per_address_.end() && --it->second == 0)
+      per_address_.erase(it);
+    revisit_.erase(fd);
+    connections_.erase(fd);
   }
 
   const GatewayOptions& options_;
   const Site& site_;
   GatewayCounters& counters_;
+  AllowList allow_;
+  std::optional<TokenTable> tokens_;
+  std::unique_ptr<TlsContext> tls_;
   int epoll_ = -1;
   std::vector<Listener> listeners_;
   std::unordered_map<int, Connection> connections_;
+  std::unordered_map<std::string, std::size_t> per_address_;
+  std::set<int> revisit_;
   std::set<std::string> unknown_logged_;
+  RefusalLog refusals_logged_;
 };
 
 // ---------------------------------------------------------------------------
@@ -454,10 +681,20 @@ Gateway::Gateway(const dds::CommonOptions& common, const GatewayOptions& options
     throw dds::ConfigError("--readings is only used with --source replay");
   if (options_.source == "tcp" && options_.listen.empty() && options_.listen_proto.empty())
     throw dds::ConfigError("--source tcp needs --listen HOST:PORT and/or --listen-proto HOST:PORT");
+  const bool tls = !options_.tls_cert.empty() || !options_.tls_key.empty();
+  if (options_.source != "tcp" && (tls || !options_.tls_client_ca.empty() ||
+                                   !options_.allow.empty() || !options_.tokens.empty()))
+    throw dds::ConfigError("--allow, --tokens and --tls-* are only used with --source tcp");
+  if (tls && (options_.tls_cert.empty() || options_.tls_key.empty()))
+    throw dds::ConfigError("--tls-cert and --tls-key are given together");
+  if (!options_.tls_client_ca.empty() && !tls)
+    throw dds::ConfigError("--tls-client-ca needs --tls-cert and --tls-key");
 #ifndef LANDMARC_HAVE_SIMULATOR
   if (options_.source == "sim")
     throw dds::ConfigError("--source sim: this build has no simulator; use replay or tcp");
 #endif
+  // Before DDS: a bad tokens file, certificate or address fails fast.
+  if (options_.source == "tcp") tcp_ = std::make_unique<TcpServer>(options_, site_, counters_);
   node_ = std::make_unique<dds::Node>(
       dds::NodeOptions{common_.domain, "landmarc-gateway/" + common_.id, common_.transport});
   batcher_ = std::make_unique<Batcher>(*node_, common_.id, counters_, options_, site_);
@@ -474,14 +711,21 @@ Gateway::Gateway(const dds::CommonOptions& common, const GatewayOptions& options
     const auto rejected = counters_.rejected.load();
     obs::mirror(m.detections_in(), counters_.detections_in.load());
     obs::mirror(m.detections_out(), counters_.detections_out.load());
+    const auto wrong = counters_.wrong_reader.load();
     obs::mirror(m.detections_rejected("unknown_reader"), unknown);
-    obs::mirror(m.detections_rejected("bad_input"), rejected > unknown ? rejected - unknown : 0);
+    obs::mirror(m.detections_rejected("bad_input"),
+                rejected > unknown + wrong ? rejected - unknown - wrong : 0);
+    if (options_.source == "tcp") {
+      obs::mirror(m.detections_rejected("wrong_reader"), wrong);
+      for (std::size_t i = 0; i < counters_.refused.size(); ++i)
+        obs::mirror(m.connections_rejected(std::string(cause_label(static_cast<Refusal>(i)))),
+                    counters_.refused[i].load());
+    }
     obs::mirror(m.detections_rejected("write_failed"), counters_.write_failures.load());
     // connections_open already goes down on close.
     m.queue_depth("connections").Set(static_cast<double>(counters_.connections_open.load()));
     m.set_matched(std::string(dds::kReadings.topic), "writer", batcher_->writer().matched());
   });
-  if (options_.source == "tcp") tcp_ = std::make_unique<TcpServer>(options_, site_, counters_);
 }
 
 Gateway::~Gateway() {

@@ -3,6 +3,7 @@
 // replayed readings file, or a TCP ingest server for real readers) and
 // publishes them in batches on landmarc/internal/readings.
 
+#include <array>
 #include <atomic>
 #include <memory>
 #include <string>
@@ -29,6 +30,11 @@ struct GatewayOptions {
   std::size_t max_line_bytes = 1024;
   double stall_timeout_s = 5.0;
   std::size_t max_connections = 256;
+  std::size_t max_connections_per_address = 16;
+  std::vector<std::string> allow;  // tcp: CIDR ranges readers may connect from (empty: any)
+  std::string tokens;              // tcp: file of reader_id,token lines (empty: no auth)
+  std::string tls_cert, tls_key;   // tcp: TLS on every ingest listener when set
+  std::string tls_client_ca;       // tcp: require client certificates from this CA
   std::size_t batch_size = 1000;
   double flush_ms = 1.0;
   double duration_s = 0;      // sim: stop after this much site time (0 = run until stopped)
@@ -41,6 +47,18 @@ struct GatewayOptions {
 
 void add_gateway_options(CLI::App& app, GatewayOptions& options);
 
+// Why a TCP connection was closed before it could deliver detections.
+enum class Refusal {
+  NotAllowed,       // peer address not in --allow
+  AddressLimit,     // --max-connections-per-address reached
+  ConnectionLimit,  // --max-connections reached
+  Unauthenticated,  // no, malformed or wrong AUTH / auth_token in time
+  TlsFailed,        // TLS handshake failed or did not finish in time
+  kCount
+};
+// The Prometheus cause label: not_allowed, address_limit, ...
+std::string_view cause_label(Refusal r);
+
 // Counters, readable from any thread (for heartbeats and a metrics endpoint).
 struct GatewayCounters {
   std::atomic<std::uint64_t> detections_in{0};   // accepted from the source
@@ -48,9 +66,12 @@ struct GatewayCounters {
   std::atomic<std::uint64_t> batches_out{0};
   std::atomic<std::uint64_t> rejected{0};
   std::atomic<std::uint64_t> unknown_reader{0};
+  std::atomic<std::uint64_t> wrong_reader{0};  // part of `rejected`
   std::atomic<std::uint64_t> write_failures{0};
   std::atomic<std::uint64_t> connections_open{0};
   std::atomic<std::uint64_t> connections_closed{0};
+  std::array<std::atomic<std::uint64_t>, static_cast<std::size_t>(Refusal::kCount)> refused{};
+  void refuse(Refusal r) { refused[static_cast<std::size_t>(r)].fetch_add(1); }
 };
 
 class Gateway {
