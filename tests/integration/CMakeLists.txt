@@ -34,3 +34,15 @@ target_link_libraries(services_unit_tests PRIVATE
   landmarc_reader_gateway landmarc_calibration_aggregator landmarc_locator GTest::gtest_main
   landmarc_warnings)
 gtest_discover_tests(services_unit_tests PROPERTIES LABELS unit DISCOVERY_TIMEOUT 30)
+
+# TCP ingest access control: allow-list, limits, tokens, TLS. The openssl
+# program makes the tests' throwaway certificates.
+find_program(LANDMARC_OPENSSL_PROGRAM openssl REQUIRED)
+add_executable(services_tcp_access_tests test_tcp_access.cpp)
+target_link_libraries(services_tcp_access_tests PRIVATE
+  landmarc_reader_gateway OpenSSL::SSL GTest::gtest_main fmt::fmt landmarc_warnings)
+target_compile_definitions(services_tcp_access_tests PRIVATE ${_integration_defs}
+  LANDMARC_OPENSSL="${LANDMARC_OPENSSL_PROGRAM}")
+add_dependencies(services_tcp_access_tests landmarc-gateway)
+gtest_discover_tests(services_tcp_access_tests PROPERTIES LABELS integration TIMEOUT 120
+  DISCOVERY_TIMEOUT 30)
