@@ -3,43 +3,61 @@
 // replayed readings file, or a TCP ingest server for real readers) and
 // publishes them in batches on landmarc/internal/readings.
 
+#include <array>
 #include <atomic>
 #include <memory>
 #include <string>
 #include <vector>
 
-#include "landmarc/observability/service_observer.hpp"
 #include "landmarc/dds/health.hpp"
 #include "landmarc/dds/node.hpp"
 #include "landmarc/dds/service.hpp"
 #include "landmarc/gateway/ingest.hpp"
+#include "landmarc/observability/service_observer.hpp"
 #include "landmarc/site.hpp"
 #include "landmarc_internalPubSubTypes.h"
 
 namespace landmarc::gateway {
 
 struct GatewayOptions {
-  std::string source = "sim";  // sim | replay | tcp
-  std::string readings;        // replay
-  std::string speed = "1";     // replay and sim: factor of real time, or "max"
-  double rate = 0;             // replay: detections per second instead of file time (0 = off)
-  std::vector<std::string> listen;        // tcp text line protocol, HOST:PORT
+  std::string source = "sim";       // sim | replay | tcp
+  std::string readings;             // replay
+  std::string speed = "1";          // replay and sim: factor of real time, or "max"
+  double rate = 0;                  // replay: detections per second instead of file time (0 = off)
+  std::vector<std::string> listen;  // tcp text line protocol, HOST:PORT
   std::vector<std::string> listen_proto;  // tcp Protobuf ReaderReport frames, HOST:PORT
   std::size_t max_frame_bytes = 65536;
   std::size_t max_line_bytes = 1024;
   double stall_timeout_s = 5.0;
   std::size_t max_connections = 256;
+  std::size_t max_connections_per_address = 16;
+  std::vector<std::string> allow;  // tcp: CIDR ranges readers may connect from (empty: any)
+  std::string tokens;              // tcp: file of reader_id,token lines (empty: no auth)
+  std::string tls_cert, tls_key;   // tcp: TLS on every ingest listener when set
+  std::string tls_client_ca;       // tcp: require client certificates from this CA
   std::size_t batch_size = 1000;
   double flush_ms = 1.0;
   double duration_s = 0;      // sim: stop after this much site time (0 = run until stopped)
   std::uint64_t seed = 1;     // sim
   double truth_period_s = 1;  // sim: ground truth published every this much site time
   bool wait_for_subscriber = true;
-  int wait_readers = 1;  // readings readers that must be matched before a replay/sim starts
+  int wait_readers = 1;   // readings readers that must be matched before a replay/sim starts
   obs::HttpOptions http;  // /metrics and /healthz (docs/observability.md)
 };
 
 void add_gateway_options(CLI::App& app, GatewayOptions& options);
+
+// Why a TCP connection was closed before it could deliver detections.
+enum class Refusal {
+  NotAllowed,       // peer address not in --allow
+  AddressLimit,     // --max-connections-per-address reached
+  ConnectionLimit,  // --max-connections reached
+  Unauthenticated,  // no, malformed or wrong AUTH / auth_token in time
+  TlsFailed,        // TLS handshake failed or did not finish in time
+  kCount
+};
+// The Prometheus cause label: not_allowed, address_limit, ...
+std::string_view cause_label(Refusal r);
 
 // Counters, readable from any thread (for heartbeats and a metrics endpoint).
 struct GatewayCounters {
@@ -48,9 +66,12 @@ struct GatewayCounters {
   std::atomic<std::uint64_t> batches_out{0};
   std::atomic<std::uint64_t> rejected{0};
   std::atomic<std::uint64_t> unknown_reader{0};
+  std::atomic<std::uint64_t> wrong_reader{0};  // part of `rejected`
   std::atomic<std::uint64_t> write_failures{0};
   std::atomic<std::uint64_t> connections_open{0};
   std::atomic<std::uint64_t> connections_closed{0};
+  std::array<std::atomic<std::uint64_t>, static_cast<std::size_t>(Refusal::kCount)> refused{};
+  void refuse(Refusal r) { refused[static_cast<std::size_t>(r)].fetch_add(1); }
 };
 
 class Gateway {
