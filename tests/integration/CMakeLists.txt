@@ -44,6 +44,7 @@ target_compile_definitions(services_swap_tests PRIVATE ${_integration_defs})
 add_dependencies(services_swap_tests landmarc landmarc-gateway landmarc-aggregator
   landmarc-locator location_recorder)
 gtest_discover_tests(services_swap_tests PROPERTIES LABELS integration TIMEOUT 180 RUN_SERIAL TRUE
+  DISCOVERY_TIMEOUT 30)
 
 # TCP ingest access control: allow-list, limits, tokens, TLS. The openssl
 # program makes the tests' throwaway certificates.
