@@ -16,3 +16,11 @@ add_executable(bench_simulate bench_simulate.cpp)
 target_link_libraries(bench_simulate PRIVATE landmarc_core landmarc_warnings)
 target_compile_definitions(bench_simulate PRIVATE
   LANDMARC_SITES_DIR="${PROJECT_SOURCE_DIR}/deploy/sites")
+
+# The end-to-end throughput script on a small replay: every detection
+# accounted for through one and two locator shards (exit 1 on any loss).
+add_test(NAME bench_pipeline_throughput_smoke
+  COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/pipeline_throughput.py
+    --build ${PROJECT_BINARY_DIR} --site ${PROJECT_SOURCE_DIR}/deploy/sites/paper-standard-rssi.json
+    --simulate 3600 --window 15 --shards 1,2 --ddsperf-seconds 3)
+set_tests_properties(bench_pipeline_throughput_smoke PROPERTIES LABELS bench TIMEOUT 300)

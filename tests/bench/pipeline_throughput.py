@@ -144,12 +144,22 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--build", required=True)
     ap.add_argument("--site", required=True)
-    ap.add_argument("--readings", required=True)
+    ap.add_argument("--readings", help="readings CSV to replay (or --simulate)")
+    ap.add_argument("--simulate", type=float, metavar="SECONDS",
+                    help="make the readings first: this much site time of the site, seed 1")
     ap.add_argument("--window", type=float, required=True)
     ap.add_argument("--shards", default="1")
     ap.add_argument("--ddsperf-seconds", type=int, default=10)
     args = ap.parse_args()
     out = tempfile.mkdtemp(prefix="landmarc-throughput-")
+    if args.simulate:
+        args.readings = os.path.join(out, "readings.csv")
+        subprocess.run([os.path.join(args.build, "tools", "landmarc"), "simulate", "--site",
+                        args.site, "--duration", str(args.simulate), "--seed", "1", "--readings",
+                        args.readings, "--truth", os.path.join(out, "truth.csv")], check=True,
+                       stdout=subprocess.DEVNULL)
+    if not args.readings:
+        ap.error("give --readings FILE or --simulate SECONDS")
     results = []
     for n in [int(x) for x in args.shards.split(",")]:
         run_dir = os.path.join(out, f"shards-{n}")
