@@ -71,7 +71,8 @@ services:
       - --http-port=8080
 
   # Exclusive ownership of landmarc/locations: the strongest live writer owns
-  # each tag; the standby takes over when the primary's liveliness lapses.
+  # each tag; the standby takes over when the primary stops, or 0.5 s (its
+  # participant lease) after it crashed.
   locator-primary:
     <<: *landmarc-service
     command:

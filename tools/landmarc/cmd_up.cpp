@@ -11,6 +11,7 @@
 #include <chrono>
 #include <cmath>
 #include <csignal>
+#include <cstdlib>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
@@ -44,6 +45,7 @@ struct Child {
   bool done = false;  // exited 0 on its own (end of a replay): not restarted
   Clock::time_point restart_at{};
   Clock::duration backoff = std::chrono::seconds(1);
+  int last_status = 0;  // waitpid status of the last exit
 };
 
 void spawn(Child& c) {
@@ -302,6 +304,7 @@ Action add_up_command(CLI::App& root) {
             std::printf("\nlandmarc up: %s finished\n", c.name.c_str());
             continue;
           }
+          c.last_status = status;
           std::printf("\nlandmarc up: %s %s: %s\n", c.name.c_str(), describe_exit(status).c_str(),
                       last_line(c.log).c_str());
           if (WIFEXITED(status) && WEXITSTATUS(status) == kExitUsage) {
@@ -317,6 +320,10 @@ Action add_up_command(CLI::App& root) {
           c.backoff = std::min<Clock::duration>(c.backoff * 2, std::chrono::seconds(30));
         } else if (!c.done && Clock::now() >= c.restart_at) {
           ++c.restarts;
+          // A crashed participant leaves its shared-memory segments behind;
+          // a successor reusing its port would talk to a dead one.
+          if (WIFSIGNALED(c.last_status))
+            std::system("fastdds shm clean >/dev/null 2>&1");
           spawn(c);
         }
       }
