@@ -56,7 +56,10 @@ class PipelineTest : public ::testing::Test {
       a.insert(a.end(), extra.begin(), extra.end());
       return a;
     };
-    auto aggregator = start("landmarc-aggregator", args("agg", {"--window", w}), "agg.log");
+    // Three tags per signals sample: windows arrive in chunks and must still
+    // give exactly the offline answers.
+    auto aggregator = start("landmarc-aggregator",
+                            args("agg", {"--window", w, "--tags-per-sample", "3"}), "agg.log");
     auto locator = start("landmarc-locator", args("loc-1", {}), "loc.log");
     std::vector<std::string> monitor_args{"--window", w, "--report-period", "0.2"};
     if (!r.truth.empty()) {
@@ -71,11 +74,10 @@ class PipelineTest : public ::testing::Test {
          "--expect", std::to_string(offline.size()), "--timeout", "90"},
         dir_ / "recorder.log");
     wait_until_matched(recorder);
-    auto gateway = start(
-        "landmarc-gateway",
-        args("gw", {"--source", "replay", "--readings", r.readings, "--speed", "max",
-                    "--wait-readers", "2"}),  // aggregator and monitor
-        "gw.log");
+    auto gateway = start("landmarc-gateway",
+                         args("gw", {"--source", "replay", "--readings", r.readings, "--speed",
+                                     "max", "--wait-readers", "2"}),  // aggregator and monitor
+                         "gw.log");
     ASSERT_EQ(gateway.wait(std::chrono::seconds(90)), std::optional<int>(0)) << gateway.log();
     const auto recorded = recorder.wait(std::chrono::seconds(100));
     ASSERT_EQ(recorded, std::optional<int>(0))
@@ -171,11 +173,10 @@ TEST_F(PipelineTest, SimulatedPaperTestbedEstimatesAllTrackingTags) {
                    dir_ / "recorder.log");
   wait_until_matched(recorder);
   // Five scan cycles of site time at 240x real time: about 5 s.
-  auto gateway =
-      start("landmarc-gateway",
-            args("gw", {"--source", "sim", "--speed", "240", "--duration", "1200", "--seed", "3",
-                        "--wait-readers", "2"}),
-            "gw.log");
+  auto gateway = start("landmarc-gateway",
+                       args("gw", {"--source", "sim", "--speed", "240", "--duration", "1200",
+                                   "--seed", "3", "--wait-readers", "2"}),
+                       "gw.log");
 
   ASSERT_EQ(gateway.wait(std::chrono::seconds(60)), std::optional<int>(0)) << gateway.log();
   ASSERT_EQ(recorder.wait(std::chrono::seconds(70)), std::optional<int>(0)) << recorder.log();

@@ -186,3 +186,14 @@ TEST(Shards, HashIsStableAndSplitsTags) {
 
 }  // namespace
 }  // namespace landmarc
+
+TEST(Handover, BoundarySplitsTheSignalsStreamBetweenOldAndNew) {
+  using landmarc::locator_service::HandoverBoundary;
+  const HandoverBoundary b{77, 10};
+  EXPECT_FALSE(b.belongs_to_new(77, 9));  // before the boundary: the old one's
+  EXPECT_TRUE(b.belongs_to_new(77, 10));  // from it on: the new one's
+  EXPECT_TRUE(b.belongs_to_new(77, 11));
+  EXPECT_TRUE(b.belongs_to_new(78, 1));     // a restarted aggregator: the old one is leaving
+  const HandoverBoundary everything{0, 0};  // the old one had seen nothing yet
+  EXPECT_TRUE(everything.belongs_to_new(77, 1));
+}

@@ -263,6 +263,49 @@ TEST_F(SwapTest, PlannedSwapLosesNothingAndDuplicatesNothing) {
   }
 }
 
+// Bad requests are refused with a reason: the same id twice, a locator that
+// does not run, and a swap to another shard (refused by the old locator).
+TEST_F(SwapTest, SwapLocatorRefusesBadRequests) {
+  auto swap = [&](std::vector<std::string> extra, const std::string& log) {
+    std::vector<std::string> args{"swap-locator",    "--site",    site_,
+                                  "--domain",        domain_,     "--qos-profiles",
+                                  LANDMARC_QOS_FILE, "--timeout", "20"};
+    args.insert(args.end(), extra.begin(), extra.end());
+    const int rc = run(LANDMARC_CLI, args, dir_ / log, 60);
+    std::ifstream f(dir_ / log);
+    return std::make_pair(rc, std::string((std::istreambuf_iterator<char>(f)), {}));
+  };
+  auto [same_rc, same_out] = swap({"--old", "a", "--new", "a"}, "same.log");
+  EXPECT_EQ(same_rc, 2) << same_out;
+  EXPECT_NE(same_out.find("must differ"), std::string::npos) << same_out;
+
+  auto [absent_rc, absent_out] = swap({"--old", "nobody", "--new", "b"}, "absent.log");
+  EXPECT_EQ(absent_rc, 1) << absent_out;
+  EXPECT_NE(absent_out.find("no locator 'nobody'"), std::string::npos) << absent_out;
+
+  EXPECT_EQ(run(service("landmarc-locator"), {"--site", site_, "--id", "x", "--replace", "x"},
+                dir_ / "self.log"),
+            2);
+
+  auto agg = aggregator();
+  auto old_one = start("landmarc-locator", "loc-a", {});
+  auto rec = recorder(600);
+  std::this_thread::sleep_for(1500ms);
+  auto gw = gateway();
+  ASSERT_TRUE(wait_all_from("loc-a", 30s));
+  auto [shard_rc, shard_out] = swap({"--old", "loc-a", "--new", "loc-b", "--shard", "1/2", "--log",
+                                     (dir_ / "loc-b.log").string()},
+                                    "shard.log");
+  EXPECT_EQ(shard_rc, 1) << shard_out;
+  EXPECT_NE(shard_out.find("exited with status 2"), std::string::npos) << shard_out;
+  EXPECT_NE(shard_out.find("refused the swap"), std::string::npos) << shard_out;
+  // The old one goes on publishing every tag.
+  const auto t = mono_now();
+  std::this_thread::sleep_for(1s);
+  for (const auto& [id, trace] : by_tag(read_arrivals(arrivals())))
+    EXPECT_EQ(locators_between(trace, t, mono_now()), std::set<std::string>{"loc-a"}) << id;
+}
+
 // --shard i/3 on three locators: each tag comes from exactly one of them,
 // the one its FNV-1a hash names, and together they cover every tag.
 TEST_F(SwapTest, ThreeShardsServeEveryTagExactlyOnce) {
