@@ -116,6 +116,20 @@ class SwapTest : public ::testing::Test {
   Process aggregator() { return start("landmarc-aggregator", "agg", {"--window", "15"}); }
   fs::path arrivals() const { return dir_ / "arrivals.csv"; }
 
+  // Aggregator, an owner (strength 10), a standby (5), the recorder, then
+  // the simulating gateway.
+  struct Running {
+    Process aggregator, owner, standby, recorder, gateway;
+  };
+  Running owner_and_standby(const std::string& owner) {
+    auto agg = aggregator();
+    auto own = start("landmarc-locator", owner, {"--strength", "10"});
+    auto standby = start("landmarc-locator", "standby", {"--strength", "5"});
+    auto rec = recorder(600);
+    std::this_thread::sleep_for(1500ms);
+    return {std::move(agg), std::move(own), std::move(standby), std::move(rec), gateway()};
+  }
+
   // Waits until the newest sample of every tracking tag came from `locator`.
   bool wait_all_from(const std::string& locator, std::chrono::seconds timeout) {
     const auto deadline = std::chrono::steady_clock::now() + timeout;
@@ -141,12 +155,7 @@ class SwapTest : public ::testing::Test {
 // higher strength regains its tags; restarted weaker, it leaves them to the
 // standby.
 TEST_F(SwapTest, KilledOwnerFailsOverToStandbyAndRestartedOwnerRegainsOrYields) {
-  auto agg = aggregator();
-  auto primary = start("landmarc-locator", "primary", {"--strength", "10"});
-  auto standby = start("landmarc-locator", "standby", {"--strength", "5"});
-  auto rec = recorder(600);
-  std::this_thread::sleep_for(1500ms);
-  auto gw = gateway();
+  auto [agg, primary, standby, rec, gw] = owner_and_standby("primary");
   ASSERT_TRUE(wait_all_from("primary", 30s)) << "the primary never owned every tag";
   std::this_thread::sleep_for(2s);
 
@@ -199,12 +208,7 @@ TEST_F(SwapTest, KilledOwnerFailsOverToStandbyAndRestartedOwnerRegainsOrYields) 
 // 100 ms, no estimate of a window twice, no window missing, and the old
 // instance exits by itself.
 TEST_F(SwapTest, PlannedSwapLosesNothingAndDuplicatesNothing) {
-  auto agg = aggregator();
-  auto old_one = start("landmarc-locator", "loc-old", {"--strength", "10"});
-  auto standby = start("landmarc-locator", "standby", {"--strength", "5"});
-  auto rec = recorder(600);
-  std::this_thread::sleep_for(1500ms);
-  auto gw = gateway();
+  auto [agg, old_one, standby, rec, gw] = owner_and_standby("loc-old");
   ASSERT_TRUE(wait_all_from("loc-old", 30s)) << "the old locator never owned every tag";
   std::this_thread::sleep_for(2s);
 

@@ -121,11 +121,7 @@ Action add_swap_locator_command(CLI::App& root) {
     Site site = load_site(o->site);  // fails early, naming the file, if it is wrong
     (void)site;
     if (o->log.empty()) o->log = fmt::format("landmarc-locator-{}.log", o->new_id);
-    sigset_t signals;
-    sigemptyset(&signals);
-    sigaddset(&signals, SIGINT);
-    sigaddset(&signals, SIGTERM);
-    pthread_sigmask(SIG_BLOCK, &signals, nullptr);
+    const sigset_t signals = block_stop_signals();
 
     dds::load_qos_profiles(o->qos_profiles);
     dds::Node node({o->domain, "landmarc-swap-locator", o->transport});

@@ -11,8 +11,8 @@
 #include <chrono>
 #include <cmath>
 #include <csignal>
-#include <cstdlib>
 #include <cstdio>
+#include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <map>
@@ -229,13 +229,8 @@ Action add_up_command(CLI::App& root) {
     }
     add_child("landmarc-monitor", with(monitor_args));
 
-    // Signals are taken synchronously in the loop below; blocked before the
-    // DDS threads exist so that none of them receives one.
-    sigset_t signals;
-    sigemptyset(&signals);
-    sigaddset(&signals, SIGINT);
-    sigaddset(&signals, SIGTERM);
-    pthread_sigmask(SIG_BLOCK, &signals, nullptr);
+    // Signals are taken synchronously in the loop below.
+    const sigset_t signals = block_stop_signals();
 
     dds::load_qos_profiles(o->qos_profiles);
     dds::Node node({o->domain, "landmarc-up", o->transport});
@@ -322,8 +317,7 @@ Action add_up_command(CLI::App& root) {
           ++c.restarts;
           // A crashed participant leaves its shared-memory segments behind;
           // a successor reusing its port would talk to a dead one.
-          if (WIFSIGNALED(c.last_status))
-            std::system("fastdds shm clean >/dev/null 2>&1");
+          if (WIFSIGNALED(c.last_status)) std::system("fastdds shm clean >/dev/null 2>&1");
           spawn(c);
         }
       }
