@@ -76,13 +76,25 @@ def run_once(args, shards, domain, out):
                                         stdout=log, stderr=subprocess.STDOUT), port, log)
 
     start("agg", "landmarc-aggregator", ["--window", str(args.window)], base_port)
+    if args.monitor:
+        start("mon", "landmarc-monitor", ["--window", str(args.window)], base_port + 9)
     for i in range(shards):
         start(f"loc{i}", "landmarc-locator", ["--shard", f"{i}/{shards}"], base_port + 1 + i)
     time.sleep(2)
     start("gw", "landmarc-gateway", ["--source", "replay", "--readings", args.readings,
-                                     "--speed", "max", "--batch-size", "4096"], base_port + 10)
-    gw = procs["gw"][0]
-    if gw.wait(timeout=900) != 0:
+                                     "--speed", "max", "--batch-size", "4096",
+                                     "--wait-readers", "2" if args.monitor else "1"],
+          base_port + 10)
+    rss = {}
+
+    def reap(name):
+        # wait4 gives the child's own peak resident set (KiB on Linux).
+        _, status, usage = os.wait4(procs[name][0].pid, 0)
+        procs[name][0].returncode = os.waitstatus_to_exitcode(status)
+        rss[name] = usage.ru_maxrss / 1024
+        return procs[name][0].returncode
+
+    if reap("gw") != 0:
         sys.exit(f"pipeline_throughput: the gateway failed, see {out}/gw.log")
     # The locators are done when their estimate counters stop moving.
     last, still_since = None, time.time()
@@ -95,7 +107,8 @@ def run_once(args, shards, domain, out):
         if name != "gw":
             p.send_signal(signal.SIGTERM)
     for name, (p, _, log) in procs.items():
-        p.wait(timeout=60)
+        if name != "gw":
+            reap(name)
         log.close()
 
     with open(os.path.join(out, "gw.log")) as f:
@@ -121,7 +134,7 @@ def run_once(args, shards, domain, out):
         "shards": shards, "published": published, "estimates": estimates, "vectors": vectors,
         "lost": lost if loc_vectors_ok else float("nan"), "seconds": seconds,
         "rate": published / seconds if seconds > 0 else 0, "agg_rss_mb": agg_rss / 1024,
-        "loc_rss_mb": max(loc_rss) / 1024,
+        "loc_rss_mb": max(loc_rss) / 1024, "rss": rss,
     }
 
 
@@ -150,6 +163,8 @@ def main():
     ap.add_argument("--window", type=float, required=True)
     ap.add_argument("--shards", default="1")
     ap.add_argument("--ddsperf-seconds", type=int, default=10)
+    ap.add_argument("--monitor", action="store_true",
+                    help="run the accuracy monitor too (its memory; it reads readings as well)")
     args = ap.parse_args()
     out = tempfile.mkdtemp(prefix="landmarc-throughput-")
     if args.simulate:
@@ -169,7 +184,9 @@ def main():
         print(f"{n} locator shard(s): {r['published']:.0f} detections -> {r['vectors']:.0f} tag "
               f"vectors -> {r['estimates']:.0f} estimates in {r['seconds']:.2f} s = "
               f"{r['rate']:,.0f} detections/s end to end, lost {r['lost']:.0f}; peak RSS "
-              f"aggregator {r['agg_rss_mb']:.0f} MB, locator {r['loc_rss_mb']:.0f} MB", flush=True)
+              f"aggregator {r['agg_rss_mb']:.0f} MB, locator {r['loc_rss_mb']:.0f} MB; every "
+              f"process: " + ", ".join(f"{k} {v:.0f} MB" for k, v in r["rss"].items()),
+              flush=True)
     perf = ddsperf(args.ddsperf_seconds) if args.ddsperf_seconds > 0 else None
     if perf:
         print(f"ddsperf (Cyclone DDS), 64-byte samples, one publisher to one subscriber: "

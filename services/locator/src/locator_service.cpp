@@ -339,6 +339,7 @@ void LocatorService::on_handover(const bus::LocatorHandover& h) {
         return;
       }
       peer_ = from;
+      offered_ = true;
       step_since_ = now;
       spdlog::info("swap requested by '{}': offering strength {}, {} subscriber(s)", from,
                    strength_, locations_.matched());
@@ -350,6 +351,7 @@ void LocatorService::on_handover(const bus::LocatorHandover& h) {
       boundary_ = {last_incarnation_, last_sequence_ + 1};
       has_boundary_ = true;
       role_ = Role::Yielding;
+      offered_ = false;
       step_since_ = now;
       spdlog::info("yielding to '{}' from signals sample {} of aggregator run {}", from,
                    boundary_.sequence, boundary_.incarnation);
@@ -460,8 +462,8 @@ void LocatorService::handover_tick() {
     role_ = Role::Active;
     has_boundary_ = false;
     peer_.clear();
-  } else if (role_ == Role::Active && !peer_.empty() && !has_boundary_ &&
-             now - step_since_ > timeout) {
+  } else if (role_ == Role::Active && offered_ && now - step_since_ > timeout) {
+    offered_ = false;
     peer_.clear();  // an offer that was never taken up
   }
 }
@@ -535,8 +537,8 @@ int LocatorService::run(dds::StopSource& stop) {
       counters_.signals_in.load(), counters_.vectors_in.load(), counters_.sequence_gaps.load(),
       counters_.estimates_out.load(), counters_.vectors_handed_over.load(),
       counters_.no_calibration.load(), counters_.stale_calibration.load(),
-      static_cast<double>(last_estimate_wall_ns_) / 1e9, p50, p99,
-      latency_samples_us_.size(), dds::peak_rss_kib());
+      static_cast<double>(last_estimate_wall_ns_) / 1e9, p50, p99, latency_samples_us_.size(),
+      dds::peak_rss_kib());
   return exit_code_;
 }
 

@@ -121,6 +121,7 @@ class LocatorService {
   int strength_ = 0;              // actual ownership strength of our writer
   int peer_matched_readers_ = 0;  // Joining: subscribers the old one had
   bool ready_sent_ = false;
+  bool offered_ = false;                 // old side: OFFER sent, READY not yet received
   bool taking_over_ = false;             // published from the boundary, old one not released yet
   std::set<std::string> expected_tags_;  // tags still to publish before releasing it
   std::chrono::steady_clock::time_point step_since_, prepared_at_;
