@@ -325,7 +325,7 @@ void LocatorService::on_handover(const bus::LocatorHandover& h) {
     case bus::HANDOVER_REQUEST: {  // we are the old instance
       if (role_ != Role::Active || (!peer_.empty() && peer_ != from)) {
         if (h.session() != session_)
-          spdlog::warn("swap request from '{}' ignored: already handing over to '{}'", from, peer_);
+          spdlog::warn("swap request from '{}' ignored: this locator is in another swap", from);
         return;
       }
       if (h.session() == session_ && peer_ == from) return;  // repeated
@@ -396,12 +396,9 @@ void LocatorService::on_handover(const bus::LocatorHandover& h) {
                       boundary_.sequence, held_.front().sequence_number() - 1);
       spdlog::info("'{}' yielded from sample {} ({} held samples were its to publish)", from,
                    boundary_.sequence, earlier);
-      // Every tag the old one served is expected from us before it may go:
-      // until then it stays matched (silent), so no weaker standby takes a
-      // tag over for a window we publish too.
-      for (const auto& s : held_)
-        for (const auto& t : s.tags())
-          if (serves(t.tag_id())) expected_tags_.insert(t.tag_id().to_string());
+      // Every tag seen while joining (expected_tags_) must come from us
+      // before the old one may go: until then it stays matched (silent), so
+      // no weaker standby takes a tag over for a window we publish too.
       taking_over_ = true;
       step_since_ = now;
       become_active("took over in a planned swap");
