@@ -291,6 +291,8 @@ class TlsClient {
   bool handshake_ok() const { return handshake_ok_; }
   const std::string& error() const { return error_; }
   std::string version() const { return SSL_get_version(ssl_); }
+  // Bytes straight onto the socket, past TLS (e.g. a TLS record cut short).
+  void send_raw(const std::string& bytes) { tcp_->send(bytes); }
   bool send(const std::string& bytes) {
     std::size_t written = 0;
     return SSL_write_ex(ssl_, bytes.data(), bytes.size(), &written) == 1 && written == bytes.size();
@@ -668,6 +670,12 @@ TEST(TcpIngestTls, BothFramingsOverTlsBesideFailingClients) {
   EXPECT_EQ(gw.wait_metric(GatewayProcess::refused("tls_failed"), 2), 2);
   EXPECT_FALSE(text.closed_by_server(0.2));
   EXPECT_FALSE(proto.closed_by_server(0.2));
+
+  // A session that stops in the middle of a TLS record has stalled too.
+  TlsClient cut(gw.text_port, pki.ca);
+  ASSERT_TRUE(cut.handshake_ok()) << cut.error();
+  cut.send_raw(std::string("\x17\x03\x03\x00\x40\x01\x02", 7));
+  EXPECT_TRUE(cut.closed_by_server(10)) << "a TLS record cut short must be closed when stalled";
 
   EXPECT_EQ(gw.stop(), 0);
   const auto log = gw.log();

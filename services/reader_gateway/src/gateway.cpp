@@ -617,7 +617,8 @@ class Gateway::TcpServer {
         continue;
       }
       const std::size_t pending = c.proto ? c.frames.buffered() : c.lines.buffered();
-      if (pending && now - c.last_progress > limit) stalled.push_back(fd);
+      if ((pending || c.transport->partial_input()) && now - c.last_progress > limit)
+        stalled.push_back(fd);
     }
     for (auto [fd, r] : late)
       refuse_open(connections_.at(fd), r,

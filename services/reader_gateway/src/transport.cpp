@@ -96,6 +96,8 @@ class TlsTransport final : public Transport {
   }
 
   bool pending() const override { return !failed_ && SSL_pending(ssl_) > 0; }
+  // SSL_has_pending also counts record bytes not yet decrypted.
+  bool partial_input() const override { return !failed_ && SSL_has_pending(ssl_) == 1; }
   const std::string& error() const override { return error_; }
 
   std::string describe() const override {

@@ -24,6 +24,9 @@ class Transport {
   virtual Status read(char* buf, std::size_t size, std::size_t& got) = 0;
   // Bytes already received and decrypted that epoll cannot see.
   virtual bool pending() const { return false; }
+  // Bytes received that do not make a whole unit yet (a TLS record cut
+  // short): a peer that stops there has stalled.
+  virtual bool partial_input() const { return false; }
   // Why the last call returned Failed.
   virtual const std::string& error() const = 0;
   // What was negotiated, for the log ("TLSv1.3 TLS_AES_256_GCM_SHA384").
