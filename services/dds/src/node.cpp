@@ -7,6 +7,7 @@
 #include <fastdds/dds/log/Log.hpp>
 #include <fastdds/dds/topic/qos/TopicQos.hpp>
 
+#include <algorithm>
 #include <cstdlib>
 #include <filesystem>
 
@@ -74,10 +75,22 @@ Node::Node(const NodeOptions& options) {
   if (options.lease_s > 0) {
     // How soon the others drop this participant (and its writers) when it
     // goes silent, e.g. after kill -9; announced four times per lease.
+    double lease = options.lease_s;
+    // Under DDS Security a peer must finish the authentication handshake
+    // within the lease, or it drops this participant and starts over; on a
+    // loaded host that can take longer than a fast-failover lease.
+    const auto& props = qos.properties().properties();
+    const bool secured = std::any_of(props.begin(), props.end(), [](const auto& p) {
+      return p.name() == "dds.sec.auth.plugin";
+    });
+    if (secured && lease < kSecuredMinLeaseS) {
+      spdlog::info("DDS Security is on: participant lease {} s raised to {} s", lease,
+                   kSecuredMinLeaseS);
+      lease = kSecuredMinLeaseS;
+    }
     auto& discovery = qos.wire_protocol().builtin.discovery_config;
-    discovery.leaseDuration = eprosima::fastrtps::Duration_t(options.lease_s);
-    discovery.leaseDuration_announcementperiod =
-        eprosima::fastrtps::Duration_t(options.lease_s / 4);
+    discovery.leaseDuration = eprosima::fastrtps::Duration_t(lease);
+    discovery.leaseDuration_announcementperiod = eprosima::fastrtps::Duration_t(lease / 4);
   }
   if (options.domain < 0 || options.domain > 232)
     throw ConfigError(fmt::format("--domain: {} is outside 0..232", options.domain));

@@ -346,9 +346,12 @@ void LocatorService::on_handover(const bus::LocatorHandover& h) {
       send_handover(from, bus::HANDOVER_OFFER, session_);
       return;
     }
-    case bus::HANDOVER_READY: {  // old instance: go silent from the next sample
+    case bus::HANDOVER_READY: {  // old instance: go silent from the sample after next
       if (from != peer_ || h.session() != session_ || role_ != Role::Active) return;
-      boundary_ = {last_incarnation_, last_sequence_ + 1};
+      // One sample of lead: the old one still publishes the next sample, so
+      // YIELDED has a whole update interval to reach the new one before the
+      // first sample that is its own arrives.
+      boundary_ = {last_incarnation_, last_sequence_ + 2};
       has_boundary_ = true;
       role_ = Role::Yielding;
       offered_ = false;

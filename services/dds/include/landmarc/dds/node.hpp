@@ -49,6 +49,10 @@ struct NodeOptions {
   double lease_s = 0;             // participant lease duration; 0: the profile's
 };
 
+// The shortest participant lease used when the profile turns DDS Security
+// on: authentication must complete within it.
+inline constexpr double kSecuredMinLeaseS = 3.0;
+
 class Node;
 
 template <class T>
