@@ -1,5 +1,4 @@
 #include <fmt/format.h>
-#include <pthread.h>
 #include <unistd.h>
 
 #include <charconv>
@@ -30,15 +29,6 @@ std::string find_service(const std::string& name) {
     if (std::filesystem::is_regular_file(c, ec) && ::access(c.c_str(), X_OK) == 0)
       return c.string();
   return name;  // execvp searches PATH
-}
-
-sigset_t block_stop_signals() {
-  sigset_t signals;
-  sigemptyset(&signals);
-  sigaddset(&signals, SIGINT);
-  sigaddset(&signals, SIGTERM);
-  pthread_sigmask(SIG_BLOCK, &signals, nullptr);
-  return signals;
 }
 
 std::vector<int> parse_k_list(const std::string& text) {

@@ -118,10 +118,9 @@ Action add_swap_locator_command(CLI::App& root) {
 
   return [o]() -> int {
     if (o->old_id == o->new_id) throw UsageError("--old and --new must differ");
-    Site site = load_site(o->site);  // fails early, naming the file, if it is wrong
-    (void)site;
+    load_site(o->site);  // fails early, naming the file, if it is wrong
     if (o->log.empty()) o->log = fmt::format("landmarc-locator-{}.log", o->new_id);
-    const sigset_t signals = block_stop_signals();
+    const sigset_t signals = dds::block_stop_signals();
 
     dds::load_qos_profiles(o->qos_profiles);
     dds::Node node({o->domain, "landmarc-swap-locator", o->transport});

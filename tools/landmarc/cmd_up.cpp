@@ -230,7 +230,7 @@ Action add_up_command(CLI::App& root) {
     add_child("landmarc-monitor", with(monitor_args));
 
     // Signals are taken synchronously in the loop below.
-    const sigset_t signals = block_stop_signals();
+    const sigset_t signals = dds::block_stop_signals();
 
     dds::load_qos_profiles(o->qos_profiles);
     dds::Node node({o->domain, "landmarc-up", o->transport});

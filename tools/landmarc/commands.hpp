@@ -2,8 +2,6 @@
 // Subcommands of the `landmarc` executable. Each add_*_command registers its
 // options on `root` and returns the action that runs once it was chosen.
 
-#include <signal.h>
-
 #include <CLI/CLI.hpp>
 #include <functional>
 #include <optional>
@@ -32,11 +30,6 @@ Action add_simulate_command(CLI::App& root);
 Action add_paper_command(CLI::App& root);
 Action add_up_command(CLI::App& root);
 Action add_swap_locator_command(CLI::App& root);
-
-// Blocks SIGINT and SIGTERM in this thread (and the threads it starts, so
-// call it before any DDS entity exists) and returns them as a set for
-// sigtimedwait.
-sigset_t block_stop_signals();
 
 // A service executable beside this one, in the build tree's bin/, or the
 // bare name for PATH.

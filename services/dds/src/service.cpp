@@ -59,6 +59,15 @@ void StopSource::request_stop() {
   for (auto& cb : callbacks_) cb();
 }
 
+sigset_t block_stop_signals() {
+  sigset_t signals;
+  sigemptyset(&signals);
+  sigaddset(&signals, SIGTERM);
+  sigaddset(&signals, SIGINT);
+  pthread_sigmask(SIG_BLOCK, &signals, nullptr);
+  return signals;
+}
+
 int run_service(CLI::App& app, int argc, char** argv, const std::string& role,
                 CommonOptions& options, const std::function<int(StopSource&)>& body) {
   try {
@@ -79,11 +88,7 @@ int run_service(CLI::App& app, int argc, char** argv, const std::string& role,
 
   // Every thread created from here on inherits the blocked mask, so the
   // signals reach only the waiting thread below.
-  sigset_t signals;
-  sigemptyset(&signals);
-  sigaddset(&signals, SIGTERM);
-  sigaddset(&signals, SIGINT);
-  pthread_sigmask(SIG_BLOCK, &signals, nullptr);
+  const sigset_t signals = block_stop_signals();
   StopSource stop;
   std::atomic<bool> finished{false};
   std::thread signal_thread([&] {

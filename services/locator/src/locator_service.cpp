@@ -252,7 +252,6 @@ void LocatorService::locate(const bus::TrackingSignals& s, const LandmarcLocator
         Eigen::Map<const Eigen::VectorXd>(s.tags()[mine[i]].values().data(), readers);
   std::vector<Location> out(mine.size());
   locator.locate_batch(vectors, out);
-  const auto& refs = locator.references();
   for (std::size_t i = 0; i < mine.size(); ++i) {
     const auto& t = s.tags()[mine[i]];
     const auto& loc = out[i];
@@ -264,7 +263,6 @@ void LocatorService::locate(const bus::TrackingSignals& s, const LandmarcLocator
     auto& nb = estimate_.neighbors();
     nb.clear();
     for (int n = 0; n < loc.count; ++n) nb.push_back(site_.reference_tags[loc.neighbors[n]].id);
-    (void)refs;
     locations_.write(estimate_);
     if (taking_over_) expected_tags_.erase(t.tag_id().to_string());
   }

@@ -1,4 +1,6 @@
 #pragma once
+
+#include <signal.h>
 // What every LANDMARC service process shares: the common command-line flags
 // (--domain, --site, --qos-profiles, --transport, --id, --log-level), logging,
 // signal handling (SIGTERM/SIGINT stop the service gracefully) and the exit
@@ -46,6 +48,11 @@ class StopSource {
   std::vector<std::function<void()>> callbacks_;
   std::atomic<bool> stopped_{false};
 };
+
+// Blocks SIGINT and SIGTERM in the calling thread and in every thread it
+// starts afterwards (so call it before any DDS entity exists); returns the
+// set, for sigtimedwait.
+sigset_t block_stop_signals();
 
 // Parses argv into `app`, sets up logging named `role`, blocks SIGTERM and
 // SIGINT in every thread and turns them into `stop.request_stop()`, then runs
