@@ -121,9 +121,6 @@ def main():
             time.sleep(1)
             kills.append(largest_gap(arrivals(arr), t, mono_ns()))
             print(f"kill {i + 1}: largest gap {kills[-1] * 1000:.0f} ms", flush=True)
-            # As a supervisor does after a crash: the dead participant's
-            # shared-memory port must not be inherited by its successor.
-            subprocess.run(["fastdds", "shm", "clean"], capture_output=True)
             primary = start("landmarc-locator", "primary", ["--strength", "10"])
         old = "primary"
         for i in range(args.swaps):

@@ -57,3 +57,13 @@ target_compile_definitions(services_tcp_access_tests PRIVATE ${_integration_defs
 add_dependencies(services_tcp_access_tests landmarc-gateway)
 gtest_discover_tests(services_tcp_access_tests PROPERTIES LABELS integration TIMEOUT 120
   DISCOVERY_TIMEOUT 30)
+
+# `landmarc up`: the supervisor the README's first command runs.
+add_executable(landmarc_up_tests test_up.cpp)
+target_link_libraries(landmarc_up_tests PRIVATE
+  landmarc_core GTest::gtest_main fmt::fmt landmarc_warnings)
+target_compile_definitions(landmarc_up_tests PRIVATE ${_integration_defs})
+add_dependencies(landmarc_up_tests landmarc landmarc-gateway landmarc-aggregator
+  landmarc-locator landmarc-monitor)
+gtest_discover_tests(landmarc_up_tests PROPERTIES LABELS integration TIMEOUT 300
+  DISCOVERY_TIMEOUT 30)

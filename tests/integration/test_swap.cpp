@@ -162,9 +162,6 @@ TEST_F(SwapTest, KilledOwnerFailsOverToStandbyAndRestartedOwnerRegainsOrYields) 
   const auto t_kill = mono_now();
   ::kill(primary.pid(), SIGKILL);
   primary.wait(5s);
-  // As a supervisor does (landmarc up): a killed participant's shared-memory
-  // port must not be inherited by its successor on this host.
-  std::system("fastdds shm clean >/dev/null 2>&1");
   std::this_thread::sleep_for(3s);
   const auto t_restart = mono_now();
   auto again = start("landmarc-locator", "primary", {"--strength", "10"});

@@ -82,7 +82,7 @@ struct TagTrace {
 
 Action add_swap_locator_command(CLI::App& root) {
   struct Options {
-    std::string site, old_id, new_id, qos_profiles, transport = "shm", shard, log;
+    std::string site, old_id, new_id, qos_profiles, transport = "udp", shard, log;
     std::optional<int> strength;
     int domain = 0;
     double timeout_s = 60;
@@ -105,7 +105,9 @@ Action add_swap_locator_command(CLI::App& root) {
   cmd->add_option("--domain", o->domain, "DDS domain (default: LANDMARC_DOMAIN_ID, else 0)")
       ->check(CLI::Range(0, 232));
   cmd->add_option("--qos-profiles", o->qos_profiles, "Fast DDS XML profiles file");
-  cmd->add_option("--transport", o->transport, "shm or udp")
+  cmd->add_option("--transport", o->transport,
+                  "shm or udp, for this command and the new locator (udp, the locator's default, "
+                  "survives restarts after a crash)")
       ->capture_default_str()
       ->check(CLI::IsMember({"shm", "udp"}));
   cmd->add_option("--log", o->log,

@@ -86,6 +86,16 @@ std::string last_line(const fs::path& log) {
   return last;
 }
 
+// Switches a child's --transport to udp; false if it already was.
+bool use_udp(std::vector<std::string>& args) {
+  for (std::size_t i = 0; i + 1 < args.size(); ++i)
+    if (args[i] == "--transport" && args[i + 1] != "udp") {
+      args[i + 1] = "udp";
+      return true;
+    }
+  return false;
+}
+
 std::string describe_exit(int status) {
   if (WIFEXITED(status)) return fmt::format("exited with status {}", WEXITSTATUS(status));
   if (WIFSIGNALED(status)) return fmt::format("killed by signal {}", WTERMSIG(status));
@@ -122,7 +132,7 @@ struct Row {
 
 Action add_up_command(CLI::App& root) {
   struct Options {
-    std::string site, readings, qos_profiles, transport = "shm", log_dir, window_mode = "tumbling";
+    std::string site, readings, qos_profiles, transport, log_dir, window_mode = "tumbling";
     std::optional<double> window, speed;
     double run_for = 0;
     int domain = 0;
@@ -153,8 +163,9 @@ Action add_up_command(CLI::App& root) {
   cmd->add_option("--domain", o->domain, "DDS domain (default: LANDMARC_DOMAIN_ID, else 0)")
       ->check(CLI::Range(0, 232));
   cmd->add_option("--qos-profiles", o->qos_profiles, "Fast DDS XML profiles for every service");
-  cmd->add_option("--transport", o->transport, "shm or udp")
-      ->capture_default_str()
+  cmd->add_option("--transport", o->transport,
+                  "shm or udp for every service (default: each service's own, udp for the "
+                  "locator and shm for the others)")
       ->check(CLI::IsMember({"shm", "udp"}));
   cmd->add_option("--seed", o->seed, "Simulator seed")->capture_default_str();
   cmd->add_option("--log-dir", o->log_dir,
@@ -189,14 +200,16 @@ Action add_up_command(CLI::App& root) {
     fs::create_directories(o->log_dir);
 
     const std::string domain = std::to_string(o->domain);
-    std::vector<std::string> common{
-        "--site", fs::absolute(o->site).string(), "--domain", domain, "--transport", o->transport};
+    std::vector<std::string> common{"--site", fs::absolute(o->site).string(), "--domain", domain};
     if (!o->qos_profiles.empty()) {
       common.push_back("--qos-profiles");
       common.push_back(fs::absolute(o->qos_profiles).string());
     }
-    auto with = [&](std::vector<std::string> extra) {
+    // Each service's own transport unless --transport says otherwise; always
+    // explicit so that a restart after a crash can switch it (see below).
+    auto with = [&](std::vector<std::string> extra, const char* transport = "shm") {
       extra.insert(extra.begin(), common.begin(), common.end());
+      extra.insert(extra.end(), {"--transport", o->transport.empty() ? transport : o->transport});
       return extra;
     };
     const std::string w = fmt::format("{}", window);
@@ -221,7 +234,7 @@ Action add_up_command(CLI::App& root) {
                       std::to_string(o->seed), "--wait-readers", "2"}));
     add_child("landmarc-aggregator",
               with({"--id", "aggregator", "--window", w, "--window-mode", o->window_mode}));
-    add_child("landmarc-locator", with({"--id", "locator-1"}));
+    add_child("landmarc-locator", with({"--id", "locator-1"}, "udp"));
     std::vector<std::string> monitor_args{"--id", "monitor"};
     if (o->window_mode == "tumbling") {
       monitor_args.push_back("--window");
@@ -233,7 +246,7 @@ Action add_up_command(CLI::App& root) {
     const sigset_t signals = dds::block_stop_signals();
 
     dds::load_qos_profiles(o->qos_profiles);
-    dds::Node node({o->domain, "landmarc-up", o->transport});
+    dds::Node node({o->domain, "landmarc-up", o->transport.empty() ? "shm" : o->transport});
     auto locations = node.reader<LocationEstimatePubSubType>(dds::kLocations);
     auto accuracy = node.reader<AccuracyReportPubSubType>(dds::kAccuracy);
     auto health = node.reader<bus::HeartbeatPubSubType>(dds::kHealth);
@@ -315,9 +328,15 @@ Action add_up_command(CLI::App& root) {
           c.backoff = std::min<Clock::duration>(c.backoff * 2, std::chrono::seconds(30));
         } else if (!c.done && Clock::now() >= c.restart_at) {
           ++c.restarts;
-          // A crashed participant leaves its shared-memory segments behind;
-          // a successor reusing its port would talk to a dead one.
-          if (WIFSIGNALED(c.last_status)) std::system("fastdds shm clean >/dev/null 2>&1");
+          // A crashed participant leaves its shared-memory port behind, and
+          // Fast DDS 2.9 peers keep writing into it: a successor that reopens
+          // that port would hear nothing. So the successor runs on UDP only
+          // (and the dead segments are freed).
+          if (WIFSIGNALED(c.last_status)) {
+            std::system("fastdds shm clean >/dev/null 2>&1");
+            if (use_udp(c.args))
+              std::printf("landmarc up: %s restarts on UDP only after a crash\n", c.name.c_str());
+          }
           spawn(c);
         }
       }

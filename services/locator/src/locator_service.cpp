@@ -541,9 +541,13 @@ int LocatorService::run(dds::StopSource& stop) {
 }
 
 int locator_main(int argc, char** argv) {
+  // UDP by default: locators are the processes that get killed, replaced and
+  // restarted. Fast DDS 2.9 peers keep writing into a killed participant's
+  // shared-memory port, so a successor that reopens that port hears nothing
+  // (docs/services.md, "Restarts and shared memory").
   return dds::service_main<LocatorService, LocatorOptions>(
       argc, argv, "LANDMARC locator: publishes tag positions on landmarc/locations",
-      "landmarc-locator", "locator", add_locator_options);
+      "landmarc-locator", "locator", add_locator_options, "udp");
 }
 
 }  // namespace landmarc::locator_service

@@ -13,12 +13,14 @@
 namespace landmarc::dds {
 
 // Service must be constructible from (CommonOptions, Options, Site) and have
-// int run(StopSource&).
+// int run(StopSource&). `transport` is the service's default for --transport.
 template <typename Service, typename Options>
 int service_main(int argc, char** argv, const std::string& description, const std::string& program,
-                 const std::string& role, void (*add_options)(CLI::App&, Options&)) {
+                 const std::string& role, void (*add_options)(CLI::App&, Options&),
+                 const std::string& transport = "shm") {
   CLI::App app{description, program};
   CommonOptions common;
+  common.transport = transport;
   Options options;
   add_common_options(app, common);
   add_options(app, options);

@@ -1,0 +1,154 @@
+// `landmarc up`, the README's first command, as a user runs it: live
+// estimates for every tracking tag of the paper testbed within a minute, a
+// service killed with SIGKILL reported and restarted, estimates flowing again
+// afterwards, and SIGTERM stopping everything with exit 0.
+
+#include <dirent.h>
+#include <fmt/format.h>
+#include <gtest/gtest.h>
+#include <signal.h>
+
+#include <cerrno>
+#include <fstream>
+#include <map>
+#include <regex>
+#include <thread>
+
+#include "landmarc/site.hpp"
+#include "pipeline_support.hpp"
+
+namespace landmarc::test {
+namespace {
+
+namespace fs = std::filesystem;
+using namespace std::chrono_literals;
+
+// The services `landmarc up` runs right now: program name -> pid, read from
+// /proc (a child's parent pid and the program it runs).
+std::map<std::string, pid_t> children_of(pid_t parent) {
+  std::map<std::string, pid_t> out;
+  DIR* proc = ::opendir("/proc");
+  if (!proc) return out;
+  while (dirent* e = ::readdir(proc)) {
+    char* end = nullptr;
+    const long pid = std::strtol(e->d_name, &end, 10);
+    if (*end != '\0' || pid <= 0) continue;
+    std::ifstream stat(fmt::format("/proc/{}/stat", pid));
+    std::string line;
+    if (!std::getline(stat, line)) continue;
+    // pid (comm) state ppid ...; comm may hold spaces, so split after ')'.
+    const auto close = line.rfind(')');
+    if (close == std::string::npos) continue;
+    std::istringstream rest(line.substr(close + 2));
+    std::string state;
+    long ppid = 0;
+    rest >> state >> ppid;
+    if (ppid != parent || state == "Z") continue;
+    std::error_code ec;
+    const auto exe = fs::read_symlink(fmt::format("/proc/{}/exe", pid), ec);
+    if (!ec) out[exe.filename().string()] = static_cast<pid_t>(pid);
+  }
+  ::closedir(proc);
+  return out;
+}
+
+// The last "N estimates received" the status line printed; -1 before any.
+long estimates_received(const std::string& log) {
+  static const std::regex re("([0-9]+) estimates received");
+  long last = -1;
+  for (std::sregex_iterator it(log.begin(), log.end(), re), end; it != end; ++it)
+    last = std::stol((*it)[1]);
+  return last;
+}
+
+// True once the table printed a row (tag, x, y, ...) for every tag.
+bool every_tag_shown(const std::string& log, const std::vector<std::string>& tags) {
+  for (const auto& t : tags)
+    if (!std::regex_search(log, std::regex("\n" + t + " +-?[0-9]+\\.[0-9]+ +-?[0-9]+\\.[0-9]+")))
+      return false;
+  return true;
+}
+
+template <typename Pred>
+bool wait_for(Pred pred, std::chrono::seconds timeout) {
+  const auto deadline = std::chrono::steady_clock::now() + timeout;
+  while (std::chrono::steady_clock::now() < deadline) {
+    if (pred()) return true;
+    std::this_thread::sleep_for(200ms);
+  }
+  return pred();
+}
+
+TEST(LandmarcUp, ShowsEveryTagRestartsKilledServicesAndStopsOnSigterm) {
+  const auto dir = scratch_dir("up");
+  const std::string site = std::string(LANDMARC_SITES_DIR) + "/paper-standard.json";
+  std::vector<std::string> tags;
+  for (const auto& t : load_site(site).tracking_tags) tags.push_back(t.id);
+  ASSERT_EQ(tags.size(), 8u);
+
+  Process up(LANDMARC_CLI,
+             {"up", "--plain", "--site", site, "--domain", std::to_string(own_domain()),
+              "--log-dir", (dir / "logs").string()},
+             dir / "up.log");
+  ASSERT_TRUE(wait_for([&] { return every_tag_shown(up.log(), tags); }, 60s))
+      << "no estimate for every tracking tag within a minute:\n"
+      << up.log();
+
+  auto before = children_of(up.pid());
+  for (const char* s :
+       {"landmarc-gateway", "landmarc-aggregator", "landmarc-locator", "landmarc-monitor"})
+    ASSERT_TRUE(before.count(s)) << s << " is not a child of landmarc up";
+
+  // The locator first, then the aggregator; each one is reported and
+  // restarted. The aggregator was on shared memory, so its successor runs
+  // on UDP; the locator already was.
+  ::kill(before["landmarc-locator"], SIGKILL);
+  ASSERT_TRUE(wait_for(
+      [&] { return up.log().find("restarting landmarc-locator") != std::string::npos; }, 20s))
+      << up.log();
+  ::kill(before["landmarc-aggregator"], SIGKILL);
+  ASSERT_TRUE(wait_for(
+      [&] {
+        return up.log().find("landmarc-aggregator restarts on UDP only after a crash") !=
+               std::string::npos;
+      },
+      20s))
+      << up.log();
+  std::map<std::string, pid_t> after;
+  ASSERT_TRUE(wait_for(
+      [&] {
+        after = children_of(up.pid());
+        return after.size() == 4 && after["landmarc-locator"] != before["landmarc-locator"] &&
+               after["landmarc-aggregator"] != before["landmarc-aggregator"];
+      },
+      30s))
+      << "the killed services were not restarted:\n"
+      << up.log();
+  const std::string log = up.log();
+  EXPECT_NE(log.find("landmarc-locator killed by signal 9"), std::string::npos) << log;
+  EXPECT_NE(log.find("landmarc-aggregator killed by signal 9"), std::string::npos) << log;
+  EXPECT_EQ(log.find("landmarc-locator restarts on UDP only"), std::string::npos) << log;
+  EXPECT_EQ(after["landmarc-gateway"], before["landmarc-gateway"]);
+  EXPECT_EQ(after["landmarc-monitor"], before["landmarc-monitor"]);
+
+  // Estimates flow again: two more windows of every tag after both restarts.
+  const long at_restart = estimates_received(up.log());
+  EXPECT_TRUE(wait_for(
+      [&] {
+        return estimates_received(up.log()) >= at_restart + 2 * static_cast<long>(tags.size());
+      },
+      60s))
+      << "estimates did not resume after the restarts:\n"
+      << up.log();
+
+  ::kill(up.pid(), SIGTERM);
+  const auto status = up.wait(40s);
+  ASSERT_TRUE(status.has_value()) << "landmarc up did not stop within 40 s of SIGTERM";
+  EXPECT_EQ(*status, 0) << up.log();
+  EXPECT_NE(up.log().find("all services stopped"), std::string::npos) << up.log();
+  for (const auto& [name, pid] : after)
+    EXPECT_TRUE(::kill(pid, 0) == -1 && errno == ESRCH) << name << " outlived landmarc up";
+}
+
+}  // namespace
+}  // namespace landmarc::test
