@@ -204,6 +204,53 @@ TEST_F(SwapTest, KilledOwnerFailsOverToStandbyAndRestartedOwnerRegainsOrYields) 
   }
 }
 
+// A swap while no signals flow (the gateway paused): the new locator holds
+// nothing when the old one yields, so the old one must stay (silent, still
+// the owner) until the new one has published a window of its own; else the
+// standby would own the tags for a while and windows would arrive twice.
+TEST_F(SwapTest, SwapWhileNoSignalsFlowKeepsTheOldOneUntilTheNewOnePublishes) {
+  auto [agg, old_one, standby, rec, gw] = owner_and_standby("loc-old");
+  ASSERT_TRUE(wait_all_from("loc-old", 30s)) << "the old locator never owned every tag";
+  ::kill(gw.pid(), SIGSTOP);
+  std::this_thread::sleep_for(1s);
+  Process swap(LANDMARC_CLI,
+               {"swap-locator", "--site", site_, "--domain", domain_, "--qos-profiles",
+                LANDMARC_QOS_FILE, "--old", "loc-old", "--new", "loc-new", "--log",
+                (dir_ / "loc-new.log").string(), "--timeout", "40"},
+               dir_ / "swap.log");
+  // The handshake takes well under a second; the old one must still run.
+  std::this_thread::sleep_for(3s);
+  EXPECT_FALSE(old_one.wait(0s).has_value())
+      << "the old locator left before the new one published anything";
+  const auto t_resume = mono_now();
+  ::kill(gw.pid(), SIGCONT);
+  EXPECT_EQ(swap.wait(60s), std::optional<int>(0)) << swap.log();
+  EXPECT_EQ(old_one.wait(10s), std::optional<int>(0)) << "the old locator did not exit by itself";
+  std::this_thread::sleep_for(2s);
+  const auto t_end = mono_now();
+  EXPECT_EQ(rec.stop(), 0);
+  std::smatch m;
+  const std::string swap_output = swap.log();
+  if (std::regex_search(swap_output, m, std::regex("\\(pid ([0-9]+)\\)"))) {
+    const pid_t new_pid = std::stoi(m[1]);
+    ::kill(new_pid, SIGTERM);
+    for (int i = 0; i < 100 && ::kill(new_pid, 0) == 0; ++i) std::this_thread::sleep_for(50ms);
+  }
+
+  const auto all = read_arrivals(arrivals());
+  std::map<std::pair<std::string, std::uint64_t>, int> windows;
+  for (const auto& a : all)
+    if (a.mono_ns >= t_resume) ++windows[{a.tag, a.stamp_ns}];
+  ASSERT_FALSE(windows.empty()) << "no estimate after the gateway resumed";
+  for (const auto& [key, n] : windows)
+    EXPECT_EQ(n, 1) << key.first << " window " << key.second << " arrived " << n << " times";
+  for (const auto& [id, trace] : by_tag(all)) {
+    const auto from = locators_between(trace, t_resume, t_end);
+    EXPECT_EQ(from.count("standby"), 0u) << id << ": the standby took over during the swap";
+    EXPECT_EQ(from.count("loc-new"), 1u) << id;
+  }
+}
+
 // landmarc swap-locator: no gap beyond the normal update interval plus
 // 100 ms, no estimate of a window twice, no window missing, and the old
 // instance exits by itself.

@@ -185,12 +185,22 @@ void LocatorService::on_signals(const bus::TrackingSignals& s) {
     // Bounded: the old instance answers within a handover timeout, and only
     // the samples from its boundary on are needed.
     held_.push_back(s);
-    for (const auto& t : s.tags())
-      if (serves(t.tag_id())) expected_tags_.insert(t.tag_id().to_string());
+    expect_tags_of(s);
     if (held_.size() > 1024) held_.pop_front();
     return;
   }
+  if (awaiting_own_sample_ && may_publish(s)) {
+    // Taking over with nothing held: the first sample that is ours names
+    // the tags every subscriber must have from us before the old one goes.
+    expect_tags_of(s);
+    awaiting_own_sample_ = false;
+  }
   locate_when_calibrated(s);
+}
+
+void LocatorService::expect_tags_of(const bus::TrackingSignals& s) {
+  for (const auto& t : s.tags())
+    if (serves(t.tag_id())) expected_tags_.insert(t.tag_id().to_string());
 }
 
 void LocatorService::locate_when_calibrated(const bus::TrackingSignals& s) {
@@ -391,6 +401,7 @@ void LocatorService::on_handover(const bus::LocatorHandover& h) {
       std::size_t earlier = 0;
       for (const auto& s : held_)
         if (!boundary_.belongs_to_new(s.incarnation(), s.sequence_number())) ++earlier;
+      awaiting_own_sample_ = earlier == held_.size();
       if (!held_.empty() && held_.front().incarnation() == boundary_.incarnation &&
           held_.front().sequence_number() > boundary_.sequence)
         spdlog::error("samples {}..{} were dropped while joining: their estimates are lost",
@@ -444,14 +455,25 @@ void LocatorService::handover_tick() {
                    options_.replace, options_.handover_timeout_s);
       become_active("no answer from the instance it replaces");
     }
-  } else if (role_ == Role::Active && taking_over_ &&
-             (expected_tags_.empty() || now - step_since_ > timeout / 2)) {
-    if (!expected_tags_.empty())
+  } else if (role_ == Role::Active && taking_over_) {
+    const bool late = now - step_since_ > timeout / 2;
+    if ((!expected_tags_.empty() || awaiting_own_sample_) && !late) return;
+    // Every subscriber must hold our estimates before the old one unmatches;
+    // one that has not matched our writer yet cannot acknowledge them, so
+    // until it does the old one stays matched and keeps ownership.
+    const bool acknowledged =
+        locations_.get()->wait_for_acknowledgments(eprosima::fastrtps::Duration_t(0, 20'000'000)) ==
+        eprosima::fastrtps::types::ReturnCode_t::RETCODE_OK;
+    if (!acknowledged && !late) return;
+    if (!expected_tags_.empty() || awaiting_own_sample_)
       spdlog::warn("{} tag(s) of '{}' not estimated since the handover (e.g. {}); releasing it",
-                   expected_tags_.size(), options_.replace, *expected_tags_.begin());
-    // The subscribers hold our estimates before the old one unmatches.
-    locations_.get()->wait_for_acknowledgments(eprosima::fastrtps::Duration_t(0, 500'000'000));
+                   expected_tags_.size(), options_.replace,
+                   expected_tags_.empty() ? "the next window's" : *expected_tags_.begin());
+    else if (!acknowledged)
+      spdlog::warn("not every subscriber acknowledged the estimates within {} s; releasing '{}'",
+                   options_.handover_timeout_s / 2, options_.replace);
     taking_over_ = false;
+    awaiting_own_sample_ = false;
     expected_tags_.clear();
     send_handover(options_.replace, bus::HANDOVER_TAKEN, session_);
   } else if (role_ == Role::Yielding && now - step_since_ > timeout) {

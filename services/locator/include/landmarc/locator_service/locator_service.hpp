@@ -89,6 +89,7 @@ class LocatorService {
   void on_snapshot(const bus::CalibrationSnapshot& s);
   void on_signals(const bus::TrackingSignals& s);
   void locate_when_calibrated(const bus::TrackingSignals& s);
+  void expect_tags_of(const bus::TrackingSignals& s);  // adds its tags to expected_tags_
   void on_handover(const bus::LocatorHandover& h);
   void send_handover(const std::string& to, bus::HandoverState state, std::uint64_t session,
                      const std::string& reason = {});
@@ -124,6 +125,7 @@ class LocatorService {
   bool offered_ = false;                 // old side: OFFER sent, READY not yet received
   bool taking_over_ = false;             // published from the boundary, old one not released yet
   std::set<std::string> expected_tags_;  // tags still to publish before releasing it
+  bool awaiting_own_sample_ = false;     // took over with no held sample of ours yet
   std::chrono::steady_clock::time_point step_since_, prepared_at_;
   std::deque<bus::TrackingSignals> held_;  // Joining: samples not published yet
   std::uint64_t last_incarnation_ = 0, last_sequence_ = 0;
