@@ -132,10 +132,13 @@ def main():
             r = subprocess.run([cli, "swap-locator", "--site", SITE, "--domain", domain,
                                 "--qos-profiles", QOS, "--old", old, "--new", new, "--log",
                                 os.path.join(out, f"{new}.log")], capture_output=True, text=True)
+            # The new locator outlives the command, also when the command
+            # fails after starting it (e.g. windows seen twice): stop it too.
+            m = re.search(r"\(pid (\d+)\)", r.stdout)
+            if m:
+                procs.append(int(m.group(1)))
             if r.returncode != 0:
                 sys.exit(f"failover_gaps: swap {i + 1} failed:\n{r.stdout}{r.stderr}")
-            m = re.search(r"\(pid (\d+)\)", r.stdout)
-            procs.append(int(m.group(1)))
             time.sleep(1)
             swaps.append(largest_gap(arrivals(arr), t, mono_ns()))
             duplicates += int(re.search(r"from both: (\d+)", r.stdout).group(1))
