@@ -102,11 +102,11 @@ TEST(LandmarcUp, ShowsEveryTagRestartsKilledServicesAndStopsOnSigterm) {
   // The locator first, then the aggregator; each one is reported and
   // restarted. The aggregator was on shared memory, so its successor runs
   // on UDP; the locator already was.
-  ::kill(before["landmarc-locator"], SIGKILL);
+  ::kill(before.at("landmarc-locator"), SIGKILL);
   ASSERT_TRUE(wait_for(
       [&] { return up.log().find("restarting landmarc-locator") != std::string::npos; }, 20s))
       << up.log();
-  ::kill(before["landmarc-aggregator"], SIGKILL);
+  ::kill(before.at("landmarc-aggregator"), SIGKILL);
   ASSERT_TRUE(wait_for(
       [&] {
         return up.log().find("landmarc-aggregator restarts on UDP only after a crash") !=
@@ -117,9 +117,14 @@ TEST(LandmarcUp, ShowsEveryTagRestartsKilledServicesAndStopsOnSigterm) {
   std::map<std::string, pid_t> after;
   ASSERT_TRUE(wait_for(
       [&] {
+        // All four running their programs (a child between fork and exec
+        // still runs `landmarc`), the two killed ones as new processes.
         after = children_of(up.pid());
-        return after.size() == 4 && after["landmarc-locator"] != before["landmarc-locator"] &&
-               after["landmarc-aggregator"] != before["landmarc-aggregator"];
+        auto running = [&](const char* name) { return after.count(name) == 1; };
+        return after.size() == 4 && running("landmarc-gateway") && running("landmarc-monitor") &&
+               running("landmarc-locator") && running("landmarc-aggregator") &&
+               after.at("landmarc-locator") != before.at("landmarc-locator") &&
+               after.at("landmarc-aggregator") != before.at("landmarc-aggregator");
       },
       30s))
       << "the killed services were not restarted:\n"
@@ -128,8 +133,8 @@ TEST(LandmarcUp, ShowsEveryTagRestartsKilledServicesAndStopsOnSigterm) {
   EXPECT_NE(log.find("landmarc-locator killed by signal 9"), std::string::npos) << log;
   EXPECT_NE(log.find("landmarc-aggregator killed by signal 9"), std::string::npos) << log;
   EXPECT_EQ(log.find("landmarc-locator restarts on UDP only"), std::string::npos) << log;
-  EXPECT_EQ(after["landmarc-gateway"], before["landmarc-gateway"]);
-  EXPECT_EQ(after["landmarc-monitor"], before["landmarc-monitor"]);
+  EXPECT_EQ(after.at("landmarc-gateway"), before.at("landmarc-gateway"));
+  EXPECT_EQ(after.at("landmarc-monitor"), before.at("landmarc-monitor"));
 
   // Estimates flow again: two more windows of every tag after both restarts.
   const long at_restart = estimates_received(up.log());
@@ -146,8 +151,10 @@ TEST(LandmarcUp, ShowsEveryTagRestartsKilledServicesAndStopsOnSigterm) {
   ASSERT_TRUE(status.has_value()) << "landmarc up did not stop within 40 s of SIGTERM";
   EXPECT_EQ(*status, 0) << up.log();
   EXPECT_NE(up.log().find("all services stopped"), std::string::npos) << up.log();
-  for (const auto& [name, pid] : after)
+  for (const auto& [name, pid] : after) {
+    ASSERT_GT(pid, 0) << name;
     EXPECT_TRUE(::kill(pid, 0) == -1 && errno == ESRCH) << name << " outlived landmarc up";
+  }
 }
 
 }  // namespace
