@@ -24,6 +24,7 @@
 #include "landmarc.h"
 #include "landmarc/dds/node.hpp"
 #include "landmarc/dds/service.hpp"
+#include "landmarc/dds/topics.hpp"
 #include "landmarc/evaluation.hpp"
 #include "landmarc/site.hpp"
 #include "landmarcPubSubTypes.h"
@@ -82,7 +83,7 @@ struct TagTrace {
 
 Action add_swap_locator_command(CLI::App& root) {
   struct Options {
-    std::string site, old_id, new_id, qos_profiles, transport = "udp", shard, log;
+    std::string site, old_id, new_id, qos_profiles, transport = dds::kLocatorTransport, shard, log;
     std::optional<int> strength;
     int domain = 0;
     double timeout_s = 60;

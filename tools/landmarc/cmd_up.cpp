@@ -22,6 +22,7 @@
 #include "landmarc.h"
 #include "landmarc/dds/node.hpp"
 #include "landmarc/dds/service.hpp"
+#include "landmarc/dds/topics.hpp"
 #include "landmarc/site.hpp"
 #include "landmarcPubSubTypes.h"
 #include "landmarc_internalPubSubTypes.h"
@@ -234,7 +235,7 @@ Action add_up_command(CLI::App& root) {
                       std::to_string(o->seed), "--wait-readers", "2"}));
     add_child("landmarc-aggregator",
               with({"--id", "aggregator", "--window", w, "--window-mode", o->window_mode}));
-    add_child("landmarc-locator", with({"--id", "locator-1"}, "udp"));
+    add_child("landmarc-locator", with({"--id", "locator-1"}, dds::kLocatorTransport));
     std::vector<std::string> monitor_args{"--id", "monitor"};
     if (o->window_mode == "tumbling") {
       monitor_args.push_back("--window");

@@ -1,5 +1,6 @@
 #include "landmarc/locator_service/locator_service.hpp"
 #include "landmarc/dds/service_main.hpp"
+#include "landmarc/dds/topics.hpp"
 
 #include <fmt/format.h>
 #include <spdlog/spdlog.h>
@@ -457,7 +458,8 @@ void LocatorService::handover_tick() {
     }
   } else if (role_ == Role::Active && taking_over_) {
     const bool late = now - step_since_ > timeout / 2;
-    if ((!expected_tags_.empty() || awaiting_own_sample_) && !late) return;
+    const bool published_all = expected_tags_.empty() && !awaiting_own_sample_;
+    if (!published_all && !late) return;
     // Every subscriber must hold our estimates before the old one unmatches;
     // one that has not matched our writer yet cannot acknowledge them, so
     // until it does the old one stays matched and keeps ownership.
@@ -465,7 +467,7 @@ void LocatorService::handover_tick() {
         locations_.get()->wait_for_acknowledgments(eprosima::fastrtps::Duration_t(0, 20'000'000)) ==
         eprosima::fastrtps::types::ReturnCode_t::RETCODE_OK;
     if (!acknowledged && !late) return;
-    if (!expected_tags_.empty() || awaiting_own_sample_)
+    if (!published_all)
       spdlog::warn("{} tag(s) of '{}' not estimated since the handover (e.g. {}); releasing it",
                    expected_tags_.size(), options_.replace,
                    expected_tags_.empty() ? "the next window's" : *expected_tags_.begin());
@@ -563,13 +565,9 @@ int LocatorService::run(dds::StopSource& stop) {
 }
 
 int locator_main(int argc, char** argv) {
-  // UDP by default: locators are the processes that get killed, replaced and
-  // restarted. Fast DDS 2.9 peers keep writing into a killed participant's
-  // shared-memory port, so a successor that reopens that port hears nothing
-  // (docs/services.md, "Restarts and shared memory").
   return dds::service_main<LocatorService, LocatorOptions>(
       argc, argv, "LANDMARC locator: publishes tag positions on landmarc/locations",
-      "landmarc-locator", "locator", add_locator_options, "udp");
+      "landmarc-locator", "locator", add_locator_options, dds::kLocatorTransport);
 }
 
 }  // namespace landmarc::locator_service

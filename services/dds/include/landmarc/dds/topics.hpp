@@ -34,4 +34,11 @@ inline constexpr TopicSpec kHealth{"landmarc/internal/health", "health_writer", 
 inline constexpr std::string_view kParticipantProfile = "landmarc_participant";
 inline constexpr std::string_view kParticipantProfileUdp = "landmarc_participant_udp";
 
+// --transport of landmarc-locator unless told otherwise: locators are the
+// processes that get killed, replaced and restarted, and Fast DDS 2.9 peers
+// keep writing into a killed participant's shared-memory port, so a successor
+// that reopens it hears nothing (docs/services.md, "Restarts and shared
+// memory"). Every other service defaults to shm.
+inline constexpr const char* kLocatorTransport = "udp";
+
 }  // namespace landmarc::dds
