@@ -14,6 +14,13 @@ endif()
 option(LANDMARC_NATIVE "Optimise for the build machine's processor" ON)
 option(LANDMARC_BUILD_TESTS "Build tests and benchmarks" ON)
 
+# Several build folders (Release, sanitizers, worktrees) compile the same
+# sources; ccache, when installed, lets them share the work.
+find_program(LANDMARC_CCACHE ccache)
+if(LANDMARC_CCACHE AND NOT CMAKE_CXX_COMPILER_LAUNCHER)
+  set(CMAKE_CXX_COMPILER_LAUNCHER ${LANDMARC_CCACHE})
+endif()
+
 find_package(fastcdr REQUIRED)
 find_package(fastrtps 2.9 REQUIRED)
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)
