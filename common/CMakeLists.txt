@@ -2,6 +2,7 @@
 # No DDS in here, so it is usable and testable on its own.
 add_library(landmarc_core STATIC
   src/site.cpp
+  src/input_limits.cpp
   src/line_reader.cpp
   src/tag_table.cpp
   src/csv.cpp
