@@ -29,6 +29,7 @@ add_library(landmarc_observability STATIC
   src/service_http.cpp
   src/accuracy_observer.cpp
   src/service_observer.cpp
+  src/output_watch.cpp
   ${WEB_ASSETS_CPP}
 )
 target_include_directories(landmarc_observability

@@ -92,6 +92,7 @@ Monitor::Monitor(const dds::CommonOptions& common, const MonitorOptions& options
   try {
     observer_ = std::make_unique<obs::AccuracyObserver>(site_, options_.observe, options_.window_s,
                                                         [this] { return health(); });
+    observer_->watch_output("estimates in", [this] { return counters_.estimates_in.load(); });
   } catch (const std::invalid_argument& e) {
     throw dds::ConfigError(fmt::format("alarm thresholds: {}", e.what()));
   }

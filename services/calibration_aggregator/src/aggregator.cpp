@@ -64,6 +64,7 @@ Aggregator::Aggregator(const dds::CommonOptions& common, const AggregatorOptions
       return obs::Health{false, fmt::format("no gateway matched on {}", dds::kReadings.topic)};
     return obs::Health{true, fmt::format("{} detections", counters_.detections_in.load())};
   });
+  observer_->watch_output("signals samples out", [this] { return counters_.signals_out.load(); });
   observer_->on_scrape([this](obs::ServiceMetrics& m) {
     obs::mirror(m.detections_in(), counters_.detections_in.load());
     obs::mirror(m.detections_out(), counters_.detections_used.load());

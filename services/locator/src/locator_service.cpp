@@ -98,6 +98,7 @@ LocatorService::LocatorService(const dds::CommonOptions& common, const LocatorOp
       return obs::Health{true, fmt::format("joining: taking over from '{}'", options_.replace)};
     return obs::Health{true, fmt::format("{} estimates", counters_.estimates_out.load())};
   });
+  observer_->watch_output("estimates out", [this] { return counters_.estimates_out.load(); });
   observer_->on_scrape([this](obs::ServiceMetrics& m) {
     obs::mirror(m.detections_in(), counters_.vectors_in.load());
     obs::mirror(m.detections_rejected("no_calibration"), counters_.no_calibration.load());

@@ -68,6 +68,10 @@ AccuracyObserver::AccuracyObserver(const Site& site, const ObserverOptions& opti
 
 AccuracyObserver::~AccuracyObserver() { stop(); }
 
+void AccuracyObserver::watch_output(std::string what, std::function<std::uint64_t()> output) {
+  http_->watch_output(std::move(what), options_.http.unhealthy_after_s, std::move(output));
+}
+
 int AccuracyObserver::start() {
   const int port = start_http(*http_, options_.http);
   if (port > 0)

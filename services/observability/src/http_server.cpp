@@ -13,6 +13,12 @@ namespace landmarc::obs {
 namespace {
 // Each open live stream holds a worker; the pool leaves room for scrapes.
 constexpr std::size_t kWorkerThreads = 16;
+
+std::int64_t steady_ns() {
+  return std::chrono::duration_cast<std::chrono::nanoseconds>(
+             std::chrono::steady_clock::now().time_since_epoch())
+      .count();
+}
 }  // namespace
 
 HttpServer::HttpServer(std::shared_ptr<ServiceMetrics> metrics, HealthCheck health)
@@ -37,6 +43,9 @@ HttpServer::HttpServer(std::shared_ptr<ServiceMetrics> metrics, HealthCheck heal
     Health h;
     try {
       h = health_ ? health_() : Health{true, "running"};
+      // A service that says it is fine but has stopped producing is not.
+      if (h.ok && output_watch_)
+        if (auto stalled = output_watch_->check(output_(), steady_ns())) h = {false, *stalled};
     } catch (const std::exception& e) {
       h = {false, fmt::format("health check failed: {}", e.what())};
     }
@@ -60,6 +69,13 @@ HttpServer::HttpServer(std::shared_ptr<ServiceMetrics> metrics, HealthCheck heal
 }
 
 HttpServer::~HttpServer() { stop(); }
+
+void HttpServer::watch_output(std::string what, double timeout_s,
+                              std::function<std::uint64_t()> output) {
+  if (thread_.joinable()) throw std::logic_error("watch_output after start");
+  output_watch_ = std::make_unique<OutputWatch>(std::move(what), timeout_s, steady_ns());
+  output_ = std::move(output);
+}
 
 int HttpServer::start(const std::string& host, int port) {
   if (thread_.joinable()) throw std::runtime_error("http server already started");

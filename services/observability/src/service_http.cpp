@@ -13,6 +13,11 @@ void add_http_options(CLI::App& app, HttpOptions& o, int default_port) {
       ->capture_default_str()
       ->check(CLI::Range(-1, 65535))
       ->each([&o](const std::string&) { o.port_given = true; });
+  app.add_option("--unhealthy-after", o.unhealthy_after_s,
+                 "Seconds without new output after which /healthz answers 503 (a service that "
+                 "is up but produces nothing is not healthy); 0 = never")
+      ->capture_default_str()
+      ->check(CLI::Range(0.0, 86400.0));
 }
 
 int start_http(HttpServer& server, const HttpOptions& o) {

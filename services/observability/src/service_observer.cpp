@@ -20,6 +20,10 @@ void ServiceObserver::on_scrape(std::function<void(ServiceMetrics&)> fill) {
   metrics_->on_scrape(std::move(fill));
 }
 
+void ServiceObserver::watch_output(std::string what, std::function<std::uint64_t()> output) {
+  http_->watch_output(std::move(what), options_.unhealthy_after_s, std::move(output));
+}
+
 int ServiceObserver::start() { return start_http(*http_, options_); }
 
 void ServiceObserver::stop() {

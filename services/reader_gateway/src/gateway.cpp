@@ -707,6 +707,7 @@ Gateway::Gateway(const dds::CommonOptions& common, const GatewayOptions& options
       return obs::Health{false, fmt::format("no aggregator matched on {}", dds::kReadings.topic)};
     return obs::Health{true, fmt::format("{} detections out", counters_.detections_out.load())};
   });
+  observer_->watch_output("detections out", [this] { return counters_.detections_out.load(); });
   observer_->on_scrape([this](obs::ServiceMetrics& m) {
     const auto unknown = counters_.unknown_reader.load();
     const auto rejected = counters_.rejected.load();

@@ -45,6 +45,9 @@ class AccuracyObserver {
                    std::optional<double> window_s, HealthCheck health);
   ~AccuracyObserver();
 
+  // /healthz also fails once `output` (atomics only) has not grown for
+  // --unhealthy-after seconds. Before start().
+  void watch_output(std::string what, std::function<std::uint64_t()> output);
   // Starts the HTTP server (port as the options say); returns the port or -1.
   int start();
   void stop();

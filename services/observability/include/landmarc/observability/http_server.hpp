@@ -11,6 +11,8 @@
 
 #include "landmarc/observability/metrics.hpp"
 
+#include "landmarc/observability/output_watch.hpp"
+
 namespace httplib {
 class Server;
 }
@@ -43,6 +45,10 @@ class HttpServer {
   httplib::Server& native() { return *server_; }
   // Called first thing in stop(), so that long-lived handlers can end.
   void on_stop(std::function<void()> hook);
+  // /healthz also fails once `output` (a running total, read on the HTTP
+  // threads: atomics only) has not grown for `timeout_s` (0: never). Call
+  // before start().
+  void watch_output(std::string what, double timeout_s, std::function<std::uint64_t()> output);
 
  private:
   std::shared_ptr<ServiceMetrics> metrics_;
@@ -50,6 +56,8 @@ class HttpServer {
   std::unique_ptr<httplib::Server> server_;
   std::thread thread_;
   std::vector<std::function<void()>> stop_hooks_;
+  std::unique_ptr<OutputWatch> output_watch_;
+  std::function<std::uint64_t()> output_;
   int port_ = 0;
 };
 

@@ -13,6 +13,7 @@ struct HttpOptions {
   std::string host = "127.0.0.1";  // containers pass 0.0.0.0
   int port = -1;                   // -1: off; 0: any free port
   bool port_given = false;         // set by the parser when --http-port was on the command line
+  double unhealthy_after_s = 0;     // --unhealthy-after: /healthz fails when output stops (0: never)
 };
 
 // default_port: what --http-port is without the flag (-1 = no HTTP).

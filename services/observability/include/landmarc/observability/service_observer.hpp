@@ -28,6 +28,10 @@ class ServiceObserver {
   // Runs before every scrape (on the HTTP thread: read atomics only).
   void on_scrape(std::function<void(ServiceMetrics&)> fill);
 
+  // /healthz also fails once `output` (a running total; atomics only) has
+  // not grown for --unhealthy-after seconds. Before start().
+  void watch_output(std::string what, std::function<std::uint64_t()> output);
+
   int start();  // the port, or -1 when HTTP is off
   void stop();
 
