@@ -1,4 +1,3 @@
-# syntax=docker/dockerfile:1
 # One image for every LANDMARC service. The first argument picks the service:
 #   gateway | aggregator | locator | monitor | discovery | landmarc | <any command>
 # Build:  docker build -t landmarc:latest .
@@ -13,7 +12,7 @@ RUN apt-get update -q \
       build-essential cmake ninja-build pkg-config ca-certificates \
       libfastrtps-dev libfastcdr-dev fastddsgen default-jre-headless \
       libeigen3-dev libprotobuf-dev protobuf-compiler libspdlog-dev libfmt-dev \
-      libcli11-dev nlohmann-json3-dev libssl-dev \
+      libcli11-dev nlohmann-json3-dev libssl-dev prometheus-cpp-dev libcpp-httplib-dev \
  && rm -rf /var/lib/apt/lists/*
 WORKDIR /src
 COPY . /src
@@ -35,6 +34,7 @@ ARG DEBIAN_FRONTEND=noninteractive
 RUN apt-get update -q \
  && apt-get install -y -q --no-install-recommends \
       libfastrtps2.9 libfastcdr1 libprotobuf32 libspdlog1.10 libfmt9 libssl3 \
+      libprometheus-cpp-core1.0 libprometheus-cpp-pull1.0 libcpp-httplib0.11 \
       fastdds-tools openssl ca-certificates \
  && rm -rf /var/lib/apt/lists/* \
  && groupadd --system --gid 10001 landmarc \

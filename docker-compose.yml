@@ -7,6 +7,18 @@
 #   docker-compose up -d --scale locator-standby=2        # more standbys
 #   docker-compose --profile readers up -d --scale gateway-tcp=3   # TCP ingest gateways
 #
+# The demo runs the paper's power-level testbed on a SIMULATED clock 60 times
+# faster than real time, with 240 s windows (one full 8-range scan of the RF
+# Code readers), as `landmarc up` does: estimates of every tracking tag reach
+# the dashboard within about 15 s of `up`. At 1x real time one scan takes
+# 240 s and the first estimates four to eight minutes, so set
+# LANDMARC_SPEED=1 only together with LANDMARC_UNHEALTHY_AFTER of at least two
+# windows (600). For RSSI sites set LANDMARC_WINDOW (e.g. 15).
+#
+# Health means producing: each service's /healthz answers 503 once its output
+# (detections, signal vectors, estimates) has not grown for
+# LANDMARC_UNHEALTHY_AFTER seconds (default 60), not only when it is down.
+#
 # Every service talks UDP only (--transport udp: the UDP-only participant
 # profile of deploy/qos/landmarc_qos.xml): shared memory does not cross
 # containers. Discovery is SPDP multicast on the bridge network; for networks
@@ -38,11 +50,13 @@ services:
     command:
       - gateway
       - --source=sim
+      - --speed=${LANDMARC_SPEED:-60}
       - --site=/etc/landmarc/site.json
       - --transport=udp
       - --id=gateway-sim
       - --http-host=0.0.0.0
       - --http-port=8080
+      - --unhealthy-after=${LANDMARC_UNHEALTHY_AFTER:-60}
 
   # Gateways for real readers (TCP text line protocol on 7000). Scaled
   # replicas take their instance id from the container's hostname.
@@ -65,10 +79,12 @@ services:
     command:
       - aggregator
       - --site=/etc/landmarc/site.json
+      - --window=${LANDMARC_WINDOW:-240}
       - --transport=udp
       - --id=aggregator
       - --http-host=0.0.0.0
       - --http-port=8080
+      - --unhealthy-after=${LANDMARC_UNHEALTHY_AFTER:-60}
 
   # Exclusive ownership of landmarc/locations: the strongest live writer owns
   # each tag; the standby takes over when the primary stops, or 0.5 s (its
@@ -83,6 +99,7 @@ services:
       - --strength=10
       - --http-host=0.0.0.0
       - --http-port=8080
+      - --unhealthy-after=${LANDMARC_UNHEALTHY_AFTER:-60}
 
   locator-standby:
     <<: *landmarc-service
@@ -93,16 +110,19 @@ services:
       - --strength=5
       - --http-host=0.0.0.0
       - --http-port=8080
+      - --unhealthy-after=${LANDMARC_UNHEALTHY_AFTER:-60}
 
   monitor:
     <<: *landmarc-service
     command:
       - monitor
       - --site=/etc/landmarc/site.json
+      - --window=${LANDMARC_WINDOW:-240}
       - --transport=udp
       - --id=monitor
       - --http-host=0.0.0.0
       - --http-port=8080
+      - --unhealthy-after=${LANDMARC_UNHEALTHY_AFTER:-60}
     ports:
       - "${LANDMARC_DASHBOARD_PORT:-8080}:8080"
 

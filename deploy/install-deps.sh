@@ -21,6 +21,8 @@ PACKAGES=(
   procps iproute2 netcat-openbsd
   # deployment: compose file validation, DDS Security PKI
   docker-compose python3-yaml openssl
+  # containers: the engine and a local Debian base image (deploy/docker/prepare-engine.sh)
+  docker.io debootstrap
   # observability: Prometheus metrics, HTTP server, dashboard tests in headless Chromium
   prometheus-cpp-dev libcpp-httplib-dev chromium fonts-dejavu-core
 )

@@ -35,3 +35,29 @@ add_test(NAME deploy.security_services
                  ${LANDMARC_SERVICE_BIN_DIR} $<TARGET_FILE:landmarc-dds-probe>)
 set_tests_properties(deploy.security_services PROPERTIES LABELS security TIMEOUT 300
                      SKIP_RETURN_CODE 77 RUN_SERIAL TRUE)
+
+# Real containers on a real Docker engine (label container; root only, exit
+# 77 = skipped elsewhere). The image is built once per run (the fixture) and
+# shared by the compose tests; they take the engine in turn (RESOURCE_LOCK).
+add_test(NAME deploy.container_image
+         COMMAND ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/test_containers.py image
+                 ${PROJECT_SOURCE_DIR})
+set_tests_properties(deploy.container_image PROPERTIES LABELS container TIMEOUT 3600
+                     SKIP_RETURN_CODE 77 FIXTURES_SETUP landmarc_image
+                     RESOURCE_LOCK docker_engine)
+set(_containers ${CMAKE_CURRENT_SOURCE_DIR}/test_containers.py)
+add_test(NAME deploy.container_compose
+         COMMAND ${Python3_EXECUTABLE} ${_containers} compose ${PROJECT_SOURCE_DIR}
+                 $<TARGET_FILE:cyclone_subscriber>)
+add_test(NAME deploy.container_discovery
+         COMMAND ${Python3_EXECUTABLE} ${_containers} variant ${PROJECT_SOURCE_DIR} discovery)
+add_test(NAME deploy.container_secure
+         COMMAND ${Python3_EXECUTABLE} ${_containers} variant ${PROJECT_SOURCE_DIR} secure)
+add_test(NAME deploy.container_scale
+         COMMAND ${Python3_EXECUTABLE} ${_containers} scale ${PROJECT_SOURCE_DIR})
+add_test(NAME deploy.container_faults
+         COMMAND ${Python3_EXECUTABLE} ${_containers} faults ${PROJECT_SOURCE_DIR})
+set_tests_properties(deploy.container_compose deploy.container_discovery deploy.container_secure
+                     deploy.container_scale deploy.container_faults
+                     PROPERTIES LABELS container TIMEOUT 600 SKIP_RETURN_CODE 77
+                     FIXTURES_REQUIRED landmarc_image RESOURCE_LOCK docker_engine)

@@ -1,0 +1,505 @@
+#!/usr/bin/env python3
+"""The containers for real: builds the image with the shipped Dockerfile and
+runs the shipped compose files on a real Docker engine.
+
+  test_containers.py image    SRC              build the image; --help and ldd of every binary in it
+  test_containers.py compose  SRC CYCLONE_SUB  up, healthy, estimates, Cyclone DDS, failover, down
+  test_containers.py variant  SRC discovery|secure   up, healthy, estimates flow, down
+  test_containers.py scale    SRC              --scale locator-standby=2; TCP readers on 2 gateways
+  test_containers.py faults   SRC              a missing site file, a bad domain id: exit with reason
+
+Every compose project is named after this process (lmct<pid>) and brought
+down with its volumes whatever happens, so runs never see each other's
+containers. Needs root (or the docker group); exits 77 (skipped) when no
+engine can be had. Timings go to stdout for the README's figures.
+"""
+import json
+import os
+import shutil
+import socket
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+import urllib.request
+
+IMAGE = os.environ.get("LANDMARC_IMAGE", "landmarc:latest")
+SKIP = 77
+
+
+def log(msg):
+    print(f"[{time.strftime('%H:%M:%S')}] {msg}", flush=True)
+
+
+def run(cmd, check=True, timeout=None, env=None, capture=True, **kw):
+    r = subprocess.run(cmd, capture_output=capture, text=True, timeout=timeout, env=env, **kw)
+    if check and r.returncode != 0:
+        raise RuntimeError(f"{' '.join(cmd)} exited {r.returncode}:\n{r.stdout}\n{r.stderr}")
+    return r
+
+
+def free_port():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def prepare_engine(src):
+    if os.geteuid() != 0:
+        print("SKIP: needs root to start a Docker engine (CI runs as root)")
+        sys.exit(SKIP)
+    r = run([os.path.join(src, "deploy/docker/prepare-engine.sh")], check=False, timeout=1800)
+    print(r.stdout, end="")
+    if r.returncode != 0:
+        raise RuntimeError(f"prepare-engine.sh failed:\n{r.stderr}")
+
+
+def http_get(url, timeout=5):
+    with urllib.request.urlopen(url, timeout=timeout) as resp:
+        return resp.status, resp.read().decode()
+
+
+def wait_until(what, predicate, timeout_s, interval_s=1.0):
+    """Polls predicate() (a value or None) until it gives a value."""
+    deadline = time.monotonic() + timeout_s
+    last_error = None
+    while time.monotonic() < deadline:
+        try:
+            value = predicate()
+            if value:
+                return value
+        except Exception as e:  # a refused connection while starting is normal
+            last_error = e
+        time.sleep(interval_s)
+    raise RuntimeError(f"timed out after {timeout_s} s waiting for {what}"
+                       + (f" (last error: {last_error})" if last_error else ""))
+
+
+def site_tracking_ids(src, site_rel):
+    with open(os.path.join(src, site_rel)) as f:
+        site = json.load(f)
+    return sorted(t["id"] for t in site.get("tracking_tags", site.get("trackingTags", [])))
+
+
+class Project:
+    """One compose project, always brought down with its volumes."""
+
+    def __init__(self, src, files=("docker-compose.yml",), profiles=(), env=None, name=None):
+        self.src = src
+        self.name = name or f"lmct{os.getpid()}"
+        self.base = ["docker-compose", "--project-directory", src, "-p", self.name]
+        for f in files:
+            self.base += ["-f", os.path.join(src, f)]
+        for p in profiles:
+            self.base += ["--profile", p]
+        self.env = dict(os.environ)
+        self.env.update(env or {})
+
+    def compose(self, *args, check=True, timeout=600):
+        return run(self.base + list(args), check=check, timeout=timeout, env=self.env)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        if exc[0] is not None:
+            r = self.compose("logs", "--no-color", "--tail", "60", check=False)
+            print("---- docker-compose logs (last 60 lines each) ----\n" + r.stdout[-20000:])
+        self.down()
+
+    def down(self):
+        t0 = time.monotonic()
+        self.compose("down", "-v", "--remove-orphans", "-t", "10", check=False)
+        log(f"{self.name}: down in {time.monotonic() - t0:.1f} s")
+
+    def containers(self, service=None, all_states=True):
+        cmd = ["docker", "ps", "-q", "--filter", f"label=com.docker.compose.project={self.name}"]
+        if all_states:
+            cmd.insert(2, "-a")
+        if service:
+            cmd += ["--filter", f"label=com.docker.compose.service={service}"]
+        return [c for c in run(cmd).stdout.split() if c]
+
+    def inspect(self, cid):
+        return json.loads(run(["docker", "inspect", cid]).stdout)[0]
+
+    def health(self):
+        """{container name: health status} of the running project."""
+        out = {}
+        for cid in self.containers():
+            d = self.inspect(cid)
+            state = d["State"]
+            out[d["Name"].lstrip("/")] = state.get("Health", {}).get("Status", state["Status"])
+        return out
+
+    def wait_healthy(self, expected, timeout_s):
+        def all_healthy():
+            h = self.health()
+            return h if len(h) == expected and all(s == "healthy" for s in h.values()) else None
+        try:
+            return wait_until(f"{expected} healthy containers", all_healthy, timeout_s, 2)
+        except RuntimeError:
+            print(f"health now: {self.health()}")
+            raise
+
+    def assert_gone(self):
+        leftovers = []
+        leftovers += self.containers()
+        nets = run(["docker", "network", "ls", "-q", "--filter",
+                    f"label=com.docker.compose.project={self.name}"]).stdout.split()
+        vols = run(["docker", "volume", "ls", "-q", "--filter",
+                    f"label=com.docker.compose.project={self.name}"]).stdout.split()
+        if leftovers or nets or vols:
+            raise RuntimeError(f"docker-compose down left containers {leftovers}, networks {nets}, "
+                               f"volumes {vols}")
+        log(f"{self.name}: no container, network or volume left")
+
+
+def dashboard_estimates(port):
+    status, body = http_get(f"http://127.0.0.1:{port}/api/estimates")
+    if status != 200:
+        return None
+    data = json.loads(body)
+    rows = data if isinstance(data, list) else data.get("estimates", data.get("tags", []))
+    return {r.get("tag_id", r.get("tag")) for r in rows}
+
+
+def wait_all_tags(port, tags, timeout_s):
+    def have_all():
+        seen = dashboard_estimates(port)
+        return seen if seen is not None and set(tags) <= seen else None
+    return wait_until(f"estimates of every tracking tag {tags} on /api/estimates", have_all,
+                      timeout_s, 1)
+
+
+# --- image ---------------------------------------------------------------------
+
+BINARIES = ["landmarc", "landmarc-gateway", "landmarc-aggregator", "landmarc-locator",
+            "landmarc-monitor"]
+
+
+def cmd_image(src):
+    prepare_engine(src)
+    t0 = time.monotonic()
+    r = run(["docker", "build", "-t", IMAGE, src], check=False, timeout=3600)
+    build_s = time.monotonic() - t0
+    if r.returncode != 0:
+        print(r.stdout[-20000:], r.stderr[-5000:])
+        raise RuntimeError("docker build failed")
+    size = int(run(["docker", "image", "inspect", "-f", "{{.Size}}", IMAGE]).stdout.strip())
+    log(f"image {IMAGE}: built in {build_s:.0f} s, {size / 1e6:.0f} MB")
+
+    # Every binary finds every shared library, and answers --help.
+    script = "; ".join(
+        [f"ldd /usr/local/bin/{b} | grep -q 'not found' && echo MISSING {b}" for b in BINARIES]
+        + ["ldd /usr/bin/fast-discovery-server | grep -q 'not found' && echo MISSING discovery",
+           "true"])
+    r = run(["docker", "run", "--rm", "--entrypoint", "bash", IMAGE, "-c", script])
+    if "MISSING" in r.stdout:
+        raise RuntimeError(f"shared libraries missing in the image:\n{r.stdout}")
+    for service in ["gateway", "aggregator", "locator", "monitor", "landmarc"]:
+        r = run(["docker", "run", "--rm", IMAGE, service, "--help"], check=False)
+        if r.returncode != 0 or "--help" not in r.stdout + r.stderr:
+            raise RuntimeError(f"{service} --help in the image exited {r.returncode}:\n"
+                               f"{r.stdout}{r.stderr}")
+    r = run(["docker", "run", "--rm", IMAGE, "discovery", "--help"], check=False)
+    if "Server" not in r.stdout + r.stderr and "server" not in r.stdout + r.stderr:
+        raise RuntimeError(f"discovery --help: {r.stdout}{r.stderr}")
+    # Lean: no compiler, no headers of -dev packages.
+    r = run(["docker", "run", "--rm", "--entrypoint", "bash", IMAGE, "-c",
+             "command -v g++ c++ cc gcc cmake; ls /usr/include/fastdds 2>/dev/null | head -1; "
+             "dpkg -l | awk '$2 ~ /-dev(:|$)/ {print $2}'"], check=False)
+    if r.stdout.strip():
+        raise RuntimeError(f"the runtime image holds build tools or -dev packages:\n{r.stdout}")
+    log("every binary runs --help and finds its libraries; no compiler or -dev package")
+
+
+# --- compose --------------------------------------------------------------------
+
+SITE = "deploy/sites/paper-standard.json"
+
+
+class CycloneListener:
+    """The Cyclone DDS subscriber on the host, on the compose network's bridge:
+    one CSV line per sample, locator_id in column 7."""
+
+    def __init__(self, binary, domain, bridge_ip, workdir):
+        cfg = os.path.join(workdir, "cyclonedds.xml")
+        with open(cfg, "w") as f:
+            f.write("<CycloneDDS><Domain id='any'><General><Interfaces>"
+                    f"<NetworkInterface address='{bridge_ip}'/></Interfaces>"
+                    "<AllowMulticast>true</AllowMulticast></General></Domain></CycloneDDS>")
+        env = dict(os.environ, CYCLONEDDS_URI=f"file://{cfg}")
+        self.proc = subprocess.Popen(["stdbuf", "-oL", binary, str(domain), "100000000", "3600"],
+                                     stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
+                                     env=env)
+        self.samples = []  # (monotonic arrival, tag, locator_id)
+        self.lock = threading.Lock()
+        self.thread = threading.Thread(target=self._read, daemon=True)
+        self.thread.start()
+
+    def _read(self):
+        for line in self.proc.stdout:
+            cols = line.rstrip("\n").split(",")
+            if len(cols) >= 7:
+                with self.lock:
+                    self.samples.append((time.monotonic(), cols[0], cols[6]))
+
+    def since(self, t):
+        with self.lock:
+            return [s for s in self.samples if s[0] >= t]
+
+    def stop(self):
+        self.proc.terminate()
+        try:
+            self.proc.wait(10)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+
+
+def network_gateway(project):
+    cid = project.containers("monitor")[0]
+    nets = project.inspect(cid)["NetworkSettings"]["Networks"]
+    net = next(iter(nets.values()))
+    ip = run(["docker", "network", "inspect", "-f", "{{(index .IPAM.Config 0).Gateway}}",
+              net["NetworkID"]]).stdout.strip()
+    return ip
+
+
+def main_pid(project, service):
+    """Host pid of the service process inside a container (the child of its init)."""
+    cid = project.containers(service, all_states=False)[0]
+    top = run(["docker", "top", cid, "-eo", "pid,args"]).stdout.splitlines()[1:]
+    for row in top:
+        pid, args = row.strip().split(None, 1)
+        if "/usr/local/bin/landmarc-" in args:
+            return int(pid), cid
+    raise RuntimeError(f"no landmarc process in {service}: {top}")
+
+
+def cmd_compose(src, cyclone_subscriber):
+    prepare_engine(src)
+    domain = 225 + os.getpid() % 8  # away from the host tests' domains (20..219)
+    port = free_port()
+    tags = site_tracking_ids(src, SITE)
+    work = tempfile.mkdtemp(prefix="landmarc-containers.")
+    env = {"LANDMARC_DOMAIN_ID": str(domain), "LANDMARC_DASHBOARD_PORT": str(port)}
+    env.pop("LANDMARC_SITE", None)
+    with Project(src, env=env) as p:
+        t0 = time.monotonic()
+        p.compose("up", "-d")
+        up_s = time.monotonic() - t0
+        wait_all_tags(port, tags, 90)
+        first_s = time.monotonic() - t0
+        log(f"compose up -d returned in {up_s:.1f} s; every tracking tag on /api/estimates "
+            f"{first_s:.1f} s after it")
+        if first_s > 30 + up_s:
+            raise RuntimeError(f"estimates for every tag took {first_s:.0f} s (promised: 30 s)")
+        p.wait_healthy(5, 120)
+        log(f"all 5 containers healthy by their own checks {time.monotonic() - t0:.1f} s after up")
+        status, page = http_get(f"http://127.0.0.1:{port}/")
+        if status != 200 or "<html" not in page.lower():
+            raise RuntimeError(f"dashboard page: HTTP {status}")
+
+        cyclone = CycloneListener(cyclone_subscriber, domain, network_gateway(p), work)
+        try:
+            def primary_owns_all():
+                recent = cyclone.since(time.monotonic() - 6)
+                owners = {tag: loc for _, tag, loc in recent}
+                return owners if set(tags) <= set(owners) and \
+                    all(v == "locator-primary" for v in owners.values()) else None
+            owners = wait_until("Cyclone DDS samples of every tag from locator-primary",
+                                primary_owns_all, 60)
+            log(f"Cyclone DDS subscriber on the host receives landmarc/locations "
+                f"({len(owners)} tags, written by locator-primary)")
+
+            # SIGKILL of the primary locator's process: its init exits, the
+            # restart policy brings the container back.
+            pid, cid = main_pid(p, "locator-primary")
+            restarts = p.inspect(cid)["RestartCount"]
+            t_kill = time.monotonic()
+            os.kill(pid, 9)
+            log(f"SIGKILL to locator-primary (host pid {pid})")
+
+            def standby_delivers():
+                after = [s for s in cyclone.since(t_kill) if s[2] != "locator-primary"]
+                return after[0] if after else None
+            first = wait_until("an estimate from the standby after the kill", standby_delivers, 30,
+                               0.1)
+            gap = first[0] - t_kill
+            log(f"failover: first estimate from '{first[2]}' {gap:.2f} s after the kill")
+
+            def restarted():
+                d = p.inspect(cid)
+                return d["State"]["Running"] and d["RestartCount"] > restarts
+            wait_until("the restart policy to restart locator-primary", restarted, 60)
+            t_back = time.monotonic()
+
+            def primary_regains():
+                recent = [s for s in cyclone.since(t_back) if s[0] > time.monotonic() - 6]
+                owners = {tag: loc for _, tag, loc in recent}
+                return owners if set(tags) <= set(owners) and \
+                    all(v == "locator-primary" for v in owners.values()) else None
+            wait_until("the restarted primary to own every tag again", primary_regains, 60)
+            log(f"the restarted primary owns every tag again "
+                f"{time.monotonic() - t_back:.1f} s after its restart")
+        finally:
+            cyclone.stop()
+        wait_all_tags(port, tags, 30)
+        p.down()
+        p.assert_gone()
+    shutil.rmtree(work, ignore_errors=True)
+
+
+def cmd_variant(src, variant):
+    prepare_engine(src)
+    domain = 225 + os.getpid() % 8
+    port = free_port()
+    tags = site_tracking_ids(src, SITE)
+    files = ["docker-compose.yml", f"deploy/compose/docker-compose.{variant}.yml"]
+    env = {"LANDMARC_DOMAIN_ID": str(domain), "LANDMARC_DASHBOARD_PORT": str(port)}
+    expected = 5
+    pki = None
+    if variant == "discovery":
+        expected = 6
+    if variant == "secure":
+        pki = os.path.join(src, "deploy/security/out")
+        if not os.path.exists(os.path.join(pki, "container-profiles")):
+            run([os.path.join(src, "deploy/security/make-pki.sh"), "--owner", "10001"])
+    with Project(src, files=files, env=env) as p:
+        t0 = time.monotonic()
+        p.compose("up", "-d")
+        wait_all_tags(port, tags, 120)
+        log(f"{variant}: every tracking tag on /api/estimates {time.monotonic() - t0:.1f} s "
+            "after up")
+        p.wait_healthy(expected, 120)
+        log(f"{variant}: all {expected} containers healthy")
+        p.down()
+        p.assert_gone()
+
+
+def send_lines(host, port, lines):
+    with socket.create_connection((host, port), timeout=10) as s:
+        s.sendall("".join(lines).encode())
+        s.shutdown(socket.SHUT_WR)
+        s.settimeout(10)
+        try:
+            while s.recv(4096):
+                pass
+        except socket.timeout:
+            pass
+
+
+def cmd_scale(src):
+    prepare_engine(src)
+    domain = 225 + os.getpid() % 8
+    port = free_port()
+    tags = site_tracking_ids(src, SITE)
+    env = {"LANDMARC_DOMAIN_ID": str(domain), "LANDMARC_DASHBOARD_PORT": str(port)}
+    with Project(src, env=env) as p:
+        p.compose("up", "-d", "--scale", "locator-standby=2")
+        wait_all_tags(port, tags, 90)
+        p.wait_healthy(6, 120)
+        log("--scale locator-standby=2: 6 containers healthy, every tag estimated")
+        p.down()
+        p.assert_gone()
+
+    # Real readers over TCP, split over two gateway replicas; no simulator.
+    work = tempfile.mkdtemp(prefix="landmarc-containers.")
+    readings = os.path.join(work, "readings.csv")
+    run(["docker", "run", "--rm", "-v", f"{work}:/out", "--user", "0", IMAGE, "landmarc",
+         "simulate", "--site", f"/etc/landmarc/sites/{os.path.basename(SITE)}", "--duration",
+         "1200", "--readings", "/out/readings.csv"])
+    with open(readings) as f:
+        rows = f.read().splitlines()[1:]
+    lines = [r + "\n" for r in rows if r]
+    env2 = dict(env, LANDMARC_SPEED="60")
+    with Project(src, profiles=["readers"], env=env2) as p:
+        p.compose("up", "-d", "--scale", "gateway-tcp=2", "--scale", "gateway=0")
+        p.wait_healthy(6, 120)
+        ports = []
+        for i in (1, 2):
+            out = p.compose("port", "--index", str(i), "gateway-tcp", "7000").stdout.strip()
+            ports.append(int(out.rsplit(":", 1)[1]))
+        half = len(lines) // 2
+        # Detections of one window must not be split by event time across a
+        # slow and a fast connection: both halves go at once, in time order.
+        by_gateway = [lines[0::2], lines[1::2]]
+        threads = [threading.Thread(target=send_lines, args=("127.0.0.1", ports[i], by_gateway[i]))
+                   for i in (0, 1)]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+        log(f"sent {len(lines)} detections over TCP to gateway replicas on ports {ports} "
+            f"({half} each)")
+        wait_all_tags(port, tags, 60)
+        log("TCP detections through two gateway replicas reached the estimates of every tag")
+        p.down()
+        p.assert_gone()
+    shutil.rmtree(work, ignore_errors=True)
+
+
+def cmd_faults(src):
+    prepare_engine(src)
+    port = free_port()
+    env = {"LANDMARC_DOMAIN_ID": "225", "LANDMARC_DASHBOARD_PORT": str(port),
+           "LANDMARC_SITE": "/nonexistent/site.json"}
+    with Project(src, env=env) as p:
+        p.compose("up", "-d", "--no-start", check=False)
+        r = p.compose("up", "-d", check=False)
+        # Docker refuses to mount a missing file or makes a directory of it;
+        # either way the service must say so and not run.
+        def stopped_with_reason():
+            logs = p.compose("logs", "--no-color", "aggregator", check=False).stdout
+            states = {n: s for n, s in p.health().items()}
+            return logs if ("site" in logs.lower() and "aggregator" in "".join(states)) else None
+        if r.returncode == 0:
+            logs = wait_until("the aggregator to log why it cannot start", stopped_with_reason, 60)
+            log(f"missing site file: {logs.strip().splitlines()[-1]}")
+        else:
+            log(f"missing site file refused by docker-compose: {r.stderr.strip().splitlines()[-1]}")
+    env = {"LANDMARC_DOMAIN_ID": "999", "LANDMARC_DASHBOARD_PORT": str(port)}
+    with Project(src, env=env) as p:
+        p.compose("up", "-d", "aggregator")
+        def exited_with_reason():
+            cid = p.containers("aggregator")[0]
+            d = p.inspect(cid)
+            logs = run(["docker", "logs", cid], check=False)
+            text = logs.stdout + logs.stderr
+            return text if "domain" in text.lower() and (
+                d["RestartCount"] > 0 or not d["State"]["Running"]) else None
+        text = wait_until("the aggregator to exit on domain 999", exited_with_reason, 60)
+        log(f"LANDMARC_DOMAIN_ID=999: {text.strip().splitlines()[-1]}")
+
+
+def main(argv):
+    if len(argv) < 3:
+        print(__doc__)
+        return 2
+    mode, src = argv[1], os.path.abspath(argv[2])
+    t0 = time.monotonic()
+    try:
+        if mode == "image":
+            cmd_image(src)
+        elif mode == "compose":
+            cmd_compose(src, argv[3])
+        elif mode == "variant":
+            cmd_variant(src, argv[3])
+        elif mode == "scale":
+            cmd_scale(src)
+        elif mode == "faults":
+            cmd_faults(src)
+        else:
+            print(__doc__)
+            return 2
+    except RuntimeError as e:
+        print(f"FAIL: {e}")
+        return 1
+    log(f"{mode}: passed in {time.monotonic() - t0:.0f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv))
