@@ -44,6 +44,42 @@ if(LANDMARC_NATIVE)
   endif()
 endif()
 
+# Sanitizer builds (deploy/test.sh --sanitize address|thread), every target
+# alike: "address" is AddressSanitizer + UndefinedBehaviorSanitizer, with
+# float-cast-overflow (not part of -fsanitize=undefined) where the compiler
+# has it; "thread" is ThreadSanitizer. Any report fails the program.
+set(LANDMARC_SANITIZE "" CACHE STRING "Sanitizer build: address (ASan+UBSan) or thread (TSan)")
+set_property(CACHE LANDMARC_SANITIZE PROPERTY STRINGS "" address thread)
+# libFuzzer targets under tests/fuzz (clang only; deploy/test.sh --fuzz).
+option(LANDMARC_FUZZ "Build the libFuzzer targets (needs clang)" OFF)
+set(_landmarc_sanitize_flags "")
+if(LANDMARC_SANITIZE STREQUAL "address")
+  set(_landmarc_sanitize_flags -fsanitize=address,undefined -fno-sanitize-recover=all)
+  include(CheckCXXCompilerFlag)
+  set(CMAKE_REQUIRED_LINK_OPTIONS -fsanitize=float-cast-overflow)
+  check_cxx_compiler_flag(-fsanitize=float-cast-overflow LANDMARC_HAVE_FLOAT_CAST_OVERFLOW)
+  unset(CMAKE_REQUIRED_LINK_OPTIONS)
+  if(LANDMARC_HAVE_FLOAT_CAST_OVERFLOW)
+    list(APPEND _landmarc_sanitize_flags -fsanitize=float-cast-overflow)
+  endif()
+elseif(LANDMARC_SANITIZE STREQUAL "thread")
+  set(_landmarc_sanitize_flags -fsanitize=thread)
+elseif(NOT LANDMARC_SANITIZE STREQUAL "")
+  message(FATAL_ERROR "LANDMARC_SANITIZE: '${LANDMARC_SANITIZE}' is neither address nor thread")
+endif()
+if(LANDMARC_FUZZ)
+  if(NOT CMAKE_CXX_COMPILER_ID STREQUAL "Clang")
+    message(FATAL_ERROR "LANDMARC_FUZZ needs clang (libFuzzer): configure with -DCMAKE_CXX_COMPILER=clang++")
+  endif()
+  # Coverage for the fuzzer in every library; the targets add the driver.
+  set(_landmarc_sanitize_flags -fsanitize=fuzzer-no-link,address,undefined
+      -fno-sanitize-recover=all -fsanitize=float-cast-overflow)
+endif()
+if(_landmarc_sanitize_flags)
+  add_compile_options(${_landmarc_sanitize_flags} -fno-omit-frame-pointer)
+  add_link_options(${_landmarc_sanitize_flags})
+endif()
+
 add_subdirectory(idl)
 add_subdirectory(common)
 add_subdirectory(services)

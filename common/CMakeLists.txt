@@ -6,6 +6,7 @@ add_library(landmarc_core STATIC
   src/line_reader.cpp
   src/tag_table.cpp
   src/csv.cpp
+  src/output_file.cpp
   src/signals.cpp
   src/locator.cpp
   src/offline.cpp
@@ -16,7 +17,8 @@ add_library(landmarc_core STATIC
   src/alarms.cpp
 )
 target_include_directories(landmarc_core PUBLIC include)
+find_package(nlohmann_json 3 REQUIRED)
 target_link_libraries(landmarc_core
   PUBLIC landmarc_proto Eigen3::Eigen spdlog::spdlog
-  PRIVATE landmarc_warnings)
+  PRIVATE landmarc_warnings nlohmann_json::nlohmann_json)
 set_target_properties(landmarc_core PROPERTIES POSITION_INDEPENDENT_CODE ON)

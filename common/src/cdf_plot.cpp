@@ -1,5 +1,7 @@
 #include "landmarc/cdf_plot.hpp"
 
+#include "landmarc/output_file.hpp"
+
 #include <fmt/format.h>
 
 #include <algorithm>
@@ -113,10 +115,9 @@ std::string render_cdf_svg(const std::string& title, const std::vector<CdfSeries
 
 void write_cdf_svg(const std::filesystem::path& path, const std::string& title,
                    const std::vector<CdfSeries>& series) {
-  std::ofstream out(path, std::ios::binary | std::ios::trunc);
-  if (!out) throw std::runtime_error(fmt::format("{}: cannot write", path.string()));
-  out << render_cdf_svg(title, series);
-  if (!out) throw std::runtime_error(fmt::format("{}: write failed", path.string()));
+  OutputFile out(path);
+  out.write(render_cdf_svg(title, series));
+  out.finish();
 }
 
 }  // namespace landmarc

@@ -1,5 +1,7 @@
 #include "landmarc/offline.hpp"
 
+#include <spdlog/spdlog.h>
+
 namespace landmarc {
 
 Estimate to_estimate(const Location& loc, double window_start_s, const std::string& tag_id,
@@ -37,9 +39,13 @@ std::vector<Estimate> locate_windows(const std::vector<WindowSignals>& windows, 
 
 std::vector<Estimate> locate_readings(const std::vector<Reading>& readings, const Site& site,
                                       const TagTable& tags, const LocateOptions& options) {
-  return locate_windows(
-      window_signals(readings, site.reader_count(), site.missing_value, options.window_s), site,
-      tags, options.k);
+  std::size_t out_of_range = 0;
+  auto windows = window_signals(readings, site.reader_count(), site.missing_value, options.window_s,
+                                &out_of_range);
+  if (out_of_range)
+    spdlog::warn("{} readings skipped: time_s / window beyond +-2^53 windows (out of range)",
+                 out_of_range);
+  return locate_windows(windows, site, tags, options.k);
 }
 
 }  // namespace landmarc

@@ -35,10 +35,19 @@ WindowSignals SignalAccumulator::take(std::int64_t index, double start_s) {
   return w;
 }
 
+std::optional<std::int64_t> window_index(double time_s, double window_s) {
+  const double j = std::floor(time_s / window_s);
+  // The comparison is false for NaN, so NaN is rejected as well.
+  if (!(std::fabs(j) <= static_cast<double>(kMaxWindowIndex))) return std::nullopt;
+  return static_cast<std::int64_t>(j);
+}
+
 std::vector<WindowSignals> window_signals(const std::vector<Reading>& readings,
                                           std::size_t reader_count, double missing_value,
-                                          std::optional<double> window_s) {
+                                          std::optional<double> window_s,
+                                          std::size_t* out_of_range) {
   std::vector<WindowSignals> out;
+  if (out_of_range) *out_of_range = 0;
   if (readings.empty()) return out;
   if (!window_s) {
     SignalAccumulator acc(reader_count, missing_value);
@@ -53,8 +62,14 @@ std::vector<WindowSignals> window_signals(const std::vector<Reading>& readings,
   const double w = *window_s;
   // Bucket reading indices by window number; readings need not be sorted.
   std::map<std::int64_t, std::vector<std::size_t>> buckets;
-  for (std::size_t i = 0; i < readings.size(); ++i)
-    buckets[static_cast<std::int64_t>(std::floor(readings[i].time_s / w))].push_back(i);
+  std::size_t rejected = 0;
+  for (std::size_t i = 0; i < readings.size(); ++i) {
+    if (const auto j = window_index(readings[i].time_s, w))
+      buckets[*j].push_back(i);
+    else
+      ++rejected;
+  }
+  if (out_of_range) *out_of_range = rejected;
   SignalAccumulator acc(reader_count, missing_value);
   for (const auto& [j, rows] : buckets) {
     for (auto i : rows) acc.add(readings[i].tag, readings[i].reader, readings[i].value);

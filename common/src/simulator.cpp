@@ -1,5 +1,7 @@
 #include "landmarc/simulator.hpp"
 
+#include "landmarc/output_file.hpp"
+
 #include <fmt/format.h>
 
 #include <algorithm>
@@ -7,6 +9,7 @@
 #include <fstream>
 #include <limits>
 #include <numbers>
+#include <stdexcept>
 #include <queue>
 
 namespace landmarc {
@@ -149,8 +152,7 @@ const SimulationParameters::Activity& SimulationParameters::activity_at(double t
   return hour >= day_start_h && hour < day_end_h ? day : night;
 }
 
-SimulationParameters resolve_simulation(const Site& site) {
-  const config::Simulation& s = site.simulation;
+SimulationParameters simulation_parameters(const config::Simulation& s) {
   SimulationParameters p;
   Checker c;
   if (s.has_reference_power_dbm())
@@ -185,7 +187,12 @@ SimulationParameters resolve_simulation(const Site& site) {
     wall.attenuation_db = c.range(w.attenuation_db(), f + ".attenuation_db", 0, 200, true);
     p.walls.push_back(std::move(wall));
   }
-  if (s.has_profile()) p.profile = s.profile();
+  if (s.has_profile()) {
+    if (!config::ActivityProfile_IsValid(s.profile()))
+      c.fail("profile", fmt::format("unknown profile {} (DAILY, DAY or NIGHT)",
+                                    static_cast<int>(s.profile())));
+    p.profile = s.profile();
+  }
   if (s.has_day_start_h()) p.day_start_h = c.range(s.day_start_h(), "day_start_h", 0, 24, true);
   if (s.has_day_end_h()) p.day_end_h = c.range(s.day_end_h(), "day_end_h", 0, 24, true);
   if (p.day_end_h < p.day_start_h)
@@ -263,7 +270,11 @@ SimulationParameters resolve_simulation(const Site& site) {
              fmt::format("must be in 0..4096, got {}", s.multipath_components()));
     p.multipath_components = s.multipath_components();
   }
+  return p;
+}
 
+SimulationParameters resolve_simulation(const Site& site) {
+  SimulationParameters p = simulation_parameters(site.simulation);
   for (std::size_t i = 0; i < site.readers.size(); ++i)
     if (!site.readers[i].position)
       throw SiteError(
@@ -559,6 +570,9 @@ double Simulator::now() const { return impl_->now_s; }
 void Simulator::advance(double t_end, std::vector<Reading>& out) {
   Impl& s = *impl_;
   if (!(t_end > s.now_s)) return;
+  if (!(t_end <= kMaxSimulatedSeconds))
+    throw std::out_of_range(fmt::format("site time {} s is beyond the simulator's {} s", t_end,
+                                        kMaxSimulatedSeconds));
   const std::int64_t end = ticks_at_or_after(t_end);
   const bool scanning = s.signal == SignalKind::PowerLevel;
   while (true) {
@@ -610,9 +624,8 @@ TruthFile simulated_truth(const Simulator& sim, const Site& site, double duratio
 }
 
 void write_truth_csv(const std::filesystem::path& path, const Site& site, const TruthFile& truth) {
-  std::ofstream out(path, std::ios::binary | std::ios::trunc);
-  if (!out) throw std::runtime_error(fmt::format("{}: cannot write", path.string()));
-  out << "time_s,tag_id,x,y,z\n";
+  OutputFile out(path);
+  out.write("time_s,tag_id,x,y,z\n");
   fmt::memory_buffer buf;
   for (const auto& tag : site.tracking_tags) {
     auto it = truth.by_tag.find(tag.id);
@@ -622,11 +635,10 @@ void write_truth_csv(const std::filesystem::path& path, const Site& site, const 
       fmt::format_to(std::back_inserter(buf), "{},{},{},{},{}\n", row.time_s, tag.id,
                      format_number(row.position.x()), format_number(row.position.y()),
                      format_number(row.position.z()));
-      out.write(buf.data(), static_cast<std::streamsize>(buf.size()));
+      out.write(std::string_view(buf.data(), buf.size()));
     }
   }
-  out.flush();
-  if (!out) throw std::runtime_error(fmt::format("{}: write failed", path.string()));
+  out.finish();
 }
 
 }  // namespace landmarc

@@ -3,11 +3,15 @@
 #include <google/protobuf/util/json_util.h>
 
 #include <fmt/format.h>
+#include <nlohmann/json.hpp>
+
 #include <cmath>
 #include <fstream>
 #include <sstream>
 #include <unordered_set>
 
+#include "landmarc/input_limits.hpp"
+#include "landmarc/simulator.hpp"
 #include "site.pb.h"
 
 namespace landmarc {
@@ -42,7 +46,15 @@ class Validator {
     if (value.empty()) fail(field, "id must not be empty");
     if (value.size() > 64) fail(field, "id longer than 64 characters");
     if (value.find_first_of(",;\n\r\"") != std::string::npos)
-      fail(field, fmt::format("id '{}' contains one of , ; \" or a line break", value));
+      fail(field,
+           fmt::format("id '{}' contains one of , ; \" or a line break", escape_for_log(value)));
+    // A NUL or an escape sequence would end or rewrite the id in C strings,
+    // logs and terminals; an id of spaces only is invisible in every table.
+    for (unsigned char c : value)
+      if (c < 0x20 || c == 0x7f)
+        fail(field, fmt::format("id '{}' contains a control character", escape_for_log(value)));
+    if (value.find_first_not_of(" \t") == std::string::npos)
+      fail(field, "id must not be only spaces");
     auto [it, inserted] = ids_.emplace(value, field);
     if (!inserted)
       fail(field, fmt::format("duplicate id '{}' (first used at {})", value, it->second));
@@ -123,6 +135,103 @@ void generate_tracking_tags(const config::TrackingGenerator& g, Site& site, Vali
   }
 }
 
+// RFC 8259 leaves duplicate object keys to the reader, and protobuf's JSON
+// parser keeps the last (or merges lists): a site file that says two things
+// is refused instead. Both spellings of a key (snake_case, lowerCamelCase)
+// name the same field, so they are compared in snake_case.
+class DuplicateKeyFinder : public nlohmann::json_sax<nlohmann::json> {
+ public:
+  std::string duplicate;  // path of the first repeated key, empty if none
+  std::string syntax_error;
+
+  bool null() override { return value(); }
+  bool boolean(bool) override { return value(); }
+  bool number_integer(number_integer_t) override { return value(); }
+  bool number_unsigned(number_unsigned_t) override { return value(); }
+  bool number_float(number_float_t, const string_t&) override { return value(); }
+  bool string(string_t&) override { return value(); }
+  bool binary(binary_t&) override { return value(); }
+  bool start_object(std::size_t) override {
+    value();
+    frames_.push_back({true, {}, {}, 0});
+    return true;
+  }
+  bool end_object() override {
+    frames_.pop_back();
+    return true;
+  }
+  bool start_array(std::size_t) override {
+    value();
+    frames_.push_back({false, {}, {}, 0});
+    return true;
+  }
+  bool end_array() override {
+    frames_.pop_back();
+    return true;
+  }
+  bool key(string_t& k) override {
+    auto& f = frames_.back();
+    f.key = snake_case(k);
+    if (!f.keys.insert(f.key).second) {
+      duplicate = path();
+      return false;
+    }
+    return true;
+  }
+  bool parse_error(std::size_t position, const std::string&,
+                   const nlohmann::detail::exception& e) override {
+    syntax_error = fmt::format("not valid JSON at byte {}: {}", position, e.what());
+    return false;
+  }
+
+ private:
+  struct Frame {
+    bool object;
+    std::unordered_set<std::string> keys;
+    std::string key;
+    std::size_t next_index;
+  };
+  static std::string snake_case(const std::string& k) {
+    std::string out;
+    for (char c : k) {
+      if (c >= 'A' && c <= 'Z') {
+        out += '_';
+        out += static_cast<char>(c - 'A' + 'a');
+      } else {
+        out += c;
+      }
+    }
+    return out;
+  }
+  bool value() {
+    if (!frames_.empty() && !frames_.back().object) ++frames_.back().next_index;
+    return true;
+  }
+  std::string path() const {
+    std::string p;
+    for (const auto& f : frames_) {
+      if (f.object) {
+        if (!p.empty()) p += '.';
+        p += f.key;
+      } else {
+        p += fmt::format("[{}]", f.next_index - 1);
+      }
+    }
+    return p;
+  }
+  std::vector<Frame> frames_;
+};
+
+void reject_duplicate_keys(std::string_view json, std::string_view source) {
+  DuplicateKeyFinder finder;
+  nlohmann::json::sax_parse(json.begin(), json.end(), &finder);
+  if (!finder.duplicate.empty())
+    throw SiteError(fmt::format("{}: {}: duplicate key (each key may appear once per object)",
+                                source, escape_for_log(finder.duplicate, 200)));
+  if (!finder.syntax_error.empty())
+    throw SiteError(fmt::format("{}: {}", source, finder.syntax_error));
+}
+
 }  // namespace
 
 std::string_view to_string(SignalKind kind) {
@@ -169,11 +278,16 @@ Site parse_site(std::string_view json, std::string_view source) {
     while (!line.empty() && (line.back() == ' ' || line.back() == '^')) line.pop_back();
     throw SiteError(fmt::format("{}: {}", source, line));
   }
+  reject_duplicate_keys(json, source);
 
   Validator v(source);
   Site site;
   site.name = msg.name();
   site.comment = msg.comment();
+  // Proto3 enums are open: a number such as 7 parses, and means nothing.
+  if (!config::SignalKind_IsValid(msg.signal()))
+    v.fail("signal", fmt::format("unknown signal {} (RSSI_DBM or POWER_LEVEL)",
+                                 static_cast<int>(msg.signal())));
   site.signal = msg.signal() == config::POWER_LEVEL ? SignalKind::PowerLevel : SignalKind::RssiDbm;
 
   if (msg.readers_size() == 0) v.fail("readers", "a site needs at least one reader");
@@ -207,6 +321,11 @@ Site parse_site(std::string_view json, std::string_view source) {
     site.missing_value = loc.missing_value();
   }
   site.simulation = msg.simulation();
+  try {
+    simulation_parameters(site.simulation);  // durations, probabilities, ranges
+  } catch (const SiteError& e) {
+    throw SiteError(fmt::format("{}: {}", source, e.what()));
+  }
   site.index();
   return site;
 }

@@ -3,6 +3,7 @@
 
 #include <gtest/gtest.h>
 
+#include "landmarc/aggregator/aggregator.hpp"
 #include "landmarc/aggregator/windows.hpp"
 #include "landmarc/gateway/ingest.hpp"
 #include "landmarc/locator_service/locator_service.hpp"
@@ -139,6 +140,40 @@ TEST(TumblingWindows, MatchesTheOfflineWindowsAndCountsLateReadings) {
     EXPECT_EQ(online[i].start_s, offline[i].start_s);
     EXPECT_EQ(online[i].tags, offline[i].tags);
     EXPECT_EQ(online[i].vectors, offline[i].vectors);
+  }
+}
+
+TEST(TumblingWindows, TimesWithoutAWindowNumberAreRejectedAndCounted) {
+  aggregator::TumblingWindows tw(1, 9, 1.0, 0.0);
+  EXPECT_TRUE(tw.add(0, 0, 2, 0.5));
+  EXPECT_FALSE(tw.add(0, 0, 2, 1e308));
+  EXPECT_FALSE(tw.add(0, 0, 2, -1e300));
+  EXPECT_EQ(tw.out_of_range(), 2u);
+  EXPECT_EQ(tw.late(), 0u);
+  // The rejected times did not move the watermark: window 0 is still open.
+  EXPECT_TRUE(tw.close().empty());
+  EXPECT_TRUE(tw.add(0, 0, 4, 1.5));
+  const auto closed = tw.close();
+  ASSERT_EQ(closed.size(), 1u);
+  EXPECT_EQ(closed[0].index, 0);
+  EXPECT_EQ(closed[0].vectors(0, 0), 2.0);
+}
+
+TEST(AggregatorOptions, RangeErrorsNameTheRuleNotTheLargestDouble) {
+  for (const std::vector<std::string>& args :
+       {std::vector<std::string>{"--window", "0"}, {"--grace", "-1"}}) {
+    CLI::App app;
+    aggregator::AggregatorOptions o;
+    aggregator::add_aggregator_options(app, o);
+    std::vector<std::string> reversed(args.rbegin(), args.rend());  // CLI11 parses back to front
+    try {
+      app.parse(reversed);
+      FAIL() << "accepted " << args[0] << " " << args[1];
+    } catch (const CLI::ValidationError& e) {
+      const std::string what = e.what();
+      EXPECT_LT(what.size(), 120u) << what;
+      EXPECT_NE(what.find("got " + args[1]), std::string::npos) << what;
+    }
   }
 }
 

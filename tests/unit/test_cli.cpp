@@ -196,6 +196,34 @@ TEST(Cli, UsageErrorsExitTwoWithOneLine) {
   }
 }
 
+TEST(Cli, RangeErrorsOfNumericOptionsAreShortAndReadable) {
+  // CLI11's own positive-number check printed the largest double in full
+  // (309 digits); ours names the rule and the value.
+  TempDir dir;
+  const std::vector<BadCall> calls = {
+      {"up --window 0", {"up", "--window", "0"}, "--window: must be a finite number > 0, got 0"},
+      {"up --speed -2", {"up", "--speed", "-2"}, "--speed: must be a finite number > 0, got -2"},
+      {"up --run-for -1",
+       {"up", "--run-for", "-1"},
+       "--run-for: must be a finite number >= 0, got -1"},
+      {"up --window x", {"up", "--window", "x"}, "'x' is not a number"},
+      {"up --http-port 70000", {"up", "--http-port", "70000"}, "--http-port"},
+      // Site time in ticks of an int64: 1e300 s would overflow the conversion.
+      {"simulate --duration 1e300",
+       {"simulate", "--site", (fs::path(LANDMARC_SITES_DIR) / "paper-standard.json").string(),
+        "--duration", "1e300", "--seed", "1", "--readings", (dir.path() / "r.csv").string(),
+        "--truth", (dir.path() / "t.csv").string()},
+       "--duration: must be a positive number of seconds up to"},
+  };
+  for (const auto& c : calls) {
+    auto r = landmarc(c.args, dir);
+    EXPECT_EQ(r.exit_code, 2) << c.name << ": " << r.err;
+    EXPECT_TRUE(one_line(r.err)) << c.name << ": '" << r.err << "'";
+    EXPECT_LT(r.err.size(), 160u) << c.name << ": " << r.err;
+    EXPECT_NE(r.err.find(c.message), std::string::npos) << c.name << ": " << r.err;
+  }
+}
+
 TEST(Cli, BadInputFilesExitTwoNamingTheProblem) {
   Fixture f;
   const auto bad_site = f.dir.write("bad.json", R"({"readers":[{"id":"R1"},{"id":"R1"}]})");
@@ -228,6 +256,83 @@ TEST(Cli, BadInputFilesExitTwoNamingTheProblem) {
     EXPECT_TRUE(one_line(r.err)) << c.name << ": '" << r.err << "'";
     EXPECT_NE(r.err.find(c.message), std::string::npos) << c.name << ": " << r.err;
     EXPECT_FALSE(fs::exists(o)) << c.name << ": wrote output despite the error";
+  }
+}
+
+// ---- write errors: a full disk is an error with its reason ------------------
+
+// Runs landmarc with standard output sent to /dev/full; returns exit status
+// and standard error.
+ProcessResult landmarc_to_full_stdout(std::vector<std::string> args, const TempDir& dir) {
+  std::string cmd = testing::shell_quote(kLandmarc);
+  for (const auto& a : args) {
+    cmd += ' ';
+    cmd += testing::shell_quote(a);
+  }
+  // stderr into the pipe, then stdout onto the full device.
+  return testing::run_process({"sh", "-c", cmd + " 2>&1 >/dev/full"}, dir.path().string());
+}
+
+TEST(CliWriteErrors, StandardOutputOnAFullDeviceExitsOneWithTheReason) {
+  if (!fs::exists("/dev/full")) GTEST_SKIP() << "no /dev/full on this system";
+  Fixture f;
+  const std::vector<std::vector<std::string>> calls = {
+      {"locate", "--site", f.site.string(), "--readings", f.readings.string(), "--out", "-"},
+      {"evaluate", "--site", f.site.string(), "--readings", f.readings.string(), "--truth",
+       f.truth.string(), "--json"},
+      {"evaluate", "--site", f.site.string(), "--readings", f.readings.string(), "--truth",
+       f.truth.string()},
+  };
+  for (const auto& args : calls) {
+    auto r = landmarc_to_full_stdout(args, f.dir);
+    EXPECT_EQ(r.exit_code, 1) << args[0] << ": " << r.out;
+    EXPECT_NE(r.out.find("standard output: write failed: No space left on device"),
+              std::string::npos)
+        << args[0] << ": " << r.out;
+  }
+}
+
+TEST(CliWriteErrors, LocateOutToStandardOutputWritesTheEstimates) {
+  Fixture f;
+  auto r = landmarc({"locate", "--site", f.site.string(), "--readings", f.readings.string(),
+                     "--out", "-", "--k", "2"},
+                    f.dir);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_EQ(r.out.rfind("window_start_s,tag_id,x,y,z,neighbors\n0.00000000,T,", 0), 0u) << r.out;
+  EXPECT_FALSE(fs::exists(f.dir.path() / "-"));
+}
+
+TEST(CliWriteErrors, FilesOnAFullDeviceOrUnwritableExitOneWithTheReason) {
+  if (!fs::exists("/dev/full")) GTEST_SKIP() << "no /dev/full on this system";
+  Fixture f;
+  const std::string missing_dir = (f.dir.path() / "no" / "such" / "dir" / "x").string();
+  struct Call {
+    std::vector<std::string> args;
+    std::string message;
+  };
+  const std::vector<Call> calls = {
+      {{"locate", "--site", f.site.string(), "--readings", f.readings.string(), "--out",
+        "/dev/full"},
+       "/dev/full: write failed: No space left on device"},
+      {{"locate", "--site", f.site.string(), "--readings", f.readings.string(), "--out",
+        missing_dir},
+       missing_dir + ": cannot write: No such file or directory"},
+      {{"evaluate", "--site", f.site.string(), "--readings", f.readings.string(), "--truth",
+        f.truth.string(), "--cdf", "/dev/full"},
+       "/dev/full: write failed: No space left on device"},
+      {{"simulate", "--site", (fs::path(LANDMARC_SITES_DIR) / "paper-standard.json").string(),
+        "--duration", "60", "--seed", "1", "--readings", "/dev/full", "--truth",
+        (f.dir.path() / "t.csv").string()},
+       "/dev/full: write failed: No space left on device"},
+      {{"simulate", "--site", (fs::path(LANDMARC_SITES_DIR) / "paper-standard.json").string(),
+        "--duration", "60", "--seed", "1", "--readings", (f.dir.path() / "r.csv").string(),
+        "--truth", "/dev/full"},
+       "/dev/full: write failed: No space left on device"},
+  };
+  for (const auto& c : calls) {
+    auto r = landmarc(c.args, f.dir);
+    EXPECT_EQ(r.exit_code, 1) << c.args[0] << ": " << r.err;
+    EXPECT_NE(r.err.find(c.message), std::string::npos) << c.args[0] << ": " << r.err;
   }
 }
 

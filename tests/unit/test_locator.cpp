@@ -191,6 +191,35 @@ TEST(Offline, NegativeTimesFallInTheirWindow) {
   EXPECT_EQ(whole[0].window_start_s, -0.5);  // earliest reading
 }
 
+TEST(Offline, TimesWithoutAWindowNumberAreSkippedAndCounted) {
+  Site site = line_site();
+  TagTable tags(site);
+  const auto A = 0u, T = 3u;
+  // 1e308 / 1 s and -1e300 / 1 s are far outside int64: no window holds them.
+  std::vector<Reading> r = {{0.5, 0, A, 1}, {1e308, 0, T, 1}, {-1e300, 0, T, 1}, {0.6, 0, T, 2}};
+  std::size_t out_of_range = 99;
+  const auto windows =
+      window_signals(r, site.reader_count(), site.missing_value, 1.0, &out_of_range);
+  EXPECT_EQ(out_of_range, 2u);
+  ASSERT_EQ(windows.size(), 1u);
+  EXPECT_EQ(windows[0].index, 0);
+  EXPECT_EQ(windows[0].vectors(0, 1), 2.0);  // T's only counted reading
+  const auto est = locate_readings(r, site, tags, {1.0, 2});
+  ASSERT_EQ(est.size(), 1u);
+  EXPECT_EQ(est[0].window_start_s, 0.0);
+  EXPECT_EQ(est[0].neighbors, (std::vector<std::string>{"A"}));
+}
+
+TEST(Offline, WindowIndexIsCheckedAtTheLimits) {
+  EXPECT_EQ(window_index(-0.5, 1.0), -1);
+  EXPECT_EQ(window_index(0x1p53, 1.0), kMaxWindowIndex);
+  EXPECT_EQ(window_index(-0x1p53, 1.0), -kMaxWindowIndex);
+  EXPECT_EQ(window_index(0x1p54, 1.0), std::nullopt);
+  EXPECT_EQ(window_index(1e300, 1e-300), std::nullopt);  // the quotient overflows to inf
+  EXPECT_EQ(window_index(std::nan(""), 1.0), std::nullopt);
+  EXPECT_EQ(window_index(1e15, 3600.0), 277777777777);
+}
+
 // Straight from the contract's wording: every E, a full sort by (E, site order).
 Location naive(const ReferenceSet& refs, const Eigen::VectorXd& s, int k) {
   std::vector<std::pair<double, std::size_t>> e;

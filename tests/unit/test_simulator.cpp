@@ -326,8 +326,9 @@ TEST(Simulator, MovingTagFollowsItsPathAndTruthMatches) {
 
 // Expects the Simulator to reject `simulation` with a message naming `field`.
 void expect_rejected(const std::string& simulation, const std::string& field) {
-  const Site site = parse_site(site_json("POWER_LEVEL", {Vec3(1, 1, 0)}, simulation), "bad.json");
   try {
+    // The site loader already checks the section, naming the file.
+    const Site site = parse_site(site_json("POWER_LEVEL", {Vec3(1, 1, 0)}, simulation), "bad.json");
     Simulator sim(site, 1);
     FAIL() << "accepted " << simulation;
   } catch (const SiteError& e) {

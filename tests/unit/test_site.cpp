@@ -1,6 +1,8 @@
 // Site loading and every rejection of CONTRACT section 1.
 #include <gtest/gtest.h>
 
+#include <fmt/format.h>
+
 #include "landmarc/site.hpp"
 
 namespace landmarc {
@@ -116,6 +118,52 @@ TEST(Site, RejectsSiteWithoutReaders) { expect_rejected(R"({"reference_tags": []
 TEST(Site, RejectsIdsThatBreakCsv) {
   expect_rejected(replace(kMinimal, R"("id": "T2")", R"("id": "T,2")"), "tracking_tags[1].id");
   expect_rejected(replace(kMinimal, R"("id": "T2")", R"("id": "")"), "tracking_tags[1].id");
+}
+
+TEST(Site, RejectsDuplicateKeysNamingThePath) {
+  expect_rejected(replace(kMinimal, R"("name": "lab",)", R"("name": "lab", "name": "other",)"),
+                  "name: duplicate key");
+  expect_rejected(replace(kMinimal, R"({"x": 1, "y": 1, "z": 0})", R"({"x": 1, "y": 1, "x": 5})"),
+                  "reference_tags[0].position.x: duplicate key");
+  // Both spellings of one field are the same key.
+  expect_rejected(
+      replace(kMinimal, R"("locator": {"k": 3})", R"("locator": {"k": 3}, "trackingTags": [])"),
+      "tracking_tags: duplicate key");
+  // The same key in different objects is fine.
+  EXPECT_NO_THROW(parse_site(kMinimal, "site.json"));
+}
+
+TEST(Site, RejectsIdsWithControlCharactersOrOnlySpaces) {
+  expect_rejected(replace(kMinimal, R"("id": "R2")", R"("id": "R\u00002")"),
+                  "readers[1].id: id 'R\\x002' contains a control character");
+  expect_rejected(replace(kMinimal, R"("id": "T2")", R"("id": "T\u001b[2J")"),
+                  "tracking_tags[1].id");
+  expect_rejected(replace(kMinimal, R"("id": "A")", R"("id": "   ")"),
+                  "reference_tags[0].id: id must not be only spaces");
+  expect_rejected(replace(kMinimal, R"("id": "A")", R"("id": "\t")"), "reference_tags[0].id");
+  EXPECT_NO_THROW(parse_site(replace(kMinimal, R"("id": "A")", R"("id": "tag A")"), "s.json"));
+}
+
+TEST(Site, RejectsUnknownEnumNumbers) {
+  expect_rejected(replace(kMinimal, R"("signal": "POWER_LEVEL")", R"("signal": 7)"),
+                  "signal: unknown signal 7");
+  EXPECT_EQ(
+      parse_site(replace(kMinimal, R"("signal": "POWER_LEVEL")", R"("signal": 1)"), "s").signal,
+      SignalKind::PowerLevel);
+  expect_rejected(replace(kMinimal, R"("locator": {"k": 3})",
+                          R"("locator": {"k": 3}, "simulation": {"profile": 9})"),
+                  "simulation.profile: unknown profile 9");
+}
+
+TEST(Site, RejectsNonPositiveDurationsWhenLoaded) {
+  for (const char* field : {"range_dwell_s", "beacon_interval_s", "capacity_window_s",
+                            "truth_interval_s", "blockage_duration_s"})
+    for (const char* value : {"0", "-30"}) {
+      const std::string section = fmt::format(R"("simulation": {{"{}": {}}})", field, value);
+      expect_rejected(replace(kMinimal, R"("locator": {"k": 3})",
+                              std::string(R"("locator": {"k": 3}, )") + section),
+                      std::string("simulation.") + field);
+    }
 }
 
 TEST(Site, MissingFileIsSiteError) { EXPECT_THROW(load_site("/nonexistent/site.json"), SiteError); }

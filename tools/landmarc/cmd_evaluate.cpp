@@ -1,12 +1,11 @@
 #include <fmt/format.h>
 #include <spdlog/spdlog.h>
 
-#include <iostream>
-
 #include "commands.hpp"
 #include "landmarc/cdf_plot.hpp"
 #include "landmarc/evaluation.hpp"
 #include "landmarc/offline.hpp"
+#include "landmarc/output_file.hpp"
 
 namespace landmarc::cli {
 
@@ -60,7 +59,7 @@ Action add_evaluate_command(CLI::App& root) {
       }
       series.push_back({fmt::format("k = {}", k), std::move(errors.errors)});
     }
-    std::cout.flush();
+    finish_stdout();  // the table is out (or its loss reported) before the CDF is written
     if (!o->cdf.empty()) {
       write_cdf_svg(o->cdf, fmt::format("LANDMARC error CDF: {}", site.name), series);
       spdlog::info("CDF written to {}", o->cdf);

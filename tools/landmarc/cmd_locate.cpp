@@ -2,6 +2,7 @@
 
 #include "commands.hpp"
 #include "landmarc/offline.hpp"
+#include "landmarc/output_file.hpp"
 
 namespace landmarc::cli {
 
@@ -15,7 +16,7 @@ Action add_locate_command(CLI::App& root) {
   cmd->add_option("--site", o->site, "Site file (JSON)")->required();
   cmd->add_option("--readings", o->readings, "Readings CSV: time_s,reader_id,tag_id,value")
       ->required();
-  cmd->add_option("--out", o->out, "Estimates CSV to write")->required();
+  cmd->add_option("--out", o->out, "Estimates CSV to write (- for standard output)")->required();
   cmd->add_option("--window", o->window, "Window length in seconds (default: one window)");
   cmd->add_option("--k", o->k, "Number of nearest reference tags (default: the site's k)");
   cmd->add_option("--algorithm", o->algorithm, "Locator algorithm")->capture_default_str();
@@ -33,7 +34,10 @@ Action add_locate_command(CLI::App& root) {
     TagTable tags(site);
     auto file = read_readings(o->readings, site, tags);
     auto estimates = locate_readings(file.readings, site, tags, {window, k});
-    write_estimates(o->out, estimates);
+    OutputFile out(o->out);
+    out.write(estimates_header() + '\n');
+    for (const auto& e : estimates) out.write(format_estimate_row(e) + '\n');
+    out.finish();
     spdlog::info("{}: {} readings used, {} skipped; {} estimates written to {}", o->readings,
                  file.readings.size(), file.rejected.total(), estimates.size(), o->out);
     return kExitOk;

@@ -9,6 +9,7 @@
 #include <memory>
 
 #include "commands.hpp"
+#include "landmarc/output_file.hpp"
 #include "landmarc/simulator.hpp"
 #include "landmarc/tag_table.hpp"
 
@@ -33,25 +34,14 @@ void apply_profile(Site& site, const std::string& profile) {
 
 class CsvSink {
  public:
-  explicit CsvSink(const std::string& path) : path_(path), file_(std::fopen(path.c_str(), "wb")) {
-    if (!file_) throw std::runtime_error(fmt::format("{}: cannot write", path));
-  }
-  ~CsvSink() {
-    if (file_) std::fclose(file_);
-  }
+  explicit CsvSink(const std::string& path) : out_(path) {}
   void write(const fmt::memory_buffer& buf) {
-    if (std::fwrite(buf.data(), 1, buf.size(), file_) != buf.size())
-      throw std::runtime_error(fmt::format("{}: write failed", path_));
+    out_.write(std::string_view(buf.data(), buf.size()));
   }
-  void close() {
-    const bool ok = std::fclose(file_) == 0;
-    file_ = nullptr;
-    if (!ok) throw std::runtime_error(fmt::format("{}: write failed", path_));
-  }
+  void close() { out_.finish(); }
 
  private:
-  std::string path_;
-  std::FILE* file_;
+  OutputFile out_;
 };
 
 }  // namespace
@@ -79,9 +69,10 @@ Action add_simulate_command(CLI::App& root) {
       ->capture_default_str();
 
   return [o] {
-    if (!(std::isfinite(o->duration) && o->duration > 0))
+    if (!(std::isfinite(o->duration) && o->duration > 0 && o->duration <= kMaxSimulatedSeconds))
       throw UsageError(
-          fmt::format("--duration: must be a positive number of seconds, got {}", o->duration));
+          fmt::format("--duration: must be a positive number of seconds up to {}, got {}",
+                      kMaxSimulatedSeconds, o->duration));
     if (!(std::isfinite(o->chunk_s) && o->chunk_s > 0))
       throw UsageError(
           fmt::format("--chunk: must be a positive number of seconds, got {}", o->chunk_s));

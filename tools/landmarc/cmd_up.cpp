@@ -20,6 +20,7 @@
 
 #include "commands.hpp"
 #include "landmarc.h"
+#include "landmarc/cli_checks.hpp"
 #include "landmarc/dds/node.hpp"
 #include "landmarc/dds/service.hpp"
 #include "landmarc/dds/topics.hpp"
@@ -135,6 +136,7 @@ Action add_up_command(CLI::App& root) {
   struct Options {
     std::string site, readings, qos_profiles, transport, log_dir, window_mode = "tumbling";
     std::optional<double> window, speed;
+    std::optional<int> http_port;
     double run_for = 0;
     int domain = 0;
     bool plain = false;
@@ -153,11 +155,11 @@ Action add_up_command(CLI::App& root) {
   cmd->add_option("--speed", o->speed,
                   "Simulated (or replayed) clock as a multiple of real time (default: 60 for "
                   "the simulator, so a 4-minute power-level scan takes 4 s; 1 for a replay)")
-      ->check(CLI::PositiveNumber);
+      ->check(cli_checks::Positive);
   cmd->add_option("--window", o->window,
                   "Window length in seconds (default: one power-level scan cycle, or 15 s "
                   "for RSSI sites)")
-      ->check(CLI::PositiveNumber);
+      ->check(cli_checks::Positive);
   cmd->add_option("--window-mode", o->window_mode, "tumbling or sliding")
       ->capture_default_str()
       ->check(CLI::IsMember({"tumbling", "sliding"}));
@@ -172,7 +174,12 @@ Action add_up_command(CLI::App& root) {
   cmd->add_option("--log-dir", o->log_dir,
                   "Where the services' logs go (default: a new folder under /tmp)");
   cmd->add_option("--run-for", o->run_for, "Stop after this many seconds (default: until Ctrl-C)")
-      ->check(CLI::NonNegativeNumber);
+      ->check(cli_checks::NonNegative);
+  cmd->add_option("--http-port", o->http_port,
+                  "Base port of the services' HTTP endpoints: dashboard and monitor on P, "
+                  "gateway P+1, aggregator P+2, locator P+3; 0 = each on a free port "
+                  "(default: the monitor on 8080, the others off)")
+      ->check(CLI::Range(0, 65532));
   cmd->add_flag("--plain", o->plain,
                 "Print the table every few seconds instead of redrawing the screen");
 
@@ -242,6 +249,16 @@ Action add_up_command(CLI::App& root) {
       monitor_args.push_back(w);
     }
     add_child("landmarc-monitor", with(monitor_args));
+    if (o->http_port) {
+      const std::map<std::string, int> offset{{"landmarc-monitor", 0},
+                                              {"landmarc-gateway", 1},
+                                              {"landmarc-aggregator", 2},
+                                              {"landmarc-locator", 3}};
+      for (auto& c : children)
+        c.args.insert(
+            c.args.end(),
+            {"--http-port", std::to_string(*o->http_port ? *o->http_port + offset.at(c.name) : 0)});
+    }
 
     // Signals are taken synchronously in the loop below.
     const sigset_t signals = dds::block_stop_signals();

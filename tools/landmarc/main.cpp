@@ -6,6 +6,7 @@
 
 #include "commands.hpp"
 #include "landmarc/csv.hpp"
+#include "landmarc/output_file.hpp"
 #include "landmarc/site.hpp"
 
 int main(int argc, char** argv) {
@@ -54,7 +55,13 @@ int main(int argc, char** argv) {
 
   try {
     for (auto& [sub, action] : commands)
-      if (sub->parsed()) return action();
+      if (sub->parsed()) {
+        const int status = action();
+        // Buffered output lost to a full disk or a closed pipe is a failure.
+        std::cout.flush();
+        landmarc::finish_stdout();
+        return status;
+      }
   } catch (const UsageError& e) {
     std::cerr << "landmarc: " << e.what() << " (see --help)\n";
     return kExitUsage;

@@ -43,11 +43,22 @@ class SignalAccumulator {
   std::vector<Cell> cells_;
 };
 
+// Largest |window number| accepted: up to 2^53 every window number and its
+// start j*W are exact doubles, and j + 1 cannot overflow.
+inline constexpr std::int64_t kMaxWindowIndex = std::int64_t{1} << 53;
+
+// The window number floor(time_s / window_s), or nothing when it is not
+// finite or beyond kMaxWindowIndex (a time such as 1e308 or -1e300, which a
+// plain cast to int64 would turn into undefined behaviour).
+std::optional<std::int64_t> window_index(double time_s, double window_s);
+
 // Splits readings into windows (ascending); window_s absent = one window
-// starting at the earliest reading.
+// starting at the earliest reading. Readings whose window number is out of
+// range are left out and counted in `out_of_range` when given.
 std::vector<WindowSignals> window_signals(const std::vector<Reading>& readings,
                                           std::size_t reader_count, double missing_value,
-                                          std::optional<double> window_s);
+                                          std::optional<double> window_s,
+                                          std::size_t* out_of_range = nullptr);
 
 // Reference matrix of the locator: one row per candidate reference tag.
 struct ReferenceSet {

@@ -62,6 +62,13 @@ struct SimulationParameters {
 // naming the reader/tag when the simulator lacks a position.
 SimulationParameters resolve_simulation(const Site& site);
 
+// Site time is counted in whole milliseconds in an int64; a million years
+// stays far inside it, and no time beyond is ever converted.
+inline constexpr double kMaxSimulatedSeconds = 3.15e13;
+// The same checks of the section alone (the site loader applies them, so a
+// bad section is refused when the site is loaded, not when it is simulated).
+SimulationParameters simulation_parameters(const config::Simulation& simulation);
+
 class Simulator {
  public:
   // Tags are numbered as TagTable(site) numbers them: reference tags
@@ -80,6 +87,7 @@ class Simulator {
   // stamped at the end of the cycle; RSSI_DBM: one per received beacon).
   // Times are whole milliseconds; the result does not depend on how the
   // interval is split into calls.
+  // t_end beyond kMaxSimulatedSeconds throws std::out_of_range.
   void advance(double t_end, std::vector<Reading>& out);
 
   // Ground truth of tracking tag `tracking_index` (site order) at time t.

@@ -1,4 +1,5 @@
 #include "landmarc/monitor/monitor.hpp"
+#include "landmarc/cli_checks.hpp"
 #include "landmarc/dds/service_main.hpp"
 
 #include <fmt/format.h>
@@ -17,10 +18,10 @@ void add_monitor_options(CLI::App& app, MonitorOptions& o) {
                  "simulating gateway, else the site's tracking-tag positions");
   app.add_option("--report-period", o.report_period_s, "Seconds between AccuracyReports")
       ->capture_default_str()
-      ->check(CLI::PositiveNumber);
+      ->check(cli_checks::Positive);
   app.add_option("--summary-period", o.summary_period_s, "Seconds between summary log lines")
       ->capture_default_str()
-      ->check(CLI::PositiveNumber);
+      ->check(cli_checks::Positive);
   app.add_option("--max-errors", o.max_errors,
                  "Errors kept per scope; beyond it the oldest are forgotten")
       ->capture_default_str()

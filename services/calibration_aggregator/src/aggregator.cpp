@@ -1,5 +1,7 @@
 #include "landmarc/aggregator/aggregator.hpp"
+#include "landmarc/cli_checks.hpp"
 #include "landmarc/dds/service_main.hpp"
+#include "landmarc/input_limits.hpp"
 
 #include <fmt/format.h>
 #include <spdlog/spdlog.h>
@@ -17,16 +19,16 @@ void add_aggregator_options(CLI::App& app, AggregatorOptions& o) {
       ->check(CLI::IsMember({"tumbling", "sliding"}));
   app.add_option("--window", o.window_s, "Window length W in seconds (event time)")
       ->capture_default_str()
-      ->check(CLI::PositiveNumber);
+      ->check(cli_checks::Positive);
   app.add_option("--grace", o.grace_s,
                  "tumbling: seconds of event time a window stays open after its end, for late "
                  "readings")
       ->capture_default_str()
-      ->check(CLI::NonNegativeNumber);
+      ->check(cli_checks::NonNegative);
   app.add_option("--calibration-period-ms", o.calibration_period_ms,
                  "sliding: minimum wall time between calibration snapshots")
       ->capture_default_str()
-      ->check(CLI::NonNegativeNumber);
+      ->check(cli_checks::NonNegative);
   app.add_option("--tags-per-sample", o.tags_per_sample,
                  "Tracking-tag vectors per signals sample; a larger window is split into chunks")
       ->capture_default_str()
@@ -69,6 +71,7 @@ Aggregator::Aggregator(const dds::CommonOptions& common, const AggregatorOptions
     obs::mirror(m.detections_out(), counters_.detections_used.load());
     obs::mirror(m.detections_rejected("late"), counters_.late.load());
     obs::mirror(m.detections_rejected("unknown_reader"), counters_.unknown_reader.load());
+    obs::mirror(m.detections_rejected("time_out_of_range"), counters_.time_out_of_range.load());
     obs::mirror(m.detections_rejected("missing_batch"), counters_.sequence_gaps.load());
     m.set_matched(std::string(dds::kReadings.topic), "reader", readings_.matched());
     m.set_matched(std::string(dds::kCalibration.topic), "writer", calibration_writer_.matched());
@@ -109,6 +112,13 @@ void Aggregator::on_batch(const bus::ReadingBatch& batch) {
         site_.reader_index(std::string_view(d.reader_id().c_str(), d.reader_id().size()));
     if (!reader) {
       counters_.unknown_reader.fetch_add(1, std::memory_order_relaxed);
+      continue;
+    }
+    if (!window_index(d.time_s(), options_.window_s)) {  // e.g. 1e308: no window holds it
+      if (counters_.time_out_of_range.fetch_add(1, std::memory_order_relaxed) == 0)
+        spdlog::warn("tag {}: time_s {} has no window of {} s; rejected (time_out_of_range)",
+                     escape_for_log(std::string_view(d.tag_id().c_str(), d.tag_id().size())),
+                     d.time_s(), options_.window_s);
       continue;
     }
     const auto tag = tags_.intern(std::string_view(d.tag_id().c_str(), d.tag_id().size()));

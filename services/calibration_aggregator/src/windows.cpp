@@ -11,7 +11,12 @@ TumblingWindows::TumblingWindows(std::size_t reader_count, double missing_value,
 
 bool TumblingWindows::add(std::uint32_t tag, std::uint32_t reader, double value, double time_s) {
   // The same window numbering as the offline path (window_signals).
-  const auto j = static_cast<std::int64_t>(std::floor(time_s / window_));
+  const auto index = window_index(time_s, window_);
+  if (!index) {
+    ++out_of_range_;
+    return false;
+  }
+  const std::int64_t j = *index;
   if (any_closed_ && j <= last_closed_) {
     ++late_;
     return false;

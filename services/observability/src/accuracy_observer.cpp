@@ -1,5 +1,7 @@
 #include "landmarc/observability/accuracy_observer.hpp"
 
+#include "landmarc/cli_checks.hpp"
+
 #include <spdlog/spdlog.h>
 
 #include <cmath>
@@ -11,24 +13,24 @@ void add_observer_options(CLI::App& app, ObserverOptions& o) {
   app.add_option("--alarm-reader-silent", o.reader_silent_s,
                  "Seconds without a detection before a reader is silent (default: 3 windows, "
                  "else 60)")
-      ->check(CLI::PositiveNumber);
+      ->check(cli_checks::Positive);
   app.add_option("--alarm-tag-silent", o.tag_silent_s,
                  "Seconds without a detection before a tag is silent (default: as readers)")
-      ->check(CLI::PositiveNumber);
+      ->check(cli_checks::Positive);
   app.add_option("--alarm-accuracy-bound", o.accuracy_bound_m,
                  "p90 error of the recent estimates, metres, above which accuracy alarms "
                  "(default 3)")
-      ->check(CLI::PositiveNumber);
+      ->check(cli_checks::Positive);
   app.add_option("--alarm-jump-factor", o.jump_factor,
                  "Leave-one-out error above this times its baseline is a jump (default 2)")
       ->check(CLI::Range(1.0, 1000.0));
   app.add_option("--alarm-jump-margin", o.jump_margin_m,
                  "... and at least this many metres above it (default 0.75)")
-      ->check(CLI::NonNegativeNumber);
+      ->check(cli_checks::NonNegative);
   app.add_option("--alarm-signal-jump", o.signal_jump,
                  "Signal change (RMS over readers) of a reference tag that is a jump (default: "
                  "3 dB RSSI, 1.5 power levels)")
-      ->check(CLI::PositiveNumber);
+      ->check(cli_checks::Positive);
 }
 
 AlarmThresholds observer_thresholds(const ObserverOptions& o, std::optional<double> window_s) {

@@ -37,6 +37,7 @@ struct AggregatorCounters {
   std::atomic<std::uint64_t> detections_in{0};
   std::atomic<std::uint64_t> detections_used{0};
   std::atomic<std::uint64_t> late{0};
+  std::atomic<std::uint64_t> time_out_of_range{0};
   std::atomic<std::uint64_t> unknown_reader{0};
   std::atomic<std::uint64_t> sequence_gaps{0};  // batches missing between two received ones
   std::atomic<std::uint64_t> windows_closed{0};

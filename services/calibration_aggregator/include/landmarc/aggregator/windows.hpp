@@ -23,7 +23,8 @@ class TumblingWindows {
  public:
   TumblingWindows(std::size_t reader_count, double missing_value, double window_s, double grace_s);
 
-  // False (and counted) when the reading's window has already closed.
+  // False (and counted) when the reading's window has already closed, or
+  // when its time has no window number (see window_index).
   bool add(std::uint32_t tag, std::uint32_t reader, double value, double time_s);
 
   // Closed windows in ascending order: those the watermark has passed, or
@@ -33,6 +34,7 @@ class TumblingWindows {
   double watermark() const { return newest_ - grace_; }
   std::size_t open_windows() const { return open_.size(); }
   std::uint64_t late() const { return late_; }
+  std::uint64_t out_of_range() const { return out_of_range_; }
 
  private:
   std::size_t readers_;
@@ -44,6 +46,7 @@ class TumblingWindows {
   std::int64_t last_closed_ = 0;
   std::map<std::int64_t, SignalAccumulator> open_;
   std::uint64_t late_ = 0;
+  std::uint64_t out_of_range_ = 0;
 };
 
 class SlidingWindows {
