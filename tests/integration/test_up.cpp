@@ -16,6 +16,7 @@
 
 #include "landmarc/site.hpp"
 #include "pipeline_support.hpp"
+#include "tcp_support.hpp"
 
 namespace landmarc::test {
 namespace {
@@ -155,6 +156,70 @@ TEST(LandmarcUp, ShowsEveryTagRestartsKilledServicesAndStopsOnSigterm) {
     ASSERT_GT(pid, 0) << name;
     EXPECT_TRUE(::kill(pid, 0) == -1 && errno == ESRCH) << name << " outlived landmarc up";
   }
+}
+
+// `count` consecutive loopback ports free right now, the first one returned.
+int free_port_block(int count) {
+  for (int attempt = 0; attempt < 200; ++attempt) {
+    const int base = 20000 + static_cast<int>((::getpid() * 7919 + attempt * 104729) % 40000);
+    std::vector<int> fds;
+    bool all = true;
+    for (int i = 0; i < count && all; ++i) {
+      const int fd = ::socket(AF_INET, SOCK_STREAM, 0);
+      sockaddr_in a{};
+      a.sin_family = AF_INET;
+      a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+      a.sin_port = htons(static_cast<std::uint16_t>(base + i));
+      all = ::bind(fd, reinterpret_cast<sockaddr*>(&a), sizeof a) == 0;
+      fds.push_back(fd);
+    }
+    for (int fd : fds) ::close(fd);
+    if (all) return base;
+  }
+  return -1;
+}
+
+// The response to GET `path` from 127.0.0.1:port, empty if none.
+std::string http_get(int port, const std::string& path) {
+  Client c(port);
+  if (!c.connected()) return {};
+  c.send("GET " + path + " HTTP/1.0\r\nHost: 127.0.0.1\r\n\r\n");
+  std::string response;
+  pollfd p{c.fd(), POLLIN, 0};
+  char buf[4096];
+  while (::poll(&p, 1, 2000) > 0) {
+    const auto n = ::recv(c.fd(), buf, sizeof buf, 0);
+    if (n <= 0) break;
+    response.append(buf, static_cast<std::size_t>(n));
+  }
+  return response;
+}
+
+TEST(LandmarcUp, HttpPortGivesEveryServiceItsOwnPort) {
+  const auto dir = scratch_dir("up-http");
+  const int base = free_port_block(4);
+  ASSERT_GT(base, 0);
+  Process up(LANDMARC_CLI,
+             {"up", "--plain", "--domain", std::to_string(own_domain()), "--log-dir",
+              (dir / "logs").string(), "--http-port", std::to_string(base)},
+             dir / "up.log");
+  const std::vector<std::pair<std::string, int>> services{
+      {"monitor", base}, {"gateway", base + 1}, {"aggregator", base + 2}, {"locator", base + 3}};
+  for (const auto& [name, port] : services)
+    EXPECT_TRUE(wait_for(
+        [&] {
+          const auto r = http_get(port, "/metrics");
+          return r.rfind("HTTP/1.1 200", 0) == 0 &&
+                 r.find("service=\"" + name + "\"") != std::string::npos;
+        },
+        60s))
+        << name << " serves no metrics on port " << port << ":\n"
+        << up.log();
+  EXPECT_NE(http_get(base, "/").find("<html"), std::string::npos) << "no dashboard on " << base;
+  ::kill(up.pid(), SIGTERM);
+  const auto status = up.wait(40s);
+  ASSERT_TRUE(status.has_value()) << "landmarc up did not stop within 40 s of SIGTERM";
+  EXPECT_EQ(*status, 0) << up.log();
 }
 
 }  // namespace
