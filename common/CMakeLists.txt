@@ -20,3 +20,9 @@ target_link_libraries(landmarc_core
   PUBLIC landmarc_proto Eigen3::Eigen spdlog::spdlog
   PRIVATE landmarc_warnings)
 set_target_properties(landmarc_core PROPERTIES POSITION_INDEPENDENT_CODE ON)
+
+# Child processes (spawn, wait, signal, log capture) for the programs and
+# tests that start others.
+add_library(landmarc_process STATIC src/process.cpp)
+target_include_directories(landmarc_process PUBLIC include)
+target_link_libraries(landmarc_process PUBLIC fmt::fmt PRIVATE landmarc_warnings)

@@ -7,10 +7,11 @@ add_library(landmarc_dds STATIC
   dds/src/node.cpp
   dds/src/service.cpp
   dds/src/health.cpp
+  dds/src/service_host.cpp
 )
 target_include_directories(landmarc_dds PUBLIC dds/include)
 target_link_libraries(landmarc_dds
-  PUBLIC landmarc_core landmarc_dds_types CLI11::CLI11 Threads::Threads
+  PUBLIC landmarc_core landmarc_dds_types landmarc_observability CLI11::CLI11 Threads::Threads
   PRIVATE landmarc_warnings)
 target_compile_definitions(landmarc_dds PRIVATE
   LANDMARC_DEFAULT_QOS_FILE="${PROJECT_SOURCE_DIR}/deploy/qos/landmarc_qos.xml")
@@ -47,12 +48,13 @@ target_include_directories(landmarc_calibration_aggregator PUBLIC calibration_ag
 target_link_libraries(landmarc_calibration_aggregator PUBLIC landmarc_dds landmarc_observability PRIVATE landmarc_warnings)
 landmarc_service(calibration_aggregator landmarc-aggregator)
 
-add_library(landmarc_locator STATIC locator/src/locator_service.cpp)
+add_library(landmarc_locator STATIC locator/src/locator_service.cpp locator/src/swap_protocol.cpp)
 target_include_directories(landmarc_locator PUBLIC locator/include)
 target_link_libraries(landmarc_locator PUBLIC landmarc_dds landmarc_observability PRIVATE landmarc_warnings)
 landmarc_service(locator landmarc-locator)
 
-add_library(landmarc_accuracy_monitor STATIC accuracy_monitor/src/monitor.cpp)
+add_library(landmarc_accuracy_monitor STATIC accuracy_monitor/src/monitor.cpp
+  accuracy_monitor/src/state_file.cpp)
 target_include_directories(landmarc_accuracy_monitor PUBLIC accuracy_monitor/include)
 target_link_libraries(landmarc_accuracy_monitor PUBLIC landmarc_dds landmarc_observability PRIVATE landmarc_warnings)
 landmarc_service(accuracy_monitor landmarc-monitor)

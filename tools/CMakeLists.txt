@@ -8,7 +8,7 @@ add_executable(landmarc
   landmarc/cmd_up.cpp
   landmarc/cmd_swap_locator.cpp
 )
-target_link_libraries(landmarc PRIVATE landmarc_core CLI11::CLI11 landmarc_warnings)
+target_link_libraries(landmarc PRIVATE landmarc_core landmarc_process CLI11::CLI11 landmarc_warnings)
 target_compile_definitions(landmarc PRIVATE LANDMARC_SITES_DIR="${PROJECT_SOURCE_DIR}/deploy/sites")
 # `landmarc up` talks DDS and starts the service executables.
 target_link_libraries(landmarc PRIVATE landmarc_dds)

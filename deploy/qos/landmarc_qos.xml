@@ -129,7 +129,9 @@
          epoch a window was computed with. -->
     <data_writer profile_name="calibration_writer">
       <topic>
-        <historyQos><kind>KEEP_LAST</kind><depth>1</depth></historyQos>
+        <!-- Deep enough that a burst of windows (a resumed aggregator) loses no
+             epoch a window still needs; late locators get them all. -->
+        <historyQos><kind>KEEP_LAST</kind><depth>64</depth></historyQos>
       </topic>
       <qos>
         <reliability><kind>RELIABLE</kind></reliability>

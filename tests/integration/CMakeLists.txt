@@ -29,9 +29,11 @@ add_dependencies(services_tcp_tests landmarc landmarc-gateway landmarc-aggregato
 gtest_discover_tests(services_tcp_tests PROPERTIES LABELS integration TIMEOUT 120
   DISCOVERY_TIMEOUT 30)
 
-add_executable(services_unit_tests test_services_unit.cpp)
+add_executable(services_unit_tests test_services_unit.cpp test_swap_protocol.cpp
+  test_calibration_history.cpp test_stop_source.cpp test_monitor_state.cpp)
 target_link_libraries(services_unit_tests PRIVATE
-  landmarc_reader_gateway landmarc_calibration_aggregator landmarc_locator GTest::gtest_main
+  landmarc_reader_gateway landmarc_calibration_aggregator landmarc_locator
+  landmarc_accuracy_monitor landmarc_process GTest::gtest_main
   landmarc_warnings)
 gtest_discover_tests(services_unit_tests PROPERTIES LABELS unit DISCOVERY_TIMEOUT 30)
 
@@ -66,4 +68,20 @@ target_compile_definitions(landmarc_up_tests PRIVATE ${_integration_defs})
 add_dependencies(landmarc_up_tests landmarc landmarc-gateway landmarc-aggregator
   landmarc-locator landmarc-monitor)
 gtest_discover_tests(landmarc_up_tests PROPERTIES LABELS integration TIMEOUT 300
+  DISCOVERY_TIMEOUT 30)
+
+# Every test here that starts processes does it with the process library.
+foreach(_t services_integration_tests services_tcp_tests services_swap_tests
+           services_tcp_access_tests landmarc_up_tests)
+  target_link_libraries(${_t} PRIVATE landmarc_process)
+endforeach()
+
+# Aggregator restarts and pauses: calibration epochs of the right run.
+add_executable(services_restart_tests test_restarts.cpp)
+target_link_libraries(services_restart_tests PRIVATE
+  landmarc_core landmarc_process GTest::gtest_main fmt::fmt landmarc_warnings)
+target_compile_definitions(services_restart_tests PRIVATE ${_integration_defs})
+add_dependencies(services_restart_tests landmarc-gateway landmarc-aggregator landmarc-locator
+  landmarc-monitor)
+gtest_discover_tests(services_restart_tests PROPERTIES LABELS integration TIMEOUT 120 RUN_SERIAL TRUE
   DISCOVERY_TIMEOUT 30)

@@ -60,7 +60,7 @@ int main(int argc, char** argv) {
       std::fflush(arrivals);
     }
     ldds::Dispatcher dispatcher;
-    stop.on_stop([&] { dispatcher.stop(); });
+    const auto stop_registration = stop.on_stop([&] { dispatcher.stop(); });
     auto drain = [&] {
       locations.drain([&](const LocationEstimate& e, const auto&) {
         Estimate est;

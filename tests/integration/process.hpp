@@ -4,99 +4,54 @@
 // of scope, so a failing assertion never leaves a service running. Children
 // also get SIGKILL if the test process itself dies.
 
-#include <fcntl.h>
 #include <signal.h>
-#include <sys/prctl.h>
-#include <sys/wait.h>
 #include <unistd.h>
 
 #include <chrono>
-#include <cstdlib>
 #include <filesystem>
-#include <fstream>
 #include <optional>
-#include <sstream>
 #include <string>
-#include <thread>
 #include <vector>
+
+#include "landmarc/process.hpp"
 
 namespace landmarc::test {
 
 class Process {
  public:
   Process() = default;
+  // Throws process::SpawnError when the program cannot be started.
   Process(const std::string& exe, const std::vector<std::string>& args,
           const std::filesystem::path& log, const std::vector<std::string>& env = {})
       : log_(log) {
-    const pid_t parent = ::getpid();
-    pid_ = ::fork();
-    if (pid_ == 0) {
-      ::prctl(PR_SET_PDEATHSIG, SIGKILL);
-      if (::getppid() != parent) ::_exit(127);
-      const int fd = ::open(log.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
-      if (fd >= 0) {
-        ::dup2(fd, 1);
-        ::dup2(fd, 2);
-      }
-      for (const auto& e : env) ::putenv(const_cast<char*>(e.c_str()));
-      std::vector<char*> argv{const_cast<char*>(exe.c_str())};
-      for (const auto& a : args) argv.push_back(const_cast<char*>(a.c_str()));
-      argv.push_back(nullptr);
-      ::execv(exe.c_str(), argv.data());
-      ::_exit(127);
-    }
+    process::SpawnOptions o;
+    o.argv = {exe};
+    o.argv.insert(o.argv.end(), args.begin(), args.end());
+    o.log = log.string();
+    o.truncate_log = true;
+    o.env = env;
+    o.parent_death_signal = SIGKILL;
+    child_ = process::Child(o);
   }
-  Process(Process&& o) noexcept { *this = std::move(o); }
-  Process& operator=(Process&& o) noexcept {
-    std::swap(pid_, o.pid_);
-    std::swap(log_, o.log_);
-    std::swap(status_, o.status_);
-    return *this;
-  }
-  ~Process() { stop(); }
 
-  pid_t pid() const { return pid_; }
+  pid_t pid() const { return child_.pid(); }
+  // Sends `sig` to this child only; false once it has been reaped.
+  bool signal(int sig) const { return child_.signal(sig); }
 
   // Exit status once it ended within `timeout`; nullopt if still running.
   std::optional<int> wait(std::chrono::duration<double> timeout) {
-    if (status_) return status_;
-    const auto deadline = std::chrono::steady_clock::now() + timeout;
-    while (pid_ > 0) {
-      int st = 0;
-      if (::waitpid(pid_, &st, WNOHANG) == pid_) {
-        status_ = WIFEXITED(st) ? WEXITSTATUS(st) : 128 + WTERMSIG(st);
-        pid_ = -1;
-        break;
-      }
-      if (std::chrono::steady_clock::now() > deadline) return std::nullopt;
-      std::this_thread::sleep_for(std::chrono::milliseconds(10));
-    }
-    return status_;
+    if (auto s = child_.wait_for(timeout)) return s->shell_code();
+    return std::nullopt;
   }
 
   // SIGTERM, then SIGKILL after 10 s. Returns the exit status.
-  int stop() {
-    if (pid_ > 0) {
-      ::kill(pid_, SIGTERM);
-      if (!wait(std::chrono::seconds(10))) {
-        ::kill(pid_, SIGKILL);
-        wait(std::chrono::seconds(10));
-      }
-    }
-    return status_.value_or(-1);
-  }
+  int stop() { return child_.status() || child_.running() ? child_.stop().shell_code() : -1; }
 
-  std::string log() const {
-    std::ifstream f(log_);
-    std::stringstream s;
-    s << f.rdbuf();
-    return s.str();
-  }
+  std::string log() const { return process::read_text(log_.string()); }
 
  private:
-  pid_t pid_ = -1;
   std::filesystem::path log_;
-  std::optional<int> status_;
+  process::Child child_;
 };
 
 // A DDS domain of this test process alone (ctest runs every test in its own

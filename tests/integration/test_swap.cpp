@@ -160,7 +160,7 @@ TEST_F(SwapTest, KilledOwnerFailsOverToStandbyAndRestartedOwnerRegainsOrYields) 
   std::this_thread::sleep_for(2s);
 
   const auto t_kill = mono_now();
-  ::kill(primary.pid(), SIGKILL);
+  primary.signal(SIGKILL);
   primary.wait(5s);
   std::this_thread::sleep_for(3s);
   const auto t_restart = mono_now();
@@ -211,7 +211,7 @@ TEST_F(SwapTest, KilledOwnerFailsOverToStandbyAndRestartedOwnerRegainsOrYields) 
 TEST_F(SwapTest, SwapWhileNoSignalsFlowKeepsTheOldOneUntilTheNewOnePublishes) {
   auto [agg, old_one, standby, rec, gw] = owner_and_standby("loc-old");
   ASSERT_TRUE(wait_all_from("loc-old", 30s)) << "the old locator never owned every tag";
-  ::kill(gw.pid(), SIGSTOP);
+  gw.signal(SIGSTOP);
   std::this_thread::sleep_for(1s);
   Process swap(LANDMARC_CLI,
                {"swap-locator", "--site", site_, "--domain", domain_, "--qos-profiles",
@@ -223,7 +223,7 @@ TEST_F(SwapTest, SwapWhileNoSignalsFlowKeepsTheOldOneUntilTheNewOnePublishes) {
   EXPECT_FALSE(old_one.wait(0s).has_value())
       << "the old locator left before the new one published anything";
   const auto t_resume = mono_now();
-  ::kill(gw.pid(), SIGCONT);
+  gw.signal(SIGCONT);
   EXPECT_EQ(swap.wait(60s), std::optional<int>(0)) << swap.log();
   EXPECT_EQ(old_one.wait(10s), std::optional<int>(0)) << "the old locator did not exit by itself";
   std::this_thread::sleep_for(2s);

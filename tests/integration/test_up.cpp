@@ -146,7 +146,7 @@ TEST(LandmarcUp, ShowsEveryTagRestartsKilledServicesAndStopsOnSigterm) {
       << "estimates did not resume after the restarts:\n"
       << up.log();
 
-  ::kill(up.pid(), SIGTERM);
+  up.signal(SIGTERM);
   const auto status = up.wait(40s);
   ASSERT_TRUE(status.has_value()) << "landmarc up did not stop within 40 s of SIGTERM";
   EXPECT_EQ(*status, 0) << up.log();

@@ -17,7 +17,7 @@ target_link_libraries(cyclone_subscriber PRIVATE CycloneDDS::ddsc)
 
 add_executable(interop_tests test_cyclone.cpp)
 target_include_directories(interop_tests PRIVATE ${PROJECT_SOURCE_DIR}/tests/integration)
-target_link_libraries(interop_tests PRIVATE landmarc_core GTest::gtest_main fmt::fmt
+target_link_libraries(interop_tests PRIVATE landmarc_core landmarc_process GTest::gtest_main fmt::fmt
   landmarc_warnings)
 target_compile_definitions(interop_tests PRIVATE
   LANDMARC_SERVICE_DIR="${LANDMARC_SERVICE_BIN_DIR}"

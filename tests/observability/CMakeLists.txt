@@ -50,3 +50,10 @@ if(TARGET landmarc-monitor AND TARGET landmarc-gateway)
   gtest_discover_tests(observability_system_tests
     PROPERTIES LABELS "browser;integration" RESOURCE_LOCK chromium TIMEOUT 300)
 endif()
+
+# Child processes of the end-to-end tests come from the process library.
+foreach(_t observability_browser_tests observability_system_tests)
+  if(TARGET ${_t})
+    target_link_libraries(${_t} PRIVATE landmarc_process)
+  endif()
+endforeach()

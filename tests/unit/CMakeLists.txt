@@ -7,6 +7,7 @@ add_executable(unit_tests
   test_cli.cpp
   test_simulator.cpp
   test_paper.cpp
+  test_process.cpp
 )
 target_include_directories(unit_tests PRIVATE ${PROJECT_SOURCE_DIR}/tests/support)
 target_link_libraries(unit_tests PRIVATE landmarc_core GTest::gtest_main landmarc_warnings)
@@ -19,3 +20,4 @@ target_compile_definitions(unit_tests PRIVATE LANDMARC_SITES_DIR="${PROJECT_SOUR
 # The reproduction program itself, reduced to 12 one-hour groups.
 add_test(NAME paper_reduced COMMAND landmarc --log-level warn paper --hours 12 --only fig5 --check)
 set_tests_properties(paper_reduced PROPERTIES LABELS unit)
+target_link_libraries(unit_tests PRIVATE landmarc_process)

@@ -5,11 +5,8 @@
 // command starts the new one, watches the location stream as any subscriber
 // would, and reports when every tag of the old one comes from the new one
 // and the old one has stopped.
-#include <fcntl.h>
 #include <fmt/format.h>
 #include <signal.h>
-#include <sys/wait.h>
-#include <unistd.h>
 
 #include <algorithm>
 #include <chrono>
@@ -26,6 +23,7 @@
 #include "landmarc/dds/service.hpp"
 #include "landmarc/dds/topics.hpp"
 #include "landmarc/evaluation.hpp"
+#include "landmarc/process.hpp"
 #include "landmarc/site.hpp"
 #include "landmarcPubSubTypes.h"
 #include "landmarc_internalPubSubTypes.h"
@@ -35,42 +33,6 @@ namespace {
 
 namespace fs = std::filesystem;
 using Clock = std::chrono::steady_clock;
-
-// Starts the new locator in its own session, so that it outlives this
-// command (and a Ctrl-C here does not reach it), its output in `log`.
-pid_t start_detached(const std::string& exe, const std::vector<std::string>& args,
-                     const fs::path& log) {
-  const pid_t pid = ::fork();
-  if (pid != 0) return pid;
-  ::setsid();
-  sigset_t none;
-  sigemptyset(&none);
-  ::sigprocmask(SIG_SETMASK, &none, nullptr);
-  const int in = ::open("/dev/null", O_RDONLY | O_CLOEXEC);
-  const int fd = ::open(log.c_str(), O_WRONLY | O_CREAT | O_APPEND | O_CLOEXEC, 0644);
-  if (in >= 0) ::dup2(in, STDIN_FILENO);
-  if (fd >= 0) {
-    ::dup2(fd, STDOUT_FILENO);
-    ::dup2(fd, STDERR_FILENO);
-  }
-  std::vector<char*> argv;
-  argv.push_back(const_cast<char*>(exe.c_str()));
-  for (const auto& a : args) argv.push_back(const_cast<char*>(a.c_str()));
-  argv.push_back(nullptr);
-  ::execvp(exe.c_str(), argv.data());
-  std::fprintf(stderr, "cannot start %s: %s\n", exe.c_str(), std::strerror(errno));
-  ::_exit(127);
-}
-
-std::string tail_of(const fs::path& log, std::size_t lines) {
-  std::ifstream f(log);
-  std::vector<std::string> all;
-  for (std::string l; std::getline(f, l);) all.push_back(l);
-  std::string out;
-  for (std::size_t i = all.size() > lines ? all.size() - lines : 0; i < all.size(); ++i)
-    out += "  " + all[i] + "\n";
-  return out;
-}
 
 struct TagTrace {
   std::string last_locator;
@@ -212,18 +174,31 @@ Action add_swap_locator_command(CLI::App& root) {
     }
     args.insert(args.end(), o->extra.begin(), o->extra.end());
     const std::string exe = find_service("landmarc-locator");
-    const pid_t pid = start_detached(exe, args, o->log);
+    // In its own session, so that it outlives this command (and a Ctrl-C
+    // here does not reach it); detached below once the swap has succeeded.
+    process::SpawnOptions spawn;
+    spawn.argv = {exe};
+    spawn.argv.insert(spawn.argv.end(), args.begin(), args.end());
+    spawn.log = o->log;
+    spawn.new_session = true;
+    spawn.stdin_null = true;
+    process::Child child;
+    try {
+      child = process::Child(spawn);
+    } catch (const process::SpawnError& e) {
+      std::fprintf(stderr, "landmarc swap-locator: %s\n", e.what());
+      return kExitFailure;
+    }
     std::printf("landmarc swap-locator: started '%s' (pid %d) to replace '%s' (%zu tags), log %s\n",
-                o->new_id.c_str(), static_cast<int>(pid), o->old_id.c_str(), to_move.size(),
+                o->new_id.c_str(), static_cast<int>(child.pid()), o->old_id.c_str(), to_move.size(),
                 o->log.c_str());
     std::fflush(stdout);
     new_started = true;
     started = Clock::now();
     auto give_up = [&](const std::string& why) {
       std::fprintf(stderr, "landmarc swap-locator: %s; stopping '%s'. Its log ends:\n%s",
-                   why.c_str(), o->new_id.c_str(), tail_of(o->log, 8).c_str());
-      ::kill(pid, SIGTERM);
-      ::waitpid(pid, nullptr, 0);
+                   why.c_str(), o->new_id.c_str(), process::tail_lines(o->log, 8).c_str());
+      child.stop();
       return kExitFailure;
     };
     bool all_moved = to_move.empty();
@@ -234,12 +209,8 @@ Action add_swap_locator_command(CLI::App& root) {
         return give_up("interrupted");
       drain_locations();
       drain_health();
-      int status = 0;
-      if (::waitpid(pid, &status, WNOHANG) == pid)
-        return give_up(
-            WIFEXITED(status)
-                ? fmt::format("the new locator exited with status {}", WEXITSTATUS(status))
-                : fmt::format("the new locator died (signal {})", WTERMSIG(status)));
+      if (const auto ended = child.try_wait())
+        return give_up(fmt::format("the new locator {}", ended->describe()));
       if (!all_moved) {
         all_moved = std::all_of(to_move.begin(), to_move.end(),
                                 [&](const std::string& id) { return tags[id].from_new; });
@@ -254,6 +225,7 @@ Action add_swap_locator_command(CLI::App& root) {
         return give_up(all_moved ? fmt::format("'{}' did not stop", o->old_id)
                                  : "the new locator does not publish every tag");
     }
+    child.detach();  // the new locator runs on
     std::vector<double> gaps;
     for (const auto& id : to_move) gaps.push_back(tags[id].largest_gap_s * 1000);
     std::printf(

@@ -1,11 +1,8 @@
 // landmarc up: the whole system on this machine, each service its own
 // process, supervised, with a live table of estimates (CONTRACT 7).
-#include <fcntl.h>
 #include <fmt/format.h>
 #include <signal.h>
 #include <spdlog/spdlog.h>
-#include <sys/prctl.h>
-#include <sys/wait.h>
 #include <unistd.h>
 
 #include <chrono>
@@ -23,6 +20,7 @@
 #include "landmarc/dds/node.hpp"
 #include "landmarc/dds/service.hpp"
 #include "landmarc/dds/topics.hpp"
+#include "landmarc/process.hpp"
 #include "landmarc/site.hpp"
 #include "landmarcPubSubTypes.h"
 #include "landmarc_internalPubSubTypes.h"
@@ -41,42 +39,25 @@ struct Child {
   std::string name;  // landmarc-gateway, ...
   std::vector<std::string> args;
   fs::path log;
-  pid_t pid = -1;
+  process::Child proc;
   int restarts = 0;
   bool done = false;  // exited 0 on its own (end of a replay): not restarted
   Clock::time_point restart_at{};
   Clock::duration backoff = std::chrono::seconds(1);
-  int last_status = 0;  // waitpid status of the last exit
+  process::ExitStatus last_status;  // of the last exit
 };
 
+// DDS threads run already, so the process library's fork-safe spawn.
 void spawn(Child& c) {
-  const std::string exe = find_service(c.name);
-  const pid_t parent = ::getpid();
-  const pid_t pid = ::fork();
-  if (pid < 0) throw std::runtime_error(fmt::format("fork {}: {}", c.name, std::strerror(errno)));
-  if (pid == 0) {
-    // Own process group: a terminal Ctrl-C reaches `up` only, which then
-    // stops the services in order. If `up` dies, the services follow.
-    ::setpgid(0, 0);
-    ::prctl(PR_SET_PDEATHSIG, SIGTERM);
-    if (::getppid() != parent) ::_exit(1);
-    sigset_t none;
-    sigemptyset(&none);
-    ::sigprocmask(SIG_SETMASK, &none, nullptr);
-    const int fd = ::open(c.log.c_str(), O_WRONLY | O_CREAT | O_APPEND | O_CLOEXEC, 0644);
-    if (fd >= 0) {
-      ::dup2(fd, STDOUT_FILENO);
-      ::dup2(fd, STDERR_FILENO);
-    }
-    std::vector<char*> argv;
-    argv.push_back(const_cast<char*>(exe.c_str()));
-    for (auto& a : c.args) argv.push_back(const_cast<char*>(a.c_str()));
-    argv.push_back(nullptr);
-    ::execvp(exe.c_str(), argv.data());
-    std::fprintf(stderr, "cannot start %s: %s\n", exe.c_str(), std::strerror(errno));
-    ::_exit(127);
-  }
-  c.pid = pid;
+  process::SpawnOptions o;
+  o.argv = {find_service(c.name)};
+  o.argv.insert(o.argv.end(), c.args.begin(), c.args.end());
+  o.log = c.log.string();
+  // Own process group: a terminal Ctrl-C reaches `up` only, which then
+  // stops the services in order. If `up` dies, the services follow.
+  o.new_process_group = true;
+  o.parent_death_signal = SIGTERM;
+  c.proc = process::Child(o);
 }
 
 std::string last_line(const fs::path& log) {
@@ -85,6 +66,18 @@ std::string last_line(const fs::path& log) {
   while (std::getline(f, line))
     if (!line.empty()) last = line;
   return last;
+}
+
+// Frees the shared-memory segments a killed participant left behind; says
+// so when that fails (the successor runs on UDP either way).
+void clean_shared_memory() {
+  try {
+    const auto status = process::run({"fastdds", "shm", "clean"}, "/dev/null");
+    if (!status.exited() || status.code != 0)
+      std::printf("landmarc up: 'fastdds shm clean' %s\n", status.describe().c_str());
+  } catch (const process::SpawnError& e) {
+    std::printf("landmarc up: shared memory not cleaned: %s\n", e.what());
+  }
 }
 
 // Switches a child's --transport to udp; false if it already was.
@@ -97,30 +90,16 @@ bool use_udp(std::vector<std::string>& args) {
   return false;
 }
 
-std::string describe_exit(int status) {
-  if (WIFEXITED(status)) return fmt::format("exited with status {}", WEXITSTATUS(status));
-  if (WIFSIGNALED(status)) return fmt::format("killed by signal {}", WTERMSIG(status));
-  return "stopped";
-}
-
 // Stops children in pipeline order (sources first so that nothing is lost
 // in between), SIGTERM then SIGKILL after a grace period.
 void stop_all(std::vector<Child>& children) {
   for (auto& c : children) {
-    if (c.pid <= 0) continue;
-    ::kill(c.pid, SIGTERM);
-    const auto deadline = Clock::now() + std::chrono::seconds(5);
-    int status = 0;
-    while (::waitpid(c.pid, &status, WNOHANG) == 0) {
-      if (Clock::now() > deadline) {
-        std::fprintf(stderr, "landmarc up: %s did not stop in 5 s, killing it\n", c.name.c_str());
-        ::kill(c.pid, SIGKILL);
-        ::waitpid(c.pid, &status, 0);
-        break;
-      }
-      std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    if (!c.proc.running()) continue;
+    c.proc.signal(SIGTERM);
+    if (!c.proc.wait_for(std::chrono::seconds(5))) {
+      std::fprintf(stderr, "landmarc up: %s did not stop in 5 s, killing it\n", c.name.c_str());
+      c.proc.stop(std::chrono::seconds(0));
     }
-    c.pid = -1;
   }
 }
 
@@ -304,19 +283,19 @@ Action add_up_command(CLI::App& root) {
       // Supervision: a crashed service is restarted with back-off; one that
       // rejects its configuration (exit 2) is not, since it would fail again.
       for (auto& c : children) {
-        if (c.pid > 0) {
-          int status = 0;
-          if (::waitpid(c.pid, &status, WNOHANG) != c.pid) continue;
-          c.pid = -1;
-          if (WIFEXITED(status) && WEXITSTATUS(status) == 0) {
+        if (c.proc.running()) {
+          const auto ended = c.proc.try_wait();
+          if (!ended) continue;
+          const process::ExitStatus status = *ended;
+          if (status.exited() && status.code == 0) {
             c.done = true;
             std::printf("\nlandmarc up: %s finished\n", c.name.c_str());
             continue;
           }
           c.last_status = status;
-          std::printf("\nlandmarc up: %s %s: %s\n", c.name.c_str(), describe_exit(status).c_str(),
+          std::printf("\nlandmarc up: %s %s: %s\n", c.name.c_str(), status.describe().c_str(),
                       last_line(c.log).c_str());
-          if (WIFEXITED(status) && WEXITSTATUS(status) == kExitUsage) {
+          if (status.exited() && status.code == kExitUsage) {
             std::printf("landmarc up: %s rejected its configuration; see %s\n", c.name.c_str(),
                         c.log.c_str());
             exit_code = kExitUsage;
@@ -333,12 +312,18 @@ Action add_up_command(CLI::App& root) {
           // Fast DDS 2.9 peers keep writing into it: a successor that reopens
           // that port would hear nothing. So the successor runs on UDP only
           // (and the dead segments are freed).
-          if (WIFSIGNALED(c.last_status)) {
-            std::system("fastdds shm clean >/dev/null 2>&1");
+          if (!c.last_status.exited()) {
+            clean_shared_memory();
             if (use_udp(c.args))
               std::printf("landmarc up: %s restarts on UDP only after a crash\n", c.name.c_str());
           }
-          spawn(c);
+          try {
+            spawn(c);
+          } catch (const process::SpawnError& e) {
+            std::printf("landmarc up: %s; retrying in %.0f s\n", e.what(),
+                        std::chrono::duration<double>(c.backoff).count());
+            c.restart_at = Clock::now() + c.backoff;
+          }
         }
       }
       std::fflush(stdout);
@@ -378,10 +363,10 @@ Action add_up_command(CLI::App& root) {
             window, window / speed + 1);
       std::string health_line;
       for (const auto& c : children) {
-        std::string state = c.done ? "done" : c.pid > 0 ? "up" : "restarting";
+        std::string state = c.done ? "done" : c.proc.running() ? "up" : "restarting";
         const std::string role = c.name.substr(9);
-        if (auto b = beats.find(role);
-            b != beats.end() && c.pid > 0 && now - b->second.second > std::chrono::seconds(3))
+        if (auto b = beats.find(role); b != beats.end() && c.proc.running() &&
+                                       now - b->second.second > std::chrono::seconds(3))
           state = "silent";
         health_line += fmt::format("{} {}{}  ", role, state,
                                    c.restarts ? fmt::format(" ({} restarts)", c.restarts) : "");

@@ -1,9 +1,11 @@
 #include "landmarc/monitor/monitor.hpp"
 #include "landmarc/dds/service_main.hpp"
+#include "landmarc/monitor/state_file.hpp"
 
 #include <fmt/format.h>
 #include <spdlog/spdlog.h>
 
+#include <algorithm>
 #include <cmath>
 
 namespace landmarc::monitor {
@@ -27,6 +29,9 @@ void add_monitor_options(CLI::App& app, MonitorOptions& o) {
       ->check(CLI::Range(std::size_t{1}, std::size_t{100'000'000}));
   app.add_option("--k", o.k, "k for leave-one-out (default: the site's k)")
       ->check(CLI::Range(1, kMaxK));
+  app.add_option("--state", o.state,
+                 "State file: the figures so far are restored from it at start and saved to it "
+                 "before every report, so a restart continues them (docs/services.md)");
   obs::add_observer_options(app, o.observe);
 }
 
@@ -80,6 +85,7 @@ Monitor::Monitor(const dds::CommonOptions& common, const MonitorOptions& options
     for (const auto& t : site_.tracking_tags)
       if (t.position) truth_.by_tag[t.id].push_back({0.0, *t.position});
   }
+  restore_state();
   node_ = std::make_unique<dds::Node>(
       dds::NodeOptions{common_.domain, "landmarc-monitor/" + common_.id, common_.transport});
   locations_ = node_->reader<LocationEstimatePubSubType>(dds::kLocations);
@@ -124,6 +130,12 @@ void Monitor::on_estimate(const LocationEstimate& e) {
     return;
   }
   if (seen_.size() > 4 * options_.max_errors) seen_.erase(seen_.begin());
+  // Counted before a restart (DDS delivers the newest estimate per tag again).
+  if (auto r = restored_newest_.find(tag);
+      r != restored_newest_.end() && e.stamp_ns() <= r->second) {
+    counters_.duplicates.fetch_add(1, std::memory_order_relaxed);
+    return;
+  }
   double t0 = static_cast<double>(e.stamp_ns()) / 1e9;
   // Recover the exact window start j*W the offline evaluation uses.
   if (options_.window_s) t0 = std::round(t0 / *options_.window_s) * *options_.window_s;
@@ -148,6 +160,58 @@ void Monitor::on_estimate(const LocationEstimate& e) {
   const double err = (p - *truth).norm();
   scopes_["all"].add(err, options_.max_errors, e.stamp_ns());
   scopes_[tag].add(err, options_.max_errors, e.stamp_ns());
+  auto& newest = newest_counted_[tag];
+  newest = std::max(newest, e.stamp_ns());
+  state_dirty_ = true;
+}
+
+void Monitor::restore_state() {
+  if (options_.state.empty()) return;
+  std::optional<MonitorState> state;
+  try {
+    state = load_state(options_.state);
+  } catch (const StateError& e) {
+    // The operator's to fix (or remove): exit 2, like any bad file.
+    throw dds::ConfigError(fmt::format("--state: {}", e.what()));
+  }
+  if (!state) {
+    spdlog::info("no state file {} yet: starting from nothing", options_.state);
+    return;
+  }
+  for (auto& s : state->scopes) {
+    if (s.errors.size() > options_.max_errors) continue;  // saved with a larger --max-errors
+    auto& scope = scopes_[s.name];
+    scope.errors = std::move(s.errors);
+    scope.next = s.next;
+    scope.stamp_ns = s.stamp_ns;
+    scope.changed = true;  // reported at once
+  }
+  restored_newest_ = state->newest_counted;
+  newest_counted_ = std::move(state->newest_counted);
+  const auto all = scopes_.find("all");
+  spdlog::info("restored from {}: all {} estimates, {} scopes", options_.state,
+               all == scopes_.end() ? 0 : all->second.errors.size(), scopes_.size());
+}
+
+void Monitor::save_state() {
+  if (options_.state.empty() || !state_dirty_) return;
+  MonitorState state;
+  for (const auto& [name, scope] : scopes_)
+    if (name != "reference-loo")  // recomputed from the newest calibration
+      state.scopes.push_back({name, scope.errors, scope.next, scope.stamp_ns});
+  state.newest_counted = newest_counted_;
+  try {
+    monitor::save_state(options_.state, state);
+    state_dirty_ = false;
+    if (state_failing_) spdlog::info("state saved to {} again", options_.state);
+    state_failing_ = false;
+    const auto all = scopes_.find("all");
+    spdlog::debug("state saved: all {}", all == scopes_.end() ? 0 : all->second.errors.size());
+  } catch (const StateError& e) {
+    if (!state_failing_)
+      spdlog::error("{}; the figures so far would not survive a restart", e.what());
+    state_failing_ = true;
+  }
 }
 
 void Monitor::on_snapshot(const bus::CalibrationSnapshot& s) {
@@ -157,6 +221,8 @@ void Monitor::on_snapshot(const bus::CalibrationSnapshot& s) {
 }
 
 void Monitor::publish_reports() {
+  // Saved first: no report ever shows more than a restart would restore.
+  save_state();
   if (loo_due_ && latest_snapshot_) {
     // Leave-one-out on the newest calibration only: its figures describe the
     // current state of the site, not history.
@@ -219,7 +285,7 @@ void Monitor::log_summary() {
 
 int Monitor::run(dds::StopSource& stop) {
   dds::Dispatcher dispatcher;
-  stop.on_stop([&dispatcher] { dispatcher.stop(); });
+  const auto stop_registration = stop.on_stop([&dispatcher] { dispatcher.stop(); });
   auto drain_all = [this] {
     truth_reader_.drain([this](const bus::TruthPosition& t, const auto&) { on_truth(t); });
     snapshots_.drain([this](const bus::CalibrationSnapshot& s, const auto&) { on_snapshot(s); });

@@ -50,13 +50,16 @@ Aggregator::Aggregator(const dds::CommonOptions& common, const AggregatorOptions
                       options_.grace_s);
   else
     sliding_.emplace(site_.reader_count(), site_.missing_value, options_.window_s);
-  node_ = std::make_unique<dds::Node>(
-      dds::NodeOptions{common_.domain, "landmarc-aggregator/" + common_.id, common_.transport});
-  readings_ = node_->reader<bus::ReadingBatchPubSubType>(dds::kReadings);
-  calibration_writer_ = node_->writer<bus::CalibrationSnapshotPubSubType>(dds::kCalibration);
-  signals_writer_ = node_->writer<bus::TrackingSignalsPubSubType>(dds::kSignals);
-  health_ = std::make_unique<dds::HealthPublisher>(*node_, "aggregator", common_.id);
-  observer_ = std::make_unique<obs::ServiceObserver>("aggregator", options_.http, [this] {
+  host_ = std::make_unique<dds::ServiceHost>(
+      dds::HostOptions{{common_.domain, "landmarc-aggregator/" + common_.id, common_.transport},
+                       "aggregator",
+                       common_.id,
+                       options_.http});
+  auto& node = host_->node();
+  readings_ = node.reader<bus::ReadingBatchPubSubType>(dds::kReadings);
+  calibration_writer_ = node.writer<bus::CalibrationSnapshotPubSubType>(dds::kCalibration);
+  signals_writer_ = node.writer<bus::TrackingSignalsPubSubType>(dds::kSignals);
+  host_->observe([this] {
     const auto tick = last_tick_ns_.load();
     if (tick == 0 || dds::monotonic_ns() - tick > 5'000'000'000ull)
       return obs::Health{false, "worker loop not running"};
@@ -64,7 +67,7 @@ Aggregator::Aggregator(const dds::CommonOptions& common, const AggregatorOptions
       return obs::Health{false, fmt::format("no gateway matched on {}", dds::kReadings.topic)};
     return obs::Health{true, fmt::format("{} detections", counters_.detections_in.load())};
   });
-  observer_->on_scrape([this](obs::ServiceMetrics& m) {
+  host_->observer().on_scrape([this](obs::ServiceMetrics& m) {
     obs::mirror(m.detections_in(), counters_.detections_in.load());
     obs::mirror(m.detections_out(), counters_.detections_used.load());
     obs::mirror(m.detections_rejected("late"), counters_.late.load());
@@ -78,13 +81,12 @@ Aggregator::Aggregator(const dds::CommonOptions& common, const AggregatorOptions
   for (const auto& r : site_.readers) snapshot_.reader_ids().push_back(r.id);
   signals_.aggregator_id(common_.id);
   signals_.incarnation(dds::wall_ns());
+  // Epochs count from 1 in every run: a locator tells runs apart by this.
+  snapshot_.incarnation(signals_.incarnation());
   signals_.tumbling(tumbling_.has_value());
 }
 
-Aggregator::~Aggregator() {
-  health_.reset();
-  node_.reset();
-}
+Aggregator::~Aggregator() = default;
 
 void Aggregator::on_batch(const bus::ReadingBatch& batch) {
   if (counters_.batches_in.fetch_add(1, std::memory_order_relaxed) == 0)
@@ -263,7 +265,7 @@ void Aggregator::tick() {
   last_tick_ns_ = dds::monotonic_ns();
   // A snapshot held back by the sliding rate limit goes out when due.
   if (sliding_ && calibration_dirty_) publish_sliding(pending_ingest_ns_);
-  health_->maybe_publish(
+  host_->health().maybe_publish(
       counters_.detections_in.load(), counters_.late.load() + counters_.unknown_reader.load(),
       fmt::format("{} {} s: {} detections in {} batches, {} windows, epoch {}, {} late, {} "
                   "missing batches",
@@ -273,19 +275,17 @@ void Aggregator::tick() {
 }
 
 int Aggregator::run(dds::StopSource& stop) {
-  dds::Dispatcher dispatcher;
-  stop.on_stop([&dispatcher] { dispatcher.stop(); });
-  dispatcher.add(readings_.get(), [this] {
+  host_->on_data(readings_.get(), [this] {
     readings_.drain([this](const bus::ReadingBatch& b, const auto&) { on_batch(b); });
   });
   spdlog::info("aggregating site '{}' in {} windows of {} s (grace {} s) on domain {}", site_.name,
                options_.mode, options_.window_s, options_.grace_s, common_.domain);
-  observer_->start();
-  dispatcher.run(std::chrono::milliseconds(50), [this] { tick(); });
-  observer_->stop();
+  host_->run(stop, std::chrono::milliseconds(50), [this] { tick(); });
   // In-flight work: whatever already arrived is processed before leaving.
   readings_.drain([this](const bus::ReadingBatch& b, const auto&) { on_batch(b); });
-  signals_writer_.get()->wait_for_acknowledgments(eprosima::fastrtps::Duration_t(2, 0));
+  if (signals_writer_.get()->wait_for_acknowledgments(eprosima::fastrtps::Duration_t(2, 0)) !=
+      eprosima::fastrtps::types::ReturnCode_t::RETCODE_OK)
+    spdlog::warn("stopping: not every locator acknowledged the last signals within 2 s");
   spdlog::info(
       "stopped: {} detections in {} batches ({} used, {} late, {} unknown reader, {} "
       "missing batches), {} windows, {} snapshots, {} tag vectors out in {} samples; first "

@@ -1,5 +1,7 @@
 #include "landmarc/dds/health.hpp"
 
+#include <spdlog/spdlog.h>
+
 #include <cmath>
 
 #include "landmarc/dds/service.hpp"
@@ -25,7 +27,10 @@ void HealthPublisher::maybe_publish(std::uint64_t processed, std::uint64_t rejec
   sample_.processed(processed);
   sample_.rejected(rejected);
   sample_.status(status.substr(0, 255));
-  writer_.write(sample_);
+  if (!writer_.write(sample_) && !write_failed_) {
+    write_failed_ = true;  // said once; the next heartbeat tries again
+    spdlog::warn("heartbeat on {} not written", kHealth.topic);
+  }
 }
 
 std::uint64_t to_stamp_ns(double time_s) {

@@ -152,7 +152,10 @@ fdds::DataReader* Node::create_reader(fdds::Topic* topic, const TopicSpec& spec)
   return reader;
 }
 
-Dispatcher::Dispatcher() { waitset_.attach_condition(stop_condition_); }
+Dispatcher::Dispatcher() {
+  if (waitset_.attach_condition(stop_condition_) != ReturnCode_t::RETCODE_OK)
+    throw DdsError("cannot attach the stop condition to the worker's waitset");
+}
 
 Dispatcher::~Dispatcher() {
   for (auto& [condition, _] : handlers_) waitset_.detach_condition(*condition);
@@ -161,8 +164,11 @@ Dispatcher::~Dispatcher() {
 
 void Dispatcher::add(fdds::DataReader* reader, std::function<void()> drain) {
   auto& condition = reader->get_statuscondition();
-  condition.set_enabled_statuses(fdds::StatusMask::data_available());
-  waitset_.attach_condition(condition);
+  if (condition.set_enabled_statuses(fdds::StatusMask::data_available()) !=
+          ReturnCode_t::RETCODE_OK ||
+      waitset_.attach_condition(condition) != ReturnCode_t::RETCODE_OK)
+    throw DdsError(
+        fmt::format("cannot wait for data of {}", reader->get_topicdescription()->get_name()));
   handlers_.emplace_back(&condition, std::move(drain));
 }
 
@@ -178,9 +184,14 @@ void Dispatcher::run(std::chrono::milliseconds tick_period, const std::function<
     }
     const auto wait = std::chrono::duration_cast<std::chrono::nanoseconds>(next_tick - now);
     active.clear();
-    waitset_.wait(active, eprosima::fastrtps::Duration_t(
-                              static_cast<std::int32_t>(wait.count() / 1000000000),
-                              static_cast<std::uint32_t>(wait.count() % 1000000000)));
+    const auto waited = waitset_.wait(
+        active,
+        eprosima::fastrtps::Duration_t(static_cast<std::int32_t>(wait.count() / 1000000000),
+                                       static_cast<std::uint32_t>(wait.count() % 1000000000)));
+    // TIMEOUT is the tick; anything else but OK means the waitset is broken
+    // and the loop would spin, so it is a failure of the service.
+    if (waited != ReturnCode_t::RETCODE_OK && waited != ReturnCode_t::RETCODE_TIMEOUT)
+      throw DdsError(fmt::format("the worker's waitset failed (code {})", waited()));
     // Drain every reader each round, not only the triggered ones: the status
     // of a reader can be reset by a take in between, and draining is cheap.
     for (auto& [condition, drain] : handlers_) drain();

@@ -12,6 +12,7 @@
 #include <fstream>
 #include <iostream>
 #include <thread>
+#include <utility>
 
 #include "landmarc/csv.hpp"
 #include "landmarc/dds/node.hpp"
@@ -47,16 +48,47 @@ void add_common_options(CLI::App& app, CommonOptions& o, bool site_required) {
       ->check(CLI::IsMember({"trace", "debug", "info", "warn", "error", "critical", "off"}));
 }
 
-void StopSource::on_stop(std::function<void()> callback) {
+StopRegistration::StopRegistration(StopRegistration&& other) noexcept
+    : source_(std::exchange(other.source_, nullptr)), id_(other.id_) {}
+
+StopRegistration& StopRegistration::operator=(StopRegistration&& other) noexcept {
+  if (this != &other) {
+    reset();
+    source_ = std::exchange(other.source_, nullptr);
+    id_ = other.id_;
+  }
+  return *this;
+}
+
+void StopRegistration::reset() {
+  if (source_) source_->remove(id_);
+  source_ = nullptr;
+}
+
+StopRegistration StopSource::on_stop(std::function<void()> callback) {
   std::lock_guard lock(mutex_);
-  callbacks_.push_back(std::move(callback));
-  if (stopped_) callbacks_.back()();
+  const std::uint64_t id = next_id_++;
+  callbacks_.emplace_back(id, std::move(callback));
+  if (stopped_) callbacks_.back().second();
+  return StopRegistration(this, id);
+}
+
+// Under the lock, so that a callback being removed is not running: after
+// remove() returns, it never runs again.
+void StopSource::remove(std::uint64_t id) {
+  std::lock_guard lock(mutex_);
+  std::erase_if(callbacks_, [id](const auto& c) { return c.first == id; });
+}
+
+std::size_t StopSource::callbacks() const {
+  std::lock_guard lock(mutex_);
+  return callbacks_.size();
 }
 
 void StopSource::request_stop() {
   std::lock_guard lock(mutex_);
   if (stopped_.exchange(true)) return;
-  for (auto& cb : callbacks_) cb();
+  for (auto& [id, cb] : callbacks_) cb();
 }
 
 sigset_t block_stop_signals() {

@@ -1,4 +1,5 @@
 #include "landmarc/locator_service/locator_service.hpp"
+#include "landmarc/dds/service_host.hpp"
 #include "landmarc/dds/service_main.hpp"
 #include "landmarc/dds/topics.hpp"
 
@@ -9,6 +10,7 @@
 #include <charconv>
 
 #include "landmarc/evaluation.hpp"
+#include "landmarc/input_limits.hpp"
 
 namespace landmarc::locator_service {
 
@@ -74,56 +76,64 @@ LocatorService::LocatorService(const dds::CommonOptions& common, const LocatorOp
   // Fast DDS 2.9 hands a tag to the standby only once the owner's writer is
   // gone (not when its liveliness lapses), so a crashed locator must be
   // dropped fast: its participant lease is short.
-  node_ = std::make_unique<dds::Node>(dds::NodeOptions{
-      common_.domain, "landmarc-locator/" + common_.id, common_.transport, options_.lease_s});
-  snapshots_ = node_->reader<bus::CalibrationSnapshotPubSubType>(dds::kCalibration);
-  signals_ = node_->reader<bus::TrackingSignalsPubSubType>(dds::kSignals);
+  host_ = std::make_unique<dds::ServiceHost>(dds::HostOptions{
+      {common_.domain, "landmarc-locator/" + common_.id, common_.transport, options_.lease_s},
+      "locator",
+      common_.id,
+      options_.http});
+  auto& node = host_->node();
+  snapshots_ = node.reader<bus::CalibrationSnapshotPubSubType>(dds::kCalibration);
+  signals_ = node.reader<bus::TrackingSignalsPubSubType>(dds::kSignals);
   if (options_.replace == common_.id)
     throw dds::ConfigError(fmt::format("--replace: '{}' is this instance's own --id", common_.id));
-  handover_in_ = node_->reader<bus::LocatorHandoverPubSubType>(dds::kHandover);
-  handover_out_ = node_->writer<bus::LocatorHandoverPubSubType>(dds::kHandover);
+  handover_in_ = node.reader<bus::LocatorHandoverPubSubType>(dds::kHandover);
+  handover_out_ = node.writer<bus::LocatorHandoverPubSubType>(dds::kHandover);
+  swap_config_ = {common_.id, options_.replace, options_.shard, options_.strength,
+                  std::chrono::duration_cast<swap::Clock::duration>(
+                      std::chrono::duration<double>(options_.handover_timeout_s))};
   // Joining a swap, the writer waits for the old instance's strength.
-  if (options_.replace.empty())
-    create_locations_writer(options_.strength);
-  else
-    role_ = Role::Joining;
-  health_ = std::make_unique<dds::HealthPublisher>(*node_, "locator", common_.id);
-  observer_ = std::make_unique<obs::ServiceObserver>("locator", options_.http, [this] {
+  swap_ = swap::initial_state(swap_config_);
+  shared_role_.set(swap_.role);
+  if (swap_.has_writer) create_locations_writer(swap_.strength);
+  host_->observe([this] {
     const auto tick = last_tick_ns_.load();
     if (tick == 0 || dds::monotonic_ns() - tick > 5'000'000'000ull)
       return obs::Health{false, "worker loop not running"};
     if (signals_.matched() == 0)
       return obs::Health{false, fmt::format("no aggregator matched on {}", dds::kSignals.topic)};
-    if (role_ == Role::Joining)
+    if (shared_role_.get() == swap::Role::Joining)
       return obs::Health{true, fmt::format("joining: taking over from '{}'", options_.replace)};
     return obs::Health{true, fmt::format("{} estimates", counters_.estimates_out.load())};
   });
-  observer_->on_scrape([this](obs::ServiceMetrics& m) {
+  host_->observer().on_scrape([this](obs::ServiceMetrics& m) {
     obs::mirror(m.detections_in(), counters_.vectors_in.load());
-    obs::mirror(m.detections_rejected("no_calibration"), counters_.no_calibration.load());
+    obs::mirror(m.detections_rejected("no_calibration"),
+                counters_.no_calibration.load() + counters_.no_run_calibration.load());
     obs::mirror(m.detections_rejected("other_shard"), counters_.vectors_other_shard.load());
     obs::mirror(m.detections_rejected("snapshot_rejected"), counters_.snapshots_rejected.load());
     m.set_matched(std::string(dds::kSignals.topic), "reader", signals_.matched());
     m.set_matched(std::string(dds::kCalibration.topic), "reader", snapshots_.matched());
+    fdds::PublicationMatchedStatus matched;
+    auto* writer = shared_locations_.load(std::memory_order_acquire);
     m.set_matched(std::string(dds::kLocations.topic), "writer",
-                  locations_.get() ? locations_.matched() : 0);
+                  writer && writer->get_publication_matched_status(matched) ==
+                                eprosima::fastrtps::types::ReturnCode_t::RETCODE_OK
+                      ? matched.current_count
+                      : 0);
   });
   estimate_.locator_id(common_.id);
   estimate_.algorithm("landmarc");
 }
 
 void LocatorService::create_locations_writer(int strength) {
-  strength_ = strength;
-  locations_ = node_->writer<LocationEstimatePubSubType>(
+  locations_ = host_->node().writer<LocationEstimatePubSubType>(
       dds::kLocations, [strength](fdds::DataWriterQos& q) {
         q.ownership_strength().value = static_cast<std::uint32_t>(strength);
       });
+  shared_locations_.store(locations_.get(), std::memory_order_release);
 }
 
-LocatorService::~LocatorService() {
-  health_.reset();
-  node_.reset();
-}
+LocatorService::~LocatorService() = default;
 
 void LocatorService::on_snapshot(const bus::CalibrationSnapshot& s) {
   counters_.snapshots_in.fetch_add(1, std::memory_order_relaxed);
@@ -166,8 +176,11 @@ void LocatorService::on_snapshot(const bus::CalibrationSnapshot& s) {
       refs.signals(i, static_cast<Eigen::Index>(r)) = ref->theta()[r];
     refs.positions.row(i) = site_.reference_tags[j].position->transpose();
   }
-  calibrations_[s.epoch()] = std::make_shared<const LandmarcLocator>(k_, std::move(refs));
-  while (calibrations_.size() > 64) calibrations_.erase(calibrations_.begin());
+  if (!calibrations_.has_run(s.incarnation()))
+    spdlog::info("calibration from aggregator run {} ('{}'), epoch {}", s.incarnation(),
+                 escape_for_log(s.aggregator_id().to_string()), s.epoch());
+  calibrations_.add(s.incarnation(), s.epoch(),
+                    std::make_shared<const LandmarcLocator>(k_, std::move(refs)));
   // Windows that waited for this epoch can go now.
   while (!pending_.empty() && try_locate(pending_.front().signals, false)) pending_.pop_front();
 }
@@ -182,7 +195,9 @@ void LocatorService::on_signals(const bus::TrackingSignals& s) {
   }
   last_incarnation_ = s.incarnation();
   last_sequence_ = s.sequence_number();
-  if (role_ == Role::Joining) {
+  auto step = swap::on_sample(swap_, {s.incarnation(), s.sequence_number()});
+  swap_ = std::move(step.state);
+  if (step.use == swap::SampleUse::Hold) {
     // Bounded: the old instance answers within a handover timeout, and only
     // the samples from its boundary on are needed.
     held_.push_back(s);
@@ -190,12 +205,7 @@ void LocatorService::on_signals(const bus::TrackingSignals& s) {
     if (held_.size() > 1024) held_.pop_front();
     return;
   }
-  if (awaiting_own_sample_ && may_publish(s)) {
-    // Taking over with nothing held: the first sample that is ours names
-    // the tags every subscriber must have from us before the old one goes.
-    expect_tags_of(s);
-    awaiting_own_sample_ = false;
-  }
+  if (step.use == swap::SampleUse::ExpectAndLocate) expect_tags_of(s);
   locate_when_calibrated(s);
 }
 
@@ -221,21 +231,31 @@ bool LocatorService::try_locate(const bus::TrackingSignals& s, bool force) {
     counters_.no_calibration.fetch_add(s.tags().size());
     return true;
   }
-  if (!s.tumbling()) {  // sliding: the newest calibration is the right one
-    locate(s, *calibrations_.rbegin()->second);
-    return true;
+  // Tumbling: the exact epoch; sliding: the newest of the window's run.
+  using History = decltype(calibrations_);
+  const auto found =
+      calibrations_.find(s.incarnation(), s.calibration_epoch(), s.tumbling(), force);
+  switch (found.outcome) {
+    case History::Outcome::Wait:
+      return false;
+    case History::Outcome::None:
+      // Never another run's snapshot: its epochs are numbered independently.
+      counters_.no_run_calibration.fetch_add(s.tags().size());
+      spdlog::warn("window {}: no calibration of aggregator run {} arrived; dropped",
+                   s.window_index(), s.incarnation());
+      return true;
+    case History::Outcome::Newer:
+      // The exact epoch is no longer (or never will be) here: the newest of
+      // the same run is the best available; counted so that an inexact
+      // answer is visible.
+      counters_.stale_calibration.fetch_add(s.tags().size());
+      spdlog::warn("window {}: calibration epoch {} unavailable, using epoch {}", s.window_index(),
+                   s.calibration_epoch(), found.epoch);
+      break;
+    case History::Outcome::Exact:
+      break;
   }
-  if (auto it = calibrations_.find(s.calibration_epoch()); it != calibrations_.end()) {
-    locate(s, *it->second);
-    return true;
-  }
-  if (!force && calibrations_.rbegin()->first < s.calibration_epoch()) return false;
-  // The exact epoch is no longer (or never will be) here: the newest is the
-  // best available; counted so that an inexact answer is visible.
-  counters_.stale_calibration.fetch_add(s.tags().size());
-  spdlog::warn("window {}: calibration epoch {} unavailable, using epoch {}", s.window_index(),
-               s.calibration_epoch(), calibrations_.rbegin()->first);
-  locate(s, *calibrations_.rbegin()->second);
+  locate(s, **found.value);
   return true;
 }
 
@@ -253,7 +273,7 @@ void LocatorService::locate(const bus::TrackingSignals& s, const LandmarcLocator
     mine.push_back(c);
   }
   if (mine.empty() || locator.reference_count() == 0) return;
-  if (!may_publish(s)) {
+  if (!swap::may_publish(swap_, {s.incarnation(), s.sequence_number()})) {
     counters_.vectors_handed_over.fetch_add(mine.size(), std::memory_order_relaxed);
     return;
   }
@@ -263,6 +283,7 @@ void LocatorService::locate(const bus::TrackingSignals& s, const LandmarcLocator
         Eigen::Map<const Eigen::VectorXd>(s.tags()[mine[i]].values().data(), readers);
   std::vector<Location> out(mine.size());
   locator.locate_batch(vectors, out);
+  std::size_t written = 0;
   for (std::size_t i = 0; i < mine.size(); ++i) {
     const auto& t = s.tags()[mine[i]];
     const auto& loc = out[i];
@@ -274,18 +295,25 @@ void LocatorService::locate(const bus::TrackingSignals& s, const LandmarcLocator
     auto& nb = estimate_.neighbors();
     nb.clear();
     for (int n = 0; n < loc.count; ++n) nb.push_back(site_.reference_tags[loc.neighbors[n]].id);
-    locations_.write(estimate_);
-    if (taking_over_) expected_tags_.erase(t.tag_id().to_string());
+    if (!locations_.write(estimate_)) {
+      // Not published, so not counted as out (nor as expected-and-done).
+      if (counters_.write_failures.fetch_add(1) == 0)
+        spdlog::error("landmarc/locations: the writer refused the estimate of tag '{}'",
+                      escape_for_log(t.tag_id().to_string()));
+      continue;
+    }
+    ++written;
+    if (swap_.taking_over) expected_tags_.erase(t.tag_id().to_string());
   }
-  counters_.estimates_out.fetch_add(mine.size(), std::memory_order_relaxed);
+  counters_.estimates_out.fetch_add(written, std::memory_order_relaxed);
   last_estimate_wall_ns_ = dds::wall_ns();
-  observer_->metrics().estimates_published(mine.size());
+  host_->observer().metrics().estimates_published(written);
   if (!s.tumbling() && s.ingest_ns()) {
     const auto us = (dds::monotonic_ns() - s.ingest_ns()) / 1000;
     if (latency_samples_us_.size() < 4'000'000)
       latency_samples_us_.push_back(
           static_cast<std::uint32_t>(std::min<std::uint64_t>(us, UINT32_MAX)));
-    observer_->metrics().estimate_latency().Observe(static_cast<double>(us) / 1e6);
+    host_->observer().metrics().estimate_latency().Observe(static_cast<double>(us) / 1e6);
   }
 }
 
@@ -294,200 +322,55 @@ bool LocatorService::serves(const eprosima::fastrtps::fixed_string<64>& tag_id) 
          shard_hash(std::string_view(tag_id.c_str(), tag_id.size())) % shard_count_ == shard_index_;
 }
 
-bool LocatorService::may_publish(const bus::TrackingSignals& s) const {
-  if (!has_boundary_) return true;
-  const bool theirs_or_mine = boundary_.belongs_to_new(s.incarnation(), s.sequence_number());
-  return role_ == Role::Yielding ? !theirs_or_mine : theirs_or_mine;
+void LocatorService::send_handover(const swap::Outgoing& message) {
+  const auto h =
+      swap::to_message(swap_config_, swap_, message, locations_.get() ? locations_.matched() : 0);
+  if (!handover_out_.write(h)) spdlog::error("handover message to '{}' not sent", message.to);
 }
 
-void LocatorService::send_handover(const std::string& to, bus::HandoverState state,
-                                   std::uint64_t session, const std::string& reason) {
-  bus::LocatorHandover h;
-  h.sender(common_.id);
-  h.receiver(to);
-  h.state(state);
-  h.session(session);
-  h.shard(options_.shard);
-  h.strength(static_cast<std::uint32_t>(std::max(strength_, options_.strength)));
-  h.matched_readers(locations_.get() ? static_cast<std::uint32_t>(locations_.matched()) : 0);
-  h.incarnation(boundary_.incarnation);
-  h.from_sequence(boundary_.sequence);
-  h.reason(reason.substr(0, 128));
-  if (!handover_out_.write(h)) spdlog::error("handover message to '{}' not sent", to);
-}
-
-// Publishes everything from now on (and what was held while joining).
-void LocatorService::become_active(const char* why) {
-  if (!locations_.get()) create_locations_writer(options_.strength);
-  role_ = Role::Active;
-  spdlog::info("publishing landmarc/locations: {}", why);
-  auto held = std::move(held_);
-  held_.clear();
-  for (const auto& s : held) locate_when_calibrated(s);
+void LocatorService::apply(swap::Step step) {
+  swap_ = std::move(step.state);
+  auto& e = step.effects;
+  for (const auto& n : e.notes) {
+    const auto level = n.level == swap::Level::Info   ? spdlog::level::info
+                       : n.level == swap::Level::Warn ? spdlog::level::warn
+                                                      : spdlog::level::err;
+    spdlog::log(level, "{}", n.text);
+  }
+  if (e.create_writer) create_locations_writer(*e.create_writer);
+  if (!swap_.taking_over) expected_tags_.clear();
+  shared_role_.set(swap_.role);
+  for (const auto& m : e.send) send_handover(m);
+  if (e.activate) {
+    auto held = std::move(held_);
+    held_.clear();
+    for (const auto& s : held) locate_when_calibrated(s);
+  }
+  if (e.exit_code) exit_code_ = *e.exit_code;
+  if (e.stop && stop_) stop_->request_stop();
 }
 
 void LocatorService::on_handover(const bus::LocatorHandover& h) {
-  if (h.receiver().to_string() != common_.id) return;
-  const std::string from = h.sender().to_string();
-  const auto now = std::chrono::steady_clock::now();
-  switch (h.state()) {
-    case bus::HANDOVER_REQUEST: {  // we are the old instance
-      if (role_ != Role::Active || (!peer_.empty() && peer_ != from)) {
-        if (h.session() != session_)
-          spdlog::warn("swap request from '{}' ignored: this locator is in another swap", from);
-        return;
-      }
-      if (h.session() == session_ && peer_ == from) return;  // repeated
-      session_ = h.session();
-      if (h.shard().to_string() != options_.shard) {
-        spdlog::error("swap request from '{}' refused: it serves shard {}, this one {}", from,
-                      h.shard().to_string(), options_.shard);
-        send_handover(from, bus::HANDOVER_REFUSED, session_,
-                      fmt::format("shard {} differs from '{}''s shard {}", h.shard().to_string(),
-                                  common_.id, options_.shard));
-        return;
-      }
-      peer_ = from;
-      offered_ = true;
-      step_since_ = now;
-      spdlog::info("swap requested by '{}': offering strength {}, {} subscriber(s)", from,
-                   strength_, locations_.matched());
-      send_handover(from, bus::HANDOVER_OFFER, session_);
-      return;
-    }
-    case bus::HANDOVER_READY: {  // old instance: go silent from the sample after next
-      if (from != peer_ || h.session() != session_ || role_ != Role::Active) return;
-      // One sample of lead: the old one still publishes the next sample, so
-      // YIELDED has a whole update interval to reach the new one before the
-      // first sample that is its own arrives.
-      boundary_ = {last_incarnation_, last_sequence_ + 2};
-      has_boundary_ = true;
-      role_ = Role::Yielding;
-      offered_ = false;
-      step_since_ = now;
-      spdlog::info("yielding to '{}' from signals sample {} of aggregator run {}", from,
-                   boundary_.sequence, boundary_.incarnation);
-      send_handover(from, bus::HANDOVER_YIELDED, session_);
-      return;
-    }
-    case bus::HANDOVER_TAKEN: {
-      if (from != peer_ || h.session() != session_ || role_ != Role::Yielding) return;
-      spdlog::info("'{}' publishes from sample {} on: handed over, stopping", from,
-                   boundary_.sequence);
-      if (stop_) stop_->request_stop();
-      return;
-    }
-    case bus::HANDOVER_OFFER: {  // we are the new instance
-      if (role_ != Role::Joining || from != options_.replace || h.session() != session_ ||
-          locations_.get())
-        return;
-      int strength = options_.strength;
-      if (strength <= static_cast<int>(h.strength())) {
-        strength = static_cast<int>(h.strength()) + 1;
-        spdlog::info("strength {} raised to {} to outrank '{}'", options_.strength, strength, from);
-      }
-      create_locations_writer(strength);
-      peer_matched_readers_ = static_cast<int>(h.matched_readers());
-      step_since_ = now;
-      spdlog::info("'{}' offers the handover; waiting for {} subscriber(s) to match", from,
-                   peer_matched_readers_);
-      return;
-    }
-    case bus::HANDOVER_YIELDED: {
-      if (role_ != Role::Joining || from != options_.replace || h.session() != session_ ||
-          !ready_sent_)
-        return;
-      boundary_ = {h.incarnation(), h.from_sequence()};
-      has_boundary_ = true;
-      std::size_t earlier = 0;
-      for (const auto& s : held_)
-        if (!boundary_.belongs_to_new(s.incarnation(), s.sequence_number())) ++earlier;
-      awaiting_own_sample_ = earlier == held_.size();
-      if (!held_.empty() && held_.front().incarnation() == boundary_.incarnation &&
-          held_.front().sequence_number() > boundary_.sequence)
-        spdlog::error("samples {}..{} were dropped while joining: their estimates are lost",
-                      boundary_.sequence, held_.front().sequence_number() - 1);
-      spdlog::info("'{}' yielded from sample {} ({} held samples were its to publish)", from,
-                   boundary_.sequence, earlier);
-      // Every tag seen while joining (expected_tags_) must come from us
-      // before the old one may go: until then it stays matched (silent), so
-      // no weaker standby takes a tag over for a window we publish too.
-      taking_over_ = true;
-      step_since_ = now;
-      become_active("took over in a planned swap");
-      return;
-    }
-    case bus::HANDOVER_REFUSED: {
-      if (from != options_.replace || h.session() != session_) return;
-      spdlog::error("'{}' refused the swap: {}", from, h.reason().to_string());
-      exit_code_ = dds::kExitUsage;
-      if (stop_) stop_->request_stop();
-      return;
-    }
-  }
+  std::vector<swap::SampleId> held;
+  held.reserve(held_.size());
+  for (const auto& s : held_) held.push_back({s.incarnation(), s.sequence_number()});
+  apply(swap::on_message(swap_, swap_config_, h,
+                         {std::chrono::steady_clock::now(),
+                          {last_incarnation_, last_sequence_},
+                          locations_.get() ? locations_.matched() : 0,
+                          held}));
 }
 
 void LocatorService::handover_tick() {
-  const auto now = std::chrono::steady_clock::now();
-  const auto timeout = std::chrono::duration<double>(options_.handover_timeout_s);
-  if (role_ == Role::Joining) {
-    if (session_ == 0) {
-      session_ = dds::wall_ns();
-      step_since_ = now;
-      spdlog::info("asking '{}' to hand shard {} over", options_.replace, options_.shard);
-      send_handover(options_.replace, bus::HANDOVER_REQUEST, session_);
-    }
-    if (locations_.get() && !ready_sent_) {
-      // The subscribers the old one has must know our writer before it stops.
-      const bool matched = locations_.matched() >= peer_matched_readers_;
-      if (matched && prepared_at_ == std::chrono::steady_clock::time_point{}) prepared_at_ = now;
-      if ((matched && now - prepared_at_ > std::chrono::milliseconds(200)) ||
-          now - step_since_ > timeout / 2) {
-        if (!matched)
-          spdlog::warn("only {} of {} subscribers matched; handing over anyway",
-                       locations_.matched(), peer_matched_readers_);
-        ready_sent_ = true;
-        step_since_ = now;
-        send_handover(options_.replace, bus::HANDOVER_READY, session_);
-      }
-    }
-    if (now - step_since_ > timeout) {
-      spdlog::warn("'{}' did not complete the handover within {} s (gone already?)",
-                   options_.replace, options_.handover_timeout_s);
-      become_active("no answer from the instance it replaces");
-    }
-  } else if (role_ == Role::Active && taking_over_) {
-    const bool late = now - step_since_ > timeout / 2;
-    const bool published_all = expected_tags_.empty() && !awaiting_own_sample_;
-    if (!published_all && !late) return;
-    // Every subscriber must hold our estimates before the old one unmatches;
-    // one that has not matched our writer yet cannot acknowledge them, so
-    // until it does the old one stays matched and keeps ownership.
-    const bool acknowledged =
-        locations_.get()->wait_for_acknowledgments(eprosima::fastrtps::Duration_t(0, 20'000'000)) ==
-        eprosima::fastrtps::types::ReturnCode_t::RETCODE_OK;
-    if (!acknowledged && !late) return;
-    if (!published_all)
-      spdlog::warn("{} tag(s) of '{}' not estimated since the handover (e.g. {}); releasing it",
-                   expected_tags_.size(), options_.replace,
-                   expected_tags_.empty() ? "the next window's" : *expected_tags_.begin());
-    else if (!acknowledged)
-      spdlog::warn("not every subscriber acknowledged the estimates within {} s; releasing '{}'",
-                   options_.handover_timeout_s / 2, options_.replace);
-    taking_over_ = false;
-    awaiting_own_sample_ = false;
-    expected_tags_.clear();
-    send_handover(options_.replace, bus::HANDOVER_TAKEN, session_);
-  } else if (role_ == Role::Yielding && now - step_since_ > timeout) {
-    spdlog::warn("'{}' did not take over within {} s: publishing again", peer_,
-                 options_.handover_timeout_s);
-    role_ = Role::Active;
-    has_boundary_ = false;
-    peer_.clear();
-  } else if (role_ == Role::Active && offered_ && now - step_since_ > timeout) {
-    offered_ = false;
-    peer_.clear();  // an offer that was never taken up
-  }
+  swap::TickContext c;
+  c.now = std::chrono::steady_clock::now();
+  c.new_session = dds::wall_ns();
+  c.writer_matched = locations_.get() ? locations_.matched() : 0;
+  c.expected_published = expected_tags_.empty();
+  if (swap::wants_acknowledgment(swap_, swap_config_, c.now, c.expected_published))
+    c.acknowledged = locations_.get()->wait_for_acknowledgments(eprosima::fastrtps::Duration_t(
+                         0, 20'000'000)) == eprosima::fastrtps::types::ReturnCode_t::RETCODE_OK;
+  apply(swap::on_tick(swap_, swap_config_, c));
 }
 
 std::pair<double, double> LocatorService::latency_us() const {
@@ -500,9 +383,14 @@ void LocatorService::tick() {
   last_tick_ns_ = dds::monotonic_ns();
   // MANUAL_BY_TOPIC liveliness: only a worker loop that runs keeps this
   // instance the owner of its tags (a hung process loses them).
-  if (locations_.get()) locations_.get()->assert_liveliness();
+  if (locations_.get() &&
+      locations_.get()->assert_liveliness() != eprosima::fastrtps::types::ReturnCode_t::RETCODE_OK)
+    spdlog::warn("landmarc/locations: liveliness not asserted; subscribers may drop this locator");
   handover_tick();
-  observer_->metrics().queue_depth("pending_windows").Set(static_cast<double>(pending_.size()));
+  host_->observer()
+      .metrics()
+      .queue_depth("pending_windows")
+      .Set(static_cast<double>(pending_.size()));
   const auto now = std::chrono::steady_clock::now();
   const auto limit = std::chrono::duration<double>(options_.wait_calibration_s);
   while (!pending_.empty() && now - pending_.front().since > limit) {
@@ -512,16 +400,15 @@ void LocatorService::tick() {
     try_locate(pending_.front().signals, true);
     pending_.pop_front();
   }
-  health_->maybe_publish(counters_.estimates_out.load(),
-                         counters_.no_calibration.load() + counters_.stale_calibration.load(),
-                         fmt::format("shard {}, strength {}: {} estimates, calibration epoch {}",
-                                     options_.shard, strength_, counters_.estimates_out.load(),
-                                     calibrations_.empty() ? 0 : calibrations_.rbegin()->first));
+  host_->health().maybe_publish(
+      counters_.estimates_out.load(),
+      counters_.no_calibration.load() + counters_.no_run_calibration.load() +
+          counters_.stale_calibration.load(),
+      fmt::format("shard {}, strength {}: {} estimates, calibration epoch {}", options_.shard,
+                  swap_.strength, counters_.estimates_out.load(), calibrations_.newest().second));
 }
 
 int LocatorService::run(dds::StopSource& stop) {
-  dds::Dispatcher dispatcher;
-  stop.on_stop([&dispatcher] { dispatcher.stop(); });
   // Snapshots first in every round, so a window never waits for an epoch
   // that is already in the reader's queue.
   stop_ = &stop;
@@ -530,14 +417,12 @@ int LocatorService::run(dds::StopSource& stop) {
     signals_.drain([this](const bus::TrackingSignals& s, const auto&) { on_signals(s); });
     handover_in_.drain([this](const bus::LocatorHandover& h, const auto&) { on_handover(h); });
   };
-  dispatcher.add(snapshots_.get(), drain_all);
-  dispatcher.add(signals_.get(), drain_all);
-  dispatcher.add(handover_in_.get(), drain_all);
+  host_->on_data(snapshots_.get(), drain_all);
+  host_->on_data(signals_.get(), drain_all);
+  host_->on_data(handover_in_.get(), drain_all);
   spdlog::info("locating site '{}' with k={} as '{}' (shard {}, strength {}) on domain {}",
                site_.name, k_, common_.id, options_.shard, options_.strength, common_.domain);
-  observer_->start();
-  dispatcher.run(std::chrono::milliseconds(50), [this] { tick(); });
-  observer_->stop();
+  host_->run(stop, std::chrono::milliseconds(50), [this] { tick(); });
   snapshots_.drain([this](const bus::CalibrationSnapshot& s, const auto&) { on_snapshot(s); });
   signals_.drain([this](const bus::TrackingSignals& s, const auto&) { on_signals(s); });
   while (!pending_.empty()) {
@@ -546,19 +431,26 @@ int LocatorService::run(dds::StopSource& stop) {
   }
   if (!held_.empty())
     spdlog::warn("stopped while joining: {} held signals samples not published", held_.size());
-  if (locations_.get())
-    locations_.get()->wait_for_acknowledgments(eprosima::fastrtps::Duration_t(2, 0));
-  handover_out_.get()->wait_for_acknowledgments(eprosima::fastrtps::Duration_t(1, 0));
+  using eprosima::fastrtps::types::ReturnCode_t;
+  if (locations_.get() && locations_.get()->wait_for_acknowledgments(
+                              eprosima::fastrtps::Duration_t(2, 0)) != ReturnCode_t::RETCODE_OK)
+    spdlog::warn("stopping: not every subscriber acknowledged the last estimates within 2 s");
+  if (handover_out_.get()->wait_for_acknowledgments(eprosima::fastrtps::Duration_t(1, 0)) !=
+      ReturnCode_t::RETCODE_OK)
+    spdlog::warn("stopping: the last handover message was not acknowledged within 1 s");
   const auto [p50, p99] = latency_us();
   spdlog::info(
       "stopped: {} signal samples ({} vectors, {} missing samples), {} estimates published, "
-      "{} left to a swap peer, {} without calibration, {} with a newer epoch; last estimate at "
+      "{} not written, {} left to a swap peer, {} without calibration, {} without one of their "
+      "aggregator run, {} with a newer epoch; "
+      "last estimate at "
       "wall {:.6f} s; sliding latency p50 "
       "{:.0f} us p99 {:.0f} us "
       "over {} samples; peak RSS {} KiB",
       counters_.signals_in.load(), counters_.vectors_in.load(), counters_.sequence_gaps.load(),
-      counters_.estimates_out.load(), counters_.vectors_handed_over.load(),
-      counters_.no_calibration.load(), counters_.stale_calibration.load(),
+      counters_.estimates_out.load(), counters_.write_failures.load(),
+      counters_.vectors_handed_over.load(), counters_.no_calibration.load(),
+      counters_.no_run_calibration.load(), counters_.stale_calibration.load(),
       static_cast<double>(last_estimate_wall_ns_) / 1e9, p50, p99, latency_samples_us_.size(),
       dds::peak_rss_kib());
   return exit_code_;

@@ -10,6 +10,7 @@
 #include <set>
 #include <string>
 
+#include "landmarc.h"
 #include "landmarc/csv.hpp"
 #include "landmarc/dds/health.hpp"
 #include "landmarc/dds/node.hpp"
@@ -18,9 +19,8 @@
 #include "landmarc/locator.hpp"
 #include "landmarc/observability/accuracy_observer.hpp"
 #include "landmarc/site.hpp"
-#include "landmarc.h"
-#include "landmarc_alarmsPubSubTypes.h"
 #include "landmarcPubSubTypes.h"
+#include "landmarc_alarmsPubSubTypes.h"
 #include "landmarc_internalPubSubTypes.h"
 
 namespace landmarc::monitor {
@@ -32,6 +32,7 @@ struct MonitorOptions {
   double summary_period_s = 10;
   std::size_t max_errors = 1'000'000;  // per scope; older errors are forgotten beyond it
   int k = 0;
+  std::string state;             // state file: restored at start, saved before each report
   obs::ObserverOptions observe;  // alarms, dashboard, /metrics, /healthz
 };
 
@@ -62,6 +63,8 @@ class Monitor {
   void on_snapshot(const bus::CalibrationSnapshot& s);
   void on_truth(const bus::TruthPosition& t);
   void publish_reports();
+  void restore_state();
+  void save_state();
   void log_summary();
   // Alarms, dashboard and metrics (docs/observability.md).
   void observe_tick();
@@ -82,10 +85,14 @@ class Monitor {
   int k_;
   TruthFile truth_;
   bool truth_from_topic_ = false;
-  std::map<std::string, Scope> scopes_;  // "all", tag ids, "reference-loo"
+  std::map<std::string, Scope> scopes_;                   // "all", tag ids, "reference-loo"
   std::set<std::pair<std::string, std::uint64_t>> seen_;  // (tag, stamp) already counted
   std::optional<bus::CalibrationSnapshot> latest_snapshot_;
   bool loo_due_ = false;
+  std::map<std::string, std::uint64_t> newest_counted_;   // tag -> newest stamp counted
+  std::map<std::string, std::uint64_t> restored_newest_;  // the same, from the state file
+  bool state_dirty_ = false;
+  bool state_failing_ = false;  // the last save failed (said once)
 
   std::unique_ptr<dds::Node> node_;
   dds::Reader<LocationEstimate> locations_;

@@ -14,6 +14,7 @@
 #include "landmarc/dds/health.hpp"
 #include "landmarc/dds/node.hpp"
 #include "landmarc/dds/service.hpp"
+#include "landmarc/dds/service_host.hpp"
 #include "landmarc/observability/service_observer.hpp"
 #include "landmarc/site.hpp"
 #include "landmarc/tag_table.hpp"
@@ -81,18 +82,17 @@ class Aggregator {
   };
   std::unordered_map<std::string, GatewayState> gateways_;
 
-  std::unique_ptr<dds::Node> node_;
   dds::Reader<bus::ReadingBatch> readings_;
   dds::Writer<bus::CalibrationSnapshot> calibration_writer_;
   dds::Writer<bus::TrackingSignals> signals_writer_;
-  std::unique_ptr<dds::HealthPublisher> health_;
-  std::unique_ptr<obs::ServiceObserver> observer_;
   std::atomic<std::uint64_t> last_tick_ns_{0};
   bus::CalibrationSnapshot snapshot_;
   bus::TrackingSignals signals_;
   std::uint64_t signals_sequence_ = 0;
   std::uint64_t first_batch_wall_ns_ = 0;  // for throughput figures (stop line)
   AggregatorCounters counters_;
+  // Last: destroyed first, so HTTP stops before anything it reads goes.
+  std::unique_ptr<dds::ServiceHost> host_;
 };
 
 int aggregator_main(int argc, char** argv);

@@ -21,6 +21,7 @@ class HealthPublisher {
   Writer<bus::Heartbeat> writer_;
   bus::Heartbeat sample_;
   std::chrono::steady_clock::time_point started_, last_;
+  bool write_failed_ = false;
 };
 
 // Unsigned event-time nanoseconds of a time in seconds (negative: 0).

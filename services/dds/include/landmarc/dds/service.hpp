@@ -35,17 +35,43 @@ struct CommonOptions {
 // cannot run without a site.
 void add_common_options(CLI::App& app, CommonOptions& options, bool site_required = true);
 
+class StopSource;
+
+// A callback registered with StopSource::on_stop, removed when this goes out
+// of scope: a callback never outlives what it captures.
+class [[nodiscard]] StopRegistration {
+ public:
+  StopRegistration() = default;
+  StopRegistration(StopRegistration&& other) noexcept;
+  StopRegistration& operator=(StopRegistration&& other) noexcept;
+  StopRegistration(const StopRegistration&) = delete;
+  StopRegistration& operator=(const StopRegistration&) = delete;
+  ~StopRegistration() { reset(); }
+  void reset();
+
+ private:
+  friend class StopSource;
+  StopRegistration(StopSource* source, std::uint64_t id) : source_(source), id_(id) {}
+  StopSource* source_ = nullptr;
+  std::uint64_t id_ = 0;
+};
+
 // Stop requests from signals or from the service itself; callbacks run on
 // the signal thread and must only flip flags or trigger conditions.
 class StopSource {
  public:
-  void on_stop(std::function<void()> callback);
+  // Runs `callback` on the first stop request (at once if it was made).
+  StopRegistration on_stop(std::function<void()> callback);
   void request_stop();
   bool stop_requested() const { return stopped_; }
+  std::size_t callbacks() const;
 
  private:
-  std::mutex mutex_;
-  std::vector<std::function<void()>> callbacks_;
+  friend class StopRegistration;
+  void remove(std::uint64_t id);
+  mutable std::mutex mutex_;
+  std::vector<std::pair<std::uint64_t, std::function<void()>>> callbacks_;
+  std::uint64_t next_id_ = 1;
   std::atomic<bool> stopped_{false};
 };
 

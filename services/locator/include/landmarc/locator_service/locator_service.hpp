@@ -15,7 +15,10 @@
 #include "landmarc/dds/health.hpp"
 #include "landmarc/dds/node.hpp"
 #include "landmarc/dds/service.hpp"
+#include "landmarc/dds/service_host.hpp"
 #include "landmarc/locator.hpp"
+#include "landmarc/locator_service/calibration_history.hpp"
+#include "landmarc/locator_service/swap_protocol.hpp"
 #include "landmarc/observability/service_observer.hpp"
 #include "landmarc/site.hpp"
 #include "landmarcPubSubTypes.h"
@@ -50,20 +53,10 @@ struct LocatorCounters {
   std::atomic<std::uint64_t> estimates_out{0};
   std::atomic<std::uint64_t> no_calibration{0};       // vectors dropped: no calibration at all
   std::atomic<std::uint64_t> stale_calibration{0};    // exact epoch gone, newest used instead
+  std::atomic<std::uint64_t> no_run_calibration{0};   // dropped: no snapshot of the window's run
   std::atomic<std::uint64_t> vectors_handed_over{0};  // published by the other side of a swap
   std::atomic<std::uint64_t> sequence_gaps{0};        // signals samples that never arrived
-};
-
-// Where a planned swap splits the signals stream: samples of aggregator run
-// `incarnation` from `sequence` on belong to the new instance, earlier ones
-// to the old. A sample of another run belongs to the new instance (the old
-// one is gone or leaving); incarnation 0 gives everything to the new one.
-struct HandoverBoundary {
-  std::uint64_t incarnation = 0;
-  std::uint64_t sequence = 0;
-  bool belongs_to_new(std::uint64_t inc, std::uint64_t seq) const {
-    return incarnation == 0 || inc != incarnation || seq >= sequence;
-  }
+  std::atomic<std::uint64_t> write_failures{0};  // estimates the writer refused (not counted out)
 };
 
 class LocatorService {
@@ -82,20 +75,16 @@ class LocatorService {
     std::uint64_t epoch;
     std::shared_ptr<const LandmarcLocator> locator;
   };
-  // Role in a planned swap: Joining holds every sample until the old
-  // instance yields; Yielding publishes only samples before the boundary.
-  enum class Role { Active, Joining, Yielding };
   void create_locations_writer(int strength);
   void on_snapshot(const bus::CalibrationSnapshot& s);
   void on_signals(const bus::TrackingSignals& s);
   void locate_when_calibrated(const bus::TrackingSignals& s);
   void expect_tags_of(const bus::TrackingSignals& s);  // adds its tags to expected_tags_
   void on_handover(const bus::LocatorHandover& h);
-  void send_handover(const std::string& to, bus::HandoverState state, std::uint64_t session,
-                     const std::string& reason = {});
-  void become_active(const char* why);
+  // Carries out what a swap transition asks for, then publishes the new role.
+  void apply(swap::Step step);
+  void send_handover(const swap::Outgoing& message);
   void handover_tick();
-  bool may_publish(const bus::TrackingSignals& s) const;
   bool serves(const eprosima::fastrtps::fixed_string<64>& tag_id) const;
   // Locates now if the calibration is at hand; false to retry later.
   bool try_locate(const bus::TrackingSignals& s, bool force);
@@ -107,44 +96,36 @@ class LocatorService {
   Site site_;
   int k_;
   std::uint32_t shard_index_ = 0, shard_count_ = 1;
-  std::map<std::uint64_t, std::shared_ptr<const LandmarcLocator>> calibrations_;  // by epoch
+  CalibrationHistory<std::shared_ptr<const LandmarcLocator>> calibrations_;
   struct Pending {
     bus::TrackingSignals signals;
     std::chrono::steady_clock::time_point since;
   };
   std::deque<Pending> pending_;
 
-  Role role_ = Role::Active;
-  HandoverBoundary boundary_;
-  bool has_boundary_ = false;
-  std::string peer_;              // the other locator of a swap in progress
-  std::uint64_t session_ = 0;     // the swap's id (the new instance's start time)
-  int strength_ = 0;              // actual ownership strength of our writer
-  int peer_matched_readers_ = 0;  // Joining: subscribers the old one had
-  bool ready_sent_ = false;
-  bool offered_ = false;                 // old side: OFFER sent, READY not yet received
-  bool taking_over_ = false;             // published from the boundary, old one not released yet
-  std::set<std::string> expected_tags_;  // tags still to publish before releasing it
-  bool awaiting_own_sample_ = false;     // took over with no held sample of ours yet
-  std::chrono::steady_clock::time_point step_since_, prepared_at_;
+  swap::Config swap_config_;
+  swap::State swap_;                       // worker thread only
+  swap::SharedRole shared_role_;           // the role as /healthz reads it
+  std::set<std::string> expected_tags_;    // tags still to publish before releasing the old one
   std::deque<bus::TrackingSignals> held_;  // Joining: samples not published yet
   std::uint64_t last_incarnation_ = 0, last_sequence_ = 0;
   dds::StopSource* stop_ = nullptr;
   int exit_code_ = dds::kExitOk;
   std::uint64_t last_estimate_wall_ns_ = 0;  // for throughput figures (stop line)
 
-  std::unique_ptr<dds::Node> node_;
   dds::Reader<bus::CalibrationSnapshot> snapshots_;
   dds::Reader<bus::TrackingSignals> signals_;
   dds::Writer<LocationEstimate> locations_;  // created late when joining a swap
+  // The same writer for the HTTP thread, published once it exists.
+  std::atomic<eprosima::fastdds::dds::DataWriter*> shared_locations_{nullptr};
   dds::Reader<bus::LocatorHandover> handover_in_;
   dds::Writer<bus::LocatorHandover> handover_out_;
-  std::unique_ptr<dds::HealthPublisher> health_;
   LocatorCounters counters_;
   LocationEstimate estimate_;
   std::vector<std::uint32_t> latency_samples_us_;
-  std::unique_ptr<obs::ServiceObserver> observer_;
   std::atomic<std::uint64_t> last_tick_ns_{0};
+  // Last: destroyed first, so HTTP stops before anything it reads goes.
+  std::unique_ptr<dds::ServiceHost> host_;
 };
 
 int locator_main(int argc, char** argv);
