@@ -76,12 +76,16 @@ foreach(_t services_integration_tests services_tcp_tests services_swap_tests
   target_link_libraries(${_t} PRIVATE landmarc_process)
 endforeach()
 
-# Aggregator restarts and pauses: calibration epochs of the right run.
+# Aggregator restarts and pauses: calibration epochs of the right run,
+# checked by an independent subscriber that recomputes every estimate.
+add_executable(calibration_checker calibration_checker.cpp)
+target_link_libraries(calibration_checker PRIVATE landmarc_locator landmarc_warnings)
 add_executable(services_restart_tests test_restarts.cpp)
 target_link_libraries(services_restart_tests PRIVATE
   landmarc_core landmarc_process GTest::gtest_main fmt::fmt landmarc_warnings)
-target_compile_definitions(services_restart_tests PRIVATE ${_integration_defs})
+target_compile_definitions(services_restart_tests PRIVATE ${_integration_defs}
+  LANDMARC_CHECKER="$<TARGET_FILE:calibration_checker>")
 add_dependencies(services_restart_tests landmarc-gateway landmarc-aggregator landmarc-locator
-  landmarc-monitor)
+  landmarc-monitor calibration_checker)
 gtest_discover_tests(services_restart_tests PROPERTIES LABELS integration TIMEOUT 120 RUN_SERIAL TRUE
   DISCOVERY_TIMEOUT 30)

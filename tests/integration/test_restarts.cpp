@@ -52,6 +52,10 @@ std::size_t count_of(const std::string& text, const std::string& what) {
 TEST_F(RestartTest, NewAggregatorRunsCalibrationIsUsedAndPausesLoseNoEpoch) {
   auto aggregator = start("landmarc-aggregator", "agg", {"--window", "15"});
   auto locator = start("landmarc-locator", "loc", {});
+  Process checker(LANDMARC_CHECKER,
+                  {"--site", site_, "--domain", domain_, "--qos-profiles", LANDMARC_QOS_FILE,
+                   "--transport", "udp", "--duration", "19"},
+                  dir_ / "checker.log");
   std::this_thread::sleep_for(1500ms);
   // 60x real time, 15 s windows: a window (and an epoch) every 0.25 s.
   auto gateway =
@@ -69,6 +73,16 @@ TEST_F(RestartTest, NewAggregatorRunsCalibrationIsUsedAndPausesLoseNoEpoch) {
   std::this_thread::sleep_for(4s);
 
   EXPECT_EQ(gateway.stop(), 0) << gateway.log();
+  // The independent check: every estimate is LANDMARC on its window's
+  // vector with the snapshot of its own run and epoch.
+  ASSERT_EQ(checker.wait(60s), std::optional<int>(0)) << checker.log();
+  std::smatch c;
+  const std::string checked = checker.log();
+  ASSERT_TRUE(std::regex_search(
+      checked, c, std::regex("checked ([0-9]+) mismatched ([0-9]+) unmatched ([0-9]+)")))
+      << checked;
+  EXPECT_GT(std::stoull(c[1]), 100u) << checked;
+  EXPECT_EQ(c[2], "0") << checked;
   EXPECT_EQ(restarted.stop(), 0) << restarted.log();
   EXPECT_EQ(locator.stop(), 0) << locator.log();
   const std::string log = locator.log();

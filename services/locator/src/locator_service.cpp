@@ -135,30 +135,26 @@ void LocatorService::create_locations_writer(int strength) {
 
 LocatorService::~LocatorService() = default;
 
-void LocatorService::on_snapshot(const bus::CalibrationSnapshot& s) {
-  counters_.snapshots_in.fetch_add(1, std::memory_order_relaxed);
+std::optional<ReferenceSet> reference_set_of(const Site& site, const bus::CalibrationSnapshot& s,
+                                             std::string& error) {
   const auto& ids = s.reader_ids();
-  bool readers_match = ids.size() == site_.reader_count();
+  bool readers_match = ids.size() == site.reader_count();
   for (std::size_t r = 0; readers_match && r < ids.size(); ++r)
-    readers_match = ids[r].to_string() == site_.readers[r].id;
+    readers_match = ids[r].to_string() == site.readers[r].id;
   if (!readers_match) {
-    counters_.snapshots_rejected.fetch_add(1);
-    spdlog::error(
-        "calibration epoch {} from {}: its readers differ from site '{}' (same site "
-        "file on every service?); ignored",
-        s.epoch(), s.aggregator_id().to_string(), site_.name);
-    return;
+    error = fmt::format(
+        "calibration epoch {} from {}: its readers differ from site '{}' (same site file on "
+        "every service?)",
+        s.epoch(), escape_for_log(s.aggregator_id().to_string()), site.name);
+    return std::nullopt;
   }
   std::vector<std::pair<std::uint32_t, const bus::ReferenceVector*>> rows;
   for (const auto& ref : s.references()) {
-    auto j = site_.reference_index(ref.tag_id().to_string());
-    if (!j || ref.theta().size() != site_.reader_count()) {
-      counters_.snapshots_rejected.fetch_add(1);
-      spdlog::error(
-          "calibration epoch {}: reference tag '{}' unknown or of the wrong length; "
-          "ignored",
-          s.epoch(), ref.tag_id().to_string());
-      return;
+    auto j = site.reference_index(ref.tag_id().to_string());
+    if (!j || ref.theta().size() != site.reader_count()) {
+      error = fmt::format("calibration epoch {}: reference tag '{}' unknown or of the wrong length",
+                          s.epoch(), escape_for_log(ref.tag_id().to_string()));
+      return std::nullopt;
     }
     rows.emplace_back(*j, &ref);
   }
@@ -167,20 +163,32 @@ void LocatorService::on_snapshot(const bus::CalibrationSnapshot& s) {
             [](const auto& a, const auto& b) { return a.first < b.first; });
   ReferenceSet refs;
   const auto m = static_cast<Eigen::Index>(rows.size());
-  refs.signals.resize(m, static_cast<Eigen::Index>(site_.reader_count()));
+  refs.signals.resize(m, static_cast<Eigen::Index>(site.reader_count()));
   refs.positions.resize(m, 3);
   for (Eigen::Index i = 0; i < m; ++i) {
     const auto& [j, ref] = rows[static_cast<std::size_t>(i)];
     refs.site_index.push_back(j);
-    for (std::size_t r = 0; r < site_.reader_count(); ++r)
+    for (std::size_t r = 0; r < site.reader_count(); ++r)
       refs.signals(i, static_cast<Eigen::Index>(r)) = ref->theta()[r];
-    refs.positions.row(i) = site_.reference_tags[j].position->transpose();
+    refs.positions.row(i) = site.reference_tags[j].position->transpose();
+  }
+  return refs;
+}
+
+void LocatorService::on_snapshot(const bus::CalibrationSnapshot& s) {
+  counters_.snapshots_in.fetch_add(1, std::memory_order_relaxed);
+  std::string error;
+  auto refs = reference_set_of(site_, s, error);
+  if (!refs) {
+    counters_.snapshots_rejected.fetch_add(1);
+    spdlog::error("{}; ignored", error);
+    return;
   }
   if (!calibrations_.has_run(s.incarnation()))
     spdlog::info("calibration from aggregator run {} ('{}'), epoch {}", s.incarnation(),
                  escape_for_log(s.aggregator_id().to_string()), s.epoch());
   calibrations_.add(s.incarnation(), s.epoch(),
-                    std::make_shared<const LandmarcLocator>(k_, std::move(refs)));
+                    std::make_shared<const LandmarcLocator>(k_, std::move(*refs)));
   // Windows that waited for this epoch can go now.
   while (!pending_.empty() && try_locate(pending_.front().signals, false)) pending_.pop_front();
 }

@@ -8,6 +8,7 @@
 #include <deque>
 #include <map>
 #include <memory>
+#include <optional>
 #include <set>
 #include <string>
 
@@ -58,6 +59,11 @@ struct LocatorCounters {
   std::atomic<std::uint64_t> sequence_gaps{0};        // signals samples that never arrived
   std::atomic<std::uint64_t> write_failures{0};  // estimates the writer refused (not counted out)
 };
+
+// The reference set a snapshot describes, in site order (ties go to the
+// earlier tag); nullopt with `error` set when it does not fit `site`.
+std::optional<ReferenceSet> reference_set_of(const Site& site, const bus::CalibrationSnapshot& s,
+                                             std::string& error);
 
 class LocatorService {
  public:
