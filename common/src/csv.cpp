@@ -6,8 +6,10 @@
 #include <algorithm>
 #include <charconv>
 #include <cmath>
+#include <cstring>
 #include <fstream>
 
+#include "landmarc/input_limits.hpp"
 #include "landmarc/line_reader.hpp"
 
 namespace landmarc {
@@ -27,13 +29,30 @@ std::vector<std::string_view> split(std::string_view line, char sep = ',') {
   return out;
 }
 
+// The first `limit` comma-separated fields of `line`, trimmed, into `out`
+// (whose capacity is reused from row to row); returns how many there were.
+std::size_t split_fields(std::string_view line, std::size_t limit,
+                         std::vector<std::string_view>& out) {
+  out.clear();
+  const char* p = line.data();
+  const char* const end = p + line.size();
+  while (out.size() < limit) {
+    const void* comma = std::memchr(p, ',', static_cast<std::size_t>(end - p));
+    const char* stop = comma != nullptr ? static_cast<const char*>(comma) : end;
+    out.push_back(trim(std::string_view(p, static_cast<std::size_t>(stop - p))));
+    if (comma == nullptr) break;
+    p = stop + 1;
+  }
+  return out.size();
+}
+
 // Column positions of a header, checked against the columns a format needs.
 class Header {
  public:
   Header(LineReader& reader, const std::filesystem::path& path,
          std::initializer_list<std::string_view> required,
          std::initializer_list<std::string_view> optional = {}) {
-    std::string line;
+    std::string_view line;
     LineReader::Status status;
     // Blank lines before the header are tolerated; nothing else is.
     while ((status = reader.next(line)) == LineReader::Status::Line && trim(line).empty()) {
@@ -82,7 +101,7 @@ class RejectLog {
     counts_.add(reason);
     if (counts_.total() <= kLoggedRejects)
       spdlog::warn("{}:{}: row skipped: {}{}{}", path_.string(), line, to_string(reason),
-                   detail.empty() ? "" : ": ", detail);
+                   detail.empty() ? "" : ": ", escape_for_log(detail));
   }
   void finish() const {
     if (counts_.total() > 0) spdlog::warn("{}: {}", path_.string(), counts_.summary());
@@ -96,8 +115,10 @@ class RejectLog {
 // Iterates the data rows of a CSV file, skipping blank and over-long lines.
 template <typename RowFn>
 void for_each_row(LineReader& reader, const Header& header, RejectLog& log, RowFn&& fn) {
-  std::string line;
+  std::string_view line;
+  std::vector<std::string_view> fields;
   const std::size_t needed = header.needed();
+  fields.reserve(needed);
   while (true) {
     auto status = reader.next(line);
     if (status == LineReader::Status::End) break;
@@ -106,8 +127,7 @@ void for_each_row(LineReader& reader, const Header& header, RejectLog& log, RowF
       continue;
     }
     if (trim(line).empty()) continue;
-    auto fields = split(line);
-    if (fields.size() < needed) {
+    if (split_fields(line, needed, fields) < needed) {
       log.reject(reader.line_number(), RejectReason::MissingField,
                  fmt::format("{} fields, expected {}", fields.size(), needed));
       continue;
@@ -133,6 +153,8 @@ std::string_view to_string(RejectReason reason) {
       return "empty id";
     case RejectReason::LineTooLong:
       return "line too long";
+    case RejectReason::OutOfRange:
+      return "value out of range";
     case RejectReason::kCount:
       break;
   }
@@ -175,16 +197,42 @@ ReadingsFile read_readings(const std::filesystem::path& path, const Site& site, 
   LineReader reader(path);
   Header header(reader, path, {"time_s", "reader_id", "tag_id", "value"});
   ReadingsFile out;
+  // A row takes at least 8 bytes ("0,R,T,1\n"), so this never regrows; the
+  // pages of capacity a file does not use are never touched, so they cost
+  // address space, not memory.
+  out.readings.reserve(std::min<std::size_t>(reader.size_hint() / 8 + 1, std::size_t{1} << 25));
   RejectLog log(path, out.rejected);
+  const ValueRange range = physical_range(site.signal);
+  // Consecutive rows mostly repeat a tag (one tag heard by every reader), so
+  // the last id's index is kept to skip the hash lookup.
+  std::string last_tag;
+  std::uint32_t last_tag_index = 0;
+  bool have_last_tag = false;
+  std::size_t next_reader = 0;
   for_each_row(reader, header, log, [&](const auto& f, std::size_t line) {
     auto time = parse_finite(f[header[0]]);
     if (!time) return log.reject(line, RejectReason::BadTime, f[header[0]]);
-    auto reader_index = site.reader_index(f[header[1]]);
-    if (!reader_index) return log.reject(line, RejectReason::UnknownReader, f[header[1]]);
-    if (f[header[2]].empty()) return log.reject(line, RejectReason::EmptyId, "tag_id");
+    // Files list the readers in a cycle, so the reader after the last one is
+    // tried before the hash lookup.
+    const std::string_view reader_id = f[header[1]];
+    std::optional<std::uint32_t> reader_index;
+    if (next_reader < site.readers.size() && site.readers[next_reader].id == reader_id)
+      reader_index = static_cast<std::uint32_t>(next_reader);
+    else
+      reader_index = site.reader_index(reader_id);
+    if (!reader_index) return log.reject(line, RejectReason::UnknownReader, reader_id);
+    next_reader = *reader_index + 1 == site.readers.size() ? 0 : *reader_index + 1;
+    const std::string_view tag_id = f[header[2]];
+    if (tag_id.empty()) return log.reject(line, RejectReason::EmptyId, "tag_id");
     auto value = parse_finite(f[header[3]]);
     if (!value) return log.reject(line, RejectReason::BadValue, f[header[3]]);
-    out.readings.push_back({*time, *reader_index, tags.intern(f[header[2]]), *value});
+    if (!range.contains(*value)) return log.reject(line, RejectReason::OutOfRange, f[header[3]]);
+    if (!have_last_tag || tag_id != last_tag) {
+      last_tag.assign(tag_id);
+      last_tag_index = tags.intern(tag_id);
+      have_last_tag = true;
+    }
+    out.readings.push_back({*time, *reader_index, last_tag_index, *value});
   });
   return out;
 }

@@ -24,3 +24,10 @@ add_test(NAME bench_pipeline_throughput_smoke
     --build ${PROJECT_BINARY_DIR} --site ${PROJECT_SOURCE_DIR}/deploy/sites/paper-standard-rssi.json
     --simulate 3600 --window 15 --shards 1,2 --ddsperf-seconds 3)
 set_tests_properties(bench_pipeline_throughput_smoke PROPERTIES LABELS bench TIMEOUT 300)
+
+# Readings CSV parser (rows/s, one core) and site loader (100,000 tags); it
+# also exports the locate workload compare_sklearn.py --workload uses.
+add_executable(bench_ingest bench_ingest.cpp)
+target_link_libraries(bench_ingest PRIVATE landmarc_core landmarc_warnings)
+target_compile_definitions(bench_ingest PRIVATE
+  LANDMARC_SITES_DIR="${PROJECT_SOURCE_DIR}/deploy/sites")

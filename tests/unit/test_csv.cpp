@@ -2,6 +2,11 @@
 #include <gtest/gtest.h>
 
 #include <charconv>
+#include <random>
+#include <sstream>
+
+#include <spdlog/sinks/ostream_sink.h>
+#include <spdlog/spdlog.h>
 
 #include "landmarc/csv.hpp"
 #include "landmarc/line_reader.hpp"
@@ -141,6 +146,98 @@ TEST(Readings, HugeLineIsSkippedWithoutBeingHeld) {
   EXPECT_EQ(too_long, 1);
   EXPECT_LE(peak, 2 * LineReader::kDefaultMaxLine);
   EXPECT_EQ(reader.line_number(), 4u);
+}
+
+TEST(Readings, ValuesOutsideThePhysicalRangeAreSkippedAndCounted) {
+  TempDir dir;
+  Site site = two_reader_site();  // RSSI: -150 ... +30 dBm
+  TagTable tags(site);
+  auto f = read_readings(dir.write("r.csv",
+                                   "time_s,reader_id,tag_id,value\n"
+                                   "0,R1,A,-150\n"    // the ends are inside
+                                   "0,R1,A,30\n"      //
+                                   "0,R1,A,1e308\n"   // finite but no radio says so
+                                   "0,R1,A,-150.5\n"  //
+                                   "0,R2,T,31\n"),
+                         site, tags);
+  EXPECT_EQ(f.readings.size(), 2u);
+  EXPECT_EQ(f.rejected.of(RejectReason::OutOfRange), 3u);
+  EXPECT_NE(f.rejected.summary().find("3 value out of range"), std::string::npos)
+      << f.rejected.summary();
+
+  Site power = parse_site(R"({"signal":"POWER_LEVEL","readers":[{"id":"R1"}],
+    "reference_tags":[{"id":"A","position":{"x":0,"y":0}}]})",
+                          "site.json");
+  TagTable power_tags(power);
+  auto g = read_readings(
+      dir.write("p.csv", "time_s,reader_id,tag_id,value\n0,R1,A,1\n0,R1,A,8\n0,R1,A,0\n0,R1,A,9\n"),
+      power, power_tags);
+  EXPECT_EQ(g.readings.size(), 2u);
+  EXPECT_EQ(g.rejected.of(RejectReason::OutOfRange), 2u);
+}
+
+TEST(Readings, LoggedIdsAreEscaped) {
+  TempDir dir;
+  Site site = two_reader_site();
+  TagTable tags(site);
+  std::ostringstream text;
+  auto sink = std::make_shared<spdlog::sinks::ostream_sink_mt>(text);
+  auto previous = spdlog::default_logger();
+  spdlog::set_default_logger(std::make_shared<spdlog::logger>("csv-test", sink));
+  auto f = read_readings(
+      dir.write("r.csv", "time_s,reader_id,tag_id,value\n0,R\x1b[2J\r,A,3\n0,R1,A,3\n"), site,
+      tags);
+  spdlog::set_default_logger(previous);
+  EXPECT_EQ(f.rejected.of(RejectReason::UnknownReader), 1u);
+  const std::string log = text.str();
+  EXPECT_EQ(log.find('\x1b'), std::string::npos) << log;
+  EXPECT_NE(log.find("R\\x1b[2J"), std::string::npos) << log;
+}
+
+TEST(Readings, DirectoryIsNamedAsSuch) {
+  TempDir dir;
+  Site site = two_reader_site();
+  TagTable tags(site);
+  try {
+    read_readings(dir.path(), site, tags);
+    FAIL();
+  } catch (const std::runtime_error& e) {
+    EXPECT_NE(std::string(e.what()).find("is a directory"), std::string::npos) << e.what();
+    EXPECT_EQ(std::string(e.what()).find("empty file"), std::string::npos) << e.what();
+  }
+}
+
+// Lines across the reader's buffer boundaries come back exactly as written:
+// several MiB of lines of every length up to the limit, CR LF and LF mixed,
+// the last line without a line break.
+TEST(LineReaderTest, LinesAcrossBufferBoundariesAreExact) {
+  TempDir dir;
+  std::mt19937 rng(7);
+  std::vector<std::string> lines;
+  std::string text;
+  std::size_t total = 0;
+  while (total < 3 * LineReader::kChunk) {
+    const std::size_t length = rng() % 5 == 0 ? rng() % LineReader::kDefaultMaxLine : rng() % 40;
+    std::string line(length, 'a');
+    for (auto& c : line) c = static_cast<char>('a' + rng() % 26);
+    text += line;
+    text += rng() % 2 ? "\r\n" : "\n";
+    total += length + 2;
+    lines.push_back(std::move(line));
+  }
+  lines.push_back("last");
+  text += "last";
+  auto path = dir.write("lines.txt", text);
+  LineReader reader(path);
+  std::string_view line;
+  std::size_t i = 0;
+  for (auto s = reader.next(line); s != LineReader::Status::End; s = reader.next(line), ++i) {
+    ASSERT_EQ(s, LineReader::Status::Line);
+    ASSERT_LT(i, lines.size());
+    ASSERT_EQ(line, lines[i]) << "line " << i + 1;
+  }
+  EXPECT_EQ(i, lines.size());
+  EXPECT_EQ(reader.line_number(), lines.size());
 }
 
 TEST(Truth, ParsesEmptyZAndSortsByTime) {

@@ -32,6 +32,7 @@ enum class RejectReason : std::size_t {
   UnknownReader,
   EmptyId,
   LineTooLong,
+  OutOfRange,  // outside the physical range of the site's signal kind
   kCount
 };
 std::string_view to_string(RejectReason reason);

@@ -1,12 +1,14 @@
 #pragma once
-// Reads text lines from a file without ever holding more than one bounded
-// line in memory: an over-long line is reported and skipped, not buffered.
+// Reads text lines from a file through one large buffer, without ever holding
+// more than one bounded line in memory: an over-long line is reported and
+// skipped, not buffered. Lines come back as views into the buffer, so a
+// reader of millions of rows allocates nothing per row.
 
 #include <cstddef>
-#include <cstdio>
 #include <filesystem>
 #include <memory>
 #include <string>
+#include <string_view>
 
 namespace landmarc {
 
@@ -15,26 +17,45 @@ class LineReader {
   enum class Status { Line, TooLong, End };
 
   static constexpr std::size_t kDefaultMaxLine = 64 * 1024;
+  static constexpr std::size_t kChunk = 1 << 20;  // bytes read per system call
 
-  // Throws std::runtime_error naming the file when it cannot be opened.
+  // Throws std::runtime_error naming the file when it cannot be opened or is
+  // a directory.
   explicit LineReader(const std::filesystem::path& path, std::size_t max_line = kDefaultMaxLine);
+  ~LineReader();
+  LineReader(const LineReader&) = delete;
+  LineReader& operator=(const LineReader&) = delete;
 
-  // Next line without its line break (CR LF or LF). On TooLong the rest of the
-  // line has been skipped and `line` is empty.
+  // Next line without its line break (CR LF or LF), valid until the next
+  // call. On TooLong the rest of the line has been skipped and `line` is
+  // empty. Throws std::runtime_error on a read error.
+  Status next(std::string_view& line);
+
+  // The same, copied into `line`.
   Status next(std::string& line);
 
   // 1-based number of the line last returned.
   std::size_t line_number() const { return line_number_; }
 
- private:
-  int get();
+  // Size of the file when it was opened (0 for a pipe or a device).
+  std::size_t size_hint() const { return size_hint_; }
 
-  struct Closer {
-    void operator()(std::FILE* f) const { std::fclose(f); }
-  };
-  std::unique_ptr<std::FILE, Closer> file_;
+ private:
+  // Moves the unread bytes to the front and reads more after them; false at
+  // the end of the file.
+  bool refill();
+  // Discards input up to and including the next line break.
+  void skip_line();
+
+  std::filesystem::path path_;
+  int fd_ = -1;
   std::size_t max_line_;
+  std::size_t capacity_;
+  std::unique_ptr<char[]> buffer_;
+  std::size_t begin_ = 0, end_ = 0;
+  bool eof_ = false;
   std::size_t line_number_ = 0;
+  std::size_t size_hint_ = 0;
 };
 
 }  // namespace landmarc
