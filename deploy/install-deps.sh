@@ -15,6 +15,8 @@ PACKAGES=(
   libssl-dev
   # tests and benchmarks
   libgtest-dev libgmock-dev libbenchmark-dev python3 python3-sklearn python3-numpy
+  # the exact-nearest-neighbour peer the locator benchmark is compared with
+  python3-faiss
   # interoperability proof: an Eclipse Cyclone DDS subscriber and ddsperf
   cyclonedds-dev cyclonedds-tools
   # process tools used by the integration tests

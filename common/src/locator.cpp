@@ -110,18 +110,54 @@ Location LandmarcLocator::locate(const Eigen::Ref<const Eigen::VectorXd>& s) con
   return out;
 }
 
-void LandmarcLocator::locate_batch(const Eigen::Ref<const Eigen::MatrixXd>& s,
-                                   std::span<Location> out) const {
+namespace {
+void check_batch(const Eigen::Ref<const Eigen::MatrixXd>& s, std::span<Location> out,
+                 Eigen::Index readers) {
   if (static_cast<std::size_t>(s.cols()) != out.size())
     throw std::invalid_argument("locate_batch: output size differs from the number of tags");
-  if (s.rows() != refs_.signals.cols())
+  if (s.rows() != readers)
     throw std::invalid_argument("locate_batch: signal vectors have the wrong number of readers");
-  // Screening pays off once a distance costs more than the bookkeeping around
-  // it: many readers and many references.
-  if (refs_.signals.cols() >= 8 && refs_.signals.rows() >= 2 * kBlock && s.cols() >= 4)
+}
+}  // namespace
+
+// Screening pays off once a distance costs more than the bookkeeping around
+// it: many readers and many references.
+bool LandmarcLocator::screened(const Eigen::Ref<const Eigen::MatrixXd>& s) const {
+  return refs_.signals.cols() >= 8 && refs_.signals.rows() >= 2 * kBlock && s.cols() >= 4;
+}
+
+void LandmarcLocator::locate_batch(const Eigen::Ref<const Eigen::MatrixXd>& s,
+                                   std::span<Location> out) const {
+  check_batch(s, out, refs_.signals.cols());
+  if (screened(s))
     locate_batch_screened(s, out);
   else
     locate_batch_direct(s, out);
+}
+
+void LandmarcLocator::locate_batch(const Eigen::Ref<const Eigen::MatrixXd>& s,
+                                   std::span<Location> out, WorkerPool& pool) const {
+  check_batch(s, out, refs_.signals.cols());
+  const bool screen = screened(s);  // one choice for the whole batch
+  // Groups of whole 64-tag blocks, a few per thread so that a slow core
+  // does not hold the others up.
+  constexpr Eigen::Index kUnit = 64;
+  const Eigen::Index units = (s.cols() + kUnit - 1) / kUnit;
+  const Eigen::Index per_task =
+      std::max<Eigen::Index>(1, units / (4 * static_cast<Eigen::Index>(pool.size())));
+  const Eigen::Index group = per_task * kUnit;
+  const auto tasks = static_cast<std::size_t>((s.cols() + group - 1) / group);
+  pool.parallel_for(tasks, [&](std::size_t task) {
+    const Eigen::Index first = static_cast<Eigen::Index>(task) * group;
+    const Eigen::Index count = std::min(group, s.cols() - first);
+    const auto part = s.middleCols(first, count);
+    const auto part_out =
+        out.subspan(static_cast<std::size_t>(first), static_cast<std::size_t>(count));
+    if (screen)
+      locate_batch_screened(part, part_out);
+    else
+      locate_batch_direct(part, part_out);
+  });
 }
 
 void LandmarcLocator::locate_batch_direct(const Eigen::Ref<const Eigen::MatrixXd>& s,

@@ -13,6 +13,11 @@ Estimate to_estimate(const Location& loc, double window_start_s, const std::stri
 
 std::vector<Estimate> locate_windows(const std::vector<WindowSignals>& windows, const Site& site,
                                      const TagTable& tags, int k) {
+  return locate_windows(windows, site, tags, k, nullptr);
+}
+
+std::vector<Estimate> locate_windows(const std::vector<WindowSignals>& windows, const Site& site,
+                                     const TagTable& tags, int k, WorkerPool* pool) {
   std::vector<Estimate> out;
   CalibrationTable calibration(site);
   std::vector<Location> locations;
@@ -27,7 +32,10 @@ std::vector<Estimate> locate_windows(const std::vector<WindowSignals>& windows, 
     if (n == 0) continue;
     LandmarcLocator locator(k, calibration.candidates());
     locations.assign(static_cast<std::size_t>(n), Location{});
-    locator.locate_batch(w.vectors.middleCols(first, n), locations);
+    if (pool != nullptr)
+      locator.locate_batch(w.vectors.middleCols(first, n), locations, *pool);
+    else
+      locator.locate_batch(w.vectors.middleCols(first, n), locations);
     for (Eigen::Index c = 0; c < n; ++c)
       out.push_back(to_estimate(locations[static_cast<std::size_t>(c)], w.start_s,
                                 tags.id(w.tags[static_cast<std::size_t>(first + c)]), site));
@@ -37,9 +45,11 @@ std::vector<Estimate> locate_windows(const std::vector<WindowSignals>& windows, 
 
 std::vector<Estimate> locate_readings(const std::vector<Reading>& readings, const Site& site,
                                       const TagTable& tags, const LocateOptions& options) {
-  return locate_windows(
-      window_signals(readings, site.reader_count(), site.missing_value, options.window_s), site,
-      tags, options.k);
+  auto windows =
+      window_signals(readings, site.reader_count(), site.missing_value, options.window_s);
+  if (options.threads == 1) return locate_windows(windows, site, tags, options.k, nullptr);
+  WorkerPool pool(options.threads);
+  return locate_windows(windows, site, tags, options.k, &pool);
 }
 
 }  // namespace landmarc

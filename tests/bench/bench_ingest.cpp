@@ -24,6 +24,7 @@
 #include <unistd.h>
 
 #include "landmarc/csv.hpp"
+#include "landmarc/locator.hpp"
 #include "landmarc/site.hpp"
 #include "landmarc/tag_table.hpp"
 #include "locator_workload.hpp"
@@ -60,13 +61,18 @@ void write_matrix(const fs::path& path, const Eigen::MatrixXd& m) {
   std::ofstream(path.string() + ".shape") << m.rows() << " " << m.cols() << "\n";
 }
 
-// Writes site.json and readings.csv for the workload; the matrices hold the
-// values exactly as the CSV states them (rounded to 0.1 dB).
-void write_workload(const fs::path& dir) {
+// The workload's signals rounded to 0.1 dB, exactly as the CSV states them.
+Workload issue_workload() {
   Workload wl = make_workload(kRefsSide, kReadersSide, kReadersSide, kSizeM, kTracking, 16);
   auto round_tenth = [](double v) { return std::round(v * 10.0) / 10.0; };
   wl.refs.signals = wl.refs.signals.unaryExpr(round_tenth);
   wl.queries = wl.queries.unaryExpr(round_tenth);
+  return wl;
+}
+
+// Writes site.json, readings.csv and the matrices of the workload.
+void write_workload(const fs::path& dir) {
+  const Workload wl = issue_workload();
   const int n = kReadersSide * kReadersSide;
   {
     auto site = fmt::output_file((dir / "site.json").string());
@@ -147,6 +153,25 @@ int run(const fs::path& dir, int repeats, bool reuse) {
       "cpu_s={:.4f} rows_per_cpu_s={:.0f}\n",
       rows, mib, best, rows / best, mib / best, best_cpu, rows / best_cpu);
   if (reuse) return 0;
+
+  // The locator alone on the same workload (what compare_sklearn.py sets
+  // beside scikit-learn and FAISS): one thread, then every core.
+  {
+    const Workload wl = issue_workload();
+    LandmarcLocator locator(4, wl.refs);
+    std::vector<Location> out(static_cast<std::size_t>(wl.queries.cols()));
+    for (unsigned threads : {1u, WorkerPool::hardware_threads()}) {
+      WorkerPool pool(threads);
+      double wall = INFINITY;
+      for (int i = 0; i < repeats; ++i) {
+        const auto start = Clock::now();
+        locator.locate_batch(wl.queries, out, pool);
+        wall = std::min(wall, seconds_since(start));
+      }
+      fmt::print("locate_compute threads={} tags={} wall_s={:.4f} estimates_per_s={:.0f}\n",
+                 threads, out.size(), wall, static_cast<double>(out.size()) / wall);
+    }
+  }
 
   const auto big = dir / "site-100k-tags.json";
   write_big_site(big);

@@ -2,6 +2,8 @@
 // against a naive reference implementation.
 #include <gtest/gtest.h>
 
+#include <atomic>
+
 #include <algorithm>
 #include <cmath>
 #include <numeric>
@@ -9,6 +11,7 @@
 
 #include "landmarc/locator.hpp"
 #include "landmarc/offline.hpp"
+#include "landmarc/worker_pool.hpp"
 
 namespace landmarc {
 namespace {
@@ -254,6 +257,59 @@ TEST(Locator, AgreesWithNaiveImplementationOnTieHeavyData) {
       }
     }
   }
+}
+
+// The threaded batch gives the single-threaded batch's answers bit for bit,
+// on both internal paths (direct for few readers, screened for many), with
+// batch sizes that do not divide into the pool's groups.
+TEST(Locator, ThreadedBatchIsBitIdentical) {
+  std::mt19937_64 rng(9);
+  std::normal_distribution<double> rssi(-70, 8);
+  WorkerPool pool(3);
+  for (int readers : {4, 16}) {
+    ReferenceSet refs;
+    const int m = 1200;
+    refs.signals.resize(m, readers);
+    refs.positions.resize(m, 3);
+    for (int j = 0; j < m; ++j) {
+      for (int i = 0; i < readers; ++i) refs.signals(j, i) = std::round(rssi(rng));
+      refs.positions.row(j) << j % 40, j / 40, 0;
+      refs.site_index.push_back(static_cast<std::uint32_t>(j));
+    }
+    LandmarcLocator locator(4, refs);
+    for (int tags : {1, 5, 64, 333, 1000}) {
+      Eigen::MatrixXd batch(readers, tags);
+      for (int t = 0; t < tags; ++t)
+        for (int i = 0; i < readers; ++i) batch(i, t) = std::round(rssi(rng));
+      std::vector<Location> one(static_cast<std::size_t>(tags)), many(one.size());
+      locator.locate_batch(batch, one);
+      locator.locate_batch(batch, many, pool);
+      for (std::size_t t = 0; t < one.size(); ++t) {
+        ASSERT_EQ(many[t].count, one[t].count);
+        ASSERT_EQ(many[t].neighbors, one[t].neighbors) << "readers " << readers << " tag " << t;
+        ASSERT_EQ(many[t].distances, one[t].distances);
+        ASSERT_EQ(many[t].position, one[t].position);
+      }
+    }
+  }
+}
+
+TEST(WorkerPoolTest, RunsEveryIndexOnceAndRethrows) {
+  WorkerPool pool(4);
+  EXPECT_EQ(pool.size(), 4u);
+  for (std::size_t n : {0u, 1u, 7u, 1000u}) {
+    std::vector<std::atomic<int>> hits(n);
+    pool.parallel_for(n, [&](std::size_t i) { hits[i].fetch_add(1); });
+    for (std::size_t i = 0; i < n; ++i) ASSERT_EQ(hits[i].load(), 1) << i;
+  }
+  EXPECT_THROW(pool.parallel_for(100,
+                                 [](std::size_t i) {
+                                   if (i == 37) throw std::runtime_error("task failed");
+                                 }),
+               std::runtime_error);
+  std::atomic<int> after{0};
+  pool.parallel_for(10, [&](std::size_t) { after.fetch_add(1); });  // still usable
+  EXPECT_EQ(after.load(), 10);
 }
 
 }  // namespace

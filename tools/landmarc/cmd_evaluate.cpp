@@ -14,6 +14,7 @@ Action add_evaluate_command(CLI::App& root) {
   struct Options {
     std::string site, readings, truth, k, cdf, algorithm = "landmarc";
     std::optional<double> window;
+    unsigned threads = 0;
     bool json = false;
   };
   auto o = std::make_shared<Options>();
@@ -24,6 +25,8 @@ Action add_evaluate_command(CLI::App& root) {
   cmd->add_option("--window", o->window, "Window length in seconds (default: one window)");
   cmd->add_option("--k", o->k, "k, or a comma-separated list of k (e.g. 1,2,3,4,5)");
   cmd->add_option("--algorithm", o->algorithm, "Locator algorithm")->capture_default_str();
+  cmd->add_option("--threads", o->threads, "Locator threads (default 0: the machine's cores)")
+      ->check(CLI::Range(0u, 1024u));
   cmd->add_flag("--json", o->json, "Print one JSON object per k instead of a table");
   cmd->add_option("--cdf", o->cdf, "Write the error CDF, one line per k, as SVG");
 
@@ -41,7 +44,7 @@ Action add_evaluate_command(CLI::App& root) {
       fmt::print("{:>3} {:>8} {:>9} {:>9} {:>9} {:>9}\n", "k", "count", "mean_m", "p50_m", "p90_m",
                  "max_m");
     for (int k : ks) {
-      auto estimates = locate_readings(file.readings, site, tags, {window, k});
+      auto estimates = locate_readings(file.readings, site, tags, {window, k, o->threads});
       auto errors = estimate_errors(estimates, truth, window);
       if (errors.without_truth > 0)
         spdlog::warn("k={}: {} estimates have no ground truth and are not counted", k,

@@ -9,6 +9,7 @@ Action add_locate_command(CLI::App& root) {
   struct Options {
     std::string site, readings, out, k, algorithm = "landmarc";
     std::optional<double> window;
+    unsigned threads = 0;
   };
   auto o = std::make_shared<Options>();
   auto* cmd = root.add_subcommand("locate", "Estimate tracking-tag positions from a readings file");
@@ -19,6 +20,8 @@ Action add_locate_command(CLI::App& root) {
   cmd->add_option("--window", o->window, "Window length in seconds (default: one window)");
   cmd->add_option("--k", o->k, "Number of nearest reference tags (default: the site's k)");
   cmd->add_option("--algorithm", o->algorithm, "Locator algorithm")->capture_default_str();
+  cmd->add_option("--threads", o->threads, "Locator threads (default 0: the machine's cores)")
+      ->check(CLI::Range(0u, 1024u));
 
   return [o] {
     check_algorithm(o->algorithm);
@@ -32,7 +35,7 @@ Action add_locate_command(CLI::App& root) {
     }
     TagTable tags(site);
     auto file = read_readings(o->readings, site, tags);
-    auto estimates = locate_readings(file.readings, site, tags, {window, k});
+    auto estimates = locate_readings(file.readings, site, tags, {window, k, o->threads});
     write_estimates(o->out, estimates);
     spdlog::info("{}: {} readings used, {} skipped; {} estimates written to {}", o->readings,
                  file.readings.size(), file.rejected.total(), estimates.size(), o->out);

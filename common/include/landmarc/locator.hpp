@@ -9,6 +9,7 @@
 #include <span>
 
 #include "landmarc/signals.hpp"
+#include "landmarc/worker_pool.hpp"
 
 namespace landmarc {
 
@@ -40,7 +41,13 @@ class LandmarcLocator {
   // among the k nearest, so the result stays exact.
   void locate_batch(const Eigen::Ref<const Eigen::MatrixXd>& s, std::span<Location> out) const;
 
+  // The same, the tags split over `pool`'s threads in groups; every tag takes
+  // the same path as in the call above, so the answers are the same bits.
+  void locate_batch(const Eigen::Ref<const Eigen::MatrixXd>& s, std::span<Location> out,
+                    WorkerPool& pool) const;
+
  private:
+  bool screened(const Eigen::Ref<const Eigen::MatrixXd>& s) const;
   void locate_batch_direct(const Eigen::Ref<const Eigen::MatrixXd>& s,
                            std::span<Location> out) const;
   void locate_batch_screened(const Eigen::Ref<const Eigen::MatrixXd>& s,

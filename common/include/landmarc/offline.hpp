@@ -14,6 +14,7 @@ namespace landmarc {
 struct LocateOptions {
   std::optional<double> window_s;
   int k = 4;
+  unsigned threads = 1;  // locator threads; 0 = the machine's cores
 };
 
 // Estimates in window order; within a window, in tag-table order (the site's
@@ -21,6 +22,9 @@ struct LocateOptions {
 // before any reference tag was ever heard get no estimate.
 std::vector<Estimate> locate_windows(const std::vector<WindowSignals>& windows, const Site& site,
                                      const TagTable& tags, int k);
+// The same, each window's tags spread over `pool` (same answers, bit for bit).
+std::vector<Estimate> locate_windows(const std::vector<WindowSignals>& windows, const Site& site,
+                                     const TagTable& tags, int k, WorkerPool* pool);
 
 std::vector<Estimate> locate_readings(const std::vector<Reading>& readings, const Site& site,
                                       const TagTable& tags, const LocateOptions& options);

@@ -42,6 +42,8 @@ void add_locator_options(CLI::App& app, LocatorOptions& o) {
                  "Seconds a swap step may wait for the other locator before it is given up")
       ->capture_default_str()
       ->check(CLI::PositiveNumber);
+  app.add_option("--threads", o.threads, "Locator threads (default 0: the machine's cores)")
+      ->check(CLI::Range(0u, 1024u));
 }
 
 std::uint64_t shard_hash(std::string_view tag_id) {
@@ -68,7 +70,10 @@ std::pair<std::uint32_t, std::uint32_t> parse_shard(const std::string& text) {
 
 LocatorService::LocatorService(const dds::CommonOptions& common, const LocatorOptions& options,
                                Site site)
-    : common_(common), options_(options), site_(std::move(site)) {
+    : common_(common),
+      options_(options),
+      site_(std::move(site)),
+      pool_(std::make_unique<WorkerPool>(options_.threads)) {
   k_ = options_.k ? options_.k : site_.k;
   std::tie(shard_index_, shard_count_) = parse_shard(options_.shard);
   // Fast DDS 2.9 hands a tag to the standby only once the owner's writer is
@@ -262,7 +267,7 @@ void LocatorService::locate(const bus::TrackingSignals& s, const LandmarcLocator
     vectors.col(static_cast<Eigen::Index>(i)) =
         Eigen::Map<const Eigen::VectorXd>(s.tags()[mine[i]].values().data(), readers);
   std::vector<Location> out(mine.size());
-  locator.locate_batch(vectors, out);
+  locator.locate_batch(vectors, out, *pool_);
   for (std::size_t i = 0; i < mine.size(); ++i) {
     const auto& t = s.tags()[mine[i]];
     const auto& loc = out[i];

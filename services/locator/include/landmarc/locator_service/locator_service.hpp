@@ -18,6 +18,7 @@
 #include "landmarc/locator.hpp"
 #include "landmarc/observability/service_observer.hpp"
 #include "landmarc/site.hpp"
+#include "landmarc/worker_pool.hpp"
 #include "landmarcPubSubTypes.h"
 #include "landmarc_internalPubSubTypes.h"
 
@@ -32,6 +33,7 @@ struct LocatorOptions {
   std::string replace;             // planned swap: the locator id this instance takes over from
   double handover_timeout_s = 10;  // a handover step not answered by then is given up
   obs::HttpOptions http;           // /metrics and /healthz (docs/observability.md)
+  unsigned threads = 0;            // locator threads per window; 0: the machine's cores
 };
 
 void add_locator_options(CLI::App& app, LocatorOptions& options);
@@ -105,6 +107,7 @@ class LocatorService {
   dds::CommonOptions common_;
   LocatorOptions options_;
   Site site_;
+  std::unique_ptr<WorkerPool> pool_;  // spreads one window's tags over the cores
   int k_;
   std::uint32_t shard_index_ = 0, shard_count_ = 1;
   std::map<std::uint64_t, std::shared_ptr<const LandmarcLocator>> calibrations_;  // by epoch

@@ -1,0 +1,50 @@
+#pragma once
+// A fixed set of worker threads for data-parallel loops: parallel_for(n, fn)
+// calls fn(0) ... fn(n - 1), each exactly once, spread over the workers and
+// the calling thread, and returns when all are done. The first exception a
+// call throws is rethrown to the caller once the loop has stopped.
+
+#include <condition_variable>
+#include <cstddef>
+#include <exception>
+#include <functional>
+#include <mutex>
+#include <thread>
+#include <utility>
+#include <vector>
+
+namespace landmarc {
+
+class WorkerPool {
+ public:
+  // `threads` counts the calling thread too: 1 runs everything inline. 0
+  // means the machine's cores.
+  explicit WorkerPool(unsigned threads = 0);
+  ~WorkerPool();
+  WorkerPool(const WorkerPool&) = delete;
+  WorkerPool& operator=(const WorkerPool&) = delete;
+
+  unsigned size() const { return static_cast<unsigned>(workers_.size()) + 1; }
+
+  // Not reentrant: one loop at a time per pool.
+  void parallel_for(std::size_t n, const std::function<void(std::size_t)>& fn);
+
+  static unsigned hardware_threads();
+
+ private:
+  void work_loop();
+  void run_tasks();
+
+  std::vector<std::thread> workers_;
+  std::mutex mutex_;
+  std::condition_variable wake_, done_;
+  const std::function<void(std::size_t)>* job_ = nullptr;
+  std::size_t job_size_ = 0;
+  std::size_t next_ = 0;  // next index to hand out (under mutex_)
+  std::size_t busy_ = 0;  // workers inside the current loop
+  std::size_t generation_ = 0;
+  bool stopping_ = false;
+  std::exception_ptr error_;
+};
+
+}  // namespace landmarc
