@@ -31,3 +31,5 @@ add_executable(bench_ingest bench_ingest.cpp)
 target_link_libraries(bench_ingest PRIVATE landmarc_core landmarc_warnings)
 target_compile_definitions(bench_ingest PRIVATE
   LANDMARC_SITES_DIR="${PROJECT_SOURCE_DIR}/deploy/sites")
+add_test(NAME bench_ingest_smoke COMMAND bench_ingest --repeats 1)
+set_tests_properties(bench_ingest_smoke PROPERTIES LABELS bench)
