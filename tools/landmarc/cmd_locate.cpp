@@ -10,6 +10,7 @@ Action add_locate_command(CLI::App& root) {
   struct Options {
     std::string site, readings, out, k, algorithm = "landmarc";
     std::optional<double> window;
+    unsigned threads = 0;
   };
   auto o = std::make_shared<Options>();
   auto* cmd = root.add_subcommand("locate", "Estimate tracking-tag positions from a readings file");
@@ -20,6 +21,8 @@ Action add_locate_command(CLI::App& root) {
   cmd->add_option("--window", o->window, "Window length in seconds (default: one window)");
   cmd->add_option("--k", o->k, "Number of nearest reference tags (default: the site's k)");
   cmd->add_option("--algorithm", o->algorithm, "Locator algorithm")->capture_default_str();
+  cmd->add_option("--threads", o->threads, "Locator threads (default 0: the machine's cores)")
+      ->check(CLI::Range(0u, 1024u));
 
   return [o] {
     check_algorithm(o->algorithm);
@@ -33,7 +36,7 @@ Action add_locate_command(CLI::App& root) {
     }
     TagTable tags(site);
     auto file = read_readings(o->readings, site, tags);
-    auto estimates = locate_readings(file.readings, site, tags, {window, k});
+    auto estimates = locate_readings(file.readings, site, tags, {window, k, o->threads});
     OutputFile out(o->out);
     out.write(estimates_header() + '\n');
     for (const auto& e : estimates) out.write(format_estimate_row(e) + '\n');
