@@ -14,6 +14,11 @@ add_library(landmarc_core STATIC
   src/simulator.cpp
   src/simulator_experiments.cpp
   src/alarms.cpp
+  src/algorithms/registry.cpp
+  src/algorithms/landmarc.cpp
+  src/algorithms/offline_locate.cpp
+  src/algorithms/virtual_references.cpp
+  src/algorithms/tracking_filter.cpp
 )
 target_include_directories(landmarc_core PUBLIC include)
 target_link_libraries(landmarc_core

@@ -8,6 +8,8 @@
 #include <sstream>
 #include <unordered_set>
 
+#include "landmarc/algorithms/locator_algorithm.hpp"
+
 #include "site.pb.h"
 
 namespace landmarc {
@@ -205,6 +207,12 @@ Site parse_site(std::string_view json, std::string_view source) {
   if (loc.has_missing_value()) {
     v.finite(loc.missing_value(), "locator.missing_value");
     site.missing_value = loc.missing_value();
+  }
+  if (loc.has_algorithm()) {
+    if (!algorithms::find_algorithm(loc.algorithm()))
+      v.fail("locator.algorithm", fmt::format("unknown algorithm '{}' (known: {})", loc.algorithm(),
+                                              algorithms::algorithm_names()));
+    site.algorithm = loc.algorithm();
   }
   site.simulation = msg.simulation();
   site.index();

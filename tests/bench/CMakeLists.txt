@@ -24,3 +24,9 @@ add_test(NAME bench_pipeline_throughput_smoke
     --build ${PROJECT_BINARY_DIR} --site ${PROJECT_SOURCE_DIR}/deploy/sites/paper-standard-rssi.json
     --simulate 3600 --window 15 --shards 1,2 --ddsperf-seconds 3)
 set_tests_properties(bench_pipeline_throughput_smoke PROPERTIES LABELS bench TIMEOUT 300)
+
+# Estimates/s of the locator algorithms on the warehouse site (README: Algorithms).
+add_executable(bench_algorithms bench_algorithms.cpp)
+target_link_libraries(bench_algorithms PRIVATE landmarc_core landmarc_warnings)
+target_compile_definitions(bench_algorithms PRIVATE
+  LANDMARC_SITES_DIR="${PROJECT_SOURCE_DIR}/deploy/sites")

@@ -6,6 +6,7 @@
 #include <filesystem>
 
 #include "commands.hpp"
+#include "landmarc/algorithms/locator_algorithm.hpp"
 #include "landmarc/csv.hpp"
 #include "landmarc/site.hpp"
 
@@ -55,9 +56,25 @@ std::optional<double> checked_window(const std::optional<double>& w) {
   return w;
 }
 
+std::vector<std::string> parse_algorithm_list(const std::string& text) {
+  std::vector<std::string> out;
+  std::size_t start = 0;
+  while (start <= text.size()) {
+    auto end = text.find(',', start);
+    if (end == std::string::npos) end = text.size();
+    std::string name(trim(std::string_view(text).substr(start, end - start)));
+    if (!algorithms::find_algorithm(name))
+      throw UsageError(fmt::format("--algorithm: unknown algorithm '{}' (known: {})", name,
+                                   algorithms::algorithm_names()));
+    out.push_back(std::move(name));
+    start = end + 1;
+  }
+  return out;
+}
+
 void check_algorithm(const std::string& name) {
-  if (name != "landmarc")
-    throw UsageError(fmt::format("--algorithm: unknown algorithm '{}' (known: landmarc)", name));
+  if (parse_algorithm_list(name).size() != 1)
+    throw UsageError("--algorithm: takes a single algorithm here");
 }
 
 }  // namespace landmarc::cli

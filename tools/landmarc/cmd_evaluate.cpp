@@ -1,18 +1,19 @@
 #include <fmt/format.h>
 #include <spdlog/spdlog.h>
 
+#include <algorithm>
 #include <iostream>
 
 #include "commands.hpp"
+#include "landmarc/algorithms/offline_locate.hpp"
 #include "landmarc/cdf_plot.hpp"
 #include "landmarc/evaluation.hpp"
-#include "landmarc/offline.hpp"
 
 namespace landmarc::cli {
 
 Action add_evaluate_command(CLI::App& root) {
   struct Options {
-    std::string site, readings, truth, k, cdf, algorithm = "landmarc";
+    std::string site, readings, truth, k, cdf, algorithm;
     std::optional<double> window;
     bool json = false;
   };
@@ -23,46 +24,84 @@ Action add_evaluate_command(CLI::App& root) {
   cmd->add_option("--truth", o->truth, "Ground truth CSV: time_s,tag_id,x,y,z")->required();
   cmd->add_option("--window", o->window, "Window length in seconds (default: one window)");
   cmd->add_option("--k", o->k, "k, or a comma-separated list of k (e.g. 1,2,3,4,5)");
-  cmd->add_option("--algorithm", o->algorithm, "Locator algorithm")->capture_default_str();
-  cmd->add_flag("--json", o->json, "Print one JSON object per k instead of a table");
-  cmd->add_option("--cdf", o->cdf, "Write the error CDF, one line per k, as SVG");
+  cmd->add_option("--algorithm", o->algorithm,
+                  "Locator algorithm, or a comma-separated list to compare (default: the site's "
+                  "locator.algorithm, else landmarc): " +
+                      algorithms::algorithm_names());
+  cmd->add_flag("--json", o->json, "Print one JSON object per k and algorithm instead of a table");
+  cmd->add_option("--cdf", o->cdf, "Write the error CDF, one line per k and algorithm, as SVG");
 
   return [o] {
-    check_algorithm(o->algorithm);
     const auto window = checked_window(o->window);
     Site site = load_site(o->site);
+    const auto names = parse_algorithm_list(o->algorithm.empty() ? site.algorithm : o->algorithm);
     const std::vector<int> ks = o->k.empty() ? std::vector<int>{site.k} : parse_k_list(o->k);
     TagTable tags(site);
     auto file = read_readings(o->readings, site, tags);
     auto truth = read_truth(o->truth);
+    const auto windows =
+        window_signals(file.readings, site.reader_count(), site.missing_value, window);
 
+    const bool several = names.size() > 1;
+    struct Row {
+      std::string name;
+      int k;
+      ErrorStats stats;
+      std::optional<double> within;
+    };
+    std::vector<Row> rows;
     std::vector<CdfSeries> series;
-    if (!o->json)
-      fmt::print("{:>3} {:>8} {:>9} {:>9} {:>9} {:>9}\n", "k", "count", "mean_m", "p50_m", "p90_m",
-                 "max_m");
-    for (int k : ks) {
-      auto estimates = locate_readings(file.readings, site, tags, {window, k});
-      auto errors = estimate_errors(estimates, truth, window);
-      if (errors.without_truth > 0)
-        spdlog::warn("k={}: {} estimates have no ground truth and are not counted", k,
-                     errors.without_truth);
-      const auto s = summarize(errors.errors);
-      if (o->json) {
-        // The contract's object; "k" is added only when several k are compared.
-        std::string k_field = ks.size() > 1 ? fmt::format("\"k\": {}, ", k) : "";
-        fmt::print(
-            "{{{}\"count\": {}, \"mean_m\": {}, \"p50_m\": {}, \"p90_m\": {}, \"max_m\": {}}}\n",
-            k_field, s.count, format_number(s.mean_m), format_number(s.p50_m),
-            format_number(s.p90_m), format_number(s.max_m));
-      } else {
-        fmt::print("{:>3} {:>8} {:>9.4f} {:>9.4f} {:>9.4f} {:>9.4f}\n", k, s.count, s.mean_m,
-                   s.p50_m, s.p90_m, s.max_m);
+    for (const auto& name : names) {
+      for (int k : ks) {
+        auto locator = algorithms::make_locator(name, {k, &site});
+        auto located = algorithms::locate_windows(windows, site, tags, *locator);
+        auto errors = estimate_errors(located.estimates, truth, window);
+        if (errors.without_truth > 0)
+          spdlog::warn("{} k={}: {} estimates have no ground truth and are not counted", name, k,
+                       errors.without_truth);
+        rows.push_back({name, k, summarize(errors.errors),
+                        algorithms::fraction_within_estimate(located, truth, window)});
+        std::string label = several ? name : "";
+        if (ks.size() > 1 || !several)
+          label += fmt::format("{}k = {}", label.empty() ? "" : ", ", k);
+        series.push_back({std::move(label), std::move(errors.errors)});
       }
-      series.push_back({fmt::format("k = {}", k), std::move(errors.errors)});
+    }
+    // The error-estimate column only when an algorithm publishes estimates.
+    const bool any_within =
+        std::any_of(rows.begin(), rows.end(), [](const Row& r) { return r.within.has_value(); });
+    const int name_width = several ? 22 : 0;
+    if (!o->json)
+      fmt::print("{:<{}}{:>3} {:>8} {:>9} {:>9} {:>9} {:>9}{}\n", several ? "algorithm" : "",
+                 name_width, "k", "count", "mean_m", "p50_m", "p90_m", "max_m",
+                 any_within ? "  within_est" : "");
+    for (const auto& r : rows) {
+      const auto& st = r.stats;
+      if (o->json) {
+        // The contract's object; "algorithm" and "k" are added only when
+        // several are compared, "within_estimate" when the algorithm has one.
+        std::string extra = several ? fmt::format("\"algorithm\": \"{}\", ", r.name) : "";
+        if (ks.size() > 1) extra += fmt::format("\"k\": {}, ", r.k);
+        std::string tail =
+            r.within ? fmt::format(", \"within_estimate\": {}", format_number(*r.within)) : "";
+        fmt::print(
+            "{{{}\"count\": {}, \"mean_m\": {}, \"p50_m\": {}, \"p90_m\": {}, \"max_m\": "
+            "{}{}}}\n",
+            extra, st.count, format_number(st.mean_m), format_number(st.p50_m),
+            format_number(st.p90_m), format_number(st.max_m), tail);
+      } else {
+        fmt::print("{:<{}}{:>3} {:>8} {:>9.4f} {:>9.4f} {:>9.4f} {:>9.4f}{}\n",
+                   several ? r.name : "", name_width, r.k, st.count, st.mean_m, st.p50_m, st.p90_m,
+                   st.max_m,
+                   !any_within ? ""
+                   : r.within  ? fmt::format("  {:>10.3f}", *r.within)
+                               : "  "
+                                 "         -");
+      }
     }
     std::cout.flush();
     if (!o->cdf.empty()) {
-      write_cdf_svg(o->cdf, fmt::format("LANDMARC error CDF: {}", site.name), series);
+      write_cdf_svg(o->cdf, fmt::format("Location error CDF: {}", site.name), series);
       spdlog::info("CDF written to {}", o->cdf);
     }
     return kExitOk;

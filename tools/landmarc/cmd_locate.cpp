@@ -1,13 +1,13 @@
 #include <spdlog/spdlog.h>
 
 #include "commands.hpp"
-#include "landmarc/offline.hpp"
+#include "landmarc/algorithms/offline_locate.hpp"
 
 namespace landmarc::cli {
 
 Action add_locate_command(CLI::App& root) {
   struct Options {
-    std::string site, readings, out, k, algorithm = "landmarc";
+    std::string site, readings, out, k, algorithm;
     std::optional<double> window;
   };
   auto o = std::make_shared<Options>();
@@ -18,12 +18,15 @@ Action add_locate_command(CLI::App& root) {
   cmd->add_option("--out", o->out, "Estimates CSV to write")->required();
   cmd->add_option("--window", o->window, "Window length in seconds (default: one window)");
   cmd->add_option("--k", o->k, "Number of nearest reference tags (default: the site's k)");
-  cmd->add_option("--algorithm", o->algorithm, "Locator algorithm")->capture_default_str();
+  cmd->add_option("--algorithm", o->algorithm,
+                  "Locator algorithm (default: the site's locator.algorithm, else landmarc): " +
+                      algorithms::algorithm_names());
 
   return [o] {
-    check_algorithm(o->algorithm);
     const auto window = checked_window(o->window);
     Site site = load_site(o->site);
+    if (o->algorithm.empty()) o->algorithm = site.algorithm;
+    check_algorithm(o->algorithm);
     int k = site.k;
     if (!o->k.empty()) {
       auto ks = parse_k_list(o->k);
@@ -32,7 +35,11 @@ Action add_locate_command(CLI::App& root) {
     }
     TagTable tags(site);
     auto file = read_readings(o->readings, site, tags);
-    auto estimates = locate_readings(file.readings, site, tags, {window, k});
+    auto locator = algorithms::make_locator(o->algorithm, {k, &site});
+    auto estimates = algorithms::locate_windows(window_signals(file.readings, site.reader_count(),
+                                                               site.missing_value, window),
+                                                site, tags, *locator)
+                         .estimates;
     write_estimates(o->out, estimates);
     spdlog::info("{}: {} readings used, {} skipped; {} estimates written to {}", o->readings,
                  file.readings.size(), file.rejected.total(), estimates.size(), o->out);

@@ -39,7 +39,9 @@ std::string find_service(const std::string& name);
 std::vector<int> parse_k_list(const std::string& text);
 // --window: positive and finite, or absent.
 std::optional<double> checked_window(const std::optional<double>& w);
-// --algorithm: only the paper's exact method is known.
+// --algorithm: one registered algorithm (or alias).
 void check_algorithm(const std::string& name);
+// --algorithm a,b: registered names, in the order given.
+std::vector<std::string> parse_algorithm_list(const std::string& text);
 
 }  // namespace landmarc::cli

@@ -52,7 +52,8 @@ struct Site {
   std::vector<TagInfo> tracking_tags;
   int k = 4;
   double missing_value = -110.0;
-  config::Simulation simulation;  // project-specific radio model parameters
+  std::string algorithm = "landmarc";  // locator.algorithm: a registered algorithm name
+  config::Simulation simulation;       // project-specific radio model parameters
 
   std::size_t reader_count() const { return readers.size(); }
   std::optional<std::uint32_t> reader_index(std::string_view id) const;

@@ -18,6 +18,13 @@ void add_locator_options(CLI::App& app, LocatorOptions& o) {
   obs::add_http_options(app, o.http, -1);
   app.add_option("--k", o.k, "Nearest reference tags used (default: the site's k)")
       ->check(CLI::Range(1, kMaxK));
+  app.add_option("--algorithm", o.algorithm,
+                 "Locator algorithm (default: the site's locator.algorithm, else landmarc): " +
+                     algorithms::algorithm_names())
+      ->check([](const std::string& name) {
+        return algorithms::find_algorithm(name) ? std::string()
+                                                : "unknown algorithm '" + name + "'";
+      });
   app.add_option("--strength", o.strength,
                  "Ownership strength on landmarc/locations: subscribers follow the strongest "
                  "live locator per tag")
@@ -70,6 +77,8 @@ LocatorService::LocatorService(const dds::CommonOptions& common, const LocatorOp
                                Site site)
     : common_(common), options_(options), site_(std::move(site)) {
   k_ = options_.k ? options_.k : site_.k;
+  algorithm_ = algorithms::make_locator(
+      options_.algorithm.empty() ? site_.algorithm : options_.algorithm, {k_, &site_});
   std::tie(shard_index_, shard_count_) = parse_shard(options_.shard);
   // Fast DDS 2.9 hands a tag to the standby only once the owner's writer is
   // gone (not when its liveliness lapses), so a crashed locator must be
@@ -109,7 +118,7 @@ LocatorService::LocatorService(const dds::CommonOptions& common, const LocatorOp
                   locations_.get() ? locations_.matched() : 0);
   });
   estimate_.locator_id(common_.id);
-  estimate_.algorithm("landmarc");
+  estimate_.algorithm(std::string(algorithm_->name()));
 }
 
 void LocatorService::create_locations_writer(int strength) {
@@ -166,7 +175,7 @@ void LocatorService::on_snapshot(const bus::CalibrationSnapshot& s) {
       refs.signals(i, static_cast<Eigen::Index>(r)) = ref->theta()[r];
     refs.positions.row(i) = site_.reference_tags[j].position->transpose();
   }
-  calibrations_[s.epoch()] = std::make_shared<const LandmarcLocator>(k_, std::move(refs));
+  calibrations_[s.epoch()] = algorithm_->calibrate(std::move(refs));
   while (calibrations_.size() > 64) calibrations_.erase(calibrations_.begin());
   // Windows that waited for this epoch can go now.
   while (!pending_.empty() && try_locate(pending_.front().signals, false)) pending_.pop_front();
@@ -239,7 +248,8 @@ bool LocatorService::try_locate(const bus::TrackingSignals& s, bool force) {
   return true;
 }
 
-void LocatorService::locate(const bus::TrackingSignals& s, const LandmarcLocator& locator) {
+void LocatorService::locate(const bus::TrackingSignals& s,
+                            const algorithms::Calibration& calibration) {
   const auto readers = static_cast<Eigen::Index>(site_.reader_count());
   std::vector<std::size_t> mine;
   mine.reserve(s.tags().size());
@@ -252,7 +262,7 @@ void LocatorService::locate(const bus::TrackingSignals& s, const LandmarcLocator
     }
     mine.push_back(c);
   }
-  if (mine.empty() || locator.reference_count() == 0) return;
+  if (mine.empty() || calibration.reference_count() == 0) return;
   if (!may_publish(s)) {
     counters_.vectors_handed_over.fetch_add(mine.size(), std::memory_order_relaxed);
     return;
@@ -261,11 +271,17 @@ void LocatorService::locate(const bus::TrackingSignals& s, const LandmarcLocator
   for (std::size_t i = 0; i < mine.size(); ++i)
     vectors.col(static_cast<Eigen::Index>(i)) =
         Eigen::Map<const Eigen::VectorXd>(s.tags()[mine[i]].values().data(), readers);
-  std::vector<Location> out(mine.size());
-  locator.locate_batch(vectors, out);
+  std::vector<algorithms::TagTime> ids;
+  ids.reserve(mine.size());
+  for (std::size_t c : mine) {
+    const auto& id = s.tags()[c].tag_id();
+    ids.push_back({std::string_view(id.c_str(), id.size()), s.tags()[c].time_s()});
+  }
+  std::vector<algorithms::Fix> out(mine.size());
+  algorithm_->locate(calibration, vectors, ids, out);
   for (std::size_t i = 0; i < mine.size(); ++i) {
     const auto& t = s.tags()[mine[i]];
-    const auto& loc = out[i];
+    const auto& loc = out[i].location;
     estimate_.tag_id(t.tag_id());
     estimate_.position().x(loc.position.x());
     estimate_.position().y(loc.position.y());
@@ -533,8 +549,9 @@ int LocatorService::run(dds::StopSource& stop) {
   dispatcher.add(snapshots_.get(), drain_all);
   dispatcher.add(signals_.get(), drain_all);
   dispatcher.add(handover_in_.get(), drain_all);
-  spdlog::info("locating site '{}' with k={} as '{}' (shard {}, strength {}) on domain {}",
-               site_.name, k_, common_.id, options_.shard, options_.strength, common_.domain);
+  spdlog::info("locating site '{}' with {} k={} as '{}' (shard {}, strength {}) on domain {}",
+               site_.name, algorithm_->name(), k_, common_.id, options_.shard, options_.strength,
+               common_.domain);
   observer_->start();
   dispatcher.run(std::chrono::milliseconds(50), [this] { tick(); });
   observer_->stop();

@@ -12,6 +12,7 @@
 #include <string>
 
 #include "landmarc.h"
+#include "landmarc/algorithms/locator_algorithm.hpp"
 #include "landmarc/dds/health.hpp"
 #include "landmarc/dds/node.hpp"
 #include "landmarc/dds/service.hpp"
@@ -25,6 +26,7 @@ namespace landmarc::locator_service {
 
 struct LocatorOptions {
   int k = 0;                  // 0: the site's k
+  std::string algorithm;      // empty: the site's locator.algorithm
   int strength = 0;           // ownership strength of landmarc/locations
   std::string shard = "0/1";  // i/N: this instance serves tags with hash(tag_id) % N == i
   double wait_calibration_s = 5;
@@ -99,7 +101,7 @@ class LocatorService {
   bool serves(const eprosima::fastrtps::fixed_string<64>& tag_id) const;
   // Locates now if the calibration is at hand; false to retry later.
   bool try_locate(const bus::TrackingSignals& s, bool force);
-  void locate(const bus::TrackingSignals& s, const LandmarcLocator& locator);
+  void locate(const bus::TrackingSignals& s, const algorithms::Calibration& calibration);
   void tick();
 
   dds::CommonOptions common_;
@@ -107,7 +109,9 @@ class LocatorService {
   Site site_;
   int k_;
   std::uint32_t shard_index_ = 0, shard_count_ = 1;
-  std::map<std::uint64_t, std::shared_ptr<const LandmarcLocator>> calibrations_;  // by epoch
+  std::unique_ptr<algorithms::Locator> algorithm_;  // per-tag state lives here
+  std::map<std::uint64_t, std::shared_ptr<const algorithms::Calibration>>
+      calibrations_;  // by epoch
   struct Pending {
     bus::TrackingSignals signals;
     std::chrono::steady_clock::time_point since;

@@ -1,0 +1,88 @@
+#pragma once
+// The algorithm seam: every way of turning signal vectors into positions is a
+// Locator, made by name from the registry (common/src/algorithms/registry.cpp).
+// A Locator builds an immutable Calibration from the reference tags' current
+// vectors (shared by every window computed with that calibration) and
+// locates batches of tracking tags against it, keeping per-tag state across
+// windows where the algorithm needs it (a tracking filter). Exact LANDMARC is
+// the algorithm named "landmarc".
+
+#include <Eigen/Core>
+#include <cmath>
+#include <functional>
+#include <memory>
+#include <span>
+#include <string>
+#include <string_view>
+#include <vector>
+
+#include "landmarc/locator.hpp"
+#include "landmarc/signals.hpp"
+#include "landmarc/site.hpp"
+
+namespace landmarc::algorithms {
+
+// One tracking tag's answer: LANDMARC's Location (position, neighbours) and
+// the estimated error radius in metres (NaN when the algorithm has none).
+struct Fix {
+  Location location;
+  double error_m = NAN;
+};
+
+// Which tag a signal vector belongs to, and its time: the window start
+// (tumbling windows) or the newest reading (sliding).
+struct TagTime {
+  std::string_view id;
+  double time_s = 0;
+};
+
+// An algorithm's view of one calibration epoch. Immutable once built, so one
+// instance may serve several threads and windows.
+class Calibration {
+ public:
+  virtual ~Calibration() = default;
+  virtual std::size_t reference_count() const = 0;
+  // One Fix per column of s (readers x tags), without per-tag state.
+  virtual void locate_batch(const Eigen::Ref<const Eigen::MatrixXd>& s,
+                            std::span<Fix> out) const = 0;
+};
+
+class Locator {
+ public:
+  virtual ~Locator() = default;
+  // The algorithm's registered name (an alias resolves to its target).
+  virtual std::string_view name() const = 0;
+  virtual std::shared_ptr<const Calibration> calibrate(ReferenceSet refs) const = 0;
+  // Column c of s is the vector of tags[c]. Each tag's calls must come in
+  // time order: an algorithm with per-tag state uses nothing later than the
+  // vector's time (causal). The default has no state and returns the
+  // calibration's answers.
+  virtual void locate(const Calibration& calibration, const Eigen::Ref<const Eigen::MatrixXd>& s,
+                      std::span<const TagTime> tags, std::span<Fix> out);
+};
+
+struct LocatorConfig {
+  int k = 4;                   // the site's (or --k) k: neighbours of exact LANDMARC
+  const Site* site = nullptr;  // signal kind, missing value, reference layout
+};
+
+struct AlgorithmInfo {
+  std::string_view name;
+  std::string_view summary;
+  std::string_view alias_of;  // non-empty for an alias such as "recommended"
+  std::function<std::unique_ptr<Locator>(const LocatorConfig&)> make;
+};
+
+// Every registered algorithm, in registry order.
+std::span<const AlgorithmInfo> registered_algorithms();
+// "landmarc, vire, ..." for help texts and errors.
+std::string algorithm_names();
+// nullptr for an unknown name.
+const AlgorithmInfo* find_algorithm(std::string_view name);
+// Throws std::invalid_argument naming the known algorithms.
+std::unique_ptr<Locator> make_locator(std::string_view name, const LocatorConfig& config);
+
+// The registry's entries, one per algorithm file.
+AlgorithmInfo landmarc_algorithm();
+
+}  // namespace landmarc::algorithms

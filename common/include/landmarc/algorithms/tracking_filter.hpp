@@ -1,0 +1,82 @@
+#pragma once
+// A causal tracking filter per tag over the fixes of a fingerprint algorithm:
+// a bank of constant-velocity Kalman filters whose white acceleration spans
+// a tag at rest to a briskly carried one; the one whose recent innovations
+// are the most likely gives the estimate (multiple-model adaptive
+// estimation, so the noise level is estimated without truth). The measurement
+// noise of a fix comes from the fingerprint's own error estimate
+// (leave-one-out over the reference tags); a fix whose innovation is beyond
+// the 99.9 % gate is not used, and after three in a row the track restarts
+// at the new fix. Nothing here looks at ground truth.
+
+#include <array>
+#include <string>
+#include <unordered_map>
+
+#include <Eigen/Core>
+
+#include "landmarc/algorithms/locator_algorithm.hpp"
+
+namespace landmarc::algorithms {
+
+struct TrackingParameters {
+  double walking_accel_mps2 = 0.5;   // σ of a walking person's acceleration
+  double still_drift_mps = 0.005;    // σ of a still tag's drift per √s
+  double mean_sojourn_s = 30;        // mean time spent in one motion model
+  double initial_speed_mps = 1.0;    // σ of the velocity of a new track
+  double default_fix_sigma_m = 1.0;  // fix noise when the fingerprint has no estimate
+  double gate_chi2 = 16.27;          // χ² (3 degrees of freedom) at 99.9 %
+  int rejects_before_restart = 3;
+  double restart_after_s = 120;  // a tag unheard this long starts a new track
+};
+
+class TagTrack {
+ public:
+  // Filters one fix at time t_s (causal); returns the filtered fix.
+  Fix update(double t_s, const Fix& fix, const TrackingParameters& p);
+
+ private:
+  static constexpr int kModels = 5;
+  static const std::array<double, kModels> kAccelerations;
+
+  struct Model {
+    std::array<Eigen::Vector2d, 3> x;  // per axis: position, velocity
+    std::array<Eigen::Matrix2d, 3> cov;
+  };
+  void restart(double t_s, const Vec3& at, double sigma, const TrackingParameters& p);
+  int best_model() const;
+
+  bool started_ = false;
+  double t_s_ = 0;
+  std::array<Model, kModels> models_;
+  std::array<double, kModels> score_{};  // forgetful sum of innovation log-likelihoods
+  int rejects_ = 0;
+};
+
+// Any fingerprint algorithm followed by the tracking filter.
+class TrackedLocator final : public Locator {
+ public:
+  TrackedLocator(std::string name, std::unique_ptr<Locator> fingerprint,
+                 TrackingParameters params = {});
+  std::string_view name() const override { return name_; }
+  std::shared_ptr<const Calibration> calibrate(ReferenceSet refs) const override {
+    return fingerprint_->calibrate(std::move(refs));
+  }
+  void locate(const Calibration& calibration, const Eigen::Ref<const Eigen::MatrixXd>& s,
+              std::span<const TagTime> tags, std::span<Fix> out) override;
+
+ private:
+  std::string name_;
+  std::unique_ptr<Locator> fingerprint_;
+  TrackingParameters params_;
+  struct Hash {
+    using is_transparent = void;
+    std::size_t operator()(std::string_view s) const { return std::hash<std::string_view>{}(s); }
+  };
+  std::unordered_map<std::string, TagTrack, Hash, std::equal_to<>> tracks_;
+};
+
+AlgorithmInfo vire_kalman_algorithm();
+AlgorithmInfo recommended_algorithm();
+
+}  // namespace landmarc::algorithms

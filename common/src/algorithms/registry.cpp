@@ -1,0 +1,51 @@
+// The algorithm registry. Adding an algorithm: one file in this folder that
+// defines its `AlgorithmInfo xxx_algorithm()`, and one line below.
+#include <fmt/format.h>
+
+#include <stdexcept>
+
+#include "landmarc/algorithms/locator_algorithm.hpp"
+#include "landmarc/algorithms/tracking_filter.hpp"
+#include "landmarc/algorithms/virtual_references.hpp"
+
+namespace landmarc::algorithms {
+
+std::span<const AlgorithmInfo> registered_algorithms() {
+  static const std::vector<AlgorithmInfo> all = {
+      landmarc_algorithm(),
+      vire_algorithm(),
+      vire_kalman_algorithm(),
+      recommended_algorithm(),
+  };
+  return all;
+}
+
+void Locator::locate(const Calibration& calibration, const Eigen::Ref<const Eigen::MatrixXd>& s,
+                     std::span<const TagTime> /*tags*/, std::span<Fix> out) {
+  calibration.locate_batch(s, out);
+}
+
+std::string algorithm_names() {
+  std::string out;
+  for (const auto& a : registered_algorithms()) {
+    if (!out.empty()) out += ", ";
+    out += a.name;
+  }
+  return out;
+}
+
+const AlgorithmInfo* find_algorithm(std::string_view name) {
+  for (const auto& a : registered_algorithms())
+    if (a.name == name) return a.alias_of.empty() ? &a : find_algorithm(a.alias_of);
+  return nullptr;
+}
+
+std::unique_ptr<Locator> make_locator(std::string_view name, const LocatorConfig& config) {
+  const auto* a = find_algorithm(name);
+  if (!a)
+    throw std::invalid_argument(
+        fmt::format("unknown algorithm '{}' (known: {})", name, algorithm_names()));
+  return a->make(config);
+}
+
+}  // namespace landmarc::algorithms

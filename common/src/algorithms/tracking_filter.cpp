@@ -1,0 +1,136 @@
+// Interacting-multiple-model tracking filter over fingerprint fixes.
+#include "landmarc/algorithms/tracking_filter.hpp"
+
+#include <Eigen/Dense>
+#include <algorithm>
+#include <cmath>
+#include <numbers>
+
+#include "landmarc/algorithms/virtual_references.hpp"
+
+namespace landmarc::algorithms {
+namespace {
+
+// A 2-D Gaussian's radius holding 70 % of its mass is 1.55 σ; the error
+// estimates of the fingerprint and of the filter use that coverage.
+constexpr double kRadiusPerSigma = 1.5518;
+
+}  // namespace
+
+// Accelerations of the model bank, as fractions of a walking person's: from
+// a tag at rest to one carried briskly.
+const std::array<double, TagTrack::kModels> TagTrack::kAccelerations = {0.02, 0.1, 0.3, 1.0, 2.0};
+
+namespace {}  // namespace
+
+void TagTrack::restart(double t_s, const Vec3& at, double sigma, const TrackingParameters& p) {
+  started_ = true;
+  t_s_ = t_s;
+  rejects_ = 0;
+  score_.fill(0.0);
+  for (auto& m : models_)
+    for (int a = 0; a < 3; ++a) {
+      m.x[a] = Eigen::Vector2d(at[a], 0);
+      m.cov[a] =
+          Eigen::Vector2d(sigma * sigma, p.initial_speed_mps * p.initial_speed_mps).asDiagonal();
+    }
+}
+
+Fix TagTrack::update(double t_s, const Fix& fix, const TrackingParameters& p) {
+  Fix out = fix;
+  if (fix.location.count == 0) return out;
+  const Vec3 z = fix.location.position;
+  const double sigma = std::isfinite(fix.error_m) && fix.error_m > 0 ? fix.error_m / kRadiusPerSigma
+                                                                     : p.default_fix_sigma_m;
+  const double dt = t_s - t_s_;
+  if (!started_ || dt < 0 || dt > p.restart_after_s) {
+    restart(t_s, z, sigma, p);
+    out.error_m = kRadiusPerSigma * sigma;
+    return out;
+  }
+  // Every model predicts and updates on its own; the innovation likelihood,
+  // forgotten with time constant mean_sojourn_s, says which fits the tag now.
+  const double r = sigma * sigma;
+  const double forget = std::exp(-dt / p.mean_sojourn_s);
+  std::array<Model, kModels> predicted, updated;
+  std::array<double, kModels> d2{}, log_like{};
+  for (int j = 0; j < kModels; ++j) {
+    const double qa =
+        kAccelerations[j] * kAccelerations[j] * p.walking_accel_mps2 * p.walking_accel_mps2;
+    Eigen::Matrix2d f, q;
+    f << 1, dt, 0, 1;
+    q << qa * dt * dt * dt * dt / 4, qa * dt * dt * dt / 2, qa * dt * dt * dt / 2, qa * dt * dt;
+    double log_det = 0;
+    for (int a = 0; a < 3; ++a) {
+      const Eigen::Vector2d x = f * models_[j].x[a];
+      const Eigen::Matrix2d cov = f * models_[j].cov[a] * f.transpose() + q;
+      predicted[j].x[a] = x;
+      predicted[j].cov[a] = cov;
+      const double s = cov(0, 0) + r, nu = z[a] - x[0];
+      const Eigen::Vector2d gain = cov.col(0) / s;
+      updated[j].x[a] = x + gain * nu;
+      updated[j].cov[a] = cov - gain * cov.row(0);
+      d2[j] += nu * nu / s;
+      log_det += std::log(s);
+    }
+    log_like[j] = -0.5 * (d2[j] + log_det);
+  }
+  t_s_ = t_s;
+  const int current = best_model();
+  if (d2[current] > p.gate_chi2) {
+    // An outlier for the model that explains the tag: predict only; a run
+    // of them is a jump, and the track restarts there.
+    if (++rejects_ >= p.rejects_before_restart) {
+      restart(t_s, z, sigma, p);
+      out.error_m = kRadiusPerSigma * sigma;
+      return out;
+    }
+    models_ = predicted;
+  } else {
+    rejects_ = 0;
+    models_ = updated;
+    for (int j = 0; j < kModels; ++j) score_[j] = forget * score_[j] + log_like[j];
+  }
+  const Model& m = models_[best_model()];
+  for (int a = 0; a < 3; ++a) out.location.position[a] = m.x[a][0];
+  const double var = (m.cov[0](0, 0) + m.cov[1](0, 0)) / 2;
+  // The filter's covariance knows the noise it averaged away, not the
+  // fingerprint's bias at this spot: the estimate is the larger of the two.
+  out.error_m =
+      std::max(kRadiusPerSigma * std::sqrt(var), std::isfinite(fix.error_m) ? fix.error_m : 0.0);
+  return out;
+}
+
+int TagTrack::best_model() const {
+  return static_cast<int>(std::max_element(score_.begin(), score_.end()) - score_.begin());
+}
+
+TrackedLocator::TrackedLocator(std::string name, std::unique_ptr<Locator> fingerprint,
+                               TrackingParameters params)
+    : name_(std::move(name)), fingerprint_(std::move(fingerprint)), params_(params) {}
+
+void TrackedLocator::locate(const Calibration& calibration,
+                            const Eigen::Ref<const Eigen::MatrixXd>& s,
+                            std::span<const TagTime> tags, std::span<Fix> out) {
+  fingerprint_->locate(calibration, s, tags, out);
+  for (std::size_t c = 0; c < out.size(); ++c) {
+    auto it = tracks_.find(tags[c].id);
+    if (it == tracks_.end()) it = tracks_.emplace(std::string(tags[c].id), TagTrack{}).first;
+    out[c] = it->second.update(tags[c].time_s, out[c], params_);
+  }
+}
+
+AlgorithmInfo vire_kalman_algorithm() {
+  return {"vire-kalman",
+          "vire, then a causal per-tag tracking filter (still / walking models, gated)", "",
+          [](const LocatorConfig& c) {
+            return std::make_unique<TrackedLocator>("vire-kalman", vire_algorithm().make(c));
+          }};
+}
+
+AlgorithmInfo recommended_algorithm() {
+  return {
+      "recommended", "the combination recommended for live use: vire-kalman", "vire-kalman", {}};
+}
+
+}  // namespace landmarc::algorithms

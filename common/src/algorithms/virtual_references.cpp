@@ -1,0 +1,526 @@
+// Virtual reference tags, with every parameter chosen by leave-one-out over
+// the reference tags (README: Algorithms).
+#include "landmarc/algorithms/virtual_references.hpp"
+
+#include <Eigen/Dense>
+#include <algorithm>
+#include <cmath>
+#include <optional>
+
+#include <spdlog/spdlog.h>
+
+#include "landmarc/evaluation.hpp"
+
+namespace landmarc::algorithms {
+namespace {
+
+using Points2 = Eigen::Matrix<double, Eigen::Dynamic, 2>;
+
+constexpr std::size_t kMaxDenseRows = 60'000;  // real + virtual rows kept in memory
+constexpr std::size_t kMaxHeldOut = 200;       // reference tags held out per calibration
+constexpr int kLocalFit = 16;                  // real references in one local spline
+constexpr int kMaxNeighbors = 64;              // largest neighbour count tried
+constexpr int kMaxSubdivision = 4;
+constexpr double kCoverage = 0.7;  // fraction of fixes meant to fall inside the estimate
+
+bool is_flat(const Eigen::Matrix<double, Eigen::Dynamic, 3>& p) {
+  return p.rows() > 0 && p.col(2).maxCoeff() - p.col(2).minCoeff() < 1e-9;
+}
+
+// Rectangular grid of the references in x, y: every (x, y) pair present once.
+struct Grid {
+  std::vector<double> xs, ys;
+  std::vector<std::uint32_t> row;  // iy * xs.size() + ix -> reference row
+};
+
+std::vector<double> distinct(std::vector<double> v) {
+  std::sort(v.begin(), v.end());
+  std::vector<double> out;
+  for (double x : v)
+    if (out.empty() || x - out.back() > 1e-6) out.push_back(x);
+  return out;
+}
+
+std::optional<Grid> detect_grid(const Eigen::Matrix<double, Eigen::Dynamic, 3>& p) {
+  const auto m = static_cast<std::size_t>(p.rows());
+  if (!is_flat(p) || m < 4) return std::nullopt;
+  Grid g;
+  g.xs = distinct(std::vector<double>(p.col(0).data(), p.col(0).data() + m));
+  g.ys = distinct(std::vector<double>(p.col(1).data(), p.col(1).data() + m));
+  if (g.xs.size() < 2 || g.ys.size() < 2 || g.xs.size() * g.ys.size() != m) return std::nullopt;
+  g.row.assign(m, UINT32_MAX);
+  auto index_of = [](const std::vector<double>& axis, double v) {
+    auto it = std::lower_bound(axis.begin(), axis.end(), v - 1e-6);
+    return static_cast<std::size_t>(it - axis.begin());
+  };
+  for (std::size_t r = 0; r < m; ++r) {
+    const auto cell = index_of(g.ys, p(static_cast<Eigen::Index>(r), 1)) * g.xs.size() +
+                      index_of(g.xs, p(static_cast<Eigen::Index>(r), 0));
+    if (cell >= m || g.row[cell] != UINT32_MAX) return std::nullopt;
+    g.row[cell] = static_cast<std::uint32_t>(r);
+  }
+  return g;
+}
+
+double median_step(const std::vector<double>& axis) {
+  std::vector<double> d;
+  for (std::size_t i = 1; i < axis.size(); ++i) d.push_back(axis[i] - axis[i - 1]);
+  return percentile(d, 0.5);
+}
+
+// Median distance from a reference to its nearest other reference (a sample
+// of at most 500 references on large sites).
+double median_spacing(const Points2& p) {
+  const Eigen::Index m = p.rows();
+  const Eigen::Index stride = std::max<Eigen::Index>(1, m / 500);
+  std::vector<double> nearest;
+  for (Eigen::Index i = 0; i < m; i += stride) {
+    double best = INFINITY;
+    for (Eigen::Index j = 0; j < m; ++j)
+      if (j != i) best = std::min(best, (p.row(i) - p.row(j)).squaredNorm());
+    if (std::isfinite(best)) nearest.push_back(std::sqrt(best));
+  }
+  return nearest.empty() ? 1.0 : percentile(nearest, 0.5);
+}
+
+// Indices of the `count` rows of p nearest to q (excluding `skip`).
+std::vector<std::uint32_t> nearest_rows(const Points2& p, const Eigen::RowVector2d& q, int count,
+                                        std::optional<std::uint32_t> skip) {
+  std::vector<std::pair<double, std::uint32_t>> d;
+  d.reserve(static_cast<std::size_t>(p.rows()));
+  for (Eigen::Index i = 0; i < p.rows(); ++i)
+    if (static_cast<std::uint32_t>(i) != skip)
+      d.emplace_back((p.row(i) - q).squaredNorm(), static_cast<std::uint32_t>(i));
+  const auto n = std::min<std::size_t>(static_cast<std::size_t>(count), d.size());
+  std::partial_sort(d.begin(), d.begin() + static_cast<std::ptrdiff_t>(n), d.end());
+  std::vector<std::uint32_t> out;
+  for (std::size_t i = 0; i < n; ++i) out.push_back(d[i].second);
+  return out;
+}
+
+// Thin-plate spline through values y (points x readers) at centres c,
+// evaluated at q: the smooth interpolator for references off a grid.
+Eigen::MatrixXd thin_plate(const Points2& c, const Eigen::MatrixXd& y, const Points2& q) {
+  const Eigen::Index l = c.rows();
+  auto phi = [](double r2) { return r2 > 0 ? 0.5 * r2 * std::log(r2) : 0.0; };  // r² log r
+  Eigen::MatrixXd a = Eigen::MatrixXd::Zero(l + 3, l + 3);
+  for (Eigen::Index i = 0; i < l; ++i) {
+    for (Eigen::Index j = 0; j < l; ++j) a(i, j) = phi((c.row(i) - c.row(j)).squaredNorm());
+    a(i, l) = a(l, i) = 1;
+    a(i, l + 1) = a(l + 1, i) = c(i, 0);
+    a(i, l + 2) = a(l + 2, i) = c(i, 1);
+  }
+  Eigen::MatrixXd rhs = Eigen::MatrixXd::Zero(l + 3, y.cols());
+  rhs.topRows(l) = y;
+  // Rank-revealing: collinear centres leave the plane term undetermined.
+  const Eigen::MatrixXd w = a.completeOrthogonalDecomposition().solve(rhs);
+  Eigen::MatrixXd basis(q.rows(), l + 3);
+  for (Eigen::Index r = 0; r < q.rows(); ++r) {
+    for (Eigen::Index i = 0; i < l; ++i) basis(r, i) = phi((q.row(r) - c.row(i)).squaredNorm());
+    basis(r, l) = 1;
+    basis(r, l + 1) = q(r, 0);
+    basis(r, l + 2) = q(r, 1);
+  }
+  return basis * w;
+}
+
+// Weighted mean of the n nearest of `order` (sorted by d2): 1/E^power
+// weights, or the plain mean of exact matches (LANDMARC's rule, CONTRACT 5.6).
+template <typename Pos>
+Vec3 weighted_mean(const std::vector<std::pair<double, std::uint32_t>>& order, std::size_t n,
+                   int power, const Pos& pos) {
+  Vec3 p = Vec3::Zero();
+  std::size_t zeros = 0;
+  while (zeros < n && order[zeros].first == 0.0) ++zeros;
+  if (zeros > 0) {
+    for (std::size_t i = 0; i < zeros; ++i) p += pos(order[i].second);
+    return p / static_cast<double>(zeros);
+  }
+  double total = 0;
+  for (std::size_t i = 0; i < n; ++i) {
+    const double w = power == 2   ? 1.0 / order[i].first
+                     : power == 1 ? 1.0 / std::sqrt(order[i].first)
+                                  : 1.0;
+    total += w;
+    p += w * pos(order[i].second);
+  }
+  return p / total;
+}
+
+}  // namespace
+
+VirtualReferenceCalibration::VirtualReferenceCalibration(ReferenceSet refs, const Site& site, int k)
+    : refs_(std::move(refs)), missing_(site.missing_value), range_(physical_range(site.signal)) {
+  choice_.neighbors = std::clamp(k, 1, kMaxK);
+  // Candidates of a tag: the references nearest in signal space (twice k,
+  // at least 8) and the virtual ones around their LANDMARC estimate.
+  coarse_k_ = std::clamp(2 * k, 8, kMaxK);
+  if (refs_.size() >= 3) choose_by_leave_one_out();
+  build_lattice(choice_.subdivision);
+  coarse_ = std::make_unique<LandmarcLocator>(coarse_k_, refs_);
+}
+
+void VirtualReferenceCalibration::build_lattice(int subdivision) {
+  const auto m = static_cast<Eigen::Index>(refs_.size());
+  const Eigen::Index n = refs_.signals.cols();
+  owned_.assign(refs_.size(), {});
+  std::vector<Eigen::RowVector3d> pos;
+  std::vector<Eigen::RowVectorXd> sig;
+  auto add = [&](std::uint32_t owner, const Eigen::RowVector3d& p, const Eigen::RowVectorXd& s) {
+    owned_[owner].push_back(static_cast<std::uint32_t>(m + static_cast<Eigen::Index>(pos.size())));
+    pos.push_back(p);
+    sig.push_back(s);
+  };
+  const Points2 p2 = refs_.positions.leftCols(2);
+  if (subdivision > 1 && is_flat(refs_.positions)) {
+    const double z = refs_.positions(0, 2);
+    const int f = subdivision;
+    if (auto g = detect_grid(refs_.positions)) {
+      const auto nx = g->xs.size(), ny = g->ys.size();
+      for (std::size_t v = 0; v <= (ny - 1) * static_cast<std::size_t>(f); ++v) {
+        for (std::size_t u = 0; u <= (nx - 1) * static_cast<std::size_t>(f); ++u) {
+          if (u % f == 0 && v % f == 0) continue;  // a real reference
+          const std::size_t cx = std::min(u / f, nx - 2), cy = std::min(v / f, ny - 2);
+          const double tx = static_cast<double>(u - cx * f) / f;
+          const double ty = static_cast<double>(v - cy * f) / f;
+          auto at = [&](std::size_t ix, std::size_t iy) {
+            return static_cast<Eigen::Index>(g->row[iy * nx + ix]);
+          };
+          const Eigen::RowVectorXd s = (1 - tx) * (1 - ty) * refs_.signals.row(at(cx, cy)) +
+                                       tx * (1 - ty) * refs_.signals.row(at(cx + 1, cy)) +
+                                       (1 - tx) * ty * refs_.signals.row(at(cx, cy + 1)) +
+                                       tx * ty * refs_.signals.row(at(cx + 1, cy + 1));
+          const double x = g->xs[cx] + tx * (g->xs[cx + 1] - g->xs[cx]);
+          const double y = g->ys[cy] + ty * (g->ys[cy + 1] - g->ys[cy]);
+          const std::size_t ox = (u + f / 2) / f, oy = (v + f / 2) / f;
+          add(g->row[std::min(oy, ny - 1) * nx + std::min(ox, nx - 1)], {x, y, z}, s);
+        }
+      }
+    } else {
+      // Off a grid: a lattice over the bounding box, kept near the references,
+      // each point filled by a spline through its owner's nearest references.
+      const double spacing = median_spacing(p2), step = spacing / f;
+      const Eigen::RowVector2d lo = p2.colwise().minCoeff(), hi = p2.colwise().maxCoeff();
+      std::vector<std::vector<Eigen::RowVector2d>> by_owner(refs_.size());
+      for (double y = lo(1); y <= hi(1) + 1e-9; y += step) {
+        for (double x = lo(0); x <= hi(0) + 1e-9; x += step) {
+          const Eigen::RowVector2d q(x, y);
+          const auto near = nearest_rows(p2, q, 1, std::nullopt);
+          const double d = (p2.row(near[0]) - q).norm();
+          if (d < 1e-6 || d > 0.75 * spacing) continue;
+          by_owner[near[0]].push_back(q);
+        }
+      }
+      for (std::uint32_t o = 0; o < refs_.size(); ++o) {
+        if (by_owner[o].empty()) continue;
+        const auto fit = nearest_rows(p2, p2.row(o), kLocalFit, std::nullopt);
+        Points2 c(static_cast<Eigen::Index>(fit.size()), 2);
+        Eigen::MatrixXd y(static_cast<Eigen::Index>(fit.size()), n);
+        for (std::size_t i = 0; i < fit.size(); ++i) {
+          c.row(static_cast<Eigen::Index>(i)) = p2.row(fit[i]);
+          y.row(static_cast<Eigen::Index>(i)) = refs_.signals.row(fit[i]);
+        }
+        Points2 q(static_cast<Eigen::Index>(by_owner[o].size()), 2);
+        for (std::size_t i = 0; i < by_owner[o].size(); ++i)
+          q.row(static_cast<Eigen::Index>(i)) = by_owner[o][i];
+        const Eigen::MatrixXd s = thin_plate(c, y, q);
+        for (Eigen::Index i = 0; i < q.rows(); ++i) add(o, {q(i, 0), q(i, 1), z}, s.row(i));
+      }
+    }
+  }
+  const auto v = static_cast<Eigen::Index>(pos.size());
+  dense_.resize(m + v, n);
+  dense_pos_.resize(m + v, 3);
+  dense_.topRows(m) = refs_.signals;
+  dense_pos_.topRows(m) = refs_.positions;
+  for (Eigen::Index i = 0; i < v; ++i) {
+    dense_.row(m + i) = sig[static_cast<std::size_t>(i)];
+    dense_pos_.row(m + i) = pos[static_cast<std::size_t>(i)];
+  }
+}
+
+void VirtualReferenceCalibration::choose_by_leave_one_out() {
+  const auto m = refs_.size();
+  const Eigen::Index n = refs_.signals.cols();
+  const Points2 p2 = refs_.positions.leftCols(2);
+  const bool flat = is_flat(refs_.positions);
+  const auto grid = detect_grid(refs_.positions);
+  // Lattice steps per axis, as the live lattice uses them.
+  double sx = 0, sy = 0;
+  if (grid) {
+    sx = median_step(grid->xs);
+    sy = median_step(grid->ys);
+  } else {
+    sx = sy = median_spacing(p2);
+  }
+  const double reach = 1.5 * std::max(sx, sy);
+  reach_ = reach;
+  const bool spline_ok = flat && (grid || m <= 2000);
+  const std::size_t stride = std::max<std::size_t>(1, m / kMaxHeldOut);
+  std::vector<std::uint32_t> held;
+  for (std::size_t j = 0; j < m; j += stride) held.push_back(static_cast<std::uint32_t>(j));
+  auto held_count = [&](std::size_t) { return held.size(); };
+
+  // Variants: unheard readers counted or left out, times weights 1/E^power
+  // for power 2 (LANDMARC), 1 and 0 (plain mean).
+  constexpr int kVariants = 6;
+  auto skip_of = [](int v) { return v % 2 == 1; };
+  auto power_of = [](int v) { return 2 - v / 2; };
+  const int max_f = spline_ok ? kMaxSubdivision : 1;
+  using PerVariant = std::array<std::vector<double>, kVariants>;
+  // err[f][variant][kv - 1]: summed error over the held-out references;
+  // per_ref[f][variant][h * kMaxNeighbors + kv - 1]: each one's error;
+  // nearest[f][variant][h]: signal distance to its nearest candidate.
+  std::vector<PerVariant> err(static_cast<std::size_t>(max_f) + 1), per_ref(err.size()),
+      nearest(err.size());
+  for (std::size_t f = 0; f < err.size(); ++f)
+    for (int v = 0; v < kVariants; ++v) {
+      err[f][v].assign(kMaxNeighbors, 0.0);
+      per_ref[f][v].assign(held_count(m) * kMaxNeighbors, NAN);
+      nearest[f][v].assign(held_count(m), NAN);
+    }
+  std::vector<int> usable(err.size(), kMaxNeighbors);
+  std::vector<std::pair<double, std::uint32_t>> order;
+  for (std::size_t h = 0; h < held.size(); ++h) {
+    const std::uint32_t j = held[h];
+    const Eigen::RowVector2d at = p2.row(j);
+    Eigen::VectorXd query = refs_.signals.row(j).transpose();
+    for (Eigen::Index i = 0; i < n; ++i)
+      if (!range_.contains(query[i])) query[i] = missing_;
+    // The coarse step of a tag, on every other reference: nothing here may
+    // know where the held-out tag is.
+    std::vector<std::pair<double, std::uint32_t>> coarse;
+    for (Eigen::Index r = 0; r < static_cast<Eigen::Index>(m); ++r)
+      if (r != static_cast<Eigen::Index>(j))
+        coarse.emplace_back((refs_.signals.row(r) - query.transpose()).squaredNorm(),
+                            static_cast<std::uint32_t>(r));
+    const auto keep = std::min<std::size_t>(coarse.size(), static_cast<std::size_t>(coarse_k_));
+    std::partial_sort(coarse.begin(), coarse.begin() + static_cast<std::ptrdiff_t>(keep),
+                      coarse.end());
+    coarse.resize(keep);
+    const Vec3 centre3 = weighted_mean(
+        coarse, coarse.size(), 2, [&](std::uint32_t r) { return Vec3(p2(r, 0), p2(r, 1), 0.0); });
+    const Eigen::RowVector2d centre(centre3.x(), centre3.y());
+    // The spline around the coarse estimate, through the references nearest
+    // to it (the held-out one excluded).
+    const auto local = nearest_rows(p2, centre, kLocalFit, j);
+    Points2 c(static_cast<Eigen::Index>(local.size()), 2);
+    Eigen::MatrixXd y(static_cast<Eigen::Index>(local.size()), n);
+    for (std::size_t i = 0; i < local.size(); ++i) {
+      c.row(static_cast<Eigen::Index>(i)) = p2.row(local[i]);
+      y.row(static_cast<Eigen::Index>(i)) = refs_.signals.row(local[i]);
+    }
+    for (int f = 1; f <= max_f; ++f) {
+      if (m * static_cast<std::size_t>(f * f) > kMaxDenseRows) break;
+      const auto fi = static_cast<std::size_t>(f);
+      // Candidates, as a tag's: the coarse_k_ references nearest in signal
+      // space plus, for f > 1, the lattice within reach of their
+      // LANDMARC estimate, interpolated from the other references only.
+      const auto nc = static_cast<Eigen::Index>(coarse.size());
+      Points2 cand_pos(nc, 2);
+      Eigen::MatrixXd cand(nc, n);
+      for (Eigen::Index i = 0; i < nc; ++i) {
+        cand_pos.row(i) = p2.row(coarse[static_cast<std::size_t>(i)].second);
+        cand.row(i) = refs_.signals.row(coarse[static_cast<std::size_t>(i)].second);
+      }
+      if (f > 1) {
+        std::vector<Eigen::RowVector2d> pts;
+        // The held-out spot sits at the centre of a lattice cell, as a
+        // tag's spot in general is off the lattice: on a lattice node an
+        // exact spline would find it with one neighbour and no error.
+        const double ux = sx / f, uy = sy / f;
+        const int a0 = static_cast<int>(std::floor((centre(0) - reach - at(0)) / ux)) - 1;
+        const int a1 = static_cast<int>(std::ceil((centre(0) + reach - at(0)) / ux)) + 1;
+        const int b0 = static_cast<int>(std::floor((centre(1) - reach - at(1)) / uy)) - 1;
+        const int b1 = static_cast<int>(std::ceil((centre(1) + reach - at(1)) / uy)) + 1;
+        for (int b = b0; b <= b1; ++b)
+          for (int a = a0; a <= a1; ++a) {
+            const Eigen::RowVector2d q = at + Eigen::RowVector2d((a + 0.5) * ux, (b + 0.5) * uy);
+            if ((q - centre).norm() <= reach) pts.push_back(q);
+          }
+        Points2 q(static_cast<Eigen::Index>(pts.size()), 2);
+        for (std::size_t i = 0; i < pts.size(); ++i) q.row(static_cast<Eigen::Index>(i)) = pts[i];
+        const Eigen::MatrixXd v = thin_plate(c, y, q);
+        cand_pos.conservativeResize(nc + q.rows(), 2);
+        cand_pos.bottomRows(q.rows()) = q;
+        cand.conservativeResize(nc + v.rows(), n);
+        cand.bottomRows(v.rows()) = v;
+      }
+      for (int variant = 0; variant < kVariants; ++variant) {
+        const bool skip = skip_of(variant);
+        order.clear();
+        for (Eigen::Index r = 0; r < cand.rows(); ++r) {
+          double d2 = 0;
+          for (Eigen::Index i = 0; i < n; ++i) {
+            if (skip && query[i] == missing_) continue;
+            const double d = cand(r, i) - query[i];
+            d2 += d * d;
+          }
+          order.emplace_back(d2, static_cast<std::uint32_t>(r));
+        }
+        std::sort(order.begin(), order.end());
+        const int top = std::min<int>(kMaxNeighbors, static_cast<int>(order.size()));
+        usable[fi] = std::min(usable[fi], top);
+        nearest[fi][variant][h] = std::sqrt(order[0].first);
+        for (int kv = 1; kv <= top; ++kv) {
+          const Vec3 p = weighted_mean(
+              order, static_cast<std::size_t>(kv), power_of(variant),
+              [&](std::uint32_t r) { return Vec3(cand_pos(r, 0), cand_pos(r, 1), 0.0); });
+          const double e = (p.head<2>() - at.transpose()).norm();
+          err[fi][variant][static_cast<std::size_t>(kv - 1)] += e;
+          per_ref[fi][variant][h * kMaxNeighbors + static_cast<std::size_t>(kv - 1)] = e;
+        }
+      }
+    }
+  }
+  // The least mean error wins; ties keep the simpler choice (smaller f,
+  // LANDMARC's weights, every reader counted, fewer neighbours).
+  double best = INFINITY;
+  int best_variant = 0;
+  for (int f = 1; f <= max_f; ++f) {
+    if (m * static_cast<std::size_t>(f * f) > kMaxDenseRows) break;
+    for (int variant = 0; variant < kVariants; ++variant)
+      for (int kv = 1; kv <= usable[static_cast<std::size_t>(f)]; ++kv) {
+        const double e =
+            err[static_cast<std::size_t>(f)][variant][static_cast<std::size_t>(kv - 1)] /
+            static_cast<double>(held.size());
+        if (e < best - 1e-12) {
+          best = e;
+          best_variant = variant;
+          choice_ = {f, kv, skip_of(variant), power_of(variant), e, 1.0, 0.0};
+        }
+      }
+  }
+  // Per-reference leave-one-out error of the choice, and the scale that makes
+  // the neighbours' errors cover kCoverage of the held-out references.
+  loo_error_.assign(m, NAN);
+  const auto fc = static_cast<std::size_t>(choice_.subdivision);
+  for (std::size_t h = 0; h < held.size(); ++h)
+    loo_error_[held[h]] =
+        per_ref[fc][best_variant]
+               [h * kMaxNeighbors + static_cast<std::size_t>(choice_.neighbors - 1)];
+  held_ = held;
+  std::vector<double> ratios;
+  for (std::size_t h = 0; h < held.size(); ++h) {
+    const double predicted = predicted_error(p2.row(held[h]), held[h]);
+    if (predicted > 0) ratios.push_back(loo_error_[held[h]] / predicted);
+  }
+  choice_.error_scale = ratios.empty() ? 1.0 : percentile(ratios, kCoverage);
+  choice_.typical_residual = percentile(nearest[fc][best_variant], 0.5);
+  spdlog::debug(
+      "virtual references: leave-one-out over {} reference tags chose step 1/{}, {} neighbours, "
+      "weights 1/E^{}, unheard readers {}; mean error {:.3f} m, error scale {:.2f}, residual "
+      "{:.2f}",
+      held.size(), choice_.subdivision, choice_.neighbors, choice_.weight_power,
+      choice_.skip_unheard ? "left out" : "counted", choice_.loo_mean_m, choice_.error_scale,
+      choice_.typical_residual);
+}
+
+double VirtualReferenceCalibration::predicted_error(const Eigen::RowVector2d& at,
+                                                    std::optional<std::uint32_t> skip) const {
+  // Mean leave-one-out error of the 4 held-out references nearest to `at`.
+  std::pair<double, double> best[4];
+  int count = 0;
+  for (std::uint32_t j : held_) {
+    if (j == skip) continue;
+    const double d = (refs_.positions.row(j).leftCols<2>() - at).squaredNorm();
+    if (count < 4) {
+      best[count++] = {d, loo_error_[j]};
+      std::sort(best, best + count);
+    } else if (d < best[3].first) {
+      best[3] = {d, loo_error_[j]};
+      std::sort(best, best + 4);
+    }
+  }
+  double sum = 0;
+  for (int i = 0; i < count; ++i) sum += best[i].second;
+  return count ? sum / count : 0.0;
+}
+
+void VirtualReferenceCalibration::locate_batch(const Eigen::Ref<const Eigen::MatrixXd>& s,
+                                               std::span<Fix> out) const {
+  std::vector<Location> coarse(out.size());
+  coarse_->locate_batch(s, coarse);
+  for (std::size_t c = 0; c < out.size(); ++c)
+    out[c] = locate_one(s.col(static_cast<Eigen::Index>(c)), coarse[c]);
+}
+
+Fix VirtualReferenceCalibration::locate_one(const Eigen::Ref<const Eigen::VectorXd>& s,
+                                            const Location& coarse) const {
+  Fix fix;
+  fix.location = coarse;
+  if (coarse.count == 0) return fix;
+  const Eigen::Index n = s.size();
+  Eigen::VectorXd q = s;
+  bool any_heard = false;
+  for (Eigen::Index i = 0; i < n; ++i) {
+    if (!range_.contains(q[i])) q[i] = missing_;
+    any_heard |= q[i] != missing_;
+  }
+  const bool skip = choice_.skip_unheard && any_heard;
+  thread_local std::vector<std::pair<double, std::uint32_t>> order;
+  order.clear();
+  auto offer = [&](std::uint32_t row) {
+    double d2 = 0;
+    for (Eigen::Index i = 0; i < n; ++i) {
+      if (skip && q[i] == missing_) continue;
+      const double d = dense_(row, i) - q[i];
+      d2 += d * d;
+    }
+    order.emplace_back(d2, row);
+  };
+  for (int i = 0; i < coarse.count; ++i) {
+    const std::uint32_t row = row_of(coarse.neighbors[static_cast<std::size_t>(i)]);
+    offer(row);
+    for (std::uint32_t v : owned_[row])
+      if ((dense_pos_.row(v).leftCols<2>() - coarse.position.head<2>().transpose()).squaredNorm() <=
+          reach_ * reach_)
+        offer(v);
+  }
+  const std::size_t kv = std::min(order.size(), static_cast<std::size_t>(choice_.neighbors));
+  std::partial_sort(order.begin(), order.begin() + static_cast<std::ptrdiff_t>(kv), order.end());
+  const double residual = order.empty() ? 0.0 : std::sqrt(order.front().first);
+  fix.location.position = weighted_mean(order, kv, choice_.weight_power, [&](std::uint32_t r) {
+    return Vec3(dense_pos_.row(r).transpose());
+  });
+  fix.location.count = std::min(coarse.count, kMaxK);
+  if (!held_.empty())
+    // A tag whose vector is farther from the map than the held-out
+    // references were is noisier than they were: the estimate grows with it.
+    fix.error_m =
+        choice_.error_scale *
+        predicted_error(fix.location.position.head<2>().transpose(), std::nullopt) *
+        std::max(1.0, choice_.typical_residual > 0 ? residual / choice_.typical_residual : 1.0);
+  return fix;
+}
+
+std::uint32_t VirtualReferenceCalibration::row_of(std::uint32_t site_index) const {
+  auto it = std::lower_bound(refs_.site_index.begin(), refs_.site_index.end(), site_index);
+  return static_cast<std::uint32_t>(it - refs_.site_index.begin());
+}
+
+namespace {
+
+class VireAlgorithm final : public Locator {
+ public:
+  VireAlgorithm(const Site& site, int k) : site_(&site), k_(k) {}
+  std::string_view name() const override { return "vire"; }
+  std::shared_ptr<const Calibration> calibrate(ReferenceSet refs) const override {
+    return std::make_shared<VirtualReferenceCalibration>(std::move(refs), *site_, k_);
+  }
+
+ private:
+  const Site* site_;
+  int k_;
+};
+
+}  // namespace
+
+AlgorithmInfo vire_algorithm() {
+  return {"vire",
+          "virtual reference tags (bilinear on a grid, thin-plate spline otherwise); step, "
+          "neighbours and unheard readers chosen by leave-one-out",
+          "", [](const LocatorConfig& c) { return std::make_unique<VireAlgorithm>(*c.site, c.k); }};
+}
+
+}  // namespace landmarc::algorithms

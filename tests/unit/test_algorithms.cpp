@@ -1,0 +1,212 @@
+// The algorithm seam: registry, exact LANDMARC behind it, virtual references,
+// the tracking filter, and causality of the recommended algorithm.
+#include <gtest/gtest.h>
+
+#include <fmt/format.h>
+
+#include <random>
+
+#include "landmarc/algorithms/offline_locate.hpp"
+#include "landmarc/algorithms/tracking_filter.hpp"
+#include "landmarc/algorithms/virtual_references.hpp"
+#include "landmarc/offline.hpp"
+#include "landmarc/simulator.hpp"
+
+namespace landmarc::algorithms {
+namespace {
+
+// A 5 x 5 grid of references 1 m apart and three readers outside it whose
+// signal falls with the log of the distance: LANDMARC's weighted mean is
+// biased between references, the interpolated map much less.
+Site linear_grid_site() {
+  Site site;
+  site.name = "linear";
+  site.readers = {{"A", std::nullopt}, {"B", std::nullopt}, {"C", std::nullopt}};
+  for (int y = 0; y < 5; ++y)
+    for (int x = 0; x < 5; ++x)
+      site.reference_tags.push_back({fmt::format("R{}", y * 5 + x), Vec3(x, y, 0), {}, 0});
+  site.index();
+  return site;
+}
+
+Eigen::VectorXd linear_signal(const Vec3& p) {
+  Eigen::VectorXd s(3);
+  const Vec3 readers[3] = {{-1, -1, 0}, {5, -1, 0}, {2, 5, 0}};
+  for (int i = 0; i < 3; ++i) s[i] = -40 - 25 * std::log10((p - readers[i]).norm());
+  return s;
+}
+
+ReferenceSet references_of(const Site& site) {
+  ReferenceSet refs;
+  const auto m = static_cast<Eigen::Index>(site.reference_tags.size());
+  refs.signals.resize(m, 3);
+  refs.positions.resize(m, 3);
+  for (Eigen::Index i = 0; i < m; ++i) {
+    const Vec3 p = *site.reference_tags[static_cast<std::size_t>(i)].position;
+    refs.signals.row(i) = linear_signal(p).transpose();
+    refs.positions.row(i) = p.transpose();
+    refs.site_index.push_back(static_cast<std::uint32_t>(i));
+  }
+  return refs;
+}
+
+TEST(AlgorithmRegistry, KnowsLandmarcAndResolvesTheRecommendedAlias) {
+  Site site = linear_grid_site();
+  EXPECT_EQ(make_locator("landmarc", {4, &site})->name(), "landmarc");
+  EXPECT_EQ(make_locator("recommended", {4, &site})->name(), "vire-kalman");
+  EXPECT_NE(algorithm_names().find("vire"), std::string::npos);
+  EXPECT_EQ(find_algorithm("no-such"), nullptr);
+  try {
+    make_locator("no-such", {4, &site});
+    FAIL() << "an unknown name must throw";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("landmarc"), std::string::npos) << e.what();
+  }
+}
+
+TEST(AlgorithmRegistry, LandmarcBehindTheSeamIsLandmarcLocatorBitForBit) {
+  Site site = linear_grid_site();
+  auto refs = references_of(site);
+  std::mt19937 rng(7);
+  std::normal_distribution<double> noise(0, 3);
+  Eigen::MatrixXd s(3, 50);
+  for (Eigen::Index c = 0; c < s.cols(); ++c)
+    for (Eigen::Index i = 0; i < 3; ++i)
+      s(i, c) = linear_signal(Vec3(0.08 * c, 4 - 0.07 * c, 0))[i] + noise(rng);
+  LandmarcLocator direct(4, refs);
+  std::vector<Location> want(50);
+  direct.locate_batch(s, want);
+  auto locator = make_locator("landmarc", {4, &site});
+  auto calibration = locator->calibrate(refs);
+  std::vector<Fix> got(50);
+  std::vector<TagTime> tags(50, TagTime{"T", 0});
+  locator->locate(*calibration, s, tags, got);
+  for (std::size_t i = 0; i < want.size(); ++i) {
+    EXPECT_EQ(got[i].location.position, want[i].position) << i;
+    EXPECT_EQ(got[i].location.count, want[i].count);
+    EXPECT_EQ(got[i].location.neighbors, want[i].neighbors);
+    EXPECT_TRUE(std::isnan(got[i].error_m));
+  }
+}
+
+TEST(VirtualReferences, LocateOffGridPointsOnANoiseFreeFieldBetterThanLandmarc) {
+  Site site = linear_grid_site();
+  auto refs = references_of(site);
+  VirtualReferenceCalibration vire(refs, site, 4);
+  EXPECT_GT(vire.choice().subdivision, 1);  // leave-one-out sees that virtual tags help
+  EXPECT_GT(vire.virtual_count(), 0u);
+  LandmarcLocator exact(4, refs);
+  double vire_sum = 0, exact_sum = 0;
+  for (double x = 0.3; x < 4; x += 0.45)
+    for (double y = 0.2; y < 4; y += 0.55) {
+      const Vec3 truth(x, y, 0);
+      const Eigen::VectorXd s = linear_signal(truth);
+      std::vector<Fix> fix(1);
+      vire.locate_batch(s, fix);
+      vire_sum += (fix[0].location.position - truth).norm();
+      exact_sum += (exact.locate(s).position - truth).norm();
+      EXPECT_TRUE(std::isfinite(fix[0].error_m));
+    }
+  EXPECT_LT(vire_sum, 0.8 * exact_sum)
+      << "step 1/" << vire.choice().subdivision << ", " << vire.choice().neighbors
+      << " neighbours, power " << vire.choice().weight_power;
+}
+
+TEST(VirtualReferences, ReadersTheTagWasNotHeardByDoNotCountWhenLeaveOneOutSaysSo) {
+  Site site = linear_grid_site();
+  site.missing_value = -110;
+  auto refs = references_of(site);
+  VirtualReferenceCalibration vire(refs, site, 4);
+  const Vec3 truth(2.2, 1.6, 0);
+  Eigen::VectorXd s = linear_signal(truth);
+  s[2] = 200;  // outside the physical range: dropped like an unheard reader
+  std::vector<Fix> fix(1);
+  vire.locate_batch(s, fix);
+  if (vire.choice().skip_unheard) {
+    EXPECT_LT((fix[0].location.position - truth).norm(), 0.6);
+  }
+  EXPECT_TRUE(std::isfinite(fix[0].location.position.x()));
+}
+
+TEST(TrackingFilter, StillTagSpreadShrinksAndAWalkIsFollowed) {
+  std::mt19937 rng(3);
+  std::normal_distribution<double> noise(0, 0.7);
+  TrackingParameters params;
+  TagTrack still, walker;
+  double raw_spread = 0, filtered_spread = 0, walk_raw = 0, walk_filtered = 0;
+  const int n = 400;
+  for (int i = 0; i < n; ++i) {
+    const double t = 2.0 * i;
+    Fix f;
+    f.location.count = 4;
+    f.error_m = 0.7 * 1.5518;
+    f.location.position = Vec3(2 + noise(rng), 2 + noise(rng), 0);
+    const Fix out = still.update(t, f, params);
+    if (i >= 20) {
+      raw_spread += (f.location.position - Vec3(2, 2, 0)).norm();
+      filtered_spread += (out.location.position - Vec3(2, 2, 0)).norm();
+    }
+    const Vec3 truth(0.4 * t, 1, 0);
+    f.location.position = truth + Vec3(noise(rng), noise(rng), 0);
+    const Fix w = walker.update(t, f, params);
+    if (i >= 20) {
+      walk_raw += (f.location.position - truth).norm();
+      walk_filtered += (w.location.position - truth).norm();
+    }
+  }
+  EXPECT_LT(filtered_spread, 0.5 * raw_spread);
+  EXPECT_LT(walk_filtered, walk_raw);
+}
+
+TEST(TrackingFilter, AnOutlierFixIsGatedAndAJumpRestartsTheTrack) {
+  TrackingParameters params;
+  TagTrack track;
+  Fix f;
+  f.location.count = 4;
+  f.error_m = 0.5;
+  for (int i = 0; i < 30; ++i) {
+    f.location.position = Vec3(1, 1, 0);
+    track.update(i, f, params);
+  }
+  f.location.position = Vec3(9, 9, 0);
+  const Fix gated = track.update(30, f, params);
+  EXPECT_LT((gated.location.position - Vec3(1, 1, 0)).norm(), 0.1);
+  track.update(31, f, params);
+  const Fix restarted = track.update(32, f, params);
+  EXPECT_LT((restarted.location.position - Vec3(9, 9, 0)).norm(), 1e-9);
+}
+
+// Cutting the readings leaves every earlier window's estimate unchanged, bit
+// for bit: the recommended algorithm uses nothing from later windows.
+TEST(Recommended, EstimatesOfEarlierWindowsDoNotDependOnLaterReadings) {
+  Site site = load_site(std::string(LANDMARC_SITES_DIR) + "/paper-walk-rssi.json");
+  TagTable tags(site);
+  Simulator sim(site, 11);
+  std::vector<Reading> readings;
+  sim.advance(120.0, readings);
+  const double cut = 70.0, window = 2.0;
+  std::vector<Reading> head;
+  for (const auto& r : readings)
+    if (r.time_s < cut) head.push_back(r);
+  auto full_locator = make_locator("recommended", {site.k, &site});
+  auto head_locator = make_locator("recommended", {site.k, &site});
+  const auto full =
+      locate_windows(window_signals(readings, site.reader_count(), site.missing_value, window),
+                     site, tags, *full_locator);
+  const auto part =
+      locate_windows(window_signals(head, site.reader_count(), site.missing_value, window), site,
+                     tags, *head_locator);
+  std::size_t compared = 0;
+  for (std::size_t i = 0; i < part.estimates.size(); ++i) {
+    if (part.estimates[i].window_start_s + window > cut) break;  // the cut window itself
+    ASSERT_LT(i, full.estimates.size());
+    EXPECT_EQ(part.estimates[i].tag_id, full.estimates[i].tag_id);
+    EXPECT_EQ(part.estimates[i].position, full.estimates[i].position) << i;
+    EXPECT_EQ(part.error_m[i], full.error_m[i]) << i;
+    ++compared;
+  }
+  EXPECT_GT(compared, 100u);
+}
+
+}  // namespace
+}  // namespace landmarc::algorithms
