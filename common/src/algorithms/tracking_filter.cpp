@@ -18,8 +18,10 @@ constexpr double kRadiusPerSigma = 1.5518;
 }  // namespace
 
 // Accelerations of the model bank, as fractions of a walking person's: from
-// a tag at rest to one carried briskly.
-const std::array<double, TagTrack::kModels> TagTrack::kAccelerations = {0.02, 0.1, 0.3, 1.0, 2.0};
+// a tag at rest (no acceleration at all: the filter fits its position over
+// all its fixes) to one carried briskly.
+const std::array<double, TagTrack::kModels> TagTrack::kAccelerations = {0.0, 0.02, 0.1,
+                                                                        0.3, 1.0,  2.0};
 
 namespace {}  // namespace
 

@@ -27,7 +27,7 @@ struct TrackingParameters {
   double default_fix_sigma_m = 1.0;  // fix noise when the fingerprint has no estimate
   double gate_chi2 = 16.27;          // χ² (3 degrees of freedom) at 99.9 %
   int rejects_before_restart = 3;
-  double restart_after_s = 120;  // a tag unheard this long starts a new track
+  double restart_after_s = 900;  // a tag unheard this long starts a new track
 };
 
 class TagTrack {
@@ -36,7 +36,7 @@ class TagTrack {
   Fix update(double t_s, const Fix& fix, const TrackingParameters& p);
 
  private:
-  static constexpr int kModels = 5;
+  static constexpr int kModels = 6;
   static const std::array<double, kModels> kAccelerations;
 
   struct Model {
