@@ -20,10 +20,9 @@ constexpr double kRadiusPerSigma = 1.5518;
 // Accelerations of the model bank, as fractions of a walking person's: from
 // a tag at rest (no acceleration at all: the filter fits its position over
 // all its fixes) to one carried briskly.
-const std::array<double, TagTrack::kModels> TagTrack::kAccelerations = {0.0, 0.02, 0.1,
-                                                                        0.3, 1.0,  2.0};
+const std::array<double, TagTrack::kModels> TagTrack::kAccelerations = {
+    0.0, 0.02, 0.1, 0.3, 1.0, 2.0, 0.0, 0.02, 0.1, 0.3, 1.0, 2.0};
 
-namespace {}  // namespace
 
 void TagTrack::restart(double t_s, const Vec3& at, double sigma, const TrackingParameters& p) {
   started_ = true;
@@ -52,11 +51,14 @@ Fix TagTrack::update(double t_s, const Fix& fix, const TrackingParameters& p) {
   }
   // Every model predicts and updates on its own; the innovation likelihood,
   // forgotten with time constant mean_sojourn_s, says which fits the tag now.
-  const double r = sigma * sigma;
+  // The second half of the bank takes the fixes as four times less noisy
+  // than their estimate says: the innovations decide which is right.
+  const double r_full = sigma * sigma;
   const double forget = std::exp(-dt / p.mean_sojourn_s);
   std::array<Model, kModels> predicted, updated;
   std::array<double, kModels> d2{}, log_like{};
   for (int j = 0; j < kModels; ++j) {
+    const double r = j < kModels / 2 ? r_full : r_full / 4;
     const double qa =
         kAccelerations[j] * kAccelerations[j] * p.walking_accel_mps2 * p.walking_accel_mps2;
     Eigen::Matrix2d f, q;

@@ -36,7 +36,7 @@ class TagTrack {
   Fix update(double t_s, const Fix& fix, const TrackingParameters& p);
 
  private:
-  static constexpr int kModels = 6;
+  static constexpr int kModels = 12;  // six accelerations x two fix-noise levels
   static const std::array<double, kModels> kAccelerations;
 
   struct Model {
