@@ -4,6 +4,7 @@
 
 #include <fmt/format.h>
 
+#include <fstream>
 #include <random>
 
 #include "landmarc/algorithms/offline_locate.hpp"
@@ -11,6 +12,8 @@
 #include "landmarc/algorithms/virtual_references.hpp"
 #include "landmarc/offline.hpp"
 #include "landmarc/simulator.hpp"
+#include "run_process.hpp"
+#include "temp_dir.hpp"
 
 namespace landmarc::algorithms {
 namespace {
@@ -206,6 +209,47 @@ TEST(Recommended, EstimatesOfEarlierWindowsDoNotDependOnLaterReadings) {
     ++compared;
   }
   EXPECT_GT(compared, 100u);
+}
+
+// evaluate --algorithm a,b: one row and one CDF curve per algorithm; an
+// unknown name or site algorithm is a usage error naming the known ones.
+TEST(AlgorithmCli, EvaluateComparesSeveralAlgorithmsAndRejectsUnknownOnes) {
+  testing::TempDir dir;
+  const std::string site_dir = std::string(LANDMARC_DATASETS_DIR) + "/spachos/scenario1-ble";
+  const auto svg = dir.path() / "cdf.svg";
+  auto r = testing::run_process(
+      {LANDMARC_CLI_PATH, "evaluate", "--site", site_dir + "/site.json", "--readings",
+       site_dir + "/readings.csv", "--truth", site_dir + "/truth.csv", "--algorithm",
+       "landmarc,vire,recommended", "--cdf", svg.string()},
+      dir.path().string());
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_EQ(std::count(r.out.begin(), r.out.end(), '\n'), 4) << r.out;  // header + 3 rows
+  for (const char* name : {"landmarc ", "vire ", "recommended "})
+    EXPECT_NE(r.out.find(name), std::string::npos) << name << " in " << r.out;
+  std::ifstream in(svg);
+  std::string text((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  std::size_t curves = 0;
+  for (auto p = text.find("<polyline"); p != std::string::npos; p = text.find("<polyline", p + 1))
+    ++curves;
+  EXPECT_EQ(curves, 3u);
+
+  auto bad = testing::run_process({LANDMARC_CLI_PATH, "evaluate", "--site", site_dir + "/site.json",
+                                   "--readings", site_dir + "/readings.csv", "--truth",
+                                   site_dir + "/truth.csv", "--algorithm", "landmarc,nope"},
+                                  dir.path().string());
+  EXPECT_EQ(bad.exit_code, 2);
+  EXPECT_NE(bad.err.find("unknown algorithm 'nope'"), std::string::npos) << bad.err;
+  EXPECT_NE(bad.err.find("recommended"), std::string::npos) << bad.err;
+
+  const auto site = dir.write("site.json", R"({"name":"x","readers":[{"id":"R1"}],
+      "reference_tags":[{"id":"A","position":{"x":0,"y":0}}],
+      "locator":{"algorithm":"nope"}})");
+  auto bad_site =
+      testing::run_process({LANDMARC_CLI_PATH, "locate", "--site", site.string(), "--readings",
+                            site_dir + "/readings.csv", "--out", (dir.path() / "e.csv").string()},
+                           dir.path().string());
+  EXPECT_EQ(bad_site.exit_code, 2);
+  EXPECT_NE(bad_site.err.find("locator.algorithm"), std::string::npos) << bad_site.err;
 }
 
 }  // namespace
