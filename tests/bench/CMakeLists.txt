@@ -33,3 +33,9 @@ target_compile_definitions(bench_ingest PRIVATE
   LANDMARC_SITES_DIR="${PROJECT_SOURCE_DIR}/deploy/sites")
 add_test(NAME bench_ingest_smoke COMMAND bench_ingest --repeats 1)
 set_tests_properties(bench_ingest_smoke PROPERTIES LABELS bench)
+
+# Estimates/s of the locator algorithms on the warehouse site (README: Algorithms).
+add_executable(bench_algorithms bench_algorithms.cpp)
+target_link_libraries(bench_algorithms PRIVATE landmarc_core landmarc_warnings)
+target_compile_definitions(bench_algorithms PRIVATE
+  LANDMARC_SITES_DIR="${PROJECT_SOURCE_DIR}/deploy/sites")

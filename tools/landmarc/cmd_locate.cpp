@@ -1,14 +1,15 @@
 #include <spdlog/spdlog.h>
 
 #include "commands.hpp"
-#include "landmarc/offline.hpp"
+#include "landmarc/algorithms/offline_locate.hpp"
 #include "landmarc/output_file.hpp"
+#include "landmarc/worker_pool.hpp"
 
 namespace landmarc::cli {
 
 Action add_locate_command(CLI::App& root) {
   struct Options {
-    std::string site, readings, out, k, algorithm = "landmarc";
+    std::string site, readings, out, k, algorithm;
     std::optional<double> window;
     unsigned threads = 0;
   };
@@ -20,14 +21,17 @@ Action add_locate_command(CLI::App& root) {
   cmd->add_option("--out", o->out, "Estimates CSV to write (- for standard output)")->required();
   cmd->add_option("--window", o->window, "Window length in seconds (default: one window)");
   cmd->add_option("--k", o->k, "Number of nearest reference tags (default: the site's k)");
-  cmd->add_option("--algorithm", o->algorithm, "Locator algorithm")->capture_default_str();
+  cmd->add_option("--algorithm", o->algorithm,
+                  "Locator algorithm (default: the site's locator.algorithm, else landmarc): " +
+                      algorithms::algorithm_names());
   cmd->add_option("--threads", o->threads, "Locator threads (default 0: the machine's cores)")
       ->check(CLI::Range(0u, 1024u));
 
   return [o] {
-    check_algorithm(o->algorithm);
     const auto window = checked_window(o->window);
     Site site = load_site(o->site);
+    if (o->algorithm.empty()) o->algorithm = site.algorithm;
+    check_algorithm(o->algorithm);
     int k = site.k;
     if (!o->k.empty()) {
       auto ks = parse_k_list(o->k);
@@ -36,7 +40,15 @@ Action add_locate_command(CLI::App& root) {
     }
     TagTable tags(site);
     auto file = read_readings(o->readings, site, tags);
-    auto estimates = locate_readings(file.readings, site, tags, {window, k, o->threads});
+    WorkerPool pool(o->threads);
+    auto locator = algorithms::make_locator(o->algorithm, {k, &site, &pool});
+    std::size_t out_of_range = 0;
+    auto windows = window_signals(file.readings, site.reader_count(), site.missing_value, window,
+                                  &out_of_range);
+    if (out_of_range)
+      spdlog::warn("{} readings skipped: time_s / window beyond +-2^53 windows (out of range)",
+                   out_of_range);
+    auto estimates = algorithms::locate_windows(windows, site, tags, *locator).estimates;
     OutputFile out(o->out);
     out.write(estimates_header() + '\n');
     for (const auto& e : estimates) out.write(format_estimate_row(e) + '\n');
