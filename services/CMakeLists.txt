@@ -25,8 +25,16 @@ endfunction()
 add_library(landmarc_reader_gateway STATIC
   reader_gateway/src/ingest.cpp
   reader_gateway/src/access.cpp
+  reader_gateway/src/admission.cpp
   reader_gateway/src/transport.cpp
+  reader_gateway/src/live_ingest.cpp
+  reader_gateway/src/tcp_connection.cpp
+  reader_gateway/src/batcher.cpp
   reader_gateway/src/gateway.cpp
+  reader_gateway/src/sources.cpp
+  reader_gateway/src/sim_source.cpp
+  reader_gateway/src/replay_source.cpp
+  reader_gateway/src/tcp_source.cpp
 )
 target_include_directories(landmarc_reader_gateway PUBLIC reader_gateway/include)
 # OpenSSL: TLS on the ingest port, and constant-time token comparison.

@@ -67,3 +67,19 @@ add_dependencies(landmarc_up_tests landmarc landmarc-gateway landmarc-aggregator
   landmarc-locator landmarc-monitor)
 gtest_discover_tests(landmarc_up_tests PROPERTIES LABELS integration TIMEOUT 300
   DISCOVERY_TIMEOUT 30)
+
+# The TCP ingest's connection and admission rules over an in-memory
+# transport: no sockets, no DDS, no sleeps.
+add_executable(gateway_tcp_unit_tests test_tcp_connection.cpp)
+target_link_libraries(gateway_tcp_unit_tests PRIVATE
+  landmarc_reader_gateway GTest::gtest_main fmt::fmt landmarc_warnings)
+gtest_discover_tests(gateway_tcp_unit_tests PROPERTIES LABELS unit DISCOVERY_TIMEOUT 30)
+
+# A simulating gateway restarted after SIGKILL goes on with the site clock.
+add_executable(gateway_restart_tests test_gateway_restart.cpp)
+target_link_libraries(gateway_restart_tests PRIVATE
+  landmarc_dds GTest::gtest_main fmt::fmt landmarc_warnings)
+target_compile_definitions(gateway_restart_tests PRIVATE ${_integration_defs})
+add_dependencies(gateway_restart_tests landmarc-gateway)
+gtest_discover_tests(gateway_restart_tests PROPERTIES LABELS integration TIMEOUT 180
+  DISCOVERY_TIMEOUT 30)

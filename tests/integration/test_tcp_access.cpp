@@ -17,6 +17,7 @@
 #include <set>
 #include <tuple>
 
+#include "gateway_probe.hpp"
 #include "landmarc/dds/node.hpp"
 #include "landmarc/gateway/access.hpp"
 #include "landmarc/gateway/ingest.hpp"
@@ -52,69 +53,20 @@ std::string http_get(int port, const std::string& path) {
   return out;
 }
 
-// (reader_id, tag_id, value) of one published detection.
-using Published = std::tuple<std::string, std::string, double>;
-using PublishedSet = std::multiset<Published>;
-
-// A subscriber of landmarc/internal/readings inside the test: what the
-// gateways published, taken from the bus itself, per gateway id.
-class ReadingsProbe {
- public:
-  explicit ReadingsProbe(int domain) {
-    static const auto qos = dds::load_qos_profiles(LANDMARC_QOS_FILE);
-    node_ = std::make_unique<dds::Node>(dds::NodeOptions{domain, "tcp-access-test", "shm"});
-    reader_ = node_->reader<bus::ReadingBatchPubSubType>(dds::kReadings);
-  }
-  // Waits until `gateway_id` has published `n` detections or `timeout_s`
-  // passed; returns what it published.
-  PublishedSet wait_for(const std::string& gateway_id, std::size_t n, double timeout_s = 20) {
-    const auto deadline =
-        std::chrono::steady_clock::now() + std::chrono::duration<double>(timeout_s);
-    while (true) {
-      reader_.drain([this](const bus::ReadingBatch& b, const auto&) {
-        for (const auto& d : b.detections())
-          received_[b.gateway_id().to_string()].emplace(d.reader_id().to_string(),
-                                                        d.tag_id().to_string(), d.value());
-      });
-      if (received_[gateway_id].size() >= n || std::chrono::steady_clock::now() > deadline) break;
-      std::this_thread::sleep_for(std::chrono::milliseconds(20));
-    }
-    return received_[gateway_id];
-  }
-  int matched() const { return reader_.matched(); }
-
- private:
-  std::unique_ptr<dds::Node> node_;
-  dds::Reader<bus::ReadingBatch> reader_;
-  std::map<std::string, PublishedSet> received_;
-};
-
 // A landmarc-gateway --source tcp on fresh ports, text and Protobuf, with
 // /metrics and a stall timeout of 1 s.
 class GatewayProcess {
  public:
   GatewayProcess(const fs::path& dir, const std::string& id, std::vector<std::string> extra)
       : id_(id) {
-    std::vector<std::string> args{"--site",
-                                  kSite,
-                                  "--domain",
-                                  std::to_string(own_domain()),
-                                  "--id",
-                                  id,
-                                  "--qos-profiles",
-                                  LANDMARC_QOS_FILE,
-                                  "--source",
-                                  "tcp",
-                                  "--listen",
-                                  fmt::format("127.0.0.1:{}", text_port),
-                                  "--listen-proto",
-                                  fmt::format("127.0.0.1:{}", proto_port),
-                                  "--http-port",
-                                  std::to_string(http_port_),
-                                  "--stall-timeout",
-                                  "1",
-                                  "--log-level",
-                                  "debug"};
+    std::vector<std::string> args{"--site", kSite, "--domain", std::to_string(own_domain()), "--id",
+                                  id, "--qos-profiles", LANDMARC_QOS_FILE, "--source", "tcp",
+                                  "--listen", fmt::format("127.0.0.1:{}", text_port),
+                                  "--listen-proto", fmt::format("127.0.0.1:{}", proto_port),
+                                  "--http-port", std::to_string(http_port_), "--stall-timeout", "1",
+                                  // Access, not event time, is tested here:
+                                  // the lines carry small times.
+                                  "--max-clock-skew", "1e10", "--log-level", "debug"};
     args.insert(args.end(), extra.begin(), extra.end());
     process_ = Process(service("landmarc-gateway"), args, dir / (id + ".log"));
   }
@@ -442,20 +394,26 @@ TEST(TcpIngestAccess, ConnectionLimitsPerAddressAndInTotal) {
 
   Client c(gw.text_port, "127.0.0.2");  // another address: allowed
   ASSERT_EQ(gw.wait_metric(open, 3), 3);
-  Client d(gw.text_port, "127.0.0.3");  // a fourth connection in all
-  EXPECT_TRUE(d.closed_by_server(5));
+  // Full, but a reader from a fresh address still gets in: the least
+  // recently active connection of the busiest address (a) makes room.
+  Client d(gw.text_port, "127.0.0.3");
+  EXPECT_TRUE(a->closed_by_server(5));
+  EXPECT_EQ(gw.wait_metric(GatewayProcess::refused("evicted"), 1), 1);
+  // Now no address holds more than another: a further one is refused.
+  Client e(gw.text_port, "127.0.0.2");
+  EXPECT_TRUE(e.closed_by_server(5));
   EXPECT_EQ(gw.wait_metric(GatewayProcess::refused("connection_limit"), 1), 1);
 
   // The connections let in work, and a closed one frees its place.
-  a->send("R1,T1,1,1\n");
   b.send("R1,T2,2,1\n");
   c.send("R2,T1,3,1\n");
+  d.send("R3,T1,5,1\n");
   EXPECT_EQ(probe.wait_for(gw.id(), 3),
-            (PublishedSet{{"R1", "T1", 1.0}, {"R1", "T2", 2.0}, {"R2", "T1", 3.0}}));
-  a.reset();
+            (PublishedSet{{"R1", "T2", 2.0}, {"R2", "T1", 3.0}, {"R3", "T1", 5.0}}));
+  c.close();
   ASSERT_EQ(gw.wait_metric(open, 2), 2);
-  Client e(gw.text_port);
-  e.send("R1,REF1,4,1\n");
+  Client f(gw.text_port, "127.0.0.2");
+  f.send("R1,REF1,4,1\n");
   EXPECT_EQ(probe.wait_for(gw.id(), 4).count({"R1", "REF1", 4.0}), 1u);
   EXPECT_EQ(gw.metric(GatewayProcess::refused("address_limit")), 1);
   EXPECT_EQ(gw.metric(GatewayProcess::refused("connection_limit")), 1);
@@ -535,7 +493,7 @@ TEST(TcpIngestAccess, BadConfigurationExitsWithStatus2) {
            LANDMARC_FIXTURES "/small-power-readings.csv", "--allow", "10.0.0.0/8"},
           log),
       2);
-  EXPECT_NE(read_text(log).find("only used with --source tcp"), std::string::npos)
+  EXPECT_NE(read_text(log).find("are not used with --source replay"), std::string::npos)
       << read_text(log);
 }
 

@@ -86,7 +86,9 @@ TEST(TcpIngest, BothFramingsWithMisbehavingClients) {
       with(common("gw"),
            {"--source", "tcp", "--listen", fmt::format("127.0.0.1:{}", text_port), "--listen-proto",
             fmt::format("127.0.0.1:{}", proto_port), "--stall-timeout", "1", "--max-frame-bytes",
-            "4096", "--max-line-bytes", "256", "--log-level", "debug"}),
+            "4096", "--max-line-bytes", "256", "--log-level", "debug",
+            // The detections carry the CSV's times, far from the wall clock.
+            "--max-clock-skew", "1e10"}),
       dir / "gw.log");
   ASSERT_TRUE(wait_for_log(gateway, fmt::format("port {}", proto_port), 20)) << gateway.log();
   std::this_thread::sleep_for(std::chrono::seconds(1));  // DDS discovery
@@ -154,7 +156,7 @@ TEST(TcpIngest, BothFramingsWithMisbehavingClients) {
   EXPECT_EQ(count(log, "reader 'R9' is not in site"), 1u) << log;
   EXPECT_NE(log.find("frame larger than 4096 bytes"), std::string::npos) << log;
   EXPECT_NE(log.find("line longer than 256 bytes"), std::string::npos) << log;
-  EXPECT_NE(log.find("stalled for 1 s"), std::string::npos) << log;
+  EXPECT_NE(log.find("a frame or line not complete within 1 s"), std::string::npos) << log;
   EXPECT_NE(log.find("closed by peer in the middle of a frame"), std::string::npos) << log;
   // Per-connection tallies of the two good clients.
   EXPECT_NE(log.find("rejected: 1 missing field, 1 bad value, 1 bad id, 2 unknown reader"),

@@ -232,7 +232,9 @@ Action add_up_command(CLI::App& root) {
     else
       add_child("landmarc-gateway",
                 with({"--id", "gateway", "--source", "sim", "--speed", speed_text, "--seed",
-                      std::to_string(o->seed), "--wait-readers", "2"}));
+                      std::to_string(o->seed), "--wait-readers", "2",
+                      // A restarted gateway goes on with the site clock.
+                      "--clock-origin", fmt::format("{:.3f}", dds::wall_ns() / 1e9)}));
     add_child("landmarc-aggregator",
               with({"--id", "aggregator", "--window", w, "--window-mode", o->window_mode}));
     add_child("landmarc-locator", with({"--id", "locator-1"}, dds::kLocatorTransport));

@@ -31,10 +31,49 @@ std::string_view to_string(Reject r) {
       return "truncated";
     case Reject::WrongReader:
       return "wrong reader";
+    case Reject::OutOfRange:
+      return "value out of range";
+    case Reject::ClockSkew:
+      return "time outside clock skew";
+    case Reject::MalformedJson:
+      return "malformed json";
+    case Reject::WrongType:
+      return "wrong type";
+    case Reject::UnknownTag:
+      return "unknown tag";
+    case Reject::Oversized:
+      return "oversized";
+    case Reject::BadTopic:
+      return "bad topic";
     case Reject::kCount:
       break;
   }
   return "?";
+}
+
+std::string_view metric_label(Reject r) {
+  switch (r) {
+    case Reject::UnknownReader:
+      return "unknown_reader";
+    case Reject::WrongReader:
+      return "wrong_reader";
+    case Reject::OutOfRange:
+      return "out_of_range";
+    case Reject::ClockSkew:
+      return "clock_skew";
+    case Reject::MalformedJson:
+      return "malformed_json";
+    case Reject::WrongType:
+      return "wrong_type";
+    case Reject::UnknownTag:
+      return "unknown_tag";
+    case Reject::Oversized:
+      return "oversized";
+    case Reject::BadTopic:
+      return "bad_topic";
+    default:
+      return "bad_input";
+  }
 }
 
 std::uint64_t RejectTally::total() const {

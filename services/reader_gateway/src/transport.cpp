@@ -1,4 +1,4 @@
-#include "transport.hpp"
+#include "landmarc/gateway/transport.hpp"
 
 #include <fmt/format.h>
 #include <openssl/err.h>

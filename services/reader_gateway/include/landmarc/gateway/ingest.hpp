@@ -33,9 +33,19 @@ enum class Reject {
   BadPowerLevel,   // scan power level outside 1..8
   Truncated,       // connection closed in the middle of a frame or line
   WrongReader,     // another reader than the one the connection authenticated as
+  OutOfRange,      // value outside the physical range of the site's signal
+  ClockSkew,       // event time too far from the receive clock (--max-clock-skew)
+  MalformedJson,   // a JSON payload that does not parse, or not an object/array
+  WrongType,       // a JSON field of the wrong type (a string rssi, ...)
+  UnknownTag,      // a tag id neither mapped nor in the site (MQTT/HTTP formats)
+  Oversized,       // a payload larger than the source's limit
+  BadTopic,        // an MQTT topic without the ids the format needs
   kCount
 };
 std::string_view to_string(Reject r);
+// The cause label on /metrics: unknown_reader, wrong_reader, out_of_range,
+// clock_skew, or bad_input for input that does not parse.
+std::string_view metric_label(Reject r);
 
 // Per-reason counters.
 struct RejectTally {
