@@ -106,6 +106,39 @@ services:
     ports:
       - "${LANDMARC_DASHBOARD_PORT:-8080}:8080"
 
+  # MQTT readers (profile mqtt): a mosquitto broker on 1883 for ESPresense
+  # nodes and a gateway subscribed to their topics. Use with
+  # LANDMARC_SITE=./deploy/sites/espresense-home.json (node names = reader ids).
+  mosquitto:
+    image: eclipse-mosquitto:2
+    profiles: [mqtt]
+    restart: unless-stopped
+    networks: [landmarc]
+    volumes:
+      - ./deploy/mosquitto/mosquitto.conf:/mosquitto/config/mosquitto.conf:ro
+      - mosquitto-data:/mosquitto/data
+    ports:
+      - "1883:1883"
+
+  gateway-mqtt:
+    <<: *landmarc-service
+    profiles: [mqtt]
+    depends_on: [mosquitto]
+    command:
+      - gateway
+      - --source=mqtt
+      - --mqtt-url=mqtt://mosquitto:1883
+      - --mqtt-subscribe=espresense/devices/#=espresense
+      - --mqtt-client-id=landmarc-gateway-mqtt
+      - --site=/etc/landmarc/site.json
+      - --transport=udp
+      - --id=gateway-mqtt
+      - --http-host=0.0.0.0
+      - --http-port=8080
+
 networks:
   landmarc:
     driver: bridge
+
+volumes:
+  mosquitto-data:

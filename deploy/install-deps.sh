@@ -23,6 +23,8 @@ PACKAGES=(
   docker-compose python3-yaml openssl
   # observability: Prometheus metrics, HTTP server, dashboard tests in headless Chromium
   prometheus-cpp-dev libcpp-httplib-dev chromium fonts-dejavu-core
+  # the gateway's MQTT source, and the broker its tests start
+  libmosquitto-dev mosquitto
 )
 
 missing=()

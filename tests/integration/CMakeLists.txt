@@ -83,3 +83,20 @@ target_compile_definitions(gateway_restart_tests PRIVATE ${_integration_defs})
 add_dependencies(gateway_restart_tests landmarc-gateway)
 gtest_discover_tests(gateway_restart_tests PROPERTIES LABELS integration TIMEOUT 180
   DISCOVERY_TIMEOUT 30)
+
+# MQTT/HTTP payload formats, without a network.
+add_executable(gateway_payload_tests test_payloads.cpp)
+target_link_libraries(gateway_payload_tests PRIVATE
+  landmarc_reader_gateway GTest::gtest_main landmarc_warnings)
+gtest_discover_tests(gateway_payload_tests PROPERTIES LABELS unit DISCOVERY_TIMEOUT 30)
+
+# The MQTT source against Debian's mosquitto, started by the test.
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(MOSQUITTO REQUIRED IMPORTED_TARGET libmosquitto)
+add_executable(services_mqtt_tests test_mqtt_ingest.cpp)
+target_link_libraries(services_mqtt_tests PRIVATE
+  landmarc_dds PkgConfig::MOSQUITTO GTest::gtest_main fmt::fmt landmarc_warnings)
+target_compile_definitions(services_mqtt_tests PRIVATE ${_integration_defs})
+add_dependencies(services_mqtt_tests landmarc-gateway)
+gtest_discover_tests(services_mqtt_tests PROPERTIES LABELS integration TIMEOUT 180
+  DISCOVERY_TIMEOUT 30)

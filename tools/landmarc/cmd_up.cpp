@@ -134,6 +134,8 @@ struct Row {
 Action add_up_command(CLI::App& root) {
   struct Options {
     std::string site, readings, qos_profiles, transport, log_dir, window_mode = "tumbling";
+    std::string source, mqtt_url, id_map;
+    std::vector<std::string> mqtt_subscribe;
     std::optional<double> window, speed;
     double run_for = 0;
     int domain = 0;
@@ -150,6 +152,15 @@ Action add_up_command(CLI::App& root) {
                   "Site file (default: deploy/sites/paper-standard.json, the paper's testbed)");
   cmd->add_option("--readings", o->readings,
                   "Replay this readings CSV instead of simulating the site");
+  cmd->add_option("--source", o->source,
+                  "Where detections come from: sim (default), replay (with --readings) or mqtt "
+                  "(real readers through an MQTT broker, --mqtt-url)")
+      ->check(CLI::IsMember({"sim", "replay", "mqtt"}));
+  cmd->add_option("--mqtt-url", o->mqtt_url, "mqtt: the broker, mqtt://HOST[:PORT]");
+  cmd->add_option("--mqtt-subscribe", o->mqtt_subscribe,
+                  "mqtt: FILTER=FORMAT (repeatable; default 'espresense/devices/#=espresense')");
+  cmd->add_option("--id-map", o->id_map,
+                  "mqtt: external_id,site_id lines mapping node names and MACs to the site's ids");
   cmd->add_option("--speed", o->speed,
                   "Simulated (or replayed) clock as a multiple of real time (default: 60 for "
                   "the simulator, so a 4-minute power-level scan takes 4 s; 1 for a replay)")
@@ -183,9 +194,17 @@ Action add_up_command(CLI::App& root) {
     }
     Site site = load_site(o->site);
     const bool replay = !o->readings.empty();
+    const bool mqtt = o->source == "mqtt";
+    if (replay && !o->source.empty() && o->source != "replay")
+      throw UsageError(fmt::format("--readings is a replay; not with --source {}", o->source));
+    if (o->source == "replay" && !replay) throw UsageError("--source replay needs --readings");
+    if (mqtt != !o->mqtt_url.empty())
+      throw UsageError("--source mqtt and --mqtt-url are given together");
+    if (!mqtt && (!o->mqtt_subscribe.empty() || !o->id_map.empty()))
+      throw UsageError("--mqtt-subscribe and --id-map are used with --source mqtt");
     if (replay && !fs::is_regular_file(o->readings))
       throw UsageError(fmt::format("--readings: '{}' does not exist", o->readings));
-    const double speed = o->speed.value_or(replay ? 1.0 : 60.0);
+    const double speed = o->speed.value_or(replay || mqtt ? 1.0 : 60.0);
     double window = 15;
     if (site.signal == SignalKind::PowerLevel) {
       const double dwell =
@@ -224,7 +243,15 @@ Action add_up_command(CLI::App& root) {
       c.log = fs::path(o->log_dir) / (c.name.substr(9) + ".log");
       children.push_back(std::move(c));
     };
-    if (replay)
+    if (mqtt) {
+      std::vector<std::string> args{"--id",       "gateway",   "--source",       "mqtt",
+                                    "--mqtt-url", o->mqtt_url, "--wait-readers", "2"};
+      if (o->mqtt_subscribe.empty()) o->mqtt_subscribe.push_back("espresense/devices/#=espresense");
+      for (const auto& s : o->mqtt_subscribe) args.insert(args.end(), {"--mqtt-subscribe", s});
+      if (!o->id_map.empty())
+        args.insert(args.end(), {"--id-map", fs::absolute(o->id_map).string()});
+      add_child("landmarc-gateway", with(args));
+    } else if (replay)
       add_child("landmarc-gateway",
                 with({"--id", "gateway", "--source", "replay", "--readings",
                       fs::absolute(o->readings).string(), "--speed", speed_text, "--wait-readers",
@@ -264,8 +291,9 @@ Action add_up_command(CLI::App& root) {
         site.reference_tags.size(), site.tracking_tags.size(), o->domain);
     std::printf(
         "  %s, %s windows of %g s; service logs in %s\n",
-        replay ? fmt::format("replaying {} at {}x real time", o->readings, speed).c_str()
-               : fmt::format("SIMULATED clock running {}x faster than real time", speed).c_str(),
+        mqtt     ? fmt::format("readers through MQTT at {}", o->mqtt_url).c_str()
+        : replay ? fmt::format("replaying {} at {}x real time", o->readings, speed).c_str()
+                 : fmt::format("SIMULATED clock running {}x faster than real time", speed).c_str(),
         o->window_mode.c_str(), window, o->log_dir.c_str());
     std::fflush(stdout);
 
@@ -351,8 +379,9 @@ Action add_up_command(CLI::App& root) {
       std::string out;
       if (tty) out += "\033[H\033[2J";
       out += fmt::format("landmarc up - site '{}', {} - Ctrl-C stops everything\n", site.name,
-                         replay ? fmt::format("replay at {}x", speed)
-                                : fmt::format("SIMULATED clock {}x real time", speed));
+                         mqtt     ? fmt::format("MQTT at {}", o->mqtt_url)
+                         : replay ? fmt::format("replay at {}x", speed)
+                                  : fmt::format("SIMULATED clock {}x real time", speed));
       out += fmt::format("{:<12} {:>9} {:>9} {:>9} {:>7}  {}\n", "tag", "x (m)", "y (m)",
                          "error (m)", "age (s)", "neighbours");
       std::size_t shown = 0;

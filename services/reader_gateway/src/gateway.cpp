@@ -98,6 +98,32 @@ void add_gateway_options(CLI::App& app, GatewayOptions& o) {
   app.add_option("--tls-key", o.tls_key, "tcp: PEM private key of --tls-cert (unencrypted)");
   app.add_option("--tls-client-ca", o.tls_client_ca,
                  "tcp: PEM CA file; readers must present a certificate it signed (mutual TLS)");
+  app.add_option("--mqtt-url", o.mqtt_url, "mqtt: the broker, mqtt://HOST[:PORT] or mqtts://...")
+      ->capture_default_str();
+  app.add_option("--mqtt-subscribe", o.mqtt_subscribe,
+                 "mqtt: FILTER=FORMAT, e.g. 'espresense/devices/#=espresense' (repeatable; "
+                 "formats espresense, ruuvi, landmarc)");
+  app.add_option("--mqtt-client-id", o.mqtt_client_id,
+                 "mqtt: fixed client id of the persistent session")
+      ->capture_default_str();
+  app.add_option("--mqtt-username", o.mqtt_username, "mqtt: user name at the broker");
+  app.add_option("--mqtt-password-file", o.mqtt_password_file,
+                 "mqtt: file whose first line is the password");
+  app.add_option("--mqtt-ca", o.mqtt_ca, "mqtts: PEM CA the broker's certificate must chain to");
+  app.add_option("--mqtt-cert", o.mqtt_cert, "mqtts: PEM client certificate");
+  app.add_option("--mqtt-key", o.mqtt_key, "mqtts: PEM key of --mqtt-cert");
+  app.add_option("--mqtt-max-payload", o.mqtt_max_payload,
+                 "mqtt: larger messages are rejected (oversized)")
+      ->capture_default_str()
+      ->check(CLI::Range(64, 16 * 1024 * 1024));
+  app.add_option("--id-map", o.id_map,
+                 "mqtt: file of external_id,site_id lines mapping MACs and node names to the "
+                 "site's reader and tag ids");
+  app.add_option("--event-time", o.event_time,
+                 "mqtt: payload (the payload's time when it has one, else the receive time) or "
+                 "receive")
+      ->capture_default_str()
+      ->check(CLI::IsMember({"payload", "receive"}));
   app.add_option("--batch-size", o.batch_size, "Detections per published sample (at most 4096)")
       ->capture_default_str()
       ->check(CLI::Range(1, 4096));

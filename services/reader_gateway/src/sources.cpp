@@ -8,6 +8,7 @@ namespace landmarc::gateway {
 std::unique_ptr<Source> make_sim_source(const SourceContext&);
 std::unique_ptr<Source> make_replay_source(const SourceContext&);
 std::unique_ptr<Source> make_tcp_source(const SourceContext&);
+std::unique_ptr<Source> make_mqtt_source(const SourceContext&);
 
 namespace {
 constexpr SourceKind kSources[] = {
@@ -15,6 +16,7 @@ constexpr SourceKind kSources[] = {
     {"replay", "a readings CSV file (--readings)", false, make_replay_source},
     {"tcp", "readers over TCP: text lines and/or Protobuf frames (--listen, --listen-proto)", true,
      make_tcp_source},
+    {"mqtt", "an MQTT broker (--mqtt-url, --mqtt-subscribe)", false, make_mqtt_source},
 };
 }  // namespace
 

@@ -40,6 +40,14 @@ struct GatewayOptions {
   std::string tokens;              // network: file of reader_id,token lines (empty: no auth)
   std::string tls_cert, tls_key;   // network: TLS on every ingest listener when set
   std::string tls_client_ca;       // network: require client certificates from this CA
+  std::string mqtt_url = "mqtt://127.0.0.1:1883";
+  std::vector<std::string> mqtt_subscribe;  // FILTER=FORMAT
+  std::string mqtt_client_id = "landmarc-gateway";
+  std::string mqtt_username, mqtt_password_file;
+  std::string mqtt_ca, mqtt_cert, mqtt_key;
+  std::size_t mqtt_max_payload = 262144;
+  std::string id_map;                  // mqtt: external_id,site_id lines
+  std::string event_time = "payload";  // mqtt: payload (when it has one) or receive
   std::size_t batch_size = 1000;
   double flush_ms = 1.0;
   double duration_s = 0;      // sim: stop after this much site time (0 = run until stopped)

@@ -1,0 +1,270 @@
+// The gateway's MQTT source against a real broker: Debian's mosquitto,
+// started by the test on a free loopback port. Messages are published with
+// libmosquitto at QoS 1; what the gateway took is read back from DDS, what
+// it refused from /metrics.
+
+#include <fmt/format.h>
+#include <gtest/gtest.h>
+#include <mosquitto.h>
+#include <signal.h>
+
+#include <atomic>
+#include <fstream>
+
+#include "gateway_probe.hpp"
+#include "landmarc/dds/service.hpp"
+#include "pipeline_support.hpp"
+#include "tcp_support.hpp"
+
+namespace landmarc::test {
+namespace {
+
+namespace fs = std::filesystem;
+
+const std::string kSite = LANDMARC_FIXTURES "/small-rssi-ble.json";
+
+std::string http_get(int port, const std::string& path) {
+  Client c(port);
+  if (!c.connected()) return {};
+  c.send("GET " + path + " HTTP/1.0\r\nHost: 127.0.0.1\r\nConnection: close\r\n\r\n");
+  std::string out;
+  char buf[4096];
+  pollfd p{c.fd(), POLLIN, 0};
+  while (::poll(&p, 1, 5000) > 0) {
+    const auto n = ::recv(c.fd(), buf, sizeof buf, 0);
+    if (n <= 0) break;
+    out.append(buf, static_cast<std::size_t>(n));
+  }
+  return out;
+}
+
+double metric(int port, const std::string& series) {
+  const auto text = http_get(port, "/metrics");
+  const auto at = text.find("\n" + series + " ");
+  if (at == std::string::npos) return -1;
+  return std::stod(text.substr(at + series.size() + 2));
+}
+
+double wait_metric(int port, const std::string& series, double expected) {
+  double v = -1;
+  for (int i = 0; i < 200 && (v = metric(port, series)) != expected; ++i)
+    std::this_thread::sleep_for(std::chrono::milliseconds(50));
+  return v;
+}
+
+std::string rejected(const std::string& cause) {
+  return fmt::format(R"(landmarc_detections_rejected_total{{service="gateway",cause="{}"}})",
+                     cause);
+}
+
+// mosquitto on a free loopback port, with persistence in `dir`.
+class Broker {
+ public:
+  explicit Broker(const fs::path& dir) : dir_(dir) {
+    std::ofstream(dir / "mosquitto.conf") << fmt::format(
+        "listener {} 127.0.0.1\nallow_anonymous true\npersistence true\n"
+        "persistence_location {}/\n",
+        port, dir.string());
+    start();
+  }
+  void start() {
+    process_ = Process("/usr/sbin/mosquitto", {"-c", (dir_ / "mosquitto.conf").string()},
+                       dir_ / fmt::format("mosquitto-{}.log", ++starts_));
+    for (int i = 0; i < 100 && !Client(port).connected(); ++i)
+      std::this_thread::sleep_for(std::chrono::milliseconds(50));
+  }
+  int stop() { return process_.stop(); }
+  std::string log() const { return process_.log(); }
+  const int port = free_port();
+
+ private:
+  fs::path dir_;
+  int starts_ = 0;
+  Process process_;
+};
+
+// A QoS 1 publisher; publish() returns once the broker acknowledged.
+class Publisher {
+ public:
+  explicit Publisher(int port) {
+    mosquitto_lib_init();
+    m_ = mosquitto_new(nullptr, true, this);
+    mosquitto_publish_callback_set(m_, [](mosquitto*, void* self, int) {
+      static_cast<Publisher*>(self)->acked_.fetch_add(1);
+    });
+    ok_ = mosquitto_connect(m_, "127.0.0.1", port, 30) == MOSQ_ERR_SUCCESS &&
+          mosquitto_loop_start(m_) == MOSQ_ERR_SUCCESS;
+  }
+  ~Publisher() {
+    mosquitto_disconnect(m_);
+    mosquitto_loop_stop(m_, false);
+    mosquitto_destroy(m_);
+    mosquitto_lib_cleanup();
+  }
+  bool ok() const { return ok_; }
+  bool publish(const std::string& topic, const std::string& payload) {
+    const int before = sent_++;
+    if (mosquitto_publish(m_, nullptr, topic.c_str(), static_cast<int>(payload.size()),
+                          payload.data(), 1, false) != MOSQ_ERR_SUCCESS)
+      return false;
+    for (int i = 0; i < 500 && acked_.load() <= before; ++i)
+      std::this_thread::sleep_for(std::chrono::milliseconds(10));
+    return acked_.load() > before;
+  }
+
+ private:
+  mosquitto* m_ = nullptr;
+  bool ok_ = false;
+  int sent_ = 0;
+  std::atomic<int> acked_{0};
+};
+
+class GatewayProcess {
+ public:
+  GatewayProcess(const fs::path& dir, int broker_port, const std::string& log,
+                 std::vector<std::string> extra = {}) {
+    std::vector<std::string> args{"--site",
+                                  kSite,
+                                  "--domain",
+                                  std::to_string(own_domain()),
+                                  "--id",
+                                  "gw",
+                                  "--qos-profiles",
+                                  LANDMARC_QOS_FILE,
+                                  "--source",
+                                  "mqtt",
+                                  "--mqtt-url",
+                                  fmt::format("mqtt://127.0.0.1:{}", broker_port),
+                                  "--mqtt-subscribe",
+                                  "espresense/devices/#=espresense",
+                                  "--mqtt-subscribe",
+                                  "ruuvi/#=ruuvi",
+                                  "--mqtt-subscribe",
+                                  "landmarc/#=landmarc",
+                                  "--mqtt-client-id",
+                                  fmt::format("landmarc-test-{}", ::getpid()),
+                                  "--id-map",
+                                  (dir / "ids.csv").string(),
+                                  "--http-port",
+                                  std::to_string(http_port),
+                                  "--log-level",
+                                  "debug"};
+    args.insert(args.end(), extra.begin(), extra.end());
+    process = Process(service("landmarc-gateway"), args, dir / log);
+  }
+  bool subscribed() { return wait_for_log(process, "mqtt: connected", 20); }
+  const int http_port = free_port();
+  Process process;
+};
+
+class MqttIngest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    dir_ = fs::temp_directory_path() / fmt::format("mqtt-{}-{}", ::getpid(), ++n_);
+    fs::create_directories(dir_);
+    // ESPresense node names and Ruuvi MACs to the site's readers and tags.
+    std::ofstream(dir_ / "ids.csv") << "# external,site\nkitchen,R1\nhall,R2\n"
+                                       "AA:BB:CC:DD:EE:01,R3\nphone-anna,T1\n"
+                                       "C4:7C:8D:00:00:01,T2\n";
+  }
+  void TearDown() override { fs::remove_all(dir_); }
+  fs::path dir_;
+  static inline int n_ = 0;
+};
+
+TEST_F(MqttIngest, EachFormatArrivesAndBadMessagesAreCountedByCause) {
+  Broker broker(dir_);
+  ReadingsProbe probe(own_domain());
+  GatewayProcess gw(dir_, broker.port, "gw.log");
+  ASSERT_TRUE(gw.subscribed()) << gw.process.log() << broker.log();
+  Publisher pub(broker.port);
+  ASSERT_TRUE(pub.ok());
+  ASSERT_TRUE(pub.publish("espresense/devices/phone-anna/kitchen",
+                          R"({"id":"phone-anna","rssi":-71.5,"rssi@1m":-59,"distance":2.1})"));
+  ASSERT_TRUE(pub.publish("espresense/devices/REF1/hall", R"({"rssi":-60})"));
+  ASSERT_TRUE(pub.publish("ruuvi/AA:BB:CC:DD:EE:01/C4:7C:8D:00:00:01",
+                          fmt::format(R"({{"gw_mac":"AA:BB:CC:DD:EE:01","rssi":-80,"ts":"{}",)"
+                                      R"("data":"0201061BFF9904"}})",
+                                      static_cast<long>(dds::wall_ns() / 1000000000))));
+  ASSERT_TRUE(pub.publish("landmarc/site", R"([{"reader_id":"R4","tag_id":"T3","value":-55},)"
+                                           R"({"reader_id":"R4","tag_id":"T4","value":-56}])"));
+  // Bad ones: each counted by its cause, the gateway keeps serving.
+  ASSERT_TRUE(pub.publish("espresense/devices/phone-anna/kitchen", "{not json"));
+  ASSERT_TRUE(pub.publish("espresense/devices/phone-anna/kitchen", R"({"rssi":"-70"})"));
+  ASSERT_TRUE(pub.publish("espresense/devices/phone-anna/kitchen", std::string(1 << 20, ' ')));
+  ASSERT_TRUE(pub.publish("espresense/devices/phone-anna/garage", R"({"rssi":-70})"));
+  ASSERT_TRUE(pub.publish("espresense/devices/stranger/kitchen", R"({"rssi":-70})"));
+  ASSERT_TRUE(pub.publish("espresense/devices/phone-anna/kitchen", R"({"rssi":1e308})"));
+  ASSERT_TRUE(pub.publish("landmarc/site", R"({"reader_id":"R1","tag_id":"T1","value":-50,)"
+                                           R"("time_s":1e15})"));
+  ASSERT_TRUE(pub.publish("espresense/devices/REF2/hall", R"({"rssi":-61})"));
+
+  EXPECT_EQ(probe.wait_for("gw", 6), (PublishedSet{{"R1", "T1", -71.5},
+                                                   {"R2", "REF1", -60},
+                                                   {"R3", "T2", -80},
+                                                   {"R4", "T3", -55},
+                                                   {"R4", "T4", -56},
+                                                   {"R2", "REF2", -61}}));
+  EXPECT_EQ(wait_metric(gw.http_port, rejected("malformed_json"), 1), 1);
+  EXPECT_EQ(wait_metric(gw.http_port, rejected("wrong_type"), 1), 1);
+  EXPECT_EQ(wait_metric(gw.http_port, rejected("oversized"), 1), 1);
+  EXPECT_EQ(wait_metric(gw.http_port, rejected("unknown_reader"), 1), 1);
+  EXPECT_EQ(wait_metric(gw.http_port, rejected("unknown_tag"), 1), 1);
+  EXPECT_EQ(wait_metric(gw.http_port, rejected("out_of_range"), 1), 1);
+  EXPECT_EQ(wait_metric(gw.http_port, rejected("clock_skew"), 1), 1);
+  const auto log = gw.process.log();
+  EXPECT_NE(log.find("reader 'garage' is not in site"), std::string::npos) << log;
+  EXPECT_EQ(gw.process.stop(), 0);
+}
+
+TEST_F(MqttIngest, WhatTheBrokerQueuedWhileTheGatewayWasKilledArrives) {
+  Broker broker(dir_);
+  ReadingsProbe probe(own_domain());
+  Publisher pub(broker.port);
+  ASSERT_TRUE(pub.ok());
+  {
+    GatewayProcess first(dir_, broker.port, "gw1.log");
+    ASSERT_TRUE(first.subscribed()) << first.process.log();
+    ASSERT_TRUE(pub.publish("espresense/devices/REF1/kitchen", R"({"rssi":-40})"));
+    ASSERT_EQ(probe.wait_for("gw", 1).size(), 1u);
+    ::kill(first.process.pid(), SIGKILL);
+    first.process.wait(std::chrono::seconds(10));
+  }
+  // The gateway is gone; its session lives on in the broker.
+  for (int i = 0; i < 20; ++i)
+    ASSERT_TRUE(
+        pub.publish("espresense/devices/REF1/kitchen", fmt::format(R"({{"rssi":{}}})", -41 - i)));
+  GatewayProcess second(dir_, broker.port, "gw2.log");
+  const auto got = probe.wait_for("gw", 21);
+  EXPECT_EQ(got.size(), 21u) << second.process.log();
+  for (int i = 0; i < 20; ++i) EXPECT_EQ(got.count({"R1", "REF1", -41.0 - i}), 1u) << i;
+  EXPECT_NE(second.process.log().find("session resumed"), std::string::npos);
+}
+
+TEST_F(MqttIngest, TheGatewayReconnectsWhenTheBrokerComesBack) {
+  Broker broker(dir_);
+  ReadingsProbe probe(own_domain());
+  GatewayProcess gw(dir_, broker.port, "gw.log");
+  ASSERT_TRUE(gw.subscribed()) << gw.process.log();
+  {
+    Publisher pub(broker.port);
+    ASSERT_TRUE(pub.publish("espresense/devices/REF1/kitchen", R"({"rssi":-40})"));
+    ASSERT_EQ(probe.wait_for("gw", 1).size(), 1u);
+  }
+  broker.stop();
+  ASSERT_TRUE(wait_for_log(gw.process, "connection to", 20)) << gw.process.log();
+  broker.start();
+  // Reconnected, with back-off, to the new broker.
+  for (int i = 0; i < 600 && count(gw.process.log(), "mqtt: connected to") < 2; ++i)
+    std::this_thread::sleep_for(std::chrono::milliseconds(100));
+  ASSERT_EQ(count(gw.process.log(), "mqtt: connected to"), 2u) << gw.process.log();
+  Publisher pub(broker.port);
+  for (int i = 0; i < 10; ++i)
+    ASSERT_TRUE(
+        pub.publish("espresense/devices/REF2/hall", fmt::format(R"({{"rssi":{}}})", -50 - i)));
+  EXPECT_EQ(probe.wait_for("gw", 11).size(), 11u) << gw.process.log();
+  EXPECT_EQ(gw.process.stop(), 0);
+}
+
+}  // namespace
+}  // namespace landmarc::test
