@@ -23,21 +23,6 @@ namespace fs = std::filesystem;
 
 const std::string kSite = LANDMARC_FIXTURES "/small-rssi-ble.json";
 
-std::string http_get(int port, const std::string& path) {
-  Client c(port);
-  if (!c.connected()) return {};
-  c.send("GET " + path + " HTTP/1.0\r\nHost: 127.0.0.1\r\nConnection: close\r\n\r\n");
-  std::string out;
-  char buf[4096];
-  pollfd p{c.fd(), POLLIN, 0};
-  while (::poll(&p, 1, 5000) > 0) {
-    const auto n = ::recv(c.fd(), buf, sizeof buf, 0);
-    if (n <= 0) break;
-    out.append(buf, static_cast<std::size_t>(n));
-  }
-  return out;
-}
-
 double metric(int port, const std::string& series) {
   const auto text = http_get(port, "/metrics");
   const auto at = text.find("\n" + series + " ");

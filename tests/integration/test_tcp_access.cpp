@@ -38,21 +38,6 @@ std::string read_text(const fs::path& path) {
   return {std::istreambuf_iterator<char>(f), std::istreambuf_iterator<char>()};
 }
 
-std::string http_get(int port, const std::string& path) {
-  Client c(port);
-  if (!c.connected()) return {};
-  c.send("GET " + path + " HTTP/1.0\r\nHost: 127.0.0.1\r\nConnection: close\r\n\r\n");
-  std::string out;
-  char buf[4096];
-  pollfd p{c.fd(), POLLIN, 0};
-  while (::poll(&p, 1, 5000) > 0) {
-    const auto n = ::recv(c.fd(), buf, sizeof buf, 0);
-    if (n <= 0) break;
-    out.append(buf, static_cast<std::size_t>(n));
-  }
-  return out;
-}
-
 // A landmarc-gateway --source tcp on fresh ports, text and Protobuf, with
 // /metrics and a stall timeout of 1 s.
 class GatewayProcess {
