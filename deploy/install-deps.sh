@@ -29,6 +29,8 @@ PACKAGES=(
   docker.io debootstrap
   # observability: Prometheus metrics, HTTP server, dashboard tests in headless Chromium
   prometheus-cpp-dev libcpp-httplib-dev chromium fonts-dejavu-core
+  # the gateway's MQTT source, and the broker its tests start
+  libmosquitto-dev mosquitto
 )
 
 missing=()
