@@ -13,6 +13,7 @@ RUN apt-get update -q \
       libfastrtps-dev libfastcdr-dev fastddsgen default-jre-headless \
       libeigen3-dev libprotobuf-dev protobuf-compiler libspdlog-dev libfmt-dev \
       libcli11-dev nlohmann-json3-dev libssl-dev prometheus-cpp-dev libcpp-httplib-dev \
+      libmosquitto-dev \
  && rm -rf /var/lib/apt/lists/*
 WORKDIR /src
 COPY . /src
@@ -31,15 +32,19 @@ FROM ${DEBIAN_IMAGE}-slim AS runtime
 ARG DEBIAN_FRONTEND=noninteractive
 # fastdds-tools: the Fast DDS discovery server for networks without multicast.
 # openssl: DDS Security (libssl3) and the PKI script in deploy/security.
+# mosquitto: the broker of the compose file's mqtt profile, so that profile
+# needs no image from a registry.
 RUN apt-get update -q \
  && apt-get install -y -q --no-install-recommends \
       libfastrtps2.9 libfastcdr1 libprotobuf32 libspdlog1.10 libfmt9 libssl3 \
-      libprometheus-cpp-core1.0 libprometheus-cpp-pull1.0 libcpp-httplib0.11 \
+      libprometheus-cpp-core1.0 libprometheus-cpp-pull1.0 libcpp-httplib0.11 libmosquitto1 \
+      mosquitto \
       fastdds-tools openssl ca-certificates \
  && rm -rf /var/lib/apt/lists/* \
  && groupadd --system --gid 10001 landmarc \
  && useradd --system --uid 10001 --gid landmarc --home-dir /var/lib/landmarc \
-      --create-home --shell /usr/sbin/nologin landmarc
+      --create-home --shell /usr/sbin/nologin landmarc \
+ && install -d -o landmarc -g landmarc /var/lib/landmarc/mosquitto
 COPY --from=build /out/bin/ /usr/local/bin/
 COPY deploy/docker/entrypoint.sh /usr/local/bin/landmarc-entrypoint
 COPY deploy/docker/healthcheck.sh /usr/local/bin/landmarc-healthcheck

@@ -129,16 +129,25 @@ services:
   # MQTT readers (profile mqtt): a mosquitto broker on 1883 for ESPresense
   # nodes and a gateway subscribed to their topics. Use with
   # LANDMARC_SITE=./deploy/sites/espresense-home.json (node names = reader ids).
+  # Debian's mosquitto from the LANDMARC image, so no registry is needed.
   mosquitto:
-    image: eclipse-mosquitto:2
+    image: ${LANDMARC_IMAGE:-landmarc:latest}
     profiles: [mqtt]
+    init: true
     restart: unless-stopped
     networks: [landmarc]
+    command: [mosquitto, -c, /etc/landmarc/mosquitto.conf]
     volumes:
-      - ./deploy/mosquitto/mosquitto.conf:/mosquitto/config/mosquitto.conf:ro
-      - mosquitto-data:/mosquitto/data
+      - ./deploy/mosquitto/mosquitto.conf:/etc/landmarc/mosquitto.conf:ro
+      - mosquitto-data:/var/lib/landmarc/mosquitto
     ports:
       - "1883:1883"
+    healthcheck:
+      # Healthy while the broker accepts connections on 1883.
+      test: ["CMD", "bash", "-c", "exec 3<>/dev/tcp/127.0.0.1/1883"]
+      interval: 10s
+      timeout: 5s
+      retries: 3
 
   gateway-mqtt:
     <<: *landmarc-service

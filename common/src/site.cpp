@@ -1,5 +1,9 @@
 #include "landmarc/site.hpp"
 
+#include <cerrno>
+#include <filesystem>
+#include <system_error>
+
 #include <google/protobuf/util/json_util.h>
 
 #include <fmt/format.h>
@@ -338,8 +342,18 @@ Site parse_site(std::string_view json, std::string_view source) {
 }
 
 Site load_site(const std::filesystem::path& path) {
+  std::error_code ec;
+  // A site file missing on the host of a container bind mount arrives as an
+  // empty directory: say so rather than "unexpected end of input".
+  if (std::filesystem::is_directory(path, ec))
+    throw SiteError(
+        fmt::format("{}: is a directory, not a site file (a bind mount of a missing "
+                    "file makes one)",
+                    path.string()));
   std::ifstream in(path, std::ios::binary);
-  if (!in) throw SiteError(fmt::format("{}: cannot open site file", path.string()));
+  if (!in)
+    throw SiteError(fmt::format("{}: cannot open site file: {}", path.string(),
+                                std::generic_category().message(errno)));
   std::ostringstream text;
   text << in.rdbuf();
   return parse_site(text.str(), path.string());

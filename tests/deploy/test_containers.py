@@ -218,6 +218,8 @@ def cmd_image(src):
 # --- compose --------------------------------------------------------------------
 
 SITE = "deploy/sites/paper-standard.json"
+# One 240 s window at the compose file's 60x simulated clock.
+FAILOVER_WINDOW_WALL_S = 240 / 60
 
 
 class CycloneListener:
@@ -329,6 +331,12 @@ def cmd_compose(src, cyclone_subscriber):
                                0.1)
             gap = first[0] - t_kill
             log(f"failover: first estimate from '{first[2]}' {gap:.2f} s after the kill")
+            # The documented bound: the primary's participant lease (0.5 s)
+            # plus one window of wall time (240 s of site time at 60x), plus
+            # a second for scheduling on a loaded machine.
+            bound = 0.5 + FAILOVER_WINDOW_WALL_S + 1.0
+            if gap > bound:
+                raise RuntimeError(f"failover took {gap:.2f} s, over the bound of {bound:.1f} s")
 
             def restarted():
                 d = p.inspect(cid)
@@ -405,36 +413,58 @@ def cmd_scale(src):
         p.down()
         p.assert_gone()
 
-    # Real readers over TCP, split over two gateway replicas; no simulator.
+    # Real readers over TCP, split over two gateway replicas, no simulator:
+    # an RSSI site's simulated detections sent as a reader would, in real
+    # time and stamped with the sender's clock, readers R1/R2 to one replica
+    # and the others to the second.
+    rssi_site = "deploy/sites/paper-standard-rssi.json"
+    rssi_tags = site_tracking_ids(src, rssi_site)
     work = tempfile.mkdtemp(prefix="landmarc-containers.")
-    readings = os.path.join(work, "readings.csv")
+    duration = 40
     run(["docker", "run", "--rm", "-v", f"{work}:/out", "--user", "0", IMAGE, "landmarc",
-         "simulate", "--site", f"/etc/landmarc/sites/{os.path.basename(SITE)}", "--duration",
-         "1200", "--readings", "/out/readings.csv"])
-    with open(readings) as f:
-        rows = f.read().splitlines()[1:]
-    lines = [r + "\n" for r in rows if r]
-    env2 = dict(env, LANDMARC_SPEED="60")
+         "simulate", "--site", f"/etc/landmarc/sites/{os.path.basename(rssi_site)}",
+         "--duration", str(duration), "--seed", "3", "--readings", "/out/readings.csv",
+         "--truth", "/out/truth.csv"])
+    rows = []
+    with open(os.path.join(work, "readings.csv")) as f:
+        header = f.readline().strip().split(",")
+        col = {name: i for i, name in enumerate(header)}
+        for line in f:
+            v = line.strip().split(",")
+            if len(v) == len(header):
+                rows.append((float(v[col["time_s"]]), v[col["reader_id"]], v[col["tag_id"]],
+                             v[col["value"]]))
+    rows.sort()
+    env2 = dict(env, LANDMARC_SITE=os.path.join(src, rssi_site), LANDMARC_WINDOW="5")
     with Project(src, profiles=["readers"], env=env2) as p:
         p.compose("up", "-d", "--scale", "gateway-tcp=2", "--scale", "gateway=0")
-        p.wait_healthy(6, 120)
+        wait_until("both TCP gateways and the aggregator to run", lambda: len(
+            [c for c, st in p.health().items() if st in ("healthy", "starting")]) >= 6, 60)
         ports = []
         for i in (1, 2):
             out = p.compose("port", "--index", str(i), "gateway-tcp", "7000").stdout.strip()
             ports.append(int(out.rsplit(":", 1)[1]))
-        half = len(lines) // 2
-        # Detections of one window must not be split by event time across a
-        # slow and a fast connection: both halves go at once, in time order.
-        by_gateway = [lines[0::2], lines[1::2]]
-        threads = [threading.Thread(target=send_lines, args=("127.0.0.1", ports[i], by_gateway[i]))
-                   for i in (0, 1)]
+        t0 = time.time() + 2
+        groups = [[r for r in rows if r[1] in ("R1", "R2")],
+                  [r for r in rows if r[1] not in ("R1", "R2")]]
+        sent = [0, 0]
+
+        def reader(i):
+            with socket.create_connection(("127.0.0.1", ports[i]), timeout=10) as sock:
+                for t, reader_id, tag, value in groups[i]:
+                    delay = t0 + t - time.time()
+                    if delay > 0:
+                        time.sleep(delay)
+                    sock.sendall(f"{reader_id},{tag},{value},{t0 + t:.3f}\n".encode())
+                    sent[i] += 1
+        threads = [threading.Thread(target=reader, args=(i,)) for i in (0, 1)]
         for t in threads:
             t.start()
         for t in threads:
             t.join()
-        log(f"sent {len(lines)} detections over TCP to gateway replicas on ports {ports} "
-            f"({half} each)")
-        wait_all_tags(port, tags, 60)
+        log(f"sent {sum(sent)} detections in real time over TCP to gateway replicas on ports "
+            f"{ports} ({sent[0]} and {sent[1]})")
+        wait_all_tags(port, rssi_tags, 30)
         log("TCP detections through two gateway replicas reached the estimates of every tag")
         p.down()
         p.assert_gone()
@@ -444,8 +474,10 @@ def cmd_scale(src):
 def cmd_faults(src):
     prepare_engine(src)
     port = free_port()
+    work = tempfile.mkdtemp(prefix="landmarc-containers.")
+    missing = os.path.join(work, "no-such-site.json")  # the engine makes a directory of it
     env = {"LANDMARC_DOMAIN_ID": "225", "LANDMARC_DASHBOARD_PORT": str(port),
-           "LANDMARC_SITE": "/nonexistent/site.json"}
+           "LANDMARC_SITE": missing}
     with Project(src, env=env) as p:
         p.compose("up", "-d", "--no-start", check=False)
         r = p.compose("up", "-d", check=False)
@@ -453,13 +485,13 @@ def cmd_faults(src):
         # either way the service must say so and not run.
         def stopped_with_reason():
             logs = p.compose("logs", "--no-color", "aggregator", check=False).stdout
-            states = {n: s for n, s in p.health().items()}
-            return logs if ("site" in logs.lower() and "aggregator" in "".join(states)) else None
+            return logs if "/etc/landmarc/site.json" in logs and "error" in logs else None
         if r.returncode == 0:
             logs = wait_until("the aggregator to log why it cannot start", stopped_with_reason, 60)
             log(f"missing site file: {logs.strip().splitlines()[-1]}")
         else:
             log(f"missing site file refused by docker-compose: {r.stderr.strip().splitlines()[-1]}")
+    shutil.rmtree(work, ignore_errors=True)
     env = {"LANDMARC_DOMAIN_ID": "999", "LANDMARC_DASHBOARD_PORT": str(port)}
     with Project(src, env=env) as p:
         p.compose("up", "-d", "aggregator")

@@ -15,6 +15,18 @@ struct ProcessResult {
   std::string err;  // stderr
 };
 
+// `s` as one word for sh -c: single-quoted, each ' written as '\''.
+inline std::string shell_quote(const std::string& s) {
+  std::string q = "'";
+  for (char c : s) {
+    if (c == '\'')
+      q += "'\\''";
+    else
+      q += c;
+  }
+  return q + "'";
+}
+
 inline ProcessResult run_process(const std::vector<std::string>& argv, const std::string& tmp_dir) {
   const std::string err_file = tmp_dir + "/stderr.txt";
   process::SpawnOptions o;

@@ -1,6 +1,8 @@
 // Site loading and every rejection of CONTRACT section 1.
 #include <gtest/gtest.h>
 
+#include <filesystem>
+
 #include <fmt/format.h>
 
 #include "landmarc/site.hpp"
@@ -166,7 +168,28 @@ TEST(Site, RejectsNonPositiveDurationsWhenLoaded) {
     }
 }
 
-TEST(Site, MissingFileIsSiteError) { EXPECT_THROW(load_site("/nonexistent/site.json"), SiteError); }
+TEST(Site, MissingFileIsSiteError) {
+  try {
+    load_site("/nonexistent/site.json");
+    FAIL() << "no error";
+  } catch (const SiteError& e) {
+    EXPECT_NE(std::string(e.what()).find("No such file or directory"), std::string::npos)
+        << e.what();
+  }
+}
+
+// What a container sees when the host's site file was missing at bind-mount time.
+TEST(Site, DirectoryIsNamedAsSuch) {
+  const auto dir = std::filesystem::temp_directory_path() / "landmarc-site-dir-test";
+  std::filesystem::create_directories(dir);
+  try {
+    load_site(dir);
+    FAIL() << "no error";
+  } catch (const SiteError& e) {
+    EXPECT_NE(std::string(e.what()).find("is a directory"), std::string::npos) << e.what();
+  }
+  std::filesystem::remove(dir);
+}
 
 TEST(Site, ExpandsReferenceGridAndTrackingGenerator) {
   Site s = parse_site(R"({

@@ -14,7 +14,7 @@ namespace landmarc::monitor {
 void add_monitor_options(CLI::App& app, MonitorOptions& o) {
   app.add_option("--window", o.window_s,
                  "Window length of the estimates (tumbling): truth is averaged over "
-                 "[t0, t0+W) as CONTRACT 6 says");
+                 "[t0, t0+W) (README, \"Error figures\")");
   app.add_option("--truth", o.truth,
                  "Ground truth CSV (time_s,tag_id,x,y,z); default: the truth topic of a "
                  "simulating gateway, else the site's tracking-tag positions");

@@ -14,7 +14,8 @@ namespace landmarc::aggregator {
 void add_aggregator_options(CLI::App& app, AggregatorOptions& o) {
   obs::add_http_options(app, o.http, -1);
   app.add_option("--window-mode", o.mode,
-                 "tumbling: exact CONTRACT 5 windows; sliding: updated as readings arrive")
+                 "tumbling: the exact windows of README \"The method, exactly\"; sliding: updated "
+                 "as readings arrive")
       ->capture_default_str()
       ->check(CLI::IsMember({"tumbling", "sliding"}));
   app.add_option("--window", o.window_s, "Window length W in seconds (event time)")

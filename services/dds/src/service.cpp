@@ -33,7 +33,7 @@ void add_common_options(CLI::App& app, CommonOptions& o, bool site_required) {
   app.add_option("--domain", o.domain, "DDS domain id (default: LANDMARC_DOMAIN_ID, else 0)")
       ->capture_default_str()
       ->check(CLI::Range(0, 232));
-  auto* site = app.add_option("--site", o.site, "Site file (JSON, CONTRACT section 1)");
+  auto* site = app.add_option("--site", o.site, "Site file (JSON; see the README, \"Site file\")");
   if (site_required) site->required();
   app.add_option("--qos-profiles", o.qos_profiles,
                  "Fast DDS XML profiles file (default: FASTRTPS_DEFAULT_PROFILES_FILE, else "

@@ -203,8 +203,7 @@ void LocatorService::on_snapshot(const bus::CalibrationSnapshot& s) {
   if (!calibrations_.has_run(s.incarnation()))
     spdlog::info("calibration from aggregator run {} ('{}'), epoch {}", s.incarnation(),
                  escape_for_log(s.aggregator_id().to_string()), s.epoch());
-  calibrations_.add(s.incarnation(), s.epoch(),
-                    algorithm_->calibrate(std::move(*refs)));
+  calibrations_.add(s.incarnation(), s.epoch(), algorithm_->calibrate(std::move(*refs)));
   // Windows that waited for this epoch can go now.
   while (!pending_.empty() && try_locate(pending_.front().signals, false)) pending_.pop_front();
 }
