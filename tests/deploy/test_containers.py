@@ -316,40 +316,68 @@ def cmd_compose(src, cyclone_subscriber):
             log(f"Cyclone DDS subscriber on the host receives landmarc/locations "
                 f"({len(owners)} tags, written by locator-primary)")
 
-            # SIGKILL of the primary locator's process: its init exits, the
-            # restart policy brings the container back.
+            bound = 0.5 + FAILOVER_WINDOW_WALL_S + 1.0
+
+            def every_tag_after(t, accept):
+                """Arrival of the first sample after t of each tag, from a writer accept() likes."""
+                first = {}
+                for at, tag, loc in cyclone.since(t):
+                    if accept(loc) and tag not in first:
+                        first[tag] = at
+                return first if set(tags) <= set(first) else None
+
+            def primary_owns_all_since(t):
+                recent = [x for x in cyclone.since(t) if x[0] > time.monotonic() - 6]
+                owners = {tag: loc for _, tag, loc in recent}
+                return owners if set(tags) <= set(owners) and \
+                    all(v == "locator-primary" for v in owners.values()) else None
+
+            # 1. The primary's container killed by the engine (a manual stop:
+            # the restart policy leaves it down): the standby must take over
+            # every tag within the bound (0.5 s lease + one window of wall
+            # time, 240 s of site time at 60x, + 1 s for a loaded machine).
+            cid = p.containers("locator-primary")[0]
+            t_kill = time.monotonic()
+            run(["docker", "kill", cid])
+            log("docker kill of locator-primary's container")
+            first = wait_until("estimates of every tag from the standby after the kill",
+                               lambda: every_tag_after(t_kill, lambda loc: loc != "locator-primary"),
+                               30, 0.1)
+            gap = max(first.values()) - t_kill
+            log(f"failover: every tag from the standby within {gap:.2f} s of the kill")
+            if gap > bound:
+                raise RuntimeError(f"failover took {gap:.2f} s, over the bound of {bound:.1f} s")
+            run(["docker", "start", cid])
+            t_back = time.monotonic()
+            wait_until("the started primary to own every tag again",
+                       lambda: primary_owns_all_since(t_back), 60)
+            log(f"the started primary owns every tag again {time.monotonic() - t_back:.1f} s "
+                "after docker start")
+
+            # 2. SIGKILL of the service process inside the container: its init
+            # exits, the restart policy brings the container back at once.
+            # Whoever is first (standby or restarted primary), no tag may go
+            # without an estimate for longer than the bound, and the restarted
+            # primary must own every tag again.
             pid, cid = main_pid(p, "locator-primary")
             restarts = p.inspect(cid)["RestartCount"]
             t_kill = time.monotonic()
             os.kill(pid, 9)
-            log(f"SIGKILL to locator-primary (host pid {pid})")
-
-            def standby_delivers():
-                after = [s for s in cyclone.since(t_kill) if s[2] != "locator-primary"]
-                return after[0] if after else None
-            first = wait_until("an estimate from the standby after the kill", standby_delivers, 30,
-                               0.1)
-            gap = first[0] - t_kill
-            log(f"failover: first estimate from '{first[2]}' {gap:.2f} s after the kill")
-            # The documented bound: the primary's participant lease (0.5 s)
-            # plus one window of wall time (240 s of site time at 60x), plus
-            # a second for scheduling on a loaded machine.
-            bound = 0.5 + FAILOVER_WINDOW_WALL_S + 1.0
+            log(f"SIGKILL to the locator process in locator-primary (host pid {pid})")
+            first = wait_until("estimates of every tag after the kill",
+                               lambda: every_tag_after(t_kill, lambda loc: True), 30, 0.1)
+            gap = max(first.values()) - t_kill
+            log(f"every tag estimated again within {gap:.2f} s of the kill")
             if gap > bound:
-                raise RuntimeError(f"failover took {gap:.2f} s, over the bound of {bound:.1f} s")
+                raise RuntimeError(f"estimates stopped for {gap:.2f} s, over {bound:.1f} s")
 
             def restarted():
                 d = p.inspect(cid)
                 return d["State"]["Running"] and d["RestartCount"] > restarts
             wait_until("the restart policy to restart locator-primary", restarted, 60)
             t_back = time.monotonic()
-
-            def primary_regains():
-                recent = [s for s in cyclone.since(t_back) if s[0] > time.monotonic() - 6]
-                owners = {tag: loc for _, tag, loc in recent}
-                return owners if set(tags) <= set(owners) and \
-                    all(v == "locator-primary" for v in owners.values()) else None
-            wait_until("the restarted primary to own every tag again", primary_regains, 60)
+            wait_until("the restarted primary to own every tag again",
+                       lambda: primary_owns_all_since(t_back), 60)
             log(f"the restarted primary owns every tag again "
                 f"{time.monotonic() - t_back:.1f} s after its restart")
         finally:
