@@ -13,7 +13,7 @@ RUN apt-get update -q \
       libfastrtps-dev libfastcdr-dev fastddsgen default-jre-headless \
       libeigen3-dev libprotobuf-dev protobuf-compiler libspdlog-dev libfmt-dev \
       libcli11-dev nlohmann-json3-dev libssl-dev prometheus-cpp-dev libcpp-httplib-dev \
-      libmosquitto-dev \
+      libmosquitto-dev libsqlite3-dev libpq-dev \
  && rm -rf /var/lib/apt/lists/*
 WORKDIR /src
 COPY . /src
@@ -38,6 +38,7 @@ RUN apt-get update -q \
  && apt-get install -y -q --no-install-recommends \
       libfastrtps2.9 libfastcdr1 libprotobuf32 libspdlog1.10 libfmt9 libssl3 \
       libprometheus-cpp-core1.0 libprometheus-cpp-pull1.0 libcpp-httplib0.11 libmosquitto1 \
+      libsqlite3-0 libpq5 \
       mosquitto \
       fastdds-tools openssl ca-certificates \
  && rm -rf /var/lib/apt/lists/* \

@@ -72,3 +72,6 @@ add_library(landmarc_accuracy_monitor STATIC accuracy_monitor/src/monitor.cpp
 target_include_directories(landmarc_accuracy_monitor PUBLIC accuracy_monitor/include)
 target_link_libraries(landmarc_accuracy_monitor PUBLIC landmarc_dds landmarc_observability PRIVATE landmarc_warnings)
 landmarc_service(accuracy_monitor landmarc-monitor)
+
+# The location hub's core (no DDS): zones, fences and the history stores.
+add_subdirectory(location_hub/core)

@@ -22,3 +22,10 @@ target_compile_definitions(unit_tests PRIVATE LANDMARC_SITES_DIR="${PROJECT_SOUR
 add_test(NAME paper_reduced COMMAND landmarc --log-level warn paper --hours 12 --only fig5 --check)
 set_tests_properties(paper_reduced PROPERTIES LABELS unit)
 target_link_libraries(unit_tests PRIVATE landmarc_process)
+
+# The location hub's core: zone checks, fence engine, the SQLite history store.
+add_executable(hub_unit_tests hub/test_zones.cpp hub/test_fences.cpp hub/test_sqlite_store.cpp)
+target_include_directories(hub_unit_tests PRIVATE ${PROJECT_SOURCE_DIR}/tests/support)
+target_link_libraries(hub_unit_tests PRIVATE landmarc_hub_core PkgConfig::SQLITE3 GTest::gtest_main
+  landmarc_warnings)
+gtest_discover_tests(hub_unit_tests PROPERTIES LABELS unit DISCOVERY_TIMEOUT 30)

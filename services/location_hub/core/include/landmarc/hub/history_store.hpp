@@ -23,8 +23,8 @@ class StoreError : public std::runtime_error {
 };
 
 struct Retention {
-  double max_age_s = 0.0;           // 0: keep forever
-  std::uint64_t max_bytes = 0;      // 0: no size bound
+  double max_age_s = 0.0;       // 0: keep forever
+  std::uint64_t max_bytes = 0;  // 0: no size bound
 };
 
 class HistoryStore {
@@ -32,8 +32,14 @@ class HistoryStore {
   virtual ~HistoryStore() = default;
 
   // Stores one batch in one transaction; when it returns, the batch is
-  // durable (the guarantee the hub reports as "stored").
-  virtual void append_locations(std::span<const LocationRecord> batch) = 0;
+  // durable (the guarantee the hub reports as "stored"; each store's
+  // source says exactly what durable means for it). A location is keyed by
+  // (tag_id, event_ns): a repeat, in this batch or an earlier one, is not
+  // stored again (the first one wins), so re-sending a batch is harmless.
+  // Records with a non-finite x, y or z or an empty tag_id are not stored
+  // (callers reject them first); a non-finite accuracy is stored as -1.
+  // Returns the number of locations newly stored.
+  virtual std::size_t append_locations(std::span<const LocationRecord> batch) = 0;
   virtual void append_events(std::span<const FenceEventRecord> batch) = 0;
 
   // A tag's locations with from_ns <= event_ns <= to_ns, oldest first, at

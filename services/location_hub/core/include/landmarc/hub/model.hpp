@@ -44,7 +44,7 @@ struct Zone {
   double tolerance_m = 0.0;
   double exit_delay_s = 0.0;
   double min_dwell_s = 0.0;
-  std::int64_t revision = 0;    // bumped on every change
+  std::int64_t revision = 0;  // bumped on every change
 };
 
 struct FenceEventRecord {
