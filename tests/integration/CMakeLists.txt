@@ -127,3 +127,12 @@ gtest_discover_tests(services_mqtt_tests PROPERTIES LABELS integration TIMEOUT 1
 foreach(_t gateway_restart_tests services_mqtt_tests)
   target_link_libraries(${_t} PRIVATE landmarc_process)
 endforeach()
+
+# The location hub's PostgreSQL history store on a real server the test
+# starts (Debian's postgresql package), compared with the SQLite store.
+add_executable(hub_store_integration_tests test_hub_postgres.cpp)
+target_include_directories(hub_store_integration_tests PRIVATE ${PROJECT_SOURCE_DIR}/tests/support)
+target_link_libraries(hub_store_integration_tests PRIVATE landmarc_hub_core GTest::gtest_main
+  landmarc_warnings)
+gtest_discover_tests(hub_store_integration_tests PROPERTIES LABELS integration TIMEOUT 120
+  DISCOVERY_TIMEOUT 30)

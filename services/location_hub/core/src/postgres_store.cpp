@@ -124,6 +124,9 @@ class PostgresStore final : public HistoryStore {
       conn_ = nullptr;
       throw StoreError("postgresql " + name_ + ": cannot connect: " + trim(msg));
     }
+    // Server notices ("already exists, skipping") are not errors; errors
+    // come back in results and are thrown.
+    PQsetNoticeProcessor(conn_, [](void*, const char*) {}, nullptr);
     try {
       exec("SELECT pg_advisory_lock(" + std::string(kSchemaLock) + ")", PGRES_TUPLES_OK, "lock");
       try {
