@@ -39,3 +39,13 @@ add_executable(bench_algorithms bench_algorithms.cpp)
 target_link_libraries(bench_algorithms PRIVATE landmarc_core landmarc_warnings)
 target_compile_definitions(bench_algorithms PRIVATE
   LANDMARC_SITES_DIR="${PROJECT_SOURCE_DIR}/deploy/sites")
+
+# The location hub's history stores (docs/hub.md): updates stored per second
+# beside raw SQLite, track query p99, bytes per million updates.
+add_executable(bench_hub_store bench_hub_store.cpp)
+target_include_directories(bench_hub_store PRIVATE ${PROJECT_SOURCE_DIR}/tests/support)
+target_link_libraries(bench_hub_store PRIVATE landmarc_hub_core PkgConfig::SQLITE3 CLI11::CLI11 fmt::fmt
+  landmarc_warnings)
+add_test(NAME bench_hub_store_smoke
+  COMMAND bench_hub_store --tags 2000 --updates 20000 --queries 50 --start-postgres)
+set_tests_properties(bench_hub_store_smoke PROPERTIES LABELS bench TIMEOUT 120)

@@ -23,6 +23,13 @@ namespace landmarc::hub::detail {
 namespace {
 
 constexpr const char* kSchema = R"sql(
+-- Rows in arrival order (a batch appends at the end of the table). Every
+-- lookup goes through one index keyed by 2-second slots of event time,
+-- then tag, then time: a batch touches only the index pages of the current
+-- slot (not one page per tag, which made the log grow by a page per
+-- update), a tag's track seeks once per slot, and time ranges (at_instant,
+-- retention) are ranges of slots. It also rejects a repeat of
+-- (tag_id, event_ns).
 CREATE TABLE IF NOT EXISTS locations (
   tag_id      TEXT    NOT NULL,
   event_ns    INTEGER NOT NULL,
@@ -32,8 +39,8 @@ CREATE TABLE IF NOT EXISTS locations (
   provider_id TEXT    NOT NULL,
   algorithm   TEXT    NOT NULL
 );
-CREATE UNIQUE INDEX IF NOT EXISTS locations_tag_time ON locations (tag_id, event_ns);
-CREATE INDEX IF NOT EXISTS locations_time ON locations (event_ns);
+CREATE UNIQUE INDEX IF NOT EXISTS locations_slot_tag
+  ON locations (event_ns / 2000000000, tag_id, event_ns);
 CREATE TABLE IF NOT EXISTS fence_events (
   id       INTEGER PRIMARY KEY,
   zone_id  TEXT    NOT NULL,
@@ -50,6 +57,8 @@ CREATE TABLE IF NOT EXISTS zones (
   body     TEXT    NOT NULL
 );
 )sql";
+
+constexpr std::int64_t kSlotNs = 2'000'000'000;  // the index's slot width (schema)
 
 constexpr const char* kLocationColumns =
     "tag_id, event_ns, received_ns, x, y, z, accuracy_m, provider_id, algorithm";
@@ -164,14 +173,21 @@ class SqliteStore final : public HistoryStore {
       prepare(insert_event_,
               "INSERT INTO fence_events (zone_id, tag_id, kind, event_ns, x, y, z) "
               "VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7)");
-      prepare(track_, std::string("SELECT ") + kLocationColumns +
-                          " FROM locations WHERE tag_id = ?1 AND event_ns BETWEEN ?2 AND ?3 "
-                          "ORDER BY event_ns LIMIT ?4");
+      prepare(track_, std::string("WITH RECURSIVE slot(v) AS (SELECT ?2 / 2000000000 UNION ALL "
+                                  "SELECT v + 1 FROM slot WHERE v < ?3 / 2000000000) SELECT ") +
+                          kLocationColumns +
+                          " FROM locations INDEXED BY locations_slot_tag "
+                          "WHERE event_ns / 2000000000 IN slot AND tag_id = ?1 "
+                          "AND event_ns BETWEEN ?2 AND ?3 ORDER BY event_ns LIMIT ?4");
+      prepare(time_span_,
+              "SELECT (SELECT event_ns / 2000000000 AS s FROM locations ORDER BY s LIMIT 1), "
+              "(SELECT event_ns / 2000000000 AS s FROM locations ORDER BY s DESC LIMIT 1)");
       // The bare columns come from the row holding max(event_ns) (SQLite).
       prepare(at_instant_,
               "SELECT tag_id, max(event_ns), received_ns, x, y, z, accuracy_m, provider_id, "
-              "algorithm FROM locations INDEXED BY locations_time "
-              "WHERE event_ns BETWEEN ?1 AND ?2 GROUP BY tag_id ORDER BY tag_id");
+              "algorithm FROM locations INDEXED BY locations_slot_tag "
+              "WHERE event_ns / 2000000000 BETWEEN ?1 / 2000000000 AND ?2 / 2000000000 "
+              "AND event_ns BETWEEN ?1 AND ?2 GROUP BY tag_id ORDER BY tag_id");
       prepare(zone_events_,
               "SELECT zone_id, tag_id, kind, event_ns, x, y, z FROM fence_events "
               "WHERE zone_id = ?1 AND event_ns BETWEEN ?2 AND ?3 ORDER BY event_ns, id LIMIT ?4");
@@ -192,8 +208,17 @@ class SqliteStore final : public HistoryStore {
   ~SqliteStore() override { close(); }
 
   std::size_t append_locations(std::span<const LocationRecord> batch) override {
-    const std::vector<std::size_t> rows = storable_locations(batch);
+    std::vector<std::size_t> rows = storable_locations(batch);
     if (rows.empty()) return 0;
+    // In index order, the batch's index updates sweep the slot once.
+    std::sort(rows.begin(), rows.end(), [&](std::size_t a, std::size_t b) {
+      const LocationRecord& ra = batch[a];
+      const LocationRecord& rb = batch[b];
+      const std::int64_t sa = ra.event_ns / kSlotNs, sb = rb.event_ns / kSlotNs;
+      if (sa != sb) return sa < sb;
+      if (const int c = ra.tag_id.compare(rb.tag_id); c != 0) return c < 0;
+      return ra.event_ns < rb.event_ns;
+    });
     std::size_t stored = 0;
     transaction("append_locations", [&] {
       stored = 0;
@@ -238,13 +263,31 @@ class SqliteStore final : public HistoryStore {
   std::vector<LocationRecord> track(const std::string& tag_id, std::int64_t from_ns,
                                     std::int64_t to_ns, std::size_t limit) override {
     std::vector<LocationRecord> out;
-    sqlite3_stmt* s = track_.get();
-    Use use(s);
-    bind_text(s, 1, tag_id);
-    sqlite3_bind_int64(s, 2, from_ns);
-    sqlite3_bind_int64(s, 3, to_ns);
-    sqlite3_bind_int64(s, 4, clamp_limit(limit));
-    while (step_row(s, "track")) out.push_back(read_location(s));
+    {
+      // Only the stored span is searched, an hour of slots at a time.
+      sqlite3_stmt* span = time_span_.get();
+      Use use(span);
+      if (!step_row(span, "track") || sqlite3_column_type(span, 0) == SQLITE_NULL) return out;
+      // Slots truncate toward zero, so slot 0 spans (-2 s, 2 s).
+      const std::int64_t lo = sqlite3_column_int64(span, 0), hi = sqlite3_column_int64(span, 1);
+      if (lo > 0) from_ns = std::max<std::int64_t>(from_ns, lo * kSlotNs);
+      if (hi < 0) to_ns = std::min<std::int64_t>(to_ns, hi * kSlotNs);
+      if (hi >= 0 && hi < INT64_MAX / kSlotNs - 1)
+        to_ns = std::min<std::int64_t>(to_ns, (hi + 1) * kSlotNs - 1);
+    }
+    constexpr std::int64_t kChunkNs = 3600LL * 1'000'000'000;
+    for (std::int64_t lo = from_ns; lo <= to_ns && out.size() < limit;) {
+      const std::int64_t hi = to_ns - lo < kChunkNs ? to_ns : lo + kChunkNs - 1;
+      sqlite3_stmt* s = track_.get();
+      Use use(s);
+      bind_text(s, 1, tag_id);
+      sqlite3_bind_int64(s, 2, lo);
+      sqlite3_bind_int64(s, 3, hi);
+      sqlite3_bind_int64(s, 4, clamp_limit(limit - out.size()));
+      while (step_row(s, "track")) out.push_back(read_location(s));
+      if (hi == to_ns) break;
+      lo = hi + 1;
+    }
     return out;
   }
 
@@ -309,14 +352,16 @@ class SqliteStore final : public HistoryStore {
     std::uint64_t removed = 0;
     if (const std::int64_t cutoff = retention_cutoff(rule, now_ns); cutoff != INT64_MIN) {
       transaction("apply_retention", [&] {
-        removed += exec_count("DELETE FROM locations WHERE event_ns < " + std::to_string(cutoff));
+        removed += exec_count(
+            "DELETE FROM locations WHERE event_ns / 2000000000 <= " + std::to_string(cutoff) +
+            " / 2000000000 AND event_ns < " + std::to_string(cutoff));
         removed +=
             exec_count("DELETE FROM fence_events WHERE event_ns < " + std::to_string(cutoff));
       });
     }
     if (rule.max_bytes > 0) {
-      // Oldest first, in rounds: deleting frees whole pages of the time-ordered
-      // table but only thins the per-tag index, so the estimate is refined.
+      // Oldest first, in rounds of whole slots: deleting frees whole pages of
+      // the arrival-ordered table, the estimate is refined each round.
       for (int round = 0; round < 16; ++round) {
         const std::uint64_t used = used_bytes();
         if (used <= rule.max_bytes) break;
@@ -328,13 +373,19 @@ class SqliteStore final : public HistoryStore {
                  1;
         n = std::min(n, rows);
         transaction("apply_retention", [&] {
-          removed += exec_count(
-              "DELETE FROM locations WHERE rowid IN (SELECT rowid FROM locations "
-              "INDEXED BY locations_time ORDER BY event_ns LIMIT " +
-              std::to_string(n) + ")");
-          removed += exec_count(
-              "DELETE FROM fence_events WHERE event_ns < "
-              "(SELECT coalesce(min(event_ns), 9223372036854775807) FROM locations)");
+          // The slots before the one holding the (n+1)-th oldest row (at
+          // least the oldest slot, so every round makes progress).
+          const std::string slot_of_nth =
+              "(SELECT event_ns / 2000000000 AS s FROM locations ORDER BY s LIMIT 1 OFFSET " +
+              std::to_string(n) + ")";
+          const std::string oldest_slot =
+              "(SELECT event_ns / 2000000000 AS s FROM locations ORDER BY s LIMIT 1)";
+          removed +=
+              exec_count(n >= rows ? std::string("DELETE FROM locations")
+                                   : "DELETE FROM locations WHERE event_ns / 2000000000 < max(" +
+                                         slot_of_nth + ", " + oldest_slot + " + 1)");
+          removed += exec_count("DELETE FROM fence_events WHERE event_ns < coalesce(" +
+                                oldest_slot + " * 2000000000, 9223372036854775807)");
         });
         exec("PRAGMA incremental_vacuum", "incremental vacuum");
       }
@@ -372,8 +423,9 @@ class SqliteStore final : public HistoryStore {
 
   void close() {
     if (!db_) return;
-    for (Statement* s : {&insert_location_, &insert_event_, &track_, &at_instant_, &zone_events_,
-                         &all_events_, &put_zone_, &delete_zone_, &zones_, &begin_, &commit_}) {
+    for (Statement* s :
+         {&insert_location_, &insert_event_, &track_, &time_span_, &at_instant_, &zone_events_,
+          &all_events_, &put_zone_, &delete_zone_, &zones_, &begin_, &commit_}) {
       sqlite3_finalize(s->get());
       *s->out() = nullptr;
     }
@@ -460,8 +512,8 @@ class SqliteStore final : public HistoryStore {
 
   std::string path_;
   sqlite3* db_ = nullptr;
-  Statement insert_location_, insert_event_, track_, at_instant_, zone_events_, all_events_,
-      put_zone_, delete_zone_, zones_, begin_, commit_;
+  Statement insert_location_, insert_event_, track_, time_span_, at_instant_, zone_events_,
+      all_events_, put_zone_, delete_zone_, zones_, begin_, commit_;
 };
 
 }  // namespace

@@ -1,0 +1,336 @@
+// The location hub's history stores on a warehouse stream: updates stored
+// per second (beside SQLite's own raw insert rate in the same run), the
+// p99 of a one-tag one-hour track query with many rows stored, and the
+// database bytes per million updates.
+//
+//   bench_hub_store [--tags 100000] [--updates 1000000] [--rows 10000000]
+//                   [--batch-ms 100] [--queries 500] [--postgres URL | --start-postgres]
+//
+// The stream: --tags tags in a 300 m x 200 m warehouse, each reporting every
+// 7.8 s (12,800 updates/s for 100,000 tags, so 10 M updates are about 13
+// minutes of it), phases spread, in event-time order, written in batches of
+// --batch-ms of stream time as the hub writes them. The raw rate is a
+// prepared INSERT of the same records into a plain table (no index, no key)
+// in one transaction, WAL and synchronous=NORMAL like the store.
+#include <fmt/format.h>
+#include <sqlite3.h>
+#include <time.h>
+
+#include <CLI/CLI.hpp>
+#include <algorithm>
+#include <chrono>
+#include <cstdlib>
+#include <filesystem>
+#include <iostream>
+#include <memory>
+#include <numeric>
+#include <random>
+#include <vector>
+
+#include "landmarc/hub/history_store.hpp"
+#include "pg_server.hpp"
+
+namespace {
+
+namespace fs = std::filesystem;
+using landmarc::hub::HistoryStore;
+using landmarc::hub::LocationRecord;
+using Clock = std::chrono::steady_clock;
+
+constexpr double kPeriodS = 7.8;
+constexpr std::int64_t kStartNs = 1'760'000'000'000'000'000;
+
+// Wall time and this thread's CPU time since construction: on a shared
+// machine the wall time also counts the time other processes held the
+// core. (PostgreSQL's work is in the server process, so only its wall
+// rate means anything.)
+class Stopwatch {
+ public:
+  Stopwatch() : wall0_(Clock::now()), cpu0_(cpu_now()) {}
+  double wall_s() const { return std::chrono::duration<double>(Clock::now() - wall0_).count(); }
+  double cpu_s() const { return cpu_now() - cpu0_; }
+
+ private:
+  static double cpu_now() {
+    timespec ts{};
+    ::clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
+    return static_cast<double>(ts.tv_sec) + 1e-9 * static_cast<double>(ts.tv_nsec);
+  }
+  Clock::time_point wall0_;
+  double cpu0_;
+};
+
+struct Rate {
+  double wall = 0, cpu = 0;  // per second of wall time, of this thread's CPU time
+};
+
+// The warehouse stream, generated batch by batch (10 M records would not
+// fit in memory comfortably).
+class Stream {
+ public:
+  Stream(int tags, double batch_ms) : batch_ns_(static_cast<std::int64_t>(batch_ms * 1e6)) {
+    std::mt19937_64 rng(2024);
+    std::uniform_real_distribution<double> ux(0, 300), uy(0, 200);
+    const auto period_ns = static_cast<std::int64_t>(kPeriodS * 1e9);
+    for (int t = 0; t < tags; ++t) {
+      tags_.push_back({fmt::format("pallet-{:06}", t), ux(rng), uy(rng),
+                       static_cast<std::int64_t>(rng() % static_cast<std::uint64_t>(period_ns))});
+    }
+    std::sort(tags_.begin(), tags_.end(),
+              [](const Tag& a, const Tag& b) { return a.phase < b.phase; });
+    period_ns_ = period_ns;
+  }
+
+  // The next batch_ms of the stream (event time).
+  const std::vector<LocationRecord>& next() {
+    batch_.clear();
+    const std::int64_t end = window_end_ += batch_ns_;
+    while (true) {
+      Tag& t = tags_[cursor_];
+      const std::int64_t ev = kStartNs + round_ * period_ns_ + t.phase;
+      if (ev >= end) break;
+      t.x = std::clamp(t.x + step_(rng_), 0.0, 300.0);
+      t.y = std::clamp(t.y + step_(rng_), 0.0, 200.0);
+      LocationRecord r;
+      r.tag_id = t.id;
+      r.x = t.x;
+      r.y = t.y;
+      r.z = 1.2;
+      r.event_ns = ev;
+      r.received_ns = ev + 3'000'000;
+      r.accuracy_m = 1.5;
+      r.provider_id = "locator-1";
+      r.algorithm = "landmarc";
+      batch_.push_back(std::move(r));
+      if (++cursor_ == tags_.size()) cursor_ = 0, ++round_;
+    }
+    return batch_;
+  }
+
+  const std::string& tag(std::size_t i) const { return tags_[i % tags_.size()].id; }
+  std::int64_t now_ns() const { return window_end_; }
+
+ private:
+  struct Tag {
+    std::string id;
+    double x, y;
+    std::int64_t phase;
+  };
+  std::vector<Tag> tags_;
+  std::vector<LocationRecord> batch_;
+  std::int64_t batch_ns_, period_ns_ = 0, window_end_ = kStartNs;
+  std::int64_t round_ = 0;
+  std::size_t cursor_ = 0;
+  std::mt19937_64 rng_{7};
+  std::uniform_real_distribution<double> step_{-0.8, 0.8};
+};
+
+void check(int rc, sqlite3* db, const char* what) {
+  if (rc != SQLITE_OK && rc != SQLITE_DONE && rc != SQLITE_ROW) {
+    throw std::runtime_error(fmt::format("raw sqlite: {}: {}", what, sqlite3_errmsg(db)));
+  }
+}
+
+// SQLite's own rate: one prepared INSERT loop into a plain table, one transaction.
+Rate raw_sqlite_rate(const fs::path& path, int tags, double batch_ms, std::uint64_t updates) {
+  Stream stream(tags, batch_ms);
+  std::vector<LocationRecord> all;
+  all.reserve(updates);
+  while (all.size() < updates) {
+    for (const auto& r : stream.next()) {
+      if (all.size() < updates) all.push_back(r);
+    }
+  }
+  sqlite3* db = nullptr;
+  check(sqlite3_open(path.c_str(), &db), db, "open");
+  check(
+      sqlite3_exec(db,
+                   "PRAGMA journal_mode=WAL; PRAGMA synchronous=NORMAL; CREATE TABLE plain (tag_id "
+                   "TEXT, event_ns INTEGER, received_ns INTEGER, x REAL, y REAL, z REAL, "
+                   "accuracy_m REAL, provider_id TEXT, algorithm TEXT)",
+                   nullptr, nullptr, nullptr),
+      db, "schema");
+  sqlite3_stmt* s = nullptr;
+  check(sqlite3_prepare_v2(db, "INSERT INTO plain VALUES (?,?,?,?,?,?,?,?,?)", -1, &s, nullptr), db,
+        "prepare");
+  const Stopwatch watch;
+  check(sqlite3_exec(db, "BEGIN", nullptr, nullptr, nullptr), db, "begin");
+  for (const auto& r : all) {
+    sqlite3_bind_text(s, 1, r.tag_id.data(), static_cast<int>(r.tag_id.size()), SQLITE_STATIC);
+    sqlite3_bind_int64(s, 2, r.event_ns);
+    sqlite3_bind_int64(s, 3, r.received_ns);
+    sqlite3_bind_double(s, 4, r.x);
+    sqlite3_bind_double(s, 5, r.y);
+    sqlite3_bind_double(s, 6, r.z);
+    sqlite3_bind_double(s, 7, r.accuracy_m);
+    sqlite3_bind_text(s, 8, r.provider_id.data(), static_cast<int>(r.provider_id.size()),
+                      SQLITE_STATIC);
+    sqlite3_bind_text(s, 9, r.algorithm.data(), static_cast<int>(r.algorithm.size()),
+                      SQLITE_STATIC);
+    check(sqlite3_step(s), db, "insert");
+    sqlite3_reset(s);
+  }
+  check(sqlite3_exec(db, "COMMIT", nullptr, nullptr, nullptr), db, "commit");
+  const auto n = static_cast<double>(all.size());
+  const Rate rate{n / watch.wall_s(), n / watch.cpu_s()};
+  sqlite3_finalize(s);
+  sqlite3_close(db);
+  return rate;
+}
+
+struct StoreFigures {
+  Rate rate;               // updates stored per second, first --updates
+  double mean_batch = 0;   // updates per batch
+  std::uint64_t rows = 0;  // rows when queried
+  double p50_ms = 0, p99_ms = 0, max_ms = 0;
+  std::size_t rows_per_query = 0;
+  double bytes_per_million = 0;
+};
+
+StoreFigures measure(HistoryStore& store, int tags, double batch_ms, std::uint64_t updates,
+                     std::uint64_t rows, int queries, const std::function<std::uint64_t()>& bytes) {
+  StoreFigures f;
+  Stream stream(tags, batch_ms);
+  std::uint64_t stored = 0, batches = 0;
+  double busy = 0, busy_cpu = 0;
+  const auto report_every = std::max<std::uint64_t>(rows / 10, 1);
+  std::uint64_t next_report = report_every;
+  while (stored < rows) {
+    const auto& batch = stream.next();
+    const Stopwatch watch;
+    stored += store.append_locations(batch);
+    const double dt = watch.wall_s(), dt_cpu = watch.cpu_s();
+    if (stored <= updates || batches == 0) {
+      busy += dt;
+      busy_cpu += dt_cpu;
+      ++batches;
+      f.rate = {static_cast<double>(stored) / busy, static_cast<double>(stored) / busy_cpu};
+      f.mean_batch = static_cast<double>(stored) / static_cast<double>(batches);
+    }
+    if (stored >= next_report) {
+      std::cerr << fmt::format("  {}: {} rows stored\n", store.kind(), stored);
+      next_report += report_every;
+    }
+  }
+  f.rows = stored;
+  // One tag, one hour ending at the newest data (the whole history when
+  // less than an hour is stored).
+  std::mt19937_64 rng(99);
+  std::vector<double> ms;
+  const std::int64_t to = stream.now_ns();
+  const std::int64_t from = to - 3600LL * 1'000'000'000;
+  std::size_t returned = 0;
+  for (int q = 0; q < queries; ++q) {
+    const std::string& tag = stream.tag(rng());
+    const Stopwatch watch;
+    returned += store.track(tag, from, to, 100000).size();
+    ms.push_back(watch.wall_s() * 1e3);
+  }
+  std::sort(ms.begin(), ms.end());
+  auto pct = [&](double p) {
+    return ms[std::min(ms.size() - 1, static_cast<std::size_t>(p * ms.size()))];
+  };
+  f.p50_ms = pct(0.50);
+  f.p99_ms = pct(0.99);
+  f.max_ms = ms.back();
+  f.rows_per_query = returned / static_cast<std::size_t>(queries);
+  f.bytes_per_million = static_cast<double>(bytes()) / static_cast<double>(stored) * 1e6;
+  return f;
+}
+
+void print(const std::string& name, const StoreFigures& f, const Rate& raw, bool cpu) {
+  std::cout << fmt::format(
+      "{:<11} {:>10.0f} updates/s stored (batches of {:.0f}), {:.2f}x raw SQLite", name,
+      f.rate.wall, f.mean_batch, f.rate.wall / raw.wall);
+  if (cpu) {
+    std::cout << fmt::format("; per CPU second {:.0f}/s, {:.2f}x raw", f.rate.cpu,
+                             f.rate.cpu / raw.cpu);
+  }
+  std::cout
+      << "\n"
+      << fmt::format(
+             "{:<11} track query, 1 tag 1 hour, {} rows stored: p50 {:.2f} ms, p99 {:.2f} ms, "
+             "max {:.2f} ms ({} rows per answer)\n",
+             name, f.rows, f.p50_ms, f.p99_ms, f.max_ms, f.rows_per_query)
+      << fmt::format("{:<11} {:.1f} MB per million updates\n", name, f.bytes_per_million / 1e6);
+}
+
+std::uint64_t sqlite_file_bytes(const fs::path& path) {
+  std::uint64_t total = 0;
+  for (const char* suffix : {"", "-wal"}) {
+    std::error_code ec;
+    const auto n = fs::file_size(path.string() + suffix, ec);
+    if (!ec) total += n;
+  }
+  return total;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  CLI::App app{"History store benchmark of the location hub (see docs/hub.md)"};
+  int tags = 100000;
+  std::uint64_t updates = 1'000'000, rows = 0;
+  double batch_ms = 100;
+  int queries = 500;
+  std::string postgres_url, dir;
+  bool start_postgres = false;
+  app.add_option("--tags", tags, "tags in the stream")->check(CLI::Range(1, 10'000'000));
+  app.add_option("--updates", updates, "updates the store rates are measured on")
+      ->check(CLI::PositiveNumber);
+  app.add_option("--rows", rows, "rows stored before the track queries (default: --updates)");
+  app.add_option("--batch-ms", batch_ms, "stream time per batch")->check(CLI::Range(0.1, 60000.0));
+  app.add_option("--queries", queries, "track queries timed")->check(CLI::Range(1, 1'000'000));
+  app.add_option("--postgres", postgres_url,
+                 "also a PostgreSQL store at this URL (its tables are appended to)")
+      ->envname("LANDMARC_BENCH_POSTGRES_URL");
+  app.add_flag(
+      "--start-postgres", start_postgres,
+      "also PostgreSQL, on a throwaway server started in a temporary folder (server defaults)");
+  app.add_option("--dir", dir, "folder for the SQLite files (default: a temporary one)");
+  CLI11_PARSE(app, argc, argv);
+  rows = std::max(rows, updates);
+
+  try {
+    fs::path work = dir.empty() ? fs::temp_directory_path() / fmt::format("bench-hub-{}", getpid())
+                                : fs::path(dir);
+    fs::create_directories(work);
+    for (const char* f : {"raw.db", "store.db"}) {
+      for (const char* suffix : {"", "-wal", "-shm"}) fs::remove(work / (std::string(f) + suffix));
+    }
+    std::cout << fmt::format(
+        "warehouse stream: {} tags, one update each per {} s ({:.0f} updates/s)\n", tags, kPeriodS,
+        tags / kPeriodS);
+    const Rate raw = raw_sqlite_rate(work / "raw.db", tags, batch_ms, updates);
+    std::cout << fmt::format(
+        "{:<11} {:>10.0f} rows/s (plain prepared INSERT, one transaction); per CPU second "
+        "{:.0f}/s\n",
+        "raw SQLite", raw.wall, raw.cpu);
+
+    const fs::path store_path = work / "store.db";
+    {
+      auto store = landmarc::hub::open_history_store("sqlite:" + store_path.string());
+      const auto f = measure(*store, tags, batch_ms, updates, rows, queries, [&] {
+        store->apply_retention({}, 0);  // checkpoints the log into the file
+        return sqlite_file_bytes(store_path);
+      });
+      print("SQLite", f, raw, true);
+    }
+    std::unique_ptr<landmarc::testing::PgServer> server;
+    if (start_postgres) {
+      server = std::make_unique<landmarc::testing::PgServer>(/*fsync=*/true);
+      postgres_url = server->url();
+    }
+    if (!postgres_url.empty()) {
+      auto store = landmarc::hub::open_history_store(postgres_url);
+      const auto f = measure(*store, tags, batch_ms, updates, rows, queries,
+                             [&] { return store->size_bytes(); });
+      print("PostgreSQL", f, raw, false);
+    }
+    if (dir.empty()) fs::remove_all(work);
+  } catch (const std::exception& e) {
+    std::cerr << "bench_hub_store: " << e.what() << "\n";
+    return 1;
+  }
+  return 0;
+}
