@@ -1,4 +1,5 @@
-// The location hub's history stores on a warehouse stream: updates stored
+// The location hub's fence engine and history stores on a warehouse
+// stream: fence evaluation per update with 1, 100 and 1,000 zones; updates stored
 // per second (beside SQLite's own raw insert rate in the same run), the
 // p99 of a one-tag one-hour track query with many rows stored, and the
 // database bytes per million updates.
@@ -19,6 +20,7 @@
 #include <CLI/CLI.hpp>
 #include <algorithm>
 #include <chrono>
+#include <cmath>
 #include <cstdlib>
 #include <filesystem>
 #include <iostream>
@@ -27,6 +29,7 @@
 #include <random>
 #include <vector>
 
+#include "landmarc/hub/fences.hpp"
 #include "landmarc/hub/history_store.hpp"
 #include "pg_server.hpp"
 
@@ -255,6 +258,51 @@ void print(const std::string& name, const StoreFigures& f, const Rate& raw, bool
       << fmt::format("{:<11} {:.1f} MB per million updates\n", name, f.bytes_per_million / 1e6);
 }
 
+// Fence evaluation per update: `zones` rooms tiling the warehouse (mixed
+// polygons and circles, 0.5 m tolerance, 2 s exit delay), fed the stream.
+void fence_figures(int tags, double batch_ms, std::uint64_t updates) {
+  for (int zones : {1, 100, 1000}) {
+    std::vector<landmarc::hub::Zone> set;
+    const int cols = static_cast<int>(std::ceil(std::sqrt(zones * 1.5)));
+    const int rows = (zones + cols - 1) / cols;
+    const double w = 300.0 / cols, h = 200.0 / rows;
+    for (int i = 0; i < zones; ++i) {
+      landmarc::hub::Zone z;
+      z.id = fmt::format("room-{:04}", i);
+      const double x = (i % cols) * w, y = (i / cols) * h;
+      if (i % 4 == 3) {
+        z.shape = landmarc::hub::Zone::Shape::Circle;
+        z.center = {x + w / 2, y + h / 2};
+        z.radius_m = std::min(w, h) * 0.45;
+      } else {
+        z.polygon = {{x, y}, {x + w, y}, {x + w, y + h}, {x + w / 2, y + h * 0.8}, {x, y + h}};
+      }
+      z.tolerance_m = 0.5;
+      z.exit_delay_s = 2;
+      set.push_back(std::move(z));
+    }
+    landmarc::hub::FenceEngine engine;
+    engine.set_zones(std::move(set));
+    Stream stream(tags, batch_ms);
+    std::uint64_t n = 0, events = 0;
+    double cpu = 0, wall = 0;
+    while (n < updates) {
+      const auto& batch = stream.next();
+      const Stopwatch watch;
+      for (const auto& r : batch) events += engine.update(r).size();
+      events += engine.expire(stream.now_ns()).size();
+      cpu += watch.cpu_s();
+      wall += watch.wall_s();
+      n += batch.size();
+    }
+    std::cout << fmt::format(
+        "fences     {:>5} zones: {:.2f} us per update ({:.0f} updates/s per CPU second, {:.0f} "
+        "wall), {} events\n",
+        zones, cpu / static_cast<double>(n) * 1e6, static_cast<double>(n) / cpu,
+        static_cast<double>(n) / wall, events);
+  }
+}
+
 std::uint64_t sqlite_file_bytes(const fs::path& path) {
   std::uint64_t total = 0;
   for (const char* suffix : {"", "-wal"}) {
@@ -301,6 +349,7 @@ int main(int argc, char** argv) {
     std::cout << fmt::format(
         "warehouse stream: {} tags, one update each per {} s ({:.0f} updates/s)\n", tags, kPeriodS,
         tags / kPeriodS);
+    fence_figures(tags, batch_ms, std::min<std::uint64_t>(updates, 1'000'000));
     const Rate raw = raw_sqlite_rate(work / "raw.db", tags, batch_ms, updates);
     std::cout << fmt::format(
         "{:<11} {:>10.0f} rows/s (plain prepared INSERT, one transaction); per CPU second "

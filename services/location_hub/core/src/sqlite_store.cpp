@@ -165,6 +165,9 @@ class SqliteStore final : public HistoryStore {
              "set max_page_count");
       }
       exec("PRAGMA cache_size = -65536", "set cache_size");
+      // Reads straight from the mapped file: a track query's per-slot seeks
+      // land on index pages that are in the OS cache but not in SQLite's.
+      exec("PRAGMA mmap_size = 2147418112", "set mmap_size");
       exec("PRAGMA journal_size_limit = 67108864", "set journal_size_limit");
       exec(kSchema, "create the schema");
       prepare(insert_location_, std::string("INSERT OR IGNORE INTO locations (") +
@@ -173,12 +176,10 @@ class SqliteStore final : public HistoryStore {
       prepare(insert_event_,
               "INSERT INTO fence_events (zone_id, tag_id, kind, event_ns, x, y, z) "
               "VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7)");
-      prepare(track_, std::string("WITH RECURSIVE slot(v) AS (SELECT ?2 / 2000000000 UNION ALL "
-                                  "SELECT v + 1 FROM slot WHERE v < ?3 / 2000000000) SELECT ") +
-                          kLocationColumns +
+      prepare(track_, std::string("SELECT ") + kLocationColumns +
                           " FROM locations INDEXED BY locations_slot_tag "
-                          "WHERE event_ns / 2000000000 IN slot AND tag_id = ?1 "
-                          "AND event_ns BETWEEN ?2 AND ?3 ORDER BY event_ns LIMIT ?4");
+                          "WHERE event_ns / 2000000000 = ?1 AND tag_id = ?2 "
+                          "AND event_ns BETWEEN ?3 AND ?4 ORDER BY event_ns");
       prepare(time_span_,
               "SELECT (SELECT event_ns / 2000000000 AS s FROM locations ORDER BY s LIMIT 1), "
               "(SELECT event_ns / 2000000000 AS s FROM locations ORDER BY s DESC LIMIT 1)");
@@ -264,7 +265,7 @@ class SqliteStore final : public HistoryStore {
                                     std::int64_t to_ns, std::size_t limit) override {
     std::vector<LocationRecord> out;
     {
-      // Only the stored span is searched, an hour of slots at a time.
+      // Only the slots of the stored span are searched.
       sqlite3_stmt* span = time_span_.get();
       Use use(span);
       if (!step_row(span, "track") || sqlite3_column_type(span, 0) == SQLITE_NULL) return out;
@@ -275,18 +276,16 @@ class SqliteStore final : public HistoryStore {
       if (hi >= 0 && hi < INT64_MAX / kSlotNs - 1)
         to_ns = std::min<std::int64_t>(to_ns, (hi + 1) * kSlotNs - 1);
     }
-    constexpr std::int64_t kChunkNs = 3600LL * 1'000'000'000;
-    for (std::int64_t lo = from_ns; lo <= to_ns && out.size() < limit;) {
-      const std::int64_t hi = to_ns - lo < kChunkNs ? to_ns : lo + kChunkNs - 1;
-      sqlite3_stmt* s = track_.get();
+    // One seek per slot, each answering in time order (no sort).
+    sqlite3_stmt* s = track_.get();
+    for (std::int64_t slot = from_ns / kSlotNs, last = to_ns / kSlotNs;
+         slot <= last && out.size() < limit; ++slot) {
       Use use(s);
-      bind_text(s, 1, tag_id);
-      sqlite3_bind_int64(s, 2, lo);
-      sqlite3_bind_int64(s, 3, hi);
-      sqlite3_bind_int64(s, 4, clamp_limit(limit - out.size()));
-      while (step_row(s, "track")) out.push_back(read_location(s));
-      if (hi == to_ns) break;
-      lo = hi + 1;
+      sqlite3_bind_int64(s, 1, slot);
+      bind_text(s, 2, tag_id);
+      sqlite3_bind_int64(s, 3, from_ns);
+      sqlite3_bind_int64(s, 4, to_ns);
+      while (out.size() < limit && step_row(s, "track")) out.push_back(read_location(s));
     }
     return out;
   }
