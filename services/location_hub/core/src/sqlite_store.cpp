@@ -165,9 +165,6 @@ class SqliteStore final : public HistoryStore {
              "set max_page_count");
       }
       exec("PRAGMA cache_size = -65536", "set cache_size");
-      // Reads straight from the mapped file: a track query's per-slot seeks
-      // land on index pages that are in the OS cache but not in SQLite's.
-      exec("PRAGMA mmap_size = 2147418112", "set mmap_size");
       exec("PRAGMA journal_size_limit = 67108864", "set journal_size_limit");
       exec(kSchema, "create the schema");
       prepare(insert_location_, std::string("INSERT OR IGNORE INTO locations (") +
