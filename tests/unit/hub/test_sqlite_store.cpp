@@ -349,13 +349,17 @@ TEST(SqliteHistoryStore, FullDiskGivesAClearErrorAndNoDamage) {
     GTEST_SKIP() << "cannot mount a tmpfs here (" << std::strerror(errno)
                  << "); FullDatabaseGivesAClearErrorAndNoDamage covers SQLITE_FULL";
   }
+  // Unmounted however the test ends (before TempDir removes the folder).
+  struct Unmount {
+    std::string dir;
+    ~Unmount() { umount2(dir.c_str(), MNT_DETACH); }
+  } unmount{mnt};
   const std::string path = mnt + "/h.db";
   // Deleting needs log space too, so here room comes from a larger disk.
   fill_until_full(path, path, [&](HistoryStore&) {
     ASSERT_EQ(mount("tmpfs", mnt.c_str(), "tmpfs", MS_REMOUNT, "size=8m"), 0)
         << std::strerror(errno);
   });
-  umount2(mnt.c_str(), MNT_DETACH);
 }
 
 TEST(SqliteHistoryStore, OpenErrorsNameTheDatabase) {
