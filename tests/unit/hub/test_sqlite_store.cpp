@@ -7,6 +7,7 @@
 #include <sys/stat.h>
 #include <sys/wait.h>
 #include <unistd.h>
+#include <csignal>
 
 #include <cerrno>
 #include <cstdlib>
@@ -296,6 +297,50 @@ TEST(SqliteHistoryStore, ReadOnlyDatabaseGivesAClearErrorAndStaysIntact) {
   EXPECT_EQ(integrity(path), "ok");
   ASSERT_EQ(chmod(path.c_str(), 0644), 0);
   EXPECT_EQ(open_history_store(path)->track("tag-000001", INT64_MIN, INT64_MAX, 100).size(), 10u);
+}
+
+// A writer killed with SIGKILL mid-stream: every batch whose append had
+// returned is there afterwards, and the file is intact.
+TEST(SqliteHistoryStore, KillNineLosesNoAcknowledgedBatch) {
+  TempDir dir;
+  const std::string path = dir.file("h.db");
+  const auto stream = make_stream(500, 1.0, 200.0);  // 100,000 rows, 200 batches
+  int acks[2];
+  ASSERT_EQ(pipe(acks), 0);
+  const pid_t pid = fork();
+  ASSERT_GE(pid, 0);
+  if (pid == 0) {
+    close(acks[0]);
+    auto store = open_history_store(path);
+    for (std::size_t i = 0; i < stream.size(); i += 500) {
+      store->append_locations(std::span(stream).subspan(i, 500));
+      const std::uint32_t done = static_cast<std::uint32_t>(i / 500 + 1);
+      if (write(acks[1], &done, sizeof done) != sizeof done) _exit(2);
+    }
+    pause();  // killed before it gets here in practice
+    _exit(0);
+  }
+  close(acks[1]);
+  std::uint32_t acked = 0, v = 0;
+  while (acked < 60 && read(acks[0], &v, sizeof v) == sizeof v) acked = v;
+  kill(pid, SIGKILL);
+  // Acknowledgements already in the pipe count too: they were sent after
+  // their batch was stored.
+  while (read(acks[0], &v, sizeof v) == sizeof v) acked = v;
+  close(acks[0]);
+  int status = 0;
+  waitpid(pid, &status, 0);
+  ASSERT_TRUE(WIFSIGNALED(status) || acked == 200) << "the writer ended on its own: " << status;
+  ASSERT_GE(acked, 60u);
+  EXPECT_EQ(integrity(path), "ok");  // recovers from the log left behind
+  auto store = open_history_store(path);
+  std::size_t rows = 0;
+  for (int t = 0; t < 500; ++t) {
+    rows += store->track(testing::tag_name(t), INT64_MIN, INT64_MAX, 100000).size();
+  }
+  EXPECT_GE(rows, std::size_t{acked} * 500);
+  EXPECT_LE(rows, std::size_t{acked + 1} * 500);  // at most the batch in flight besides
+  EXPECT_EQ(rows % 500, 0u);                      // never part of a batch
 }
 
 // Fills a store until an append fails; checks the error, that the failed
