@@ -38,6 +38,7 @@ add_library(landmarc_reader_gateway STATIC
   reader_gateway/src/tcp_source.cpp
   reader_gateway/src/payloads.cpp
   reader_gateway/src/mqtt_source.cpp
+  reader_gateway/src/http_source.cpp
 )
 target_include_directories(landmarc_reader_gateway PUBLIC reader_gateway/include)
 # OpenSSL: TLS on the ingest port, and constant-time token comparison.
@@ -47,7 +48,8 @@ pkg_check_modules(MOSQUITTO REQUIRED IMPORTED_TARGET libmosquitto)
 find_package(nlohmann_json 3 REQUIRED)
 target_link_libraries(landmarc_reader_gateway
   PUBLIC landmarc_dds landmarc_observability
-  PRIVATE OpenSSL::SSL PkgConfig::MOSQUITTO nlohmann_json::nlohmann_json landmarc_warnings)
+  PRIVATE OpenSSL::SSL PkgConfig::MOSQUITTO PkgConfig::HTTPLIB nlohmann_json::nlohmann_json
+          landmarc_warnings)
 # The simulator source is built when the core provides the simulator.
 if(EXISTS ${PROJECT_SOURCE_DIR}/common/src/simulator.cpp)
   target_compile_definitions(landmarc_reader_gateway PRIVATE LANDMARC_HAVE_SIMULATOR)

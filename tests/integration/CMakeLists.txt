@@ -123,7 +123,17 @@ add_dependencies(services_mqtt_tests landmarc-gateway)
 gtest_discover_tests(services_mqtt_tests PROPERTIES LABELS integration TIMEOUT 180
   DISCOVERY_TIMEOUT 30)
 
+# The HTTP source over real sockets, plain and HTTPS (cpp-httplib's client).
+add_executable(services_http_source_tests test_http_source.cpp)
+target_link_libraries(services_http_source_tests PRIVATE
+  landmarc_dds PkgConfig::HTTPLIB GTest::gtest_main fmt::fmt landmarc_warnings)
+target_compile_definitions(services_http_source_tests PRIVATE ${_integration_defs}
+  LANDMARC_OPENSSL="${LANDMARC_OPENSSL_PROGRAM}")
+add_dependencies(services_http_source_tests landmarc-gateway)
+gtest_discover_tests(services_http_source_tests PROPERTIES LABELS integration TIMEOUT 120
+  DISCOVERY_TIMEOUT 30)
+
 # The gateway's process tests start processes with the process library too.
-foreach(_t gateway_restart_tests services_mqtt_tests)
+foreach(_t gateway_restart_tests services_mqtt_tests services_http_source_tests)
   target_link_libraries(${_t} PRIVATE landmarc_process)
 endforeach()

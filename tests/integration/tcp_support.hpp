@@ -86,20 +86,25 @@ class Client {
   bool connected_ = false;
 };
 
-// The whole response to an HTTP/1.0 GET of 127.0.0.1:port.
-inline std::string http_get(int port, const std::string& path) {
-  Client c(port);
-  if (!c.connected()) return {};
-  c.send("GET " + path + " HTTP/1.0\r\nHost: 127.0.0.1\r\nConnection: close\r\n\r\n");
+// What the server sends until it closes (or is silent for `timeout_ms`).
+inline std::string read_until_closed(Client& c, int timeout_ms) {
   std::string out;
   char buf[4096];
   pollfd p{c.fd(), POLLIN, 0};
-  while (::poll(&p, 1, 5000) > 0) {
+  while (::poll(&p, 1, timeout_ms) > 0) {
     const auto n = ::recv(c.fd(), buf, sizeof buf, 0);
     if (n <= 0) break;
     out.append(buf, static_cast<std::size_t>(n));
   }
   return out;
+}
+
+// The whole response to an HTTP/1.0 GET of 127.0.0.1:port.
+inline std::string http_get(int port, const std::string& path) {
+  Client c(port);
+  if (!c.connected()) return {};
+  c.send("GET " + path + " HTTP/1.0\r\nHost: 127.0.0.1\r\nConnection: close\r\n\r\n");
+  return read_until_closed(c, 5000);
 }
 
 inline bool wait_for_log(Process& p, const std::string& needle, double timeout_s) {

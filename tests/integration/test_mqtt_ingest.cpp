@@ -12,6 +12,7 @@
 #include <fstream>
 
 #include "gateway_probe.hpp"
+#include "ingest_metrics.hpp"
 #include "landmarc/dds/service.hpp"
 #include "pipeline_support.hpp"
 #include "tcp_support.hpp"
@@ -22,25 +23,6 @@ namespace {
 namespace fs = std::filesystem;
 
 const std::string kSite = LANDMARC_FIXTURES "/small-rssi-ble.json";
-
-double metric(int port, const std::string& series) {
-  const auto text = http_get(port, "/metrics");
-  const auto at = text.find("\n" + series + " ");
-  if (at == std::string::npos) return -1;
-  return std::stod(text.substr(at + series.size() + 2));
-}
-
-double wait_metric(int port, const std::string& series, double expected) {
-  double v = -1;
-  for (int i = 0; i < 200 && (v = metric(port, series)) != expected; ++i)
-    std::this_thread::sleep_for(std::chrono::milliseconds(50));
-  return v;
-}
-
-std::string rejected(const std::string& cause) {
-  return fmt::format(R"(landmarc_detections_rejected_total{{service="gateway",cause="{}"}})",
-                     cause);
-}
 
 // mosquitto on a free loopback port, with persistence in `dir`.
 class Broker {

@@ -156,6 +156,14 @@ std::optional<std::uint32_t> TokenTable::verify(std::string_view reader_id,
   return it->second.reader;
 }
 
+std::optional<std::uint32_t> TokenTable::identify(std::string_view token) const {
+  const Digest presented = digest(token);
+  std::optional<std::uint32_t> found;
+  for (const auto& [id, e] : entries_)
+    if (CRYPTO_memcmp(presented.data(), e.digest.data(), presented.size()) == 0) found = e.reader;
+  return found;
+}
+
 bool is_auth_line(std::string_view line) {
   return line.substr(0, 4) == "AUTH" && (line.size() == 4 || line[4] == ' ' || line[4] == '\t');
 }

@@ -67,7 +67,9 @@ void add_gateway_options(CLI::App& app, GatewayOptions& o) {
                  "tcp: seconds a connection may go without a complete line or frame")
       ->capture_default_str()
       ->check(CLI::PositiveNumber);
-  app.add_option("--listen", o.listen, "tcp: HOST:PORT for the text line protocol (repeatable)");
+  app.add_option(
+      "--listen", o.listen,
+      "tcp: HOST:PORT for the text line protocol (repeatable); http: HOST:PORT to serve");
   app.add_option("--listen-proto", o.listen_proto,
                  "tcp: HOST:PORT for length-delimited Protobuf ReaderReport frames (repeatable)");
   app.add_option("--max-frame-bytes", o.max_frame_bytes, "tcp: larger frames close the connection")
@@ -81,23 +83,33 @@ void add_gateway_options(CLI::App& app, GatewayOptions& o) {
                  "new connection for its TLS handshake and its authentication")
       ->capture_default_str()
       ->check(CLI::PositiveNumber);
-  app.add_option("--max-connections", o.max_connections, "tcp: concurrent connections")
+  app.add_option("--max-connections", o.max_connections, "tcp/http: concurrent connections")
       ->capture_default_str()
       ->check(CLI::Range(1, 65536));
   app.add_option("--max-connections-per-address", o.max_connections_per_address,
                  "tcp: concurrent connections from one peer address")
       ->capture_default_str()
       ->check(CLI::Range(1, 65536));
-  app.add_option("--allow", o.allow,
-                 "tcp: accept connections only from this CIDR range, e.g. 10.0.0.0/8 or ::1/128 "
-                 "(repeatable; default: any address)");
+  app.add_option("--http-threads", o.http_threads, "http: threads serving requests")
+      ->capture_default_str()
+      ->check(CLI::Range(1, 256));
+  app.add_option("--max-body-bytes", o.max_body_bytes, "http: larger request bodies get 413")
+      ->capture_default_str()
+      ->check(CLI::Range(64, 64 * 1024 * 1024));
+  app.add_option(
+      "--allow", o.allow,
+      "tcp/http: accept connections only from this CIDR range, e.g. 10.0.0.0/8 or ::1/128 "
+      "(repeatable; default: any address)");
   app.add_option("--tokens", o.tokens,
-                 "tcp: file of reader_id,token lines; connections must authenticate first");
-  app.add_option("--tls-cert", o.tls_cert,
-                 "tcp: PEM certificate (chain) of the gateway; turns on TLS for every listener");
-  app.add_option("--tls-key", o.tls_key, "tcp: PEM private key of --tls-cert (unencrypted)");
-  app.add_option("--tls-client-ca", o.tls_client_ca,
-                 "tcp: PEM CA file; readers must present a certificate it signed (mutual TLS)");
+                 "tcp/http: file of reader_id,token lines; connections must authenticate first "
+                 "(http: Authorization: Bearer TOKEN)");
+  app.add_option(
+      "--tls-cert", o.tls_cert,
+      "tcp/http: PEM certificate (chain) of the gateway; turns on TLS for every listener");
+  app.add_option("--tls-key", o.tls_key, "tcp/http: PEM private key of --tls-cert (unencrypted)");
+  app.add_option(
+      "--tls-client-ca", o.tls_client_ca,
+      "tcp/http: PEM CA file; readers must present a certificate it signed (mutual TLS)");
   app.add_option("--mqtt-url", o.mqtt_url, "mqtt: the broker, mqtt://HOST[:PORT] or mqtts://...")
       ->capture_default_str();
   app.add_option("--mqtt-subscribe", o.mqtt_subscribe,
@@ -117,11 +129,12 @@ void add_gateway_options(CLI::App& app, GatewayOptions& o) {
       ->capture_default_str()
       ->check(CLI::Range(64, 16 * 1024 * 1024));
   app.add_option("--id-map", o.id_map,
-                 "mqtt: file of external_id,site_id lines mapping MACs and node names to the "
+                 "mqtt/http: file of external_id,site_id lines mapping MACs and node names to the "
                  "site's reader and tag ids");
-  app.add_option("--event-time", o.event_time,
-                 "mqtt: payload (the payload's time when it has one, else the receive time) or "
-                 "receive")
+  app.add_option(
+         "--event-time", o.event_time,
+         "mqtt/http: payload (the payload's time when it has one, else the receive time) or "
+         "receive")
       ->capture_default_str()
       ->check(CLI::IsMember({"payload", "receive"}));
   app.add_option("--batch-size", o.batch_size, "Detections per published sample (at most 4096)")

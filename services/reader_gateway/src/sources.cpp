@@ -9,6 +9,7 @@ std::unique_ptr<Source> make_sim_source(const SourceContext&);
 std::unique_ptr<Source> make_replay_source(const SourceContext&);
 std::unique_ptr<Source> make_tcp_source(const SourceContext&);
 std::unique_ptr<Source> make_mqtt_source(const SourceContext&);
+std::unique_ptr<Source> make_http_source(const SourceContext&);
 
 namespace {
 constexpr SourceKind kSources[] = {
@@ -17,6 +18,8 @@ constexpr SourceKind kSources[] = {
     {"tcp", "readers over TCP: text lines and/or Protobuf frames (--listen, --listen-proto)", true,
      make_tcp_source},
     {"mqtt", "an MQTT broker (--mqtt-url, --mqtt-subscribe)", false, make_mqtt_source},
+    {"http", "readers POSTing JSON (--listen; LANDMARC, Ruuvi, Minew formats)", true,
+     make_http_source},
 };
 }  // namespace
 

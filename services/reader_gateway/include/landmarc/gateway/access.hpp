@@ -60,6 +60,9 @@ class TokenTable {
 
   // The reader's site index when `token` is its token.
   std::optional<std::uint32_t> verify(std::string_view reader_id, std::string_view token) const;
+  // The reader whose token `token` is (HTTP bearer tokens name no reader).
+  // Compares with every entry, so the time taken does not depend on which.
+  std::optional<std::uint32_t> identify(std::string_view token) const;
   std::size_t size() const { return entries_.size(); }
 
  private:

@@ -33,8 +33,10 @@ struct GatewayOptions {
   std::size_t max_line_bytes = 1024;
   double stall_timeout_s = 5.0;
   double idle_timeout_s = 120.0;
-  double max_clock_skew_s = 10.0;  // network sources: |time_s - receive time| bound
-  std::size_t max_connections = 256;
+  double max_clock_skew_s = 10.0;        // network sources: |time_s - receive time| bound
+  std::size_t max_connections = 256;     // tcp and http
+  std::size_t http_threads = 8;          // http: request workers
+  std::size_t max_body_bytes = 1 << 20;  // http: larger bodies get 413
   std::size_t max_connections_per_address = 16;
   std::vector<std::string> allow;  // network: CIDR ranges readers may connect from (empty: any)
   std::string tokens;              // network: file of reader_id,token lines (empty: no auth)
