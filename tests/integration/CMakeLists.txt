@@ -117,19 +117,21 @@ find_package(PkgConfig REQUIRED)
 pkg_check_modules(MOSQUITTO REQUIRED IMPORTED_TARGET libmosquitto)
 add_executable(services_mqtt_tests test_mqtt_ingest.cpp)
 target_link_libraries(services_mqtt_tests PRIVATE
-  landmarc_dds PkgConfig::MOSQUITTO GTest::gtest_main fmt::fmt landmarc_warnings)
+  landmarc_dds landmarc_core PkgConfig::MOSQUITTO GTest::gtest_main fmt::fmt landmarc_warnings)
 target_compile_definitions(services_mqtt_tests PRIVATE ${_integration_defs})
-add_dependencies(services_mqtt_tests landmarc-gateway)
+add_dependencies(services_mqtt_tests landmarc landmarc-gateway landmarc-aggregator landmarc-locator
+  location_recorder)
 gtest_discover_tests(services_mqtt_tests PROPERTIES LABELS integration TIMEOUT 180
   DISCOVERY_TIMEOUT 30)
 
 # The HTTP source over real sockets, plain and HTTPS (cpp-httplib's client).
 add_executable(services_http_source_tests test_http_source.cpp)
 target_link_libraries(services_http_source_tests PRIVATE
-  landmarc_dds PkgConfig::HTTPLIB GTest::gtest_main fmt::fmt landmarc_warnings)
+  landmarc_dds landmarc_core PkgConfig::HTTPLIB GTest::gtest_main fmt::fmt landmarc_warnings)
 target_compile_definitions(services_http_source_tests PRIVATE ${_integration_defs}
   LANDMARC_OPENSSL="${LANDMARC_OPENSSL_PROGRAM}")
-add_dependencies(services_http_source_tests landmarc-gateway)
+add_dependencies(services_http_source_tests landmarc landmarc-gateway landmarc-aggregator
+  landmarc-locator location_recorder)
 gtest_discover_tests(services_http_source_tests PROPERTIES LABELS integration TIMEOUT 120
   DISCOVERY_TIMEOUT 30)
 

@@ -11,6 +11,7 @@
 
 #include "gateway_probe.hpp"
 #include "ingest_metrics.hpp"
+#include "ingest_pipeline.hpp"
 #include "landmarc/dds/service.hpp"
 #include "pipeline_support.hpp"
 #include "tcp_support.hpp"
@@ -127,6 +128,24 @@ TEST_F(HttpIngest, EachFormatArrivesOnTheBus) {
                                                    {"R4", "REF3", -65},
                                                    {"R4", "REF3", -66}}));
   EXPECT_EQ(wait_metric(gw.http_port, rejected("unknown_tag"), 1), 1);
+  EXPECT_EQ(gw.process.stop(), 0);
+}
+
+// POSTs -> gateway -> aggregator -> locator gives what `landmarc locate`
+// gives on the same detections as a CSV.
+TEST_F(HttpIngest, EstimatesEqualTheOfflineAnswer) {
+  const auto rows = pipeline_rows();
+  Pipeline pipeline(dir_, kSite, rows);
+  ASSERT_TRUE(pipeline.offline_ok);
+  ASSERT_GE(pipeline.expected, 8u);
+  GatewayProcess gw(dir_, "gw.log", {"--max-clock-skew", "1e10"});
+  ASSERT_TRUE(gw.ready()) << gw.process.log();
+  std::this_thread::sleep_for(std::chrono::seconds(1));  // DDS discovery of the locator
+  for (const auto& m : landmarc_json({rows.begin(), rows.end() - 1}, 10))
+    ASSERT_EQ(post(gw.port, "/ingest/landmarc", m).status, 200);
+  std::this_thread::sleep_for(std::chrono::milliseconds(300));
+  ASSERT_EQ(post(gw.port, "/ingest/landmarc", landmarc_json({rows.back()}, 1).front()).status, 200);
+  pipeline.expect_offline_answer(gw.process);
   EXPECT_EQ(gw.process.stop(), 0);
 }
 

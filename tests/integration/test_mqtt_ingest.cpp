@@ -13,6 +13,7 @@
 
 #include "gateway_probe.hpp"
 #include "ingest_metrics.hpp"
+#include "ingest_pipeline.hpp"
 #include "landmarc/dds/service.hpp"
 #include "pipeline_support.hpp"
 #include "tcp_support.hpp"
@@ -181,6 +182,28 @@ TEST_F(MqttIngest, EachFormatArrivesAndBadMessagesAreCountedByCause) {
   EXPECT_EQ(wait_metric(gw.http_port, rejected("clock_skew"), 1), 1);
   const auto log = gw.process.log();
   EXPECT_NE(log.find("reader 'garage' is not in site"), std::string::npos) << log;
+  EXPECT_EQ(gw.process.stop(), 0);
+}
+
+// MQTT -> gateway -> aggregator -> locator gives what `landmarc locate`
+// gives on the same detections as a CSV.
+TEST_F(MqttIngest, EstimatesEqualTheOfflineAnswer) {
+  Broker broker(dir_);
+  const auto rows = pipeline_rows();
+  Pipeline pipeline(dir_, kSite, rows);
+  ASSERT_TRUE(pipeline.offline_ok);
+  ASSERT_GE(pipeline.expected, 8u);
+  // The detections carry the test's times, far from the wall clock.
+  GatewayProcess gw(dir_, broker.port, "gw.log", {"--max-clock-skew", "1e10"});
+  ASSERT_TRUE(gw.subscribed()) << gw.process.log();
+  std::this_thread::sleep_for(std::chrono::seconds(1));  // DDS discovery of the locator
+  Publisher pub(broker.port);
+  ASSERT_TRUE(pub.ok());
+  for (const auto& m : landmarc_json({rows.begin(), rows.end() - 1}, 10))
+    ASSERT_TRUE(pub.publish("landmarc/site", m));
+  std::this_thread::sleep_for(std::chrono::milliseconds(300));
+  ASSERT_TRUE(pub.publish("landmarc/site", landmarc_json({rows.back()}, 1).front()));
+  pipeline.expect_offline_answer(gw.process);
   EXPECT_EQ(gw.process.stop(), 0);
 }
 
