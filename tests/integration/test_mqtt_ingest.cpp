@@ -6,10 +6,12 @@
 #include <fmt/format.h>
 #include <gtest/gtest.h>
 #include <mosquitto.h>
+#include <pwd.h>
 #include <signal.h>
 
 #include <atomic>
 #include <fstream>
+#include <set>
 
 #include "gateway_probe.hpp"
 #include "ingest_metrics.hpp"
@@ -31,8 +33,11 @@ class Broker {
   explicit Broker(const fs::path& dir) : dir_(dir) {
     std::ofstream(dir / "mosquitto.conf") << fmt::format(
         "listener {} 127.0.0.1\nallow_anonymous true\npersistence true\n"
-        "persistence_location {}/\n",
-        port, dir.string());
+        "persistence_location {}/\n"
+        // Started as root, mosquitto would become user mosquitto and could
+        // not write its persistence file here.
+        "user {}\n",
+        port, dir.string(), ::getpwuid(::geteuid())->pw_name);
     start();
   }
   void start() {
@@ -135,7 +140,9 @@ class MqttIngest : public ::testing::Test {
                                        "AA:BB:CC:DD:EE:01,R3\nphone-anna,T1\n"
                                        "C4:7C:8D:00:00:01,T2\n";
   }
-  void TearDown() override { fs::remove_all(dir_); }
+  void TearDown() override {
+    if (!HasFailure()) fs::remove_all(dir_);
+  }
   fs::path dir_;
   static inline int n_ = 0;
 };
@@ -229,6 +236,48 @@ TEST_F(MqttIngest, WhatTheBrokerQueuedWhileTheGatewayWasKilledArrives) {
   EXPECT_EQ(got.size(), 21u) << second.process.log();
   for (int i = 0; i < 20; ++i) EXPECT_EQ(got.count({"R1", "REF1", -41.0 - i}), 1u) << i;
   EXPECT_NE(second.process.log().find("session resumed"), std::string::npos);
+}
+
+// The broker stopped and started again while detections stream in: every
+// detection a publisher had acknowledged arrives (QoS 1: perhaps twice,
+// never not at all), those queued for the gateway from the broker's
+// persistence, those not acknowledged yet resent by the publisher.
+TEST_F(MqttIngest, NoDetectionIsLostWhenTheBrokerRestartsMidStream) {
+  Broker broker(dir_);
+  ReadingsProbe probe(own_domain());
+  GatewayProcess gw(dir_, broker.port, "gw.log");
+  ASSERT_TRUE(gw.subscribed()) << gw.process.log();
+  constexpr int kMessages = 300;
+  std::atomic<int> acknowledged{0};
+  std::thread publisher([&] {
+    auto pub = std::make_unique<Publisher>(broker.port);
+    for (int i = 0; i < kMessages; ++i) {
+      const auto payload = fmt::format(R"({{"rssi":{}}})", -40 - i * 0.25);
+      // Until the broker acknowledged it, through its restart.
+      for (int attempt = 0; !pub->ok() || !pub->publish("espresense/devices/REF1/kitchen", payload);
+           ++attempt) {
+        if (attempt > 300) return;
+        std::this_thread::sleep_for(std::chrono::milliseconds(50));
+        pub = std::make_unique<Publisher>(broker.port);
+      }
+      acknowledged = i + 1;
+    }
+  });
+  while (acknowledged < kMessages / 3) std::this_thread::sleep_for(std::chrono::milliseconds(5));
+  broker.stop();
+  std::this_thread::sleep_for(std::chrono::milliseconds(500));
+  broker.start();
+  publisher.join();
+  ASSERT_EQ(acknowledged.load(), kMessages) << broker.log();
+  std::set<double> values;
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(60);
+  while (values.size() < kMessages && std::chrono::steady_clock::now() < deadline)
+    for (const auto& [r, t, v] : probe.wait_for("gw", kMessages, 0.5)) values.insert(v);
+  EXPECT_EQ(values.size(), static_cast<std::size_t>(kMessages)) << gw.process.log();
+  for (int i = 0; i < kMessages; ++i) EXPECT_EQ(values.count(-40 - i * 0.25), 1u) << i;
+  // The broker kept the gateway's session (and its queue) across the restart.
+  EXPECT_NE(gw.process.log().find("session resumed"), std::string::npos) << gw.process.log();
+  EXPECT_EQ(gw.process.stop(), 0);
 }
 
 TEST_F(MqttIngest, TheGatewayReconnectsWhenTheBrokerComesBack) {
