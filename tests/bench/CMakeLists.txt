@@ -39,3 +39,19 @@ add_executable(bench_algorithms bench_algorithms.cpp)
 target_link_libraries(bench_algorithms PRIVATE landmarc_core landmarc_warnings)
 target_compile_definitions(bench_algorithms PRIVATE
   LANDMARC_SITES_DIR="${PROJECT_SOURCE_DIR}/deploy/sites")
+
+# Live ingest: mosquitto's own QoS 1 delivery rate beside MQTT and HTTP
+# through the gateway into DDS, in one run (README: Readers over MQTT and HTTP).
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(MOSQUITTO REQUIRED IMPORTED_TARGET libmosquitto)
+add_executable(bench_ingest_mqtt bench_ingest_mqtt.cpp)
+target_link_libraries(bench_ingest_mqtt PRIVATE
+  landmarc_dds landmarc_process PkgConfig::MOSQUITTO PkgConfig::HTTPLIB fmt::fmt landmarc_warnings)
+target_compile_definitions(bench_ingest_mqtt PRIVATE
+  LANDMARC_SERVICE_DIR="${LANDMARC_SERVICE_BIN_DIR}"
+  LANDMARC_FIXTURES="${PROJECT_SOURCE_DIR}/tests/fixtures"
+  LANDMARC_QOS_FILE="${PROJECT_SOURCE_DIR}/deploy/qos/landmarc_qos.xml")
+add_dependencies(bench_ingest_mqtt landmarc-gateway)
+add_test(NAME bench_ingest_mqtt_smoke
+  COMMAND bench_ingest_mqtt --messages 50 --batch 10 --repeats 1)
+set_tests_properties(bench_ingest_mqtt_smoke PROPERTIES LABELS bench TIMEOUT 120)

@@ -241,6 +241,9 @@ class HttpSource final : public Source {
       ::setsockopt(sock, SOL_SOCKET, SO_REUSEADDR, &yes, sizeof yes);
     });
     s.set_payload_max_length(o.max_body_bytes);
+    // Answers are small: without it, each would wait for the client's
+    // delayed ACK (tens of ms per request on a keep-alive connection).
+    s.set_tcp_nodelay(true);
     const auto stall = static_cast<time_t>(std::max(1.0, o.stall_timeout_s));
     s.set_read_timeout(stall);
     s.set_write_timeout(stall);
