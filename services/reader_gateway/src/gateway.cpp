@@ -9,6 +9,7 @@
 #include <thread>
 
 #include "batcher.hpp"
+#include "landmarc/cli_checks.hpp"
 #include "landmarc/csv.hpp"
 
 namespace landmarc::gateway {
@@ -53,20 +54,20 @@ void add_gateway_options(CLI::App& app, GatewayOptions& o) {
       ->capture_default_str();
   app.add_option("--rate", o.rate,
                  "replay: pace at this many detections per second instead of by time_s")
-      ->check(CLI::NonNegativeNumber);
+      ->check(cli_checks::NonNegative);
   app.add_option("--clock-origin", o.clock_origin_s,
                  "sim: Unix time (s) at which site time 0 was, so that a restarted gateway goes "
                  "on with the site clock instead of starting again at 0 (default: at start)")
-      ->check(CLI::NonNegativeNumber);
+      ->check(cli_checks::NonNegative);
   app.add_option("--max-clock-skew", o.max_clock_skew_s,
                  "network sources: a detection whose time_s is further than this many seconds "
                  "from its receive time is rejected (clock_skew)")
       ->capture_default_str()
-      ->check(CLI::PositiveNumber);
+      ->check(cli_checks::Positive);
   app.add_option("--idle-timeout", o.idle_timeout_s,
                  "tcp: seconds a connection may go without a complete line or frame")
       ->capture_default_str()
-      ->check(CLI::PositiveNumber);
+      ->check(cli_checks::Positive);
   app.add_option(
       "--listen", o.listen,
       "tcp: HOST:PORT for the text line protocol (repeatable); http: HOST:PORT to serve");
@@ -82,7 +83,7 @@ void add_gateway_options(CLI::App& app, GatewayOptions& o) {
                  "tcp: seconds a frame or line may take from its first byte to its last, and a "
                  "new connection for its TLS handshake and its authentication")
       ->capture_default_str()
-      ->check(CLI::PositiveNumber);
+      ->check(cli_checks::Positive);
   app.add_option("--max-connections", o.max_connections, "tcp/http: concurrent connections")
       ->capture_default_str()
       ->check(CLI::Range(1, 65536));
@@ -145,12 +146,12 @@ void add_gateway_options(CLI::App& app, GatewayOptions& o) {
       ->capture_default_str()
       ->check(CLI::Range(0.0, 10000.0));
   app.add_option("--duration", o.duration_s, "sim: stop after this much site time (0: never)")
-      ->check(CLI::NonNegativeNumber);
+      ->check(cli_checks::NonNegative);
   app.add_option("--seed", o.seed, "sim: random seed")->capture_default_str();
   app.add_option("--truth-period", o.truth_period_s,
                  "sim: site seconds between ground-truth samples")
       ->capture_default_str()
-      ->check(CLI::PositiveNumber);
+      ->check(cli_checks::Positive);
   app.add_flag("!--no-wait", o.wait_for_subscriber,
                "replay/sim: start at once instead of waiting for an aggregator");
   // Readings are VOLATILE: a subscriber that is not matched yet misses them.
@@ -158,7 +159,7 @@ void add_gateway_options(CLI::App& app, GatewayOptions& o) {
   app.add_option("--wait-readers", o.wait_readers,
                  "replay/sim: readings subscribers (aggregator, monitor) to wait for")
       ->capture_default_str()
-      ->check(CLI::PositiveNumber);
+      ->check(cli_checks::Positive);
 }
 
 Gateway::Gateway(const dds::CommonOptions& common, const GatewayOptions& options, Site site)
@@ -190,20 +191,23 @@ Gateway::Gateway(const dds::CommonOptions& common, const GatewayOptions& options
   ingest_ = std::make_unique<LiveIngest>(site_, counters_, options_.max_clock_skew_s);
   // Before DDS: a bad tokens file, certificate or address fails fast.
   source_ = kind_->make(SourceContext{options_, site_, counters_, *ingest_, speed_});
-  node_ = std::make_unique<dds::Node>(
-      dds::NodeOptions{common_.domain, "landmarc-gateway/" + common_.id, common_.transport});
-  batcher_ = std::make_unique<Batcher>(*node_, common_.id, counters_, options_.batch_size,
+  host_ = std::make_unique<dds::ServiceHost>(
+      dds::HostOptions{{common_.domain, "landmarc-gateway/" + common_.id, common_.transport},
+                       "gateway",
+                       common_.id,
+                       options_.http});
+  batcher_ = std::make_unique<Batcher>(host_->node(), common_.id, counters_, options_.batch_size,
                                        options_.flush_ms, site_);
-  truth_writer_ = node_->writer<bus::TruthPositionPubSubType>(dds::kTruth);
-  health_ = std::make_unique<dds::HealthPublisher>(*node_, "gateway", common_.id);
-  observer_ = std::make_unique<obs::ServiceObserver>("gateway", options_.http, [this] {
+  truth_writer_ = host_->node().writer<bus::TruthPositionPubSubType>(dds::kTruth);
+  host_->observe([this] {
     if (!running_) return obs::Health{false, "not running"};
     if (batcher_->writer().matched() == 0)
       return obs::Health{false, fmt::format("no aggregator matched on {}", dds::kReadings.topic)};
     return obs::Health{true, fmt::format("{} detections out", counters_.detections_out.load())};
   });
-  observer_->watch_output("detections out", [this] { return counters_.detections_out.load(); });
-  observer_->on_scrape([this](obs::ServiceMetrics& m) {
+  auto& observer = host_->observer();
+  observer.watch_output("detections out", [this] { return counters_.detections_out.load(); });
+  observer.on_scrape([this](obs::ServiceMetrics& m) {
     obs::mirror(m.detections_in(), counters_.detections_in.load());
     obs::mirror(m.detections_out(), counters_.detections_out.load());
     // One series per cause label; causes without a label of their own add
@@ -225,17 +229,17 @@ Gateway::Gateway(const dds::CommonOptions& common, const GatewayOptions& options
 }
 
 Gateway::~Gateway() {
-  observer_.reset();
+  // HTTP first, then the source (its threads write to the batcher), then
+  // the participant with every endpoint.
+  if (host_) host_->stop_observer();
   source_.reset();
-  health_.reset();
-  batcher_.reset();
-  node_.reset();
+  host_.reset();
 }
 
 std::vector<int> Gateway::bound_ports() const { return source_->ports(); }
 
 void Gateway::heartbeat(bool force) {
-  health_->maybe_publish(
+  host_->health().maybe_publish(
       counters_.detections_out.load(), counters_.rejected.load(),
       fmt::format("{}: {} in, {} published in {} batches, {} rejected", options_.source,
                   counters_.detections_in.load(), counters_.detections_out.load(),
@@ -282,12 +286,19 @@ void Gateway::drain() {
 }
 
 int Gateway::run(dds::StopSource& stop) {
-  observer_->start();
+  // The source runs its own loop on this thread (the host's dispatcher has
+  // no readers to wait on); the host owns the participant, heartbeat and
+  // HTTP, and their order.
+  host_->observer().start();
   running_ = true;
-  const int rc = source_->run(*this, stop);
-  running_ = false;
-  observer_->stop();
-  return rc;
+  struct Stopped {
+    Gateway& g;
+    ~Stopped() {
+      g.running_ = false;
+      g.host_->stop_observer();
+    }
+  } stopped{*this};
+  return source_->run(*this, stop);
 }
 
 int gateway_main(int argc, char** argv) {

@@ -11,6 +11,7 @@
 #include "landmarc/dds/health.hpp"
 #include "landmarc/dds/node.hpp"
 #include "landmarc/dds/service.hpp"
+#include "landmarc/dds/service_host.hpp"
 #include "landmarc/gateway/counters.hpp"
 #include "landmarc/gateway/ingest.hpp"
 #include "landmarc/gateway/live_ingest.hpp"
@@ -88,13 +89,12 @@ class Gateway final : private SourceHost {
   GatewayCounters counters_;
   std::unique_ptr<LiveIngest> ingest_;
   std::unique_ptr<Source> source_;
-  std::unique_ptr<dds::Node> node_;
   std::unique_ptr<Batcher> batcher_;
   dds::Writer<bus::TruthPosition> truth_writer_;
-  std::unique_ptr<dds::HealthPublisher> health_;
   double speed_ = 1;  // 0 = as fast as possible
-  std::unique_ptr<obs::ServiceObserver> observer_;
   std::atomic<bool> running_{false};
+  // Last, so destroyed first: HTTP stopped before anything it reads goes.
+  std::unique_ptr<dds::ServiceHost> host_;
 };
 
 int gateway_main(int argc, char** argv);
