@@ -118,7 +118,8 @@ pkg_check_modules(MOSQUITTO REQUIRED IMPORTED_TARGET libmosquitto)
 add_executable(services_mqtt_tests test_mqtt_ingest.cpp)
 target_link_libraries(services_mqtt_tests PRIVATE
   landmarc_dds landmarc_core PkgConfig::MOSQUITTO GTest::gtest_main fmt::fmt landmarc_warnings)
-target_compile_definitions(services_mqtt_tests PRIVATE ${_integration_defs})
+target_compile_definitions(services_mqtt_tests PRIVATE ${_integration_defs}
+  LANDMARC_OPENSSL="${LANDMARC_OPENSSL_PROGRAM}")
 add_dependencies(services_mqtt_tests landmarc landmarc-gateway landmarc-aggregator landmarc-locator
   location_recorder)
 gtest_discover_tests(services_mqtt_tests PROPERTIES LABELS integration TIMEOUT 180

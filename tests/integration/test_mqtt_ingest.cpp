@@ -9,6 +9,7 @@
 #include <pwd.h>
 #include <signal.h>
 
+#include <algorithm>
 #include <atomic>
 #include <fstream>
 #include <set>
@@ -19,6 +20,7 @@
 #include "landmarc/dds/service.hpp"
 #include "pipeline_support.hpp"
 #include "tcp_support.hpp"
+#include "test_pki.hpp"
 
 namespace landmarc::test {
 namespace {
@@ -30,14 +32,15 @@ const std::string kSite = LANDMARC_FIXTURES "/small-rssi-ble.json";
 // mosquitto on a free loopback port, with persistence in `dir`.
 class Broker {
  public:
-  explicit Broker(const fs::path& dir) : dir_(dir) {
+  // `more`: further configuration (another listener, ...).
+  explicit Broker(const fs::path& dir, const std::string& more = {}) : dir_(dir) {
     std::ofstream(dir / "mosquitto.conf") << fmt::format(
-        "listener {} 127.0.0.1\nallow_anonymous true\npersistence true\n"
+        "allow_anonymous true\npersistence true\n"
         "persistence_location {}/\n"
         // Started as root, mosquitto would become user mosquitto and could
         // not write its persistence file here.
-        "user {}\n",
-        port, dir.string(), ::getpwuid(::geteuid())->pw_name);
+        "user {}\nlistener {} 127.0.0.1\n{}",
+        dir.string(), ::getpwuid(::geteuid())->pw_name, port, more);
     start();
   }
   void start() {
@@ -106,8 +109,6 @@ class GatewayProcess {
                                   LANDMARC_QOS_FILE,
                                   "--source",
                                   "mqtt",
-                                  "--mqtt-url",
-                                  fmt::format("mqtt://127.0.0.1:{}", broker_port),
                                   "--mqtt-subscribe",
                                   "espresense/devices/#=espresense",
                                   "--mqtt-subscribe",
@@ -122,6 +123,8 @@ class GatewayProcess {
                                   std::to_string(http_port),
                                   "--log-level",
                                   "debug"};
+    if (std::find(extra.begin(), extra.end(), "--mqtt-url") == extra.end())
+      args.insert(args.end(), {"--mqtt-url", fmt::format("mqtt://127.0.0.1:{}", broker_port)});
     args.insert(args.end(), extra.begin(), extra.end());
     process = Process(service("landmarc-gateway"), args, dir / log);
   }
@@ -212,6 +215,30 @@ TEST_F(MqttIngest, EstimatesEqualTheOfflineAnswer) {
   ASSERT_TRUE(pub.publish("landmarc/site", landmarc_json({rows.back()}, 1).front()));
   pipeline.expect_offline_answer(gw.process);
   EXPECT_EQ(gw.process.stop(), 0);
+}
+
+// mqtts: a gateway whose --mqtt-ca did not sign the broker's certificate
+// does not connect; with the right CA it does and detections flow.
+TEST_F(MqttIngest, TlsWithAWrongCaIsRefused) {
+  Pki pki;
+  ASSERT_TRUE(make_pki(dir_, pki));
+  const int tls_port = free_port();
+  Broker broker(dir_,
+                fmt::format("listener {} 127.0.0.1\ncafile {}\ncertfile {}\nkeyfile {}\n", tls_port,
+                            pki.ca.string(), pki.server_cert.string(), pki.server_key.string()));
+  ReadingsProbe probe(own_domain());
+  const auto url = fmt::format("mqtts://127.0.0.1:{}", tls_port);
+  GatewayProcess wrong(dir_, broker.port, "gw-wrong.log",
+                       {"--mqtt-url", url, "--mqtt-ca", pki.rogue_cert.string()});
+  GatewayProcess right(dir_, broker.port, "gw-right.log",
+                       {"--mqtt-url", url, "--mqtt-ca", pki.ca.string()});
+  ASSERT_TRUE(right.subscribed()) << right.process.log() << broker.log();
+  ASSERT_TRUE(wait_for_log(wrong.process, "cannot connect", 20)) << wrong.process.log();
+  Publisher pub(broker.port);  // the plain listener
+  ASSERT_TRUE(pub.publish("espresense/devices/REF1/kitchen", R"({"rssi":-40})"));
+  // From the right one: the wrong one never connected.
+  EXPECT_EQ(probe.wait_for("gw", 1), (PublishedSet{{"R1", "REF1", -40}}));
+  EXPECT_EQ(wrong.process.log().find("mqtt: connected"), std::string::npos) << wrong.process.log();
 }
 
 TEST_F(MqttIngest, WhatTheBrokerQueuedWhileTheGatewayWasKilledArrives) {
