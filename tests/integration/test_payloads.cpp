@@ -3,6 +3,8 @@
 
 #include <gtest/gtest.h>
 
+#include <cmath>
+
 #include "landmarc/gateway/payloads.hpp"
 
 namespace landmarc::gateway {
@@ -110,6 +112,59 @@ TEST_F(Payloads, LandmarcFormatOneOrMany) {
   EXPECT_EQ(decode(PayloadFormat::Landmarc, "t", R"({"reader_id":"R1","tag_id":"A","value":1})")
                 .detections.size(),
             1u);
+}
+
+// The LANDMARC array's fast scanner and the general JSON parser agree: the
+// same bodies with a member that only the general parser takes (an escaped
+// string) decode to the same detections and rejects.
+TEST_F(Payloads, LandmarcFastScanAgreesWithTheJsonParser) {
+  const std::vector<std::string> objects{
+      R"("reader_id":"R1","tag_id":"T1","value":-50,"time_s":999.5)",
+      R"("tag_id":"REF1", "value" : -51.25e0 ,"reader_id":"kitchen")",
+      R"("reader_id":"R9","tag_id":"T1","value":-52)",
+      R"("reader_id":"R2","tag_id":"","value":-53)",
+      R"("reader_id":"R2","tag_id":"T2","value":-0,"time_s":1E3,"rssi@1m":-59,"name":"x")",
+      R"("reader_id":"R1","tag_id":"T1","value":12345678901234567890,"time_s":0.1)",
+      R"("reader_id":"R1","tag_id":"T1","value":-60.0000000000000001)",
+  };
+  auto same = [&](const std::string& fast, const std::string& general) {
+    const auto a = decode(PayloadFormat::Landmarc, "t", fast);
+    const auto b = decode(PayloadFormat::Landmarc, "t", general);
+    ASSERT_EQ(a.detections.size(), b.detections.size()) << fast;
+    for (std::size_t i = 0; i < a.detections.size(); ++i) {
+      EXPECT_EQ(a.detections[i].reader, b.detections[i].reader) << fast;
+      EXPECT_EQ(a.detections[i].tag_id, b.detections[i].tag_id) << fast;
+      EXPECT_EQ(std::signbit(a.detections[i].value), std::signbit(b.detections[i].value)) << fast;
+      EXPECT_EQ(a.detections[i].value, b.detections[i].value) << fast;
+      EXPECT_EQ(a.detections[i].time_s, b.detections[i].time_s) << fast;
+    }
+    EXPECT_EQ(a.rejects, b.rejects) << fast;
+  };
+  std::string fast = "[", general = "[";
+  for (const auto& o : objects) {
+    same("{" + o + "}", "{" + o + R"(,"pad":"\u0020"})");
+    fast += (fast.size() > 1 ? ",{" : "{") + o + "}";
+    general += (general.size() > 1 ? ",{" : "{") + o + R"(,"pad":"\u0020"})";
+  }
+  same(fast + "]", general + "]");
+  same(" [ ] ", "[]");
+  // Not taken by the scanner, decided by the parser as before.
+  auto first_reject = [&](const char* body) {
+    const auto r = decode(PayloadFormat::Landmarc, "t", body);
+    return r.rejects.empty() ? Reject::None : r.rejects.front().first;
+  };
+  EXPECT_EQ(first_reject(R"({"reader_id":"R1","tag_id":"T1","value":"-50"})"), Reject::WrongType);
+  EXPECT_EQ(first_reject(R"({"reader_id":"R1","tag_id":"T1","value":1e999})"),
+            Reject::MalformedJson);
+  EXPECT_EQ(first_reject(R"([{"reader_id":"R1","tag_id":"T1","value":-50},])"),
+            Reject::MalformedJson);
+  EXPECT_EQ(first_reject(R"({})"), Reject::MissingField);
+  EXPECT_EQ(first_reject("[1]"), Reject::WrongType);
+  // A repeated member: the JSON parser keeps the last.
+  const auto twice = decode(PayloadFormat::Landmarc, "t",
+                            R"({"reader_id":"R1","tag_id":"T1","value":-50,"value":-1})");
+  ASSERT_EQ(twice.detections.size(), 1u);
+  EXPECT_EQ(twice.detections[0].value, -1);
 }
 
 TEST_F(Payloads, EachKindOfBadPayloadHasItsCause) {

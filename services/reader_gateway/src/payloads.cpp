@@ -2,6 +2,7 @@
 
 #include <fmt/format.h>
 
+#include <charconv>
 #include <cmath>
 #include <fstream>
 #include <nlohmann/json.hpp>
@@ -74,6 +75,153 @@ IdMap IdMap::load(const std::string& path) {
 }
 
 namespace {
+
+// The LANDMARC array as bridges send it in bulk, without building a JSON
+// document: flat objects of reader_id, tag_id (plain strings), value and
+// time_s (numbers) and other string or number members. Anything else — an
+// escape, a byte above 0x7f, a nested value, a missing or repeated field, a
+// number out of range — returns false and the general parser decides, so
+// both give the same detections and the same rejects.
+class LandmarcScanner {
+ public:
+  struct Item {
+    std::string_view reader, tag;
+    double value = 0;
+    std::optional<double> time_s;
+  };
+  explicit LandmarcScanner(std::string_view s) : s_(s) {}
+
+  bool scan(std::vector<Item>& items) {
+    items.clear();
+    ws();
+    if (peek() == '{') {
+      if (!object(items)) return false;
+    } else if (peek() == '[') {
+      ++i_;
+      ws();
+      if (peek() == ']') {
+        ++i_;
+      } else {
+        while (true) {
+          ws();
+          if (peek() != '{' || !object(items)) return false;
+          ws();
+          if (peek() == ',') {
+            ++i_;
+            continue;
+          }
+          if (peek() != ']') return false;
+          ++i_;
+          break;
+        }
+      }
+    } else {
+      return false;
+    }
+    ws();
+    return i_ == s_.size();
+  }
+
+ private:
+  char peek() const { return i_ < s_.size() ? s_[i_] : '\0'; }
+  void ws() {
+    while (i_ < s_.size() && (s_[i_] == ' ' || s_[i_] == '\t' || s_[i_] == '\n' || s_[i_] == '\r'))
+      ++i_;
+  }
+  bool string(std::string_view& out) {
+    if (peek() != '"') return false;
+    const auto start = ++i_;
+    while (i_ < s_.size()) {
+      const auto c = static_cast<unsigned char>(s_[i_]);
+      if (c == '"') {
+        out = s_.substr(start, i_ - start);
+        ++i_;
+        return true;
+      }
+      if (c == '\\' || c < 0x20 || c >= 0x80) return false;
+      ++i_;
+    }
+    return false;
+  }
+  bool number(double& out) {
+    const auto start = i_;
+    bool integer = true;
+    if (peek() == '-') ++i_;
+    if (peek() == '0') {
+      ++i_;
+    } else if (peek() >= '1' && peek() <= '9') {
+      while (peek() >= '0' && peek() <= '9') ++i_;
+    } else {
+      return false;
+    }
+    if (peek() == '.') {
+      integer = false;
+      ++i_;
+      if (!(peek() >= '0' && peek() <= '9')) return false;
+      while (peek() >= '0' && peek() <= '9') ++i_;
+    }
+    if (peek() == 'e' || peek() == 'E') {
+      integer = false;
+      ++i_;
+      if (peek() == '+' || peek() == '-') ++i_;
+      if (!(peek() >= '0' && peek() <= '9')) return false;
+      while (peek() >= '0' && peek() <= '9') ++i_;
+    }
+    const auto r = std::from_chars(s_.data() + start, s_.data() + i_, out);
+    if (r.ec != std::errc() || r.ptr != s_.data() + i_ || !std::isfinite(out)) return false;
+    if (integer && out == 0) out = 0;  // "-0" is the integer 0, as for the JSON parser
+    return true;
+  }
+  bool object(std::vector<Item>& items) {
+    ++i_;  // '{'
+    Item item;
+    bool reader = false, tag = false, value = false;
+    ws();
+    if (peek() == '}') return false;  // no fields: the general parser's MissingField
+    while (true) {
+      std::string_view key, text;
+      double number_value = 0;
+      ws();
+      if (!string(key)) return false;
+      ws();
+      if (peek() != ':') return false;
+      ++i_;
+      ws();
+      const bool is_string = peek() == '"';
+      if (is_string ? !string(text) : !number(number_value)) return false;
+      if (key == "reader_id" || key == "tag_id") {
+        bool& seen = key == "reader_id" ? reader : tag;
+        if (seen || !is_string) return false;
+        seen = true;
+        (key == "reader_id" ? item.reader : item.tag) = text;
+      } else if (key == "value" || key == "time_s") {
+        if (is_string) return false;
+        if (key == "value") {
+          if (value) return false;
+          value = true;
+          item.value = number_value;
+        } else {
+          if (item.time_s) return false;
+          item.time_s = number_value;
+        }
+      }
+      ws();
+      if (peek() == ',') {
+        ++i_;
+        continue;
+      }
+      if (peek() != '}') return false;
+      ++i_;
+      break;
+    }
+    if (!reader || !tag || !value) return false;
+    items.push_back(item);
+    return true;
+  }
+
+  std::string_view s_;
+  std::size_t i_ = 0;
+};
 
 // One decoded payload's context: where detections and rejects go.
 struct Decoder {
@@ -249,6 +397,18 @@ void decode_payload(PayloadFormat format, std::string_view topic, std::string_vi
                     std::string_view default_reader, const Site& site, const IdMap& ids,
                     double receive_s, DecodeResult& out) {
   Decoder dec{site, ids, receive_s, out};
+  if (format == PayloadFormat::Landmarc) {
+    thread_local std::vector<LandmarcScanner::Item> items;
+    if (LandmarcScanner(payload).scan(items)) {
+      for (const auto& item : items) {
+        RawDetection d;
+        d.value = item.value;
+        d.time_s = item.time_s.value_or(receive_s);
+        if (dec.resolve(item.reader, item.tag, false, d)) out.detections.push_back(std::move(d));
+      }
+      return;
+    }
+  }
   // No exceptions for bad input; a depth limit is not needed as the
   // parser's recursion is bounded by the payload size limit of the source.
   Json body = Json::parse(payload.begin(), payload.end(), nullptr, /*allow_exceptions=*/false);
