@@ -6,15 +6,21 @@
 #include <fmt/format.h>
 #include <gtest/gtest.h>
 #include <mosquitto.h>
+#include <pwd.h>
 #include <signal.h>
 
+#include <algorithm>
 #include <atomic>
 #include <fstream>
+#include <set>
 
 #include "gateway_probe.hpp"
+#include "ingest_metrics.hpp"
+#include "ingest_pipeline.hpp"
 #include "landmarc/dds/service.hpp"
 #include "pipeline_support.hpp"
 #include "tcp_support.hpp"
+#include "test_pki.hpp"
 
 namespace landmarc::test {
 namespace {
@@ -23,33 +29,18 @@ namespace fs = std::filesystem;
 
 const std::string kSite = LANDMARC_FIXTURES "/small-rssi-ble.json";
 
-double metric(int port, const std::string& series) {
-  const auto text = http_get(port, "/metrics");
-  const auto at = text.find("\n" + series + " ");
-  if (at == std::string::npos) return -1;
-  return std::stod(text.substr(at + series.size() + 2));
-}
-
-double wait_metric(int port, const std::string& series, double expected) {
-  double v = -1;
-  for (int i = 0; i < 200 && (v = metric(port, series)) != expected; ++i)
-    std::this_thread::sleep_for(std::chrono::milliseconds(50));
-  return v;
-}
-
-std::string rejected(const std::string& cause) {
-  return fmt::format(R"(landmarc_detections_rejected_total{{service="gateway",cause="{}"}})",
-                     cause);
-}
-
 // mosquitto on a free loopback port, with persistence in `dir`.
 class Broker {
  public:
-  explicit Broker(const fs::path& dir) : dir_(dir) {
+  // `more`: further configuration (another listener, ...).
+  explicit Broker(const fs::path& dir, const std::string& more = {}) : dir_(dir) {
     std::ofstream(dir / "mosquitto.conf") << fmt::format(
-        "listener {} 127.0.0.1\nallow_anonymous true\npersistence true\n"
-        "persistence_location {}/\n",
-        port, dir.string());
+        "allow_anonymous true\npersistence true\n"
+        "persistence_location {}/\n"
+        // Started as root, mosquitto would become user mosquitto and could
+        // not write its persistence file here.
+        "user {}\nlistener {} 127.0.0.1\n{}",
+        dir.string(), ::getpwuid(::geteuid())->pw_name, port, more);
     start();
   }
   void start() {
@@ -118,8 +109,6 @@ class GatewayProcess {
                                   LANDMARC_QOS_FILE,
                                   "--source",
                                   "mqtt",
-                                  "--mqtt-url",
-                                  fmt::format("mqtt://127.0.0.1:{}", broker_port),
                                   "--mqtt-subscribe",
                                   "espresense/devices/#=espresense",
                                   "--mqtt-subscribe",
@@ -134,6 +123,8 @@ class GatewayProcess {
                                   std::to_string(http_port),
                                   "--log-level",
                                   "debug"};
+    if (std::find(extra.begin(), extra.end(), "--mqtt-url") == extra.end())
+      args.insert(args.end(), {"--mqtt-url", fmt::format("mqtt://127.0.0.1:{}", broker_port)});
     args.insert(args.end(), extra.begin(), extra.end());
     process = Process(service("landmarc-gateway"), args, dir / log);
   }
@@ -152,7 +143,9 @@ class MqttIngest : public ::testing::Test {
                                        "AA:BB:CC:DD:EE:01,R3\nphone-anna,T1\n"
                                        "C4:7C:8D:00:00:01,T2\n";
   }
-  void TearDown() override { fs::remove_all(dir_); }
+  void TearDown() override {
+    if (!HasFailure()) fs::remove_all(dir_);
+  }
   fs::path dir_;
   static inline int n_ = 0;
 };
@@ -202,6 +195,52 @@ TEST_F(MqttIngest, EachFormatArrivesAndBadMessagesAreCountedByCause) {
   EXPECT_EQ(gw.process.stop(), 0);
 }
 
+// MQTT -> gateway -> aggregator -> locator gives what `landmarc locate`
+// gives on the same detections as a CSV.
+TEST_F(MqttIngest, EstimatesEqualTheOfflineAnswer) {
+  Broker broker(dir_);
+  const auto rows = pipeline_rows();
+  Pipeline pipeline(dir_, kSite, rows);
+  ASSERT_TRUE(pipeline.offline_ok);
+  ASSERT_GE(pipeline.expected, 8u);
+  // The detections carry the test's times, far from the wall clock.
+  GatewayProcess gw(dir_, broker.port, "gw.log", {"--max-clock-skew", "1e10"});
+  ASSERT_TRUE(gw.subscribed()) << gw.process.log();
+  std::this_thread::sleep_for(std::chrono::seconds(1));  // DDS discovery of the locator
+  Publisher pub(broker.port);
+  ASSERT_TRUE(pub.ok());
+  for (const auto& m : landmarc_json({rows.begin(), rows.end() - 1}, 10))
+    ASSERT_TRUE(pub.publish("landmarc/site", m));
+  std::this_thread::sleep_for(std::chrono::milliseconds(300));
+  ASSERT_TRUE(pub.publish("landmarc/site", landmarc_json({rows.back()}, 1).front()));
+  pipeline.expect_offline_answer(gw.process);
+  EXPECT_EQ(gw.process.stop(), 0);
+}
+
+// mqtts: a gateway whose --mqtt-ca did not sign the broker's certificate
+// does not connect; with the right CA it does and detections flow.
+TEST_F(MqttIngest, TlsWithAWrongCaIsRefused) {
+  Pki pki;
+  ASSERT_TRUE(make_pki(dir_, pki));
+  const int tls_port = free_port();
+  Broker broker(dir_,
+                fmt::format("listener {} 127.0.0.1\ncafile {}\ncertfile {}\nkeyfile {}\n", tls_port,
+                            pki.ca.string(), pki.server_cert.string(), pki.server_key.string()));
+  ReadingsProbe probe(own_domain());
+  const auto url = fmt::format("mqtts://127.0.0.1:{}", tls_port);
+  GatewayProcess wrong(dir_, broker.port, "gw-wrong.log",
+                       {"--mqtt-url", url, "--mqtt-ca", pki.rogue_cert.string()});
+  GatewayProcess right(dir_, broker.port, "gw-right.log",
+                       {"--mqtt-url", url, "--mqtt-ca", pki.ca.string()});
+  ASSERT_TRUE(right.subscribed()) << right.process.log() << broker.log();
+  ASSERT_TRUE(wait_for_log(wrong.process, "cannot connect", 20)) << wrong.process.log();
+  Publisher pub(broker.port);  // the plain listener
+  ASSERT_TRUE(pub.publish("espresense/devices/REF1/kitchen", R"({"rssi":-40})"));
+  // From the right one: the wrong one never connected.
+  EXPECT_EQ(probe.wait_for("gw", 1), (PublishedSet{{"R1", "REF1", -40}}));
+  EXPECT_EQ(wrong.process.log().find("mqtt: connected"), std::string::npos) << wrong.process.log();
+}
+
 TEST_F(MqttIngest, WhatTheBrokerQueuedWhileTheGatewayWasKilledArrives) {
   Broker broker(dir_);
   ReadingsProbe probe(own_domain());
@@ -224,6 +263,48 @@ TEST_F(MqttIngest, WhatTheBrokerQueuedWhileTheGatewayWasKilledArrives) {
   EXPECT_EQ(got.size(), 21u) << second.process.log();
   for (int i = 0; i < 20; ++i) EXPECT_EQ(got.count({"R1", "REF1", -41.0 - i}), 1u) << i;
   EXPECT_NE(second.process.log().find("session resumed"), std::string::npos);
+}
+
+// The broker stopped and started again while detections stream in: every
+// detection a publisher had acknowledged arrives (QoS 1: perhaps twice,
+// never not at all), those queued for the gateway from the broker's
+// persistence, those not acknowledged yet resent by the publisher.
+TEST_F(MqttIngest, NoDetectionIsLostWhenTheBrokerRestartsMidStream) {
+  Broker broker(dir_);
+  ReadingsProbe probe(own_domain());
+  GatewayProcess gw(dir_, broker.port, "gw.log");
+  ASSERT_TRUE(gw.subscribed()) << gw.process.log();
+  constexpr int kMessages = 300;
+  std::atomic<int> acknowledged{0};
+  std::thread publisher([&] {
+    auto pub = std::make_unique<Publisher>(broker.port);
+    for (int i = 0; i < kMessages; ++i) {
+      const auto payload = fmt::format(R"({{"rssi":{}}})", -40 - i * 0.25);
+      // Until the broker acknowledged it, through its restart.
+      for (int attempt = 0; !pub->ok() || !pub->publish("espresense/devices/REF1/kitchen", payload);
+           ++attempt) {
+        if (attempt > 300) return;
+        std::this_thread::sleep_for(std::chrono::milliseconds(50));
+        pub = std::make_unique<Publisher>(broker.port);
+      }
+      acknowledged = i + 1;
+    }
+  });
+  while (acknowledged < kMessages / 3) std::this_thread::sleep_for(std::chrono::milliseconds(5));
+  broker.stop();
+  std::this_thread::sleep_for(std::chrono::milliseconds(500));
+  broker.start();
+  publisher.join();
+  ASSERT_EQ(acknowledged.load(), kMessages) << broker.log();
+  std::set<double> values;
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(60);
+  while (values.size() < kMessages && std::chrono::steady_clock::now() < deadline)
+    for (const auto& [r, t, v] : probe.wait_for("gw", kMessages, 0.5)) values.insert(v);
+  EXPECT_EQ(values.size(), static_cast<std::size_t>(kMessages)) << gw.process.log();
+  for (int i = 0; i < kMessages; ++i) EXPECT_EQ(values.count(-40 - i * 0.25), 1u) << i;
+  // The broker kept the gateway's session (and its queue) across the restart.
+  EXPECT_NE(gw.process.log().find("session resumed"), std::string::npos) << gw.process.log();
+  EXPECT_EQ(gw.process.stop(), 0);
 }
 
 TEST_F(MqttIngest, TheGatewayReconnectsWhenTheBrokerComesBack) {

@@ -9,6 +9,7 @@
 #include <thread>
 
 #include "batcher.hpp"
+#include "landmarc/cli_checks.hpp"
 #include "landmarc/csv.hpp"
 
 namespace landmarc::gateway {
@@ -53,21 +54,23 @@ void add_gateway_options(CLI::App& app, GatewayOptions& o) {
       ->capture_default_str();
   app.add_option("--rate", o.rate,
                  "replay: pace at this many detections per second instead of by time_s")
-      ->check(CLI::NonNegativeNumber);
+      ->check(cli_checks::NonNegative);
   app.add_option("--clock-origin", o.clock_origin_s,
                  "sim: Unix time (s) at which site time 0 was, so that a restarted gateway goes "
                  "on with the site clock instead of starting again at 0 (default: at start)")
-      ->check(CLI::NonNegativeNumber);
+      ->check(cli_checks::NonNegative);
   app.add_option("--max-clock-skew", o.max_clock_skew_s,
                  "network sources: a detection whose time_s is further than this many seconds "
                  "from its receive time is rejected (clock_skew)")
       ->capture_default_str()
-      ->check(CLI::PositiveNumber);
+      ->check(cli_checks::Positive);
   app.add_option("--idle-timeout", o.idle_timeout_s,
                  "tcp: seconds a connection may go without a complete line or frame")
       ->capture_default_str()
-      ->check(CLI::PositiveNumber);
-  app.add_option("--listen", o.listen, "tcp: HOST:PORT for the text line protocol (repeatable)");
+      ->check(cli_checks::Positive);
+  app.add_option(
+      "--listen", o.listen,
+      "tcp: HOST:PORT for the text line protocol (repeatable); http: HOST:PORT to serve");
   app.add_option("--listen-proto", o.listen_proto,
                  "tcp: HOST:PORT for length-delimited Protobuf ReaderReport frames (repeatable)");
   app.add_option("--max-frame-bytes", o.max_frame_bytes, "tcp: larger frames close the connection")
@@ -80,24 +83,34 @@ void add_gateway_options(CLI::App& app, GatewayOptions& o) {
                  "tcp: seconds a frame or line may take from its first byte to its last, and a "
                  "new connection for its TLS handshake and its authentication")
       ->capture_default_str()
-      ->check(CLI::PositiveNumber);
-  app.add_option("--max-connections", o.max_connections, "tcp: concurrent connections")
+      ->check(cli_checks::Positive);
+  app.add_option("--max-connections", o.max_connections, "tcp/http: concurrent connections")
       ->capture_default_str()
       ->check(CLI::Range(1, 65536));
   app.add_option("--max-connections-per-address", o.max_connections_per_address,
                  "tcp: concurrent connections from one peer address")
       ->capture_default_str()
       ->check(CLI::Range(1, 65536));
-  app.add_option("--allow", o.allow,
-                 "tcp: accept connections only from this CIDR range, e.g. 10.0.0.0/8 or ::1/128 "
-                 "(repeatable; default: any address)");
+  app.add_option("--http-threads", o.http_threads, "http: threads serving requests")
+      ->capture_default_str()
+      ->check(CLI::Range(1, 256));
+  app.add_option("--max-body-bytes", o.max_body_bytes, "http: larger request bodies get 413")
+      ->capture_default_str()
+      ->check(CLI::Range(64, 64 * 1024 * 1024));
+  app.add_option(
+      "--allow", o.allow,
+      "tcp/http: accept connections only from this CIDR range, e.g. 10.0.0.0/8 or ::1/128 "
+      "(repeatable; default: any address)");
   app.add_option("--tokens", o.tokens,
-                 "tcp: file of reader_id,token lines; connections must authenticate first");
-  app.add_option("--tls-cert", o.tls_cert,
-                 "tcp: PEM certificate (chain) of the gateway; turns on TLS for every listener");
-  app.add_option("--tls-key", o.tls_key, "tcp: PEM private key of --tls-cert (unencrypted)");
-  app.add_option("--tls-client-ca", o.tls_client_ca,
-                 "tcp: PEM CA file; readers must present a certificate it signed (mutual TLS)");
+                 "tcp/http: file of reader_id,token lines; connections must authenticate first "
+                 "(http: Authorization: Bearer TOKEN)");
+  app.add_option(
+      "--tls-cert", o.tls_cert,
+      "tcp/http: PEM certificate (chain) of the gateway; turns on TLS for every listener");
+  app.add_option("--tls-key", o.tls_key, "tcp/http: PEM private key of --tls-cert (unencrypted)");
+  app.add_option(
+      "--tls-client-ca", o.tls_client_ca,
+      "tcp/http: PEM CA file; readers must present a certificate it signed (mutual TLS)");
   app.add_option("--mqtt-url", o.mqtt_url, "mqtt: the broker, mqtt://HOST[:PORT] or mqtts://...")
       ->capture_default_str();
   app.add_option("--mqtt-subscribe", o.mqtt_subscribe,
@@ -117,11 +130,12 @@ void add_gateway_options(CLI::App& app, GatewayOptions& o) {
       ->capture_default_str()
       ->check(CLI::Range(64, 16 * 1024 * 1024));
   app.add_option("--id-map", o.id_map,
-                 "mqtt: file of external_id,site_id lines mapping MACs and node names to the "
+                 "mqtt/http: file of external_id,site_id lines mapping MACs and node names to the "
                  "site's reader and tag ids");
-  app.add_option("--event-time", o.event_time,
-                 "mqtt: payload (the payload's time when it has one, else the receive time) or "
-                 "receive")
+  app.add_option(
+         "--event-time", o.event_time,
+         "mqtt/http: payload (the payload's time when it has one, else the receive time) or "
+         "receive")
       ->capture_default_str()
       ->check(CLI::IsMember({"payload", "receive"}));
   app.add_option("--batch-size", o.batch_size, "Detections per published sample (at most 4096)")
@@ -132,12 +146,12 @@ void add_gateway_options(CLI::App& app, GatewayOptions& o) {
       ->capture_default_str()
       ->check(CLI::Range(0.0, 10000.0));
   app.add_option("--duration", o.duration_s, "sim: stop after this much site time (0: never)")
-      ->check(CLI::NonNegativeNumber);
+      ->check(cli_checks::NonNegative);
   app.add_option("--seed", o.seed, "sim: random seed")->capture_default_str();
   app.add_option("--truth-period", o.truth_period_s,
                  "sim: site seconds between ground-truth samples")
       ->capture_default_str()
-      ->check(CLI::PositiveNumber);
+      ->check(cli_checks::Positive);
   app.add_flag("!--no-wait", o.wait_for_subscriber,
                "replay/sim: start at once instead of waiting for an aggregator");
   // Readings are VOLATILE: a subscriber that is not matched yet misses them.
@@ -145,7 +159,7 @@ void add_gateway_options(CLI::App& app, GatewayOptions& o) {
   app.add_option("--wait-readers", o.wait_readers,
                  "replay/sim: readings subscribers (aggregator, monitor) to wait for")
       ->capture_default_str()
-      ->check(CLI::PositiveNumber);
+      ->check(cli_checks::Positive);
 }
 
 Gateway::Gateway(const dds::CommonOptions& common, const GatewayOptions& options, Site site)
@@ -177,20 +191,23 @@ Gateway::Gateway(const dds::CommonOptions& common, const GatewayOptions& options
   ingest_ = std::make_unique<LiveIngest>(site_, counters_, options_.max_clock_skew_s);
   // Before DDS: a bad tokens file, certificate or address fails fast.
   source_ = kind_->make(SourceContext{options_, site_, counters_, *ingest_, speed_});
-  node_ = std::make_unique<dds::Node>(
-      dds::NodeOptions{common_.domain, "landmarc-gateway/" + common_.id, common_.transport});
-  batcher_ = std::make_unique<Batcher>(*node_, common_.id, counters_, options_.batch_size,
+  host_ = std::make_unique<dds::ServiceHost>(
+      dds::HostOptions{{common_.domain, "landmarc-gateway/" + common_.id, common_.transport},
+                       "gateway",
+                       common_.id,
+                       options_.http});
+  batcher_ = std::make_unique<Batcher>(host_->node(), common_.id, counters_, options_.batch_size,
                                        options_.flush_ms, site_);
-  truth_writer_ = node_->writer<bus::TruthPositionPubSubType>(dds::kTruth);
-  health_ = std::make_unique<dds::HealthPublisher>(*node_, "gateway", common_.id);
-  observer_ = std::make_unique<obs::ServiceObserver>("gateway", options_.http, [this] {
+  truth_writer_ = host_->node().writer<bus::TruthPositionPubSubType>(dds::kTruth);
+  host_->observe([this] {
     if (!running_) return obs::Health{false, "not running"};
     if (batcher_->writer().matched() == 0)
       return obs::Health{false, fmt::format("no aggregator matched on {}", dds::kReadings.topic)};
     return obs::Health{true, fmt::format("{} detections out", counters_.detections_out.load())};
   });
-  observer_->watch_output("detections out", [this] { return counters_.detections_out.load(); });
-  observer_->on_scrape([this](obs::ServiceMetrics& m) {
+  auto& observer = host_->observer();
+  observer.watch_output("detections out", [this] { return counters_.detections_out.load(); });
+  observer.on_scrape([this](obs::ServiceMetrics& m) {
     obs::mirror(m.detections_in(), counters_.detections_in.load());
     obs::mirror(m.detections_out(), counters_.detections_out.load());
     // One series per cause label; causes without a label of their own add
@@ -212,17 +229,17 @@ Gateway::Gateway(const dds::CommonOptions& common, const GatewayOptions& options
 }
 
 Gateway::~Gateway() {
-  observer_.reset();
+  // HTTP first, then the source (its threads write to the batcher), then
+  // the participant with every endpoint.
+  if (host_) host_->stop_observer();
   source_.reset();
-  health_.reset();
-  batcher_.reset();
-  node_.reset();
+  host_.reset();
 }
 
 std::vector<int> Gateway::bound_ports() const { return source_->ports(); }
 
 void Gateway::heartbeat(bool force) {
-  health_->maybe_publish(
+  host_->health().maybe_publish(
       counters_.detections_out.load(), counters_.rejected.load(),
       fmt::format("{}: {} in, {} published in {} batches, {} rejected", options_.source,
                   counters_.detections_in.load(), counters_.detections_out.load(),
@@ -269,12 +286,19 @@ void Gateway::drain() {
 }
 
 int Gateway::run(dds::StopSource& stop) {
-  observer_->start();
+  // The source runs its own loop on this thread (the host's dispatcher has
+  // no readers to wait on); the host owns the participant, heartbeat and
+  // HTTP, and their order.
+  host_->observer().start();
   running_ = true;
-  const int rc = source_->run(*this, stop);
-  running_ = false;
-  observer_->stop();
-  return rc;
+  struct Stopped {
+    Gateway& g;
+    ~Stopped() {
+      g.running_ = false;
+      g.host_->stop_observer();
+    }
+  } stopped{*this};
+  return source_->run(*this, stop);
 }
 
 int gateway_main(int argc, char** argv) {

@@ -11,6 +11,7 @@
 #include "landmarc/dds/health.hpp"
 #include "landmarc/dds/node.hpp"
 #include "landmarc/dds/service.hpp"
+#include "landmarc/dds/service_host.hpp"
 #include "landmarc/gateway/counters.hpp"
 #include "landmarc/gateway/ingest.hpp"
 #include "landmarc/gateway/live_ingest.hpp"
@@ -33,8 +34,10 @@ struct GatewayOptions {
   std::size_t max_line_bytes = 1024;
   double stall_timeout_s = 5.0;
   double idle_timeout_s = 120.0;
-  double max_clock_skew_s = 10.0;  // network sources: |time_s - receive time| bound
-  std::size_t max_connections = 256;
+  double max_clock_skew_s = 10.0;        // network sources: |time_s - receive time| bound
+  std::size_t max_connections = 256;     // tcp and http
+  std::size_t http_threads = 8;          // http: request workers
+  std::size_t max_body_bytes = 1 << 20;  // http: larger bodies get 413
   std::size_t max_connections_per_address = 16;
   std::vector<std::string> allow;  // network: CIDR ranges readers may connect from (empty: any)
   std::string tokens;              // network: file of reader_id,token lines (empty: no auth)
@@ -86,13 +89,12 @@ class Gateway final : private SourceHost {
   GatewayCounters counters_;
   std::unique_ptr<LiveIngest> ingest_;
   std::unique_ptr<Source> source_;
-  std::unique_ptr<dds::Node> node_;
   std::unique_ptr<Batcher> batcher_;
   dds::Writer<bus::TruthPosition> truth_writer_;
-  std::unique_ptr<dds::HealthPublisher> health_;
   double speed_ = 1;  // 0 = as fast as possible
-  std::unique_ptr<obs::ServiceObserver> observer_;
   std::atomic<bool> running_{false};
+  // Last, so destroyed first: HTTP stopped before anything it reads goes.
+  std::unique_ptr<dds::ServiceHost> host_;
 };
 
 int gateway_main(int argc, char** argv);
