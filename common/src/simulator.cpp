@@ -3,14 +3,17 @@
 #include "landmarc/output_file.hpp"
 
 #include <fmt/format.h>
+#include <sys/mman.h>
 
 #include <algorithm>
+#include <bit>
 #include <cmath>
 #include <fstream>
 #include <limits>
 #include <numbers>
-#include <stdexcept>
+#include <optional>
 #include <queue>
+#include <stdexcept>
 
 namespace landmarc {
 namespace {
@@ -139,6 +142,188 @@ bool segments_cross(const Eigen::Vector2d& p1, const Eigen::Vector2d& p2, const 
   return t >= 0 && t <= 1 && u >= 0 && u <= 1;
 }
 
+// --- screening of the static links --------------------------------------------
+// The link setup evaluates the shadowing and standing-wave sums (96 cosines and
+// 32 sines per reader-tag pair) for millions of pairs. It does so with a
+// vectorised cosine and sine and a rigorous bound on how far the result can be
+// from what the exact evaluation (std::cos, std::sin, in the order written)
+// computes. Where the bound leaves a decision or the float that is kept open,
+// the exact evaluation decides, so the links and their powers are the exact
+// ones, bit for bit.
+
+constexpr double kUnitRoundoff = 0x1.0p-53;
+// Higham's gamma_n: bound on the relative error of n roundings.
+constexpr double gamma_n(int n) { return n * kUnitRoundoff / (1.0 - n * kUnitRoundoff); }
+
+// pi split for Cody-Waite reduction (the three parts sum to pi within 1e-49).
+constexpr double kPi1 = 0x1.921fb54442d18p+1;
+constexpr double kPi2 = 0x1.1a62633145c07p-53;
+constexpr double kPi3 = -0x1.f1976b7ed8fbcp-109;
+constexpr double kInvPi = 0x1.45f306dc9c883p-2;
+constexpr double kRoundShifter = 0x1.8p52;  // x + 1.5 * 2^52 rounds x to an integer
+// Arguments up to this size go through the fast path (|q| < 2^29, so q * pi2
+// leaves |r| within 1.6 and the shifter trick exact).
+constexpr double kFastArgumentLimit = 0x1.0p30;
+
+// Taylor coefficients on the reduced argument |r| <= 1.6: cos to r^20 and
+// sin to r^21 leave truncation errors below 3e-17. Horner's rule adds at most
+// gamma_23 * cosh(1.6) < 7e-15, the coefficients' rounding 6e-16 and the
+// reduction 3 * u * 1.6 < 6e-16. kTrigError takes more than ten times that.
+constexpr std::array<double, 11> kCosTaylor = {1.0,
+                                               -1.0 / 2,
+                                               1.0 / 24,
+                                               -1.0 / 720,
+                                               1.0 / 40320,
+                                               -1.0 / 3628800,
+                                               1.0 / 479001600,
+                                               -1.0 / 87178291200.0,
+                                               1.0 / 20922789888000.0,
+                                               -1.0 / 6402373705728000.0,
+                                               1.0 / 2432902008176640000.0};
+constexpr std::array<double, 11> kSinTaylor = {1.0,
+                                               -1.0 / 6,
+                                               1.0 / 120,
+                                               -1.0 / 5040,
+                                               1.0 / 362880,
+                                               -1.0 / 39916800,
+                                               1.0 / 6227020800.0,
+                                               -1.0 / 1307674368000.0,
+                                               1.0 / 355687428096000.0,
+                                               -1.0 / 121645100408832000.0,
+                                               1.0 / 51090942171709440000.0};
+constexpr double kTrigError = 1e-13;
+// std::cos and std::sin (glibc) are within one ulp; two ulps of 1 cover them.
+constexpr double kLibmTrigError = 4.5e-16;
+
+// cos(x) and sin(x) for |x| <= kFastArgumentLimit, each within kTrigError of
+// the true value at x. Branch-free, so loops over it vectorise.
+struct CosSin {
+  double cos, sin;
+};
+inline CosSin fast_cos_sin(double x) {
+  const double shifted = x * kInvPi + kRoundShifter;
+  const double q = shifted - kRoundShifter;
+  // cos(r + q pi) = (-1)^q cos(r), the same for sin: flip the sign when q is odd.
+  const std::uint64_t odd = std::bit_cast<std::uint64_t>(shifted) << 63;
+  double r = std::fma(-q, kPi1, x);
+  r = std::fma(-q, kPi2, r);
+  r = std::fma(-q, kPi3, r);
+  const double r2 = r * r;
+  double c = kCosTaylor[10], s = kSinTaylor[10];
+  for (int k = 9; k >= 0; --k) {
+    c = c * r2 + kCosTaylor[k];
+    s = s * r2 + kSinTaylor[k];
+  }
+  s *= r;
+  return {std::bit_cast<double>(std::bit_cast<std::uint64_t>(c) ^ odd),
+          std::bit_cast<double>(std::bit_cast<std::uint64_t>(s) ^ odd)};
+}
+
+// Plane waves cos(w . x + phase) of one reader's field, laid out for the
+// screening loop; components whose argument can exceed the fast path's limit
+// somewhere on the site are summed with std::cos instead.
+struct PlaneWaves {
+  static constexpr std::size_t kLanes = 8;
+  std::vector<double> wx, wy, wz, phase;  // fast components
+  std::vector<Eigen::Vector3d> slow_wave;
+  std::vector<double> slow_phase;
+  double abs_w[3] = {0, 0, 0}, abs_phase = 0;  // sums of magnitudes, all components
+
+  PlaneWaves() = default;
+  PlaneWaves(const std::vector<Eigen::Vector3d>& waves, const std::vector<double>& phases,
+             double max_coordinate) {
+    for (std::size_t m = 0; m < waves.size(); ++m) {
+      const Eigen::Vector3d& w = waves[m];
+      for (int i = 0; i < 3; ++i) abs_w[i] += std::abs(w[i]);
+      abs_phase += std::abs(phases[m]);
+      if (w.cwiseAbs().sum() * max_coordinate + std::abs(phases[m]) <= kFastArgumentLimit) {
+        wx.push_back(w.x());
+        wy.push_back(w.y());
+        wz.push_back(w.z());
+        phase.push_back(phases[m]);
+      } else {
+        slow_wave.push_back(w);
+        slow_phase.push_back(phases[m]);
+      }
+    }
+  }
+  std::size_t size() const { return wx.size() + slow_wave.size(); }
+
+  // Bound on the sum over the components of |x_computed - x_exact| for two
+  // evaluations of the arguments w . at + phase in any order (three products
+  // and three additions each, with or without fused multiply-adds).
+  double argument_error(const Vec3& at) const {
+    const double a = abs_w[0] * std::abs(at.x()) + abs_w[1] * std::abs(at.y()) +
+                     abs_w[2] * std::abs(at.z()) + abs_phase;
+    return 2.0 * gamma_n(4) * a * (1.0 + 1e-6);
+  }
+
+  // Sums of cos and (when wanted) sin of the arguments at `at`.
+  template <bool kWithSin>
+  CosSin sums(const Vec3& at) const {
+    const double a0 = at.x(), a1 = at.y(), a2 = at.z();
+    double cs[kLanes] = {}, ss[kLanes] = {};
+    const std::size_t n = wx.size(), blocks = n / kLanes * kLanes;
+    for (std::size_t b = 0; b < blocks; b += kLanes) {
+      for (std::size_t j = 0; j < kLanes; ++j) {
+        const std::size_t i = b + j;
+        const CosSin t = fast_cos_sin(wx[i] * a0 + wy[i] * a1 + wz[i] * a2 + phase[i]);
+        cs[j] += t.cos;
+        if constexpr (kWithSin) ss[j] += t.sin;
+      }
+    }
+    for (std::size_t i = blocks; i < n; ++i) {
+      const CosSin t = fast_cos_sin(wx[i] * a0 + wy[i] * a1 + wz[i] * a2 + phase[i]);
+      cs[0] += t.cos;
+      if constexpr (kWithSin) ss[0] += t.sin;
+    }
+    CosSin total{0, 0};
+    for (std::size_t j = 0; j < kLanes; ++j) {
+      total.cos += cs[j];
+      total.sin += ss[j];
+    }
+    for (std::size_t m = 0; m < slow_wave.size(); ++m) {
+      const double x = slow_wave[m].dot(at) + slow_phase[m];
+      total.cos += std::cos(x);
+      if constexpr (kWithSin) total.sin += std::sin(x);
+    }
+    return total;
+  }
+
+  // Bound on |sum computed here - sum computed exactly| of cosines (or sines)
+  // of magnitude <= 1: each term's error, plus both summations' rounding.
+  double sum_error(const Vec3& at) const {
+    const double m = double(size());
+    return m * (kTrigError + kLibmTrigError) + argument_error(at) +
+           2.0 * gamma_n(int(size()) + 1) * m;
+  }
+};
+
+// Large tables filled once (millions of links) fault in far fewer pages as
+// transparent huge pages; only advice, so any failure is ignored.
+void advise_huge_pages(void* data, std::size_t bytes) {
+  constexpr std::uintptr_t kHugePage = 2u << 20;
+  const auto begin = (reinterpret_cast<std::uintptr_t>(data) + kHugePage - 1) & ~(kHugePage - 1);
+  const auto end = (reinterpret_cast<std::uintptr_t>(data) + bytes) & ~(kHugePage - 1);
+  if (end > begin) ::madvise(reinterpret_cast<void*>(begin), end - begin, MADV_HUGEPAGE);
+}
+
+// A closed interval known to contain a value.
+struct Bounds {
+  double lo, hi;
+};
+
+// Whether `value + offset < limit` as the exact evaluation computes it, for
+// every value in `v` (one way or the other), or nullopt when the interval
+// straddles the limit. `slack` covers the rounding of the additions.
+// `offset_magnitude` is the sum of the magnitudes of the terms in `offset`.
+std::optional<bool> below_for_all(Bounds v, double offset, double offset_magnitude, double limit) {
+  const double slack =
+      8.0 * kUnitRoundoff * (2.0 * std::max(std::abs(v.lo), std::abs(v.hi)) + offset_magnitude);
+  if (v.hi + offset + slack < limit) return true;
+  if (v.lo + offset - slack >= limit) return false;
+  return std::nullopt;
+}
 }  // namespace
 
 double SimulationParameters::weakest_decodable_dbm(SignalKind signal) const {
@@ -322,6 +507,8 @@ struct Simulator::Impl {
     std::vector<double> scatter_phase;     // ... and their phases
     std::int64_t capacity_window = -1;
     std::uint32_t decoded_in_window = 0;
+    PlaneWaves shadowing_waves, scatter_waves;  // the same fields, for the screening
+    double scatter_each = 0;                    // amplitude of each scattered wave
   };
 
   SimulationParameters p;
@@ -338,8 +525,12 @@ struct Simulator::Impl {
   std::int64_t next_cycle_end;                           // POWER_LEVEL
   using Event = std::pair<std::int64_t, std::uint32_t>;  // beacon tick, tag
   std::priority_queue<Event, std::vector<Event>, std::greater<>> beacons;
+  LinkSetup setup;
+  // multipath_db's constants, for the screening.
+  double multipath_wavenumber = 0, multipath_direct = 0;
+  std::size_t exact_link_evaluations = 0;
 
-  Impl(const Site& site, std::uint64_t seed);
+  Impl(const Site& site, std::uint64_t seed, LinkSetup setup);
 
   double shadowing_db(const Reader& r, const Vec3& at) const {
     if (p.shadowing_sigma_db == 0) return 0;
@@ -386,6 +577,96 @@ struct Simulator::Impl {
            wall_loss_db(r.position, at) + shadowing_db(r, at) + multipath_db(r, at);
   }
 
+  // Mean power of a static link from a tag at `at`, or nullopt when the link
+  // is left out (never decodable). `deterministic` is the power without the
+  // static fields; `random_peak` and `margin` as in the link setup.
+  std::optional<float> exact_static_dbm(const Reader& reader, const Vec3& at, double deterministic,
+                                        double random_peak, double margin) const {
+    const double shadowed = deterministic + shadowing_db(reader, at);
+    if (shadowed + random_peak - 4.0 * p.shadowing_sigma_db + margin < weakest_dbm)
+      return std::nullopt;
+    const double mean = shadowed + multipath_db(reader, at);
+    if (mean + margin < weakest_dbm) return std::nullopt;
+    return static_cast<float>(mean);
+  }
+
+  // Bounds on the exact evaluation's shadowing_db(r, at).
+  Bounds shadowing_bounds(const Reader& r, const Vec3& at) const {
+    if (p.shadowing_sigma_db == 0) return {0, 0};
+    const PlaneWaves& w = r.shadowing_waves;
+    const double scale = p.shadowing_sigma_db * std::sqrt(2.0 / double(r.wave.size()));
+    const double sum = w.sums<false>(at).cos;
+    const double error = w.sum_error(at);
+    // One more rounding in the product, on either side.
+    const double slack = 4.0 * kUnitRoundoff * scale * (std::abs(sum) + error);
+    return {scale * (sum - error) - slack, scale * (sum + error) + slack};
+  }
+
+  // Bounds on the exact evaluation's multipath_db(r, at).
+  Bounds multipath_bounds(const Reader& r, const Vec3& at) const {
+    if (r.scatter.empty()) return {0, 0};
+    const PlaneWaves& w = r.scatter_waves;
+    const double k = multipath_wavenumber, direct = multipath_direct, each = r.scatter_each;
+    const double los_phase = k * (at - r.position).norm();
+    const CosSin sums = w.sums<true>(at);
+    const double re = direct * std::cos(los_phase) + each * sums.cos;
+    const double im = direct * std::sin(los_phase) + each * sums.sin;
+    // The line-of-sight phase differs by the rounding of a norm and a
+    // product (relative gamma_6 each way); both sums by their summation's
+    // rounding (any order) and each term's error.
+    const double n = double(r.scatter.size());
+    const double los_error = 2.0 * gamma_n(6) * std::abs(los_phase) + kLibmTrigError;
+    const double error = 2.0 * gamma_n(int(r.scatter.size()) + 4) * (direct + n * each) +
+                         each * w.sum_error(at) + direct * los_error;
+    auto magnitude = [&](double v) -> Bounds {
+      return {std::max(0.0, std::abs(v) - error), std::abs(v) + error};
+    };
+    const Bounds mre = magnitude(re), mim = magnitude(im);
+    // re * re + im * im: two or three roundings in the exact evaluation, as
+    // many here.
+    const double power_lo = (mre.lo * mre.lo + mim.lo * mim.lo) * (1.0 - 8.0 * kUnitRoundoff);
+    const double power_hi = (mre.hi * mre.hi + mim.hi * mim.hi) * (1.0 + 8.0 * kUnitRoundoff);
+    // log10 is monotone and std::log10 within two ulps of it.
+    return {10.0 * std::log10(std::max(power_lo, 1e-4)) - 1e-12,
+            10.0 * std::log10(std::max(power_hi, 1e-4)) + 1e-12};
+  }
+
+  // exact_static_dbm's answer, found from the bounds where they decide it.
+  std::optional<float> screened_static_dbm(const Reader& reader, const Vec3& at,
+                                           double deterministic, double random_peak,
+                                           double margin) {
+    auto exact = [&] {
+      ++exact_link_evaluations;
+      return exact_static_dbm(reader, at, deterministic, random_peak, margin);
+    };
+    // deterministic + shadowing: one rounding (or none, fused) in the exact
+    // evaluation.
+    auto add = [](double a, Bounds b) -> Bounds {
+      const double slack =
+          4.0 * kUnitRoundoff * (std::abs(a) + std::max(std::abs(b.lo), std::abs(b.hi)));
+      return {a + b.lo - slack, a + b.hi + slack};
+    };
+    const Bounds shadowed = add(deterministic, shadowing_bounds(reader, at));
+    const double sigma4 = 4.0 * p.shadowing_sigma_db;
+    const auto shadow_cut =
+        below_for_all(shadowed, random_peak - sigma4 + margin,
+                      std::abs(random_peak) + sigma4 + std::abs(margin), weakest_dbm);
+    if (!shadow_cut) return exact();
+    if (*shadow_cut) return std::nullopt;
+    const Bounds multipath = multipath_bounds(reader, at);
+    const double slack = 4.0 * kUnitRoundoff *
+                         (std::max(std::abs(shadowed.lo), std::abs(shadowed.hi)) +
+                          std::max(std::abs(multipath.lo), std::abs(multipath.hi)));
+    const Bounds mean{shadowed.lo + multipath.lo - slack, shadowed.hi + multipath.hi + slack};
+    const auto mean_cut = below_for_all(mean, margin, std::abs(margin), weakest_dbm);
+    if (!mean_cut) return exact();
+    if (*mean_cut) return std::nullopt;
+    // Rounding to float is monotone: one float for both ends is the float.
+    const float lo = static_cast<float>(mean.lo), hi = static_cast<float>(mean.hi);
+    if (lo != hi) return exact();
+    return lo;
+  }
+
   Vec3 position_at(const Tag& tag, double t) const {
     if (!tag.moving) return tag.position;
     const double length = tag.route_at.back();
@@ -422,8 +703,8 @@ struct Simulator::Impl {
   void end_cycle(std::vector<Reading>& out);
 };
 
-Simulator::Impl::Impl(const Site& site, std::uint64_t seed)
-    : p(resolve_simulation(site)), signal(site.signal) {
+Simulator::Impl::Impl(const Site& site, std::uint64_t seed, LinkSetup link_setup)
+    : p(resolve_simulation(site)), signal(site.signal), setup(link_setup) {
   weakest_dbm = p.weakest_decodable_dbm(signal);
   blockage_peak_per_s =
       std::max(p.day.blockage_rate_per_hour, p.night.blockage_rate_per_hour) / 3600.0;
@@ -435,6 +716,11 @@ Simulator::Impl::Impl(const Site& site, std::uint64_t seed)
   // Readers and their static shadowing fields: a sum of cosines with random
   // wave vectors from the spectrum of the exponential (Gudmundson) correlation
   // exp(-d / d_c), i.e. a 3D Student-t with one degree of freedom.
+  // Largest coordinate of any static tag: bounds the plane waves' arguments.
+  double max_coordinate = 0;
+  for (const auto* tags_of_kind : {&site.reference_tags, &site.tracking_tags})
+    for (const auto& t : *tags_of_kind)
+      if (t.position) max_coordinate = std::max(max_coordinate, t.position->cwiseAbs().maxCoeff());
   for (const auto& r : site.readers) {
     Reader reader;
     reader.position = *r.position;
@@ -455,6 +741,12 @@ Simulator::Impl::Impl(const Site& site, std::uint64_t seed)
       reader.scatter.push_back(k * d.normalized());
       reader.scatter_phase.push_back(2.0 * std::numbers::pi * scatter_rng.uniform());
     }
+    reader.shadowing_waves = PlaneWaves(reader.wave, reader.phase, max_coordinate);
+    reader.scatter_waves = PlaneWaves(reader.scatter, reader.scatter_phase, max_coordinate);
+    const double kf = std::pow(10.0, p.multipath_k_factor_db / 10.0);
+    multipath_wavenumber = k;
+    multipath_direct = std::sqrt(kf / (kf + 1.0));
+    reader.scatter_each = std::sqrt(1.0 / ((kf + 1.0) * double(reader.scatter.size())));
     readers.push_back(std::move(reader));
   }
 
@@ -490,14 +782,22 @@ Simulator::Impl::Impl(const Site& site, std::uint64_t seed)
                                      path_loss_db(reader.position, tag.position) -
                                      wall_loss_db(reader.position, tag.position);
         if (deterministic + random_peak + margin < weakest_dbm) continue;
-        const double shadowed = deterministic + shadowing_db(reader, tag.position);
-        if (shadowed + random_peak - 4.0 * p.shadowing_sigma_db + margin < weakest_dbm) continue;
-        const double mean = shadowed + multipath_db(reader, tag.position);
-        if (mean + margin < weakest_dbm) continue;
-        link.static_dbm = static_cast<float>(mean);
+        const auto mean =
+            setup == LinkSetup::Exact
+                ? exact_static_dbm(reader, tag.position, deterministic, random_peak, margin)
+                : screened_static_dbm(reader, tag.position, deterministic, random_peak, margin);
+        if (!mean) continue;
+        link.static_dbm = *mean;
       }
       if (blockage_peak_per_s > 0)
         link.next_blockage = tag.rng.exponential(1.0 / blockage_peak_per_s);
+      if (links.size() == links.capacity()) {
+        // Grow to what the tags so far predict for all of them: a large site
+        // then fills its links once instead of copying them at every doubling.
+        const std::size_t done = tags.size() + 1, total = tags.capacity();
+        links.reserve(std::max(2 * links.size() + 64, links.size() / done * total * 21 / 20));
+        advise_huge_pages(links.data(), links.capacity() * sizeof(Link));
+      }
       links.push_back(link);
     }
     tag.link_count = static_cast<std::uint32_t>(links.size()) - tag.first_link;
@@ -559,8 +859,8 @@ void Simulator::Impl::end_cycle(std::vector<Reading>& out) {
   next_cycle_end += cycle_ticks;
 }
 
-Simulator::Simulator(const Site& site, std::uint64_t seed)
-    : impl_(std::make_unique<Impl>(site, seed)) {}
+Simulator::Simulator(const Site& site, std::uint64_t seed, LinkSetup setup)
+    : impl_(std::make_unique<Impl>(site, seed, setup)) {}
 Simulator::~Simulator() = default;
 Simulator::Simulator(Simulator&&) noexcept = default;
 Simulator& Simulator::operator=(Simulator&&) noexcept = default;
@@ -571,8 +871,8 @@ void Simulator::advance(double t_end, std::vector<Reading>& out) {
   Impl& s = *impl_;
   if (!(t_end > s.now_s)) return;
   if (!(t_end <= kMaxSimulatedSeconds))
-    throw std::out_of_range(fmt::format("site time {} s is beyond the simulator's {} s", t_end,
-                                        kMaxSimulatedSeconds));
+    throw std::out_of_range(
+        fmt::format("site time {} s is beyond the simulator's {} s", t_end, kMaxSimulatedSeconds));
   const std::int64_t end = ticks_at_or_after(t_end);
   const bool scanning = s.signal == SignalKind::PowerLevel;
   while (true) {
@@ -602,6 +902,8 @@ bool Simulator::is_moving(std::size_t tracking_index) const {
 }
 
 std::size_t Simulator::link_count() const { return impl_->links.size(); }
+
+std::size_t Simulator::exact_link_evaluations() const { return impl_->exact_link_evaluations; }
 
 TruthFile simulated_truth(const Simulator& sim, const Site& site, double duration_s) {
   TruthFile truth;

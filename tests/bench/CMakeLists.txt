@@ -17,6 +17,16 @@ target_link_libraries(bench_simulate PRIVATE landmarc_core landmarc_warnings)
 target_compile_definitions(bench_simulate PRIVATE
   LANDMARC_SITES_DIR="${PROJECT_SOURCE_DIR}/deploy/sites")
 
+# Link setup of a big site, screened against the exact reference (same
+# links and readings or exit 1); the smoke run takes a small site.
+add_executable(bench_link_setup bench_link_setup.cpp)
+target_link_libraries(bench_link_setup PRIVATE landmarc_core landmarc_warnings)
+target_compile_definitions(bench_link_setup PRIVATE
+  LANDMARC_SITES_DIR="${PROJECT_SOURCE_DIR}/deploy/sites")
+add_test(NAME bench_link_setup_smoke
+  COMMAND bench_link_setup ${PROJECT_SOURCE_DIR}/deploy/sites/paper-standard-rssi.json 600)
+set_tests_properties(bench_link_setup_smoke PROPERTIES LABELS bench)
+
 # The end-to-end throughput script on a small replay: every detection
 # accounted for through one and two locator shards (exit 1 on any loss).
 add_test(NAME bench_pipeline_throughput_smoke

@@ -392,6 +392,55 @@ TEST(Simulator, RejectsUnknownSimulationKeyAndMissingPositions) {
   }
 }
 
+// The screened link setup against the exact reference evaluation: the same
+// links (count and mean powers, seen through the readings they give) on the
+// paper's testbeds, a wall, a 3D site, the warehouse floor with its 10,000
+// reference tags, and synthetic sites that force the rarer paths (arguments
+// too large for the fast cosine, no shadowing, no multipath, strong K).
+void expect_same_links(const Site& site, std::uint64_t seed, double duration,
+                       std::size_t* exact_evaluations = nullptr) {
+  Simulator exact(site, seed, LinkSetup::Exact), screened(site, seed, LinkSetup::Screened);
+  EXPECT_EQ(exact.exact_link_evaluations(), 0u);
+  ASSERT_EQ(exact.link_count(), screened.link_count());
+  std::vector<Reading> a, b;
+  exact.advance(duration, a);
+  screened.advance(duration, b);
+  EXPECT_FALSE(a.empty());
+  EXPECT_TRUE(same(a, b)) << a.size() << " readings against " << b.size();
+  if (exact_evaluations) *exact_evaluations = screened.exact_link_evaluations();
+}
+
+std::string grid_site_json(const std::string& simulation) {
+  return R"({"name":"grid","signal":"RSSI_DBM","readers":[)"
+         R"({"id":"A","position":{"x":0,"y":0,"z":3}},{"id":"B","position":{"x":40,"y":0,"z":3}},)"
+         R"({"id":"C","position":{"x":0,"y":40,"z":3}},{"id":"D","position":{"x":40,"y":40,"z":3}}],)"
+         R"("reference_grid":{"id_prefix":"G","origin":{"x":0.25,"y":0.25,"z":1},)"
+         R"("spacing":{"x":0.5,"y":0.5,"z":0},"count_x":80,"count_y":80},)"
+         R"("simulation":{)" +
+         simulation + "}}";
+}
+
+TEST(Simulator, ScreenedLinkSetupGivesTheExactLinksAndReadings) {
+  for (const char* name :
+       {"paper-standard", "paper-partition", "paper-standard-rssi", "shelf-3d"}) {
+    SCOPED_TRACE(name);
+    expect_same_links(paper_site(name), 5, 1800);
+  }
+  std::size_t exact_evaluations = 0;
+  expect_same_links(paper_site("warehouse-walk"), 3, 10, &exact_evaluations);
+  // Some pairs of this floor land where only the exact evaluation can tell.
+  EXPECT_GT(exact_evaluations, 0u);
+  for (const char* simulation :
+       {R"("path_loss_exponent":3.5,"sensitivity_dbm":-70)",
+        R"("shadowing_correlation_m":1e-8,"sensitivity_dbm":-70)",
+        R"("shadowing_sigma_db":0,"sensitivity_dbm":-75)",
+        R"("multipath_components":0,"shadowing_components":7,"sensitivity_dbm":-72)",
+        R"("multipath_k_factor_db":12,"multipath_components":5,"sensitivity_dbm":-70)"}) {
+    SCOPED_TRACE(simulation);
+    expect_same_links(parse_site(grid_site_json(simulation), "grid.json"), 9, 30);
+  }
+}
+
 TEST(Simulator, BuiltInSitesLoadAndSimulate) {
   for (const char* name :
        {"paper-standard", "paper-placement2", "paper-3readers", "paper-dense", "paper-dense-2",

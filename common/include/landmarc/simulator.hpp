@@ -69,12 +69,19 @@ inline constexpr double kMaxSimulatedSeconds = 3.15e13;
 // bad section is refused when the site is loaded, not when it is simulated).
 SimulationParameters simulation_parameters(const config::Simulation& simulation);
 
+// How the simulator finds the links of static tags and their mean powers.
+// Both give the same links and the same readings, bit for bit: Screened
+// bounds the static fields with a vectorised cosine and evaluates them
+// exactly only where the bound leaves the answer open; Exact evaluates every
+// pair with std::cos (the reference the tests and benchmarks compare with).
+enum class LinkSetup { Screened, Exact };
+
 class Simulator {
  public:
   // Tags are numbered as TagTable(site) numbers them: reference tags
   // 0..m-1 in site order, then the site's tracking tags. Throws SiteError
   // naming the field when a simulation parameter is invalid.
-  Simulator(const Site& site, std::uint64_t seed);
+  Simulator(const Site& site, std::uint64_t seed, LinkSetup setup = LinkSetup::Screened);
   ~Simulator();
   Simulator(Simulator&&) noexcept;
   Simulator& operator=(Simulator&&) noexcept;
@@ -99,6 +106,9 @@ class Simulator {
   // Reader-tag pairs the simulator considers at all (those that can ever be
   // heard); the rest are too far for any beacon to be decoded.
   std::size_t link_count() const;
+  // Reader-tag pairs whose link the screened setup left to the exact
+  // evaluation (0 with LinkSetup::Exact).
+  std::size_t exact_link_evaluations() const;
 
  private:
   struct Impl;
