@@ -226,10 +226,15 @@
 
     <!-- landmarc/locations (public, CONTRACT 8): RELIABLE, TRANSIENT_LOCAL,
          KEEP_LAST 1, EXCLUSIVE ownership. A 500 ms liveliness lease lets a
-         standby locator take a tag over well within a second of the owner dying. -->
+         standby locator take a tag over well within a second of the owner dying.
+         One instance per tag, as many as the site has (Fast DDS's default
+         stops at 10, and the writer then refuses new tags); samples sized as
+         written, not at the type's bound (2.4 KB each for 100,000 tags). -->
     <data_writer profile_name="locations_writer">
+      <historyMemoryPolicy>DYNAMIC_REUSABLE</historyMemoryPolicy>
       <topic>
         <historyQos><kind>KEEP_LAST</kind><depth>1</depth></historyQos>
+        <resourceLimitsQos><max_samples>0</max_samples><max_instances>0</max_instances><max_samples_per_instance>1</max_samples_per_instance></resourceLimitsQos>
       </topic>
       <qos>
         <reliability><kind>RELIABLE</kind></reliability>
@@ -245,8 +250,10 @@
       </times>
     </data_writer>
     <data_reader profile_name="locations_reader">
+      <historyMemoryPolicy>DYNAMIC_REUSABLE</historyMemoryPolicy>
       <topic>
         <historyQos><kind>KEEP_LAST</kind><depth>64</depth></historyQos>
+        <resourceLimitsQos><max_samples>0</max_samples><max_instances>0</max_instances><max_samples_per_instance>64</max_samples_per_instance></resourceLimitsQos>
       </topic>
       <qos>
         <reliability><kind>RELIABLE</kind></reliability>
