@@ -82,9 +82,6 @@ Monitor::Monitor(const dds::CommonOptions& common, const MonitorOptions& options
   if (!options_.truth.empty()) {
     truth_ = read_truth(options_.truth);
     if (truth_.rejected.total()) spdlog::warn("{}: {}", options_.truth, truth_.rejected.summary());
-  } else {
-    for (const auto& t : site_.tracking_tags)
-      if (t.position) truth_.by_tag[t.id].push_back({0.0, *t.position});
   }
   restore_state();
   node_ = std::make_unique<dds::Node>(
@@ -127,11 +124,12 @@ void Monitor::on_truth(const bus::TruthPosition& t) {
 void Monitor::on_estimate(const LocationEstimate& e) {
   counters_.estimates_in.fetch_add(1, std::memory_order_relaxed);
   const std::string tag = e.tag_id().to_string();
-  if (!seen_.emplace(tag, e.stamp_ns()).second) {
+  auto& counted = counted_[tag];
+  if (counted.counted(e.stamp_ns())) {
     counters_.duplicates.fetch_add(1, std::memory_order_relaxed);
     return;
   }
-  if (seen_.size() > 4 * options_.max_errors) seen_.erase(seen_.begin());
+  counted.add(e.stamp_ns());
   // Counted before a restart (DDS delivers the newest estimate per tag again).
   if (auto r = restored_newest_.find(tag);
       r != restored_newest_.end() && e.stamp_ns() <= r->second) {
@@ -141,8 +139,7 @@ void Monitor::on_estimate(const LocationEstimate& e) {
   double t0 = static_cast<double>(e.stamp_ns()) / 1e9;
   // Recover the exact window start j*W the offline evaluation uses.
   if (options_.window_s) t0 = std::round(t0 / *options_.window_s) * *options_.window_s;
-  const auto truth = truth_for(truth_, tag, t0,
-                               options_.window_s ? options_.window_s : std::optional<double>(0.0));
+  const auto truth = truth_at(tag, t0);
   if (!truth) {
     counters_.without_truth.fetch_add(1, std::memory_order_relaxed);
     if (observer_) {
@@ -162,9 +159,31 @@ void Monitor::on_estimate(const LocationEstimate& e) {
   const double err = (p - *truth).norm();
   scopes_["all"].add(err, options_.max_errors, e.stamp_ns());
   scopes_[tag].add(err, options_.max_errors, e.stamp_ns());
-  auto& newest = newest_counted_[tag];
-  newest = std::max(newest, e.stamp_ns());
   state_dirty_ = true;
+}
+
+std::optional<Vec3> Monitor::truth_at(const std::string& tag, double t0) const {
+  if (!options_.truth.empty() || truth_from_topic_)
+    return truth_for(truth_, tag, t0,
+                     options_.window_s ? options_.window_s : std::optional<double>(0.0));
+  const auto i = site_.tracking_index(tag);
+  if (!i) return std::nullopt;
+  return site_.tracking_tags[*i].position;
+}
+
+bool Monitor::CountedStamps::counted(std::uint64_t stamp) const {
+  if (std::find(stamps.begin(), stamps.begin() + size, stamp) != stamps.begin() + size) return true;
+  return size == kKept && stamp < *std::min_element(stamps.begin(), stamps.end());
+}
+
+void Monitor::CountedStamps::add(std::uint64_t stamp) {
+  stamps[next] = stamp;
+  next = static_cast<std::uint8_t>((next + 1) % kKept);
+  if (size < kKept) ++size;
+}
+
+std::uint64_t Monitor::CountedStamps::newest() const {
+  return size ? *std::max_element(stamps.begin(), stamps.begin() + size) : 0;
 }
 
 void Monitor::restore_state() {
@@ -188,8 +207,8 @@ void Monitor::restore_state() {
     scope.stamp_ns = s.stamp_ns;
     scope.changed = true;  // reported at once
   }
-  restored_newest_ = state->newest_counted;
-  newest_counted_ = std::move(state->newest_counted);
+  for (const auto& [tag, stamp] : state->newest_counted) counted_[tag].add(stamp);
+  restored_newest_ = std::move(state->newest_counted);
   const auto all = scopes_.find("all");
   spdlog::info("restored from {}: all {} estimates, {} scopes", options_.state,
                all == scopes_.end() ? 0 : all->second.errors.size(), scopes_.size());
@@ -201,7 +220,7 @@ void Monitor::save_state() {
   for (const auto& [name, scope] : scopes_)
     if (name != "reference-loo")  // recomputed from the newest calibration
       state.scopes.push_back({name, scope.errors, scope.next, scope.stamp_ns});
-  state.newest_counted = newest_counted_;
+  for (const auto& [tag, counted] : counted_) state.newest_counted[tag] = counted.newest();
   try {
     monitor::save_state(options_.state, state);
     state_dirty_ = false;

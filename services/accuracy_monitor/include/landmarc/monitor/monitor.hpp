@@ -3,12 +3,13 @@
 // (CONTRACT 6) and leave-one-out over the reference tags, published as
 // AccuracyReport per scope ("all", each tag, "reference-loo").
 
+#include <array>
 #include <atomic>
 #include <map>
 #include <memory>
 #include <optional>
-#include <set>
 #include <string>
+#include <unordered_map>
 
 #include "landmarc.h"
 #include "landmarc/csv.hpp"
@@ -79,18 +80,34 @@ class Monitor {
     void add(double e, std::size_t cap, std::uint64_t stamp);
   };
 
+  // The stamps of a tag's estimates counted last: an estimate already among
+  // them is a duplicate (DDS delivers the newest ones again after a rematch),
+  // and so is one older than all of them once they are full (a window that
+  // long overdue is a redelivery, never new). A fixed size per tag, so the
+  // monitor's memory does not grow with the estimates it has seen.
+  struct CountedStamps {
+    static constexpr std::size_t kKept = 4;
+    std::array<std::uint64_t, kKept> stamps{};
+    std::uint8_t size = 0, next = 0;
+    bool counted(std::uint64_t stamp) const;
+    void add(std::uint64_t stamp);
+    std::uint64_t newest() const;
+  };
+  // Truth at the estimate's window: the truth file or topic, else the
+  // site's position of the tracking tag (looked up, not copied).
+  std::optional<Vec3> truth_at(const std::string& tag, double t0) const;
+
   dds::CommonOptions common_;
   MonitorOptions options_;
   Site site_;
   int k_;
-  TruthFile truth_;
+  TruthFile truth_;  // from --truth or the truth topic
   bool truth_from_topic_ = false;
-  std::map<std::string, Scope> scopes_;                   // "all", tag ids, "reference-loo"
-  std::set<std::pair<std::string, std::uint64_t>> seen_;  // (tag, stamp) already counted
+  std::map<std::string, Scope> scopes_;  // "all", tag ids, "reference-loo"
   std::optional<bus::CalibrationSnapshot> latest_snapshot_;
   bool loo_due_ = false;
-  std::map<std::string, std::uint64_t> newest_counted_;   // tag -> newest stamp counted
-  std::map<std::string, std::uint64_t> restored_newest_;  // the same, from the state file
+  std::unordered_map<std::string, CountedStamps> counted_;  // per tag
+  std::map<std::string, std::uint64_t> restored_newest_;    // newest counted, from the state file
   bool state_dirty_ = false;
   bool state_failing_ = false;  // the last save failed (said once)
 
