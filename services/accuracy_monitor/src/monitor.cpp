@@ -28,6 +28,10 @@ void add_monitor_options(CLI::App& app, MonitorOptions& o) {
                  "Errors kept per scope; beyond it the oldest are forgotten")
       ->capture_default_str()
       ->check(CLI::Range(std::size_t{1}, std::size_t{100'000'000}));
+  app.add_option("--max-tag-errors", o.max_tag_errors,
+                 "Errors kept per tag (its own scope); beyond it the oldest are forgotten")
+      ->capture_default_str()
+      ->check(CLI::Range(std::size_t{1}, std::size_t{100'000'000}));
   app.add_option("--k", o.k, "k for leave-one-out (default: the site's k)")
       ->check(CLI::Range(1, kMaxK));
   app.add_option("--state", o.state,
@@ -158,7 +162,7 @@ void Monitor::on_estimate(const LocationEstimate& e) {
   }
   const double err = (p - *truth).norm();
   scopes_["all"].add(err, options_.max_errors, e.stamp_ns());
-  scopes_[tag].add(err, options_.max_errors, e.stamp_ns());
+  scopes_[tag].add(err, options_.max_tag_errors, e.stamp_ns());
   state_dirty_ = true;
 }
 
@@ -169,6 +173,10 @@ std::optional<Vec3> Monitor::truth_at(const std::string& tag, double t0) const {
   const auto i = site_.tracking_index(tag);
   if (!i) return std::nullopt;
   return site_.tracking_tags[*i].position;
+}
+
+std::size_t Monitor::cap_of(const std::string& name) const {
+  return name == "all" || name == "reference-loo" ? options_.max_errors : options_.max_tag_errors;
 }
 
 bool Monitor::CountedStamps::counted(std::uint64_t stamp) const {
@@ -200,7 +208,7 @@ void Monitor::restore_state() {
     return;
   }
   for (auto& s : state->scopes) {
-    if (s.errors.size() > options_.max_errors) continue;  // saved with a larger --max-errors
+    if (s.errors.size() > cap_of(s.name)) continue;  // saved with a larger cap
     auto& scope = scopes_[s.name];
     scope.errors = std::move(s.errors);
     scope.next = s.next;

@@ -31,7 +31,10 @@ struct MonitorOptions {
   std::string truth;               // truth CSV instead of site positions / truth topic
   double report_period_s = 1;
   double summary_period_s = 10;
-  std::size_t max_errors = 1'000'000;  // per scope; older errors are forgotten beyond it
+  std::size_t max_errors = 1'000'000;  // "all"; older errors are forgotten beyond it
+  // Per tag: a site of 100,000 tags keeps 100,000 of these, so each holds
+  // the tag's recent errors only (its figures are over them).
+  std::size_t max_tag_errors = 32;
   int k = 0;
   std::string state;             // state file: restored at start, saved before each report
   obs::ObserverOptions observe;  // alarms, dashboard, /metrics, /healthz
@@ -73,7 +76,7 @@ class Monitor {
   obs::Health health() const;
 
   struct Scope {
-    std::vector<double> errors;  // ring buffer once max_errors is reached
+    std::vector<double> errors;  // ring buffer once the scope's cap is reached
     std::size_t next = 0;
     std::uint64_t stamp_ns = 0;
     bool changed = false;
@@ -96,6 +99,8 @@ class Monitor {
   // Truth at the estimate's window: the truth file or topic, else the
   // site's position of the tracking tag (looked up, not copied).
   std::optional<Vec3> truth_at(const std::string& tag, double t0) const;
+  // Errors kept in the scope `name`: --max-tag-errors for a tag's own.
+  std::size_t cap_of(const std::string& name) const;
 
   dds::CommonOptions common_;
   MonitorOptions options_;
