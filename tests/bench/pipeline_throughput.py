@@ -21,6 +21,7 @@ usage: pipeline_throughput.py --build build --site deploy/sites/warehouse.json \
  --duration 8 --seed 1 --readings /tmp/wh.csv --truth /tmp/wh-truth.csv)
 """
 import argparse
+import datetime
 import os
 import re
 import shutil
@@ -61,6 +62,34 @@ def number(pattern, text, what):
     if not m:
         sys.exit(f"pipeline_throughput: cannot find {what} in: {text.strip()}")
     return float(m.group(1))
+
+
+def log_time(path, needle):
+    """Time of day (seconds) of the first log line of `path` containing `needle`."""
+    with open(path) as f:
+        for line in f:
+            if needle in line:
+                h, m, sec = line.split(" ", 1)[0].split(":")
+                return int(h) * 3600 + int(m) * 60 + float(sec)
+    return None
+
+
+def time_of_day(epoch_s):
+    t = datetime.datetime.fromtimestamp(epoch_s)
+    return t.hour * 3600 + t.minute * 60 + t.second + t.microsecond / 1e6
+
+
+def stages(out, last_estimate):
+    """Where the wall time goes, from the services' own log lines: the gateway
+    publishing the file, the aggregator consuming it to the end of stream,
+    the locators finishing the estimates after that."""
+    gw_start = log_time(os.path.join(out, "gw.log"), "replaying")
+    gw_end = log_time(os.path.join(out, "gw.log"), "end of stream announced")
+    agg_end = log_time(os.path.join(out, "agg.log"), "end of stream from gateway")
+    if None in (gw_start, gw_end, agg_end):
+        return None
+    return {"gateway_publish_s": gw_end - gw_start, "aggregator_done_s": agg_end - gw_start,
+            "locator_after_aggregator_s": time_of_day(last_estimate) - agg_end}
 
 
 def run_once(args, shards, domain, out):
@@ -134,7 +163,7 @@ def run_once(args, shards, domain, out):
         "shards": shards, "published": published, "estimates": estimates, "vectors": vectors,
         "lost": lost if loc_vectors_ok else float("nan"), "seconds": seconds,
         "rate": published / seconds if seconds > 0 else 0, "agg_rss_mb": agg_rss / 1024,
-        "loc_rss_mb": max(loc_rss) / 1024, "rss": rss,
+        "loc_rss_mb": max(loc_rss) / 1024, "rss": rss, "stages": stages(out, last_estimate),
     }
 
 
@@ -187,6 +216,12 @@ def main():
               f"aggregator {r['agg_rss_mb']:.0f} MB, locator {r['loc_rss_mb']:.0f} MB; every "
               f"process: " + ", ".join(f"{k} {v:.0f} MB" for k, v in r["rss"].items()),
               flush=True)
+        if r["stages"]:
+            st = r["stages"]
+            print(f"  stages: the gateway publishes the file in {st['gateway_publish_s']:.2f} s; "
+                  f"the aggregator has consumed it {st['aggregator_done_s']:.2f} s after the "
+                  f"gateway started; the last estimate comes "
+                  f"{st['locator_after_aggregator_s']:.2f} s after that", flush=True)
     perf = ddsperf(args.ddsperf_seconds) if args.ddsperf_seconds > 0 else None
     if perf:
         print(f"ddsperf (Cyclone DDS), 64-byte samples, one publisher to one subscriber: "
