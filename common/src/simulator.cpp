@@ -479,14 +479,16 @@ SimulationParameters resolve_simulation(const Site& site) {
 
 struct Simulator::Impl {
   // One reader-tag path the simulator follows.
+  // 24 bytes: a large site has millions (2.9 million on the warehouse).
   struct Link {
-    std::uint32_t reader;
-    std::uint8_t best_range = kNoRange;  // lowest range detected in this scan cycle
-    float static_dbm = 0;                // mean received power (static tags)
     double blocked_until = -kInf;
     double next_blockage = kInf;  // next candidate blocking (thinned Poisson)
+    float static_dbm = 0;         // mean received power (static tags)
+    std::uint32_t reader : 24 = 0;
+    std::uint32_t best_range : 8 = kNoRange;  // lowest range detected in this scan cycle
   };
   static constexpr std::uint8_t kNoRange = 0xff;
+  static constexpr std::size_t kMaxReaders = std::size_t{1} << 24;
 
   struct Tag {
     bool moving = false;
@@ -716,6 +718,9 @@ Simulator::Impl::Impl(const Site& site, std::uint64_t seed, LinkSetup link_setup
   // Readers and their static shadowing fields: a sum of cosines with random
   // wave vectors from the spectrum of the exponential (Gudmundson) correlation
   // exp(-d / d_c), i.e. a 3D Student-t with one degree of freedom.
+  if (site.readers.size() >= kMaxReaders)
+    throw SiteError(fmt::format("readers: the simulator takes fewer than {} readers, got {}",
+                                kMaxReaders, site.readers.size()));
   // Largest coordinate of any static tag: bounds the plane waves' arguments.
   double max_coordinate = 0;
   for (const auto* tags_of_kind : {&site.reference_tags, &site.tracking_tags})
@@ -775,7 +780,8 @@ Simulator::Impl::Impl(const Site& site, std::uint64_t seed, LinkSetup link_setup
     const double margin = 4.5 * std::max(p.day.fading_sigma_db, p.night.fading_sigma_db);
     const double random_peak = 4.0 * p.shadowing_sigma_db + (p.multipath_components ? 6.0 : 0.0);
     for (std::uint32_t r = 0; r < readers.size(); ++r) {
-      Link link{r};
+      Link link;
+      link.reader = r;
       if (!tag.moving) {
         const Reader& reader = readers[r];
         const double deterministic = p.reference_power_dbm + tag.power_offset_db -
@@ -837,7 +843,7 @@ void Simulator::Impl::beacon(std::int64_t tick, std::uint32_t tag_index,
     if (signal == SignalKind::RssiDbm) {
       out.push_back(
           {t, link.reader, tag_index, std::round(power / p.rssi_step_db) * p.rssi_step_db});
-    } else if (power >= p.range_thresholds_dbm[range] && range < link.best_range) {
+    } else if (power >= p.range_thresholds_dbm[range] && range < std::size_t{link.best_range}) {
       link.best_range = static_cast<std::uint8_t>(range);
     }
   }
