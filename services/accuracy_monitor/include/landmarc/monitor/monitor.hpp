@@ -3,12 +3,13 @@
 // (CONTRACT 6) and leave-one-out over the reference tags, published as
 // AccuracyReport per scope ("all", each tag, "reference-loo").
 
+#include <array>
 #include <atomic>
 #include <map>
 #include <memory>
 #include <optional>
-#include <set>
 #include <string>
+#include <unordered_map>
 
 #include "landmarc.h"
 #include "landmarc/csv.hpp"
@@ -30,7 +31,10 @@ struct MonitorOptions {
   std::string truth;               // truth CSV instead of site positions / truth topic
   double report_period_s = 1;
   double summary_period_s = 10;
-  std::size_t max_errors = 1'000'000;  // per scope; older errors are forgotten beyond it
+  std::size_t max_errors = 1'000'000;  // "all"; older errors are forgotten beyond it
+  // Per tag: a site of 100,000 tags keeps 100,000 of these, so each holds
+  // the tag's recent errors only (its figures are over them).
+  std::size_t max_tag_errors = 32;
   int k = 0;
   std::string state;             // state file: restored at start, saved before each report
   obs::ObserverOptions observe;  // alarms, dashboard, /metrics, /healthz
@@ -72,25 +76,43 @@ class Monitor {
   obs::Health health() const;
 
   struct Scope {
-    std::vector<double> errors;  // ring buffer once max_errors is reached
+    std::vector<double> errors;  // ring buffer once the scope's cap is reached
     std::size_t next = 0;
     std::uint64_t stamp_ns = 0;
     bool changed = false;
     void add(double e, std::size_t cap, std::uint64_t stamp);
   };
 
+  // The stamps of a tag's estimates counted last: an estimate already among
+  // them is a duplicate (DDS delivers the newest ones again after a rematch),
+  // and so is one older than all of them once they are full (a window that
+  // long overdue is a redelivery, never new). A fixed size per tag, so the
+  // monitor's memory does not grow with the estimates it has seen.
+  struct CountedStamps {
+    static constexpr std::size_t kKept = 4;
+    std::array<std::uint64_t, kKept> stamps{};
+    std::uint8_t size = 0, next = 0;
+    bool counted(std::uint64_t stamp) const;
+    void add(std::uint64_t stamp);
+    std::uint64_t newest() const;
+  };
+  // Truth at the estimate's window: the truth file or topic, else the
+  // site's position of the tracking tag (looked up, not copied).
+  std::optional<Vec3> truth_at(const std::string& tag, double t0) const;
+  // Errors kept in the scope `name`: --max-tag-errors for a tag's own.
+  std::size_t cap_of(const std::string& name) const;
+
   dds::CommonOptions common_;
   MonitorOptions options_;
   Site site_;
   int k_;
-  TruthFile truth_;
+  TruthFile truth_;  // from --truth or the truth topic
   bool truth_from_topic_ = false;
-  std::map<std::string, Scope> scopes_;                   // "all", tag ids, "reference-loo"
-  std::set<std::pair<std::string, std::uint64_t>> seen_;  // (tag, stamp) already counted
+  std::map<std::string, Scope> scopes_;  // "all", tag ids, "reference-loo"
   std::optional<bus::CalibrationSnapshot> latest_snapshot_;
   bool loo_due_ = false;
-  std::map<std::string, std::uint64_t> newest_counted_;   // tag -> newest stamp counted
-  std::map<std::string, std::uint64_t> restored_newest_;  // the same, from the state file
+  std::unordered_map<std::string, CountedStamps> counted_;  // per tag
+  std::map<std::string, std::uint64_t> restored_newest_;    // newest counted, from the state file
   bool state_dirty_ = false;
   bool state_failing_ = false;  // the last save failed (said once)
 
