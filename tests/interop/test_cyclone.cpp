@@ -5,6 +5,7 @@
 #include <fmt/format.h>
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <fstream>
 #include <sstream>
 
@@ -13,14 +14,17 @@
 namespace landmarc::test {
 namespace {
 
-TEST(CycloneInterop, CycloneSubscriberDecodesLocations) {
-  const auto dir = scratch_dir("cyclone");
+// Runs the pipeline with one algorithm and checks what Cyclone decoded against
+// `landmarc locate` with the same algorithm; `with_error` says whether the
+// algorithm estimates its error (LocationEstimate.error_m > 0) or not (< 0).
+void expect_cyclone_decodes(const std::string& algorithm, bool with_error) {
+  const auto dir = scratch_dir("cyclone-" + algorithm);
   const std::string domain = std::to_string(own_domain());
   const std::string site = LANDMARC_FIXTURES "/small-power.json";
   const std::string readings = LANDMARC_FIXTURES "/small-power-readings.csv";
   ASSERT_EQ(run(LANDMARC_CLI,
-                {"locate", "--site", site, "--readings", readings, "--window", "15", "--out",
-                 (dir / "offline.csv").string()},
+                {"locate", "--site", site, "--readings", readings, "--window", "15", "--algorithm",
+                 algorithm, "--out", (dir / "offline.csv").string()},
                 dir / "locate.log"),
             0);
   const auto offline = read_estimates(dir / "offline.csv").estimates;
@@ -36,7 +40,8 @@ TEST(CycloneInterop, CycloneSubscriberDecodesLocations) {
                      dir / "cyclone.out");
   Process aggregator(service("landmarc-aggregator"), common("agg", {"--window", "15"}),
                      dir / "agg.log");
-  Process locator(service("landmarc-locator"), common("fast-dds-locator", {}), dir / "loc.log");
+  Process locator(service("landmarc-locator"),
+                  common("fast-dds-locator", {"--algorithm", algorithm}), dir / "loc.log");
   std::this_thread::sleep_for(std::chrono::seconds(2));  // discovery across implementations
   Process gateway(service("landmarc-gateway"),
                   common("gw", {"--source", "replay", "--readings", readings, "--speed", "max"}),
@@ -45,7 +50,7 @@ TEST(CycloneInterop, CycloneSubscriberDecodesLocations) {
   ASSERT_EQ(subscriber.wait(std::chrono::seconds(70)), std::optional<int>(0))
       << subscriber.log() << locator.log();
 
-  // tag_id,x,y,z,stamp_ns,neighbours,locator_id,algorithm -> estimates CSV.
+  // tag_id,x,y,z,stamp_ns,neighbours,locator_id,algorithm,error_m -> estimates CSV.
   std::istringstream out(subscriber.log());
   std::ofstream csv(dir / "cyclone.csv");
   csv << "window_start_s,tag_id,x,y,z,neighbors\n";
@@ -55,15 +60,29 @@ TEST(CycloneInterop, CycloneSubscriberDecodesLocations) {
     std::vector<std::string> f;
     std::stringstream ss(line);
     for (std::string field; std::getline(ss, field, ',');) f.push_back(field);
-    if (f.size() != 8) continue;  // Cyclone's own log lines
+    if (f.size() != 9) continue;  // Cyclone's own log lines
     EXPECT_EQ(f[6], "fast-dds-locator");
-    EXPECT_EQ(f[7], "landmarc");
+    EXPECT_EQ(f[7], algorithm);
+    const double error_m = std::stod(f[8]);
+    if (with_error) {
+      EXPECT_TRUE(std::isfinite(error_m) && error_m > 0 && error_m < 100) << line;
+    } else {
+      EXPECT_EQ(error_m, -1.0) << line;
+    }
     csv << fmt::format("{},{},{},{},{},{}\n", std::stod(f[4]) / 1e9, f[0], f[1], f[2], f[3], f[5]);
     ++decoded;
   }
   csv.close();
   EXPECT_EQ(decoded, offline.size());
   expect_same_estimates(dir / "offline.csv", dir / "cyclone.csv");
+}
+
+TEST(CycloneInterop, CycloneSubscriberDecodesLocations) {
+  expect_cyclone_decodes("landmarc", false);  // exact LANDMARC has no error estimate
+}
+
+TEST(CycloneInterop, CycloneSubscriberDecodesTheErrorEstimate) {
+  expect_cyclone_decodes("vire", true);
 }
 
 }  // namespace

@@ -174,7 +174,7 @@ TEST_F(DashboardApi, SiteEstimatesAccuracyAlarms) {
 
   state->add_estimate("T1", 10, Vec3(2, 1, 0), {"A", "B"});        // truth (2, 2) from the site
   state->add_estimate("T1", 20, Vec3(2.3, 2.4, 0), {"B", "A"});
-  state->add_estimate("T2", 20, Vec3(1, 1, 0), {"A"}, Vec3(1, 4, 0));  // truth given
+  state->add_estimate("T2", 20, Vec3(1, 1, 0), {"A"}, Vec3(1, 4, 0), 1.25);  // truth, radius
   est = get("/api/estimates");
   ASSERT_EQ(est["count"], 2);
   EXPECT_EQ(est["latest_t_s"], 20.0);
@@ -187,6 +187,8 @@ TEST_F(DashboardApi, SiteEstimatesAccuracyAlarms) {
   EXPECT_EQ(t1["track"].size(), 2u);
   EXPECT_EQ(t1["truth"]["y"], 2.0);
   EXPECT_NEAR(est["tags"][1]["error_m"].get<double>(), 3.0, 1e-12);
+  EXPECT_TRUE(t1["estimated_error_m"].is_null());  // the algorithm gave none
+  EXPECT_EQ(est["tags"][1]["estimated_error_m"], 1.25);
 
   auto acc = get("/api/accuracy");
   EXPECT_EQ(acc["recent"]["count"], 3);

@@ -149,7 +149,7 @@ void Monitor::on_estimate(const LocationEstimate& e) {
       std::vector<std::string> neighbors;
       for (const auto& n : e.neighbors()) neighbors.push_back(n.to_string());
       observer_->on_estimate(tag, t0, Vec3(e.position().x(), e.position().y(), e.position().z()),
-                             std::move(neighbors), std::nullopt);
+                             std::move(neighbors), std::nullopt, e.error_m());
     }
     return;
   }
@@ -157,7 +157,7 @@ void Monitor::on_estimate(const LocationEstimate& e) {
   if (observer_) {
     std::vector<std::string> neighbors;
     for (const auto& n : e.neighbors()) neighbors.push_back(n.to_string());
-    observer_->on_estimate(tag, t0, p, std::move(neighbors), truth);
+    observer_->on_estimate(tag, t0, p, std::move(neighbors), truth, e.error_m());
   }
   const double err = (p - *truth).norm();
   scopes_["all"].add(err, options_.max_errors, e.stamp_ns());

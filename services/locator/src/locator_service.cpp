@@ -8,6 +8,7 @@
 
 #include <algorithm>
 #include <charconv>
+#include <cmath>
 
 #include "landmarc/evaluation.hpp"
 #include "landmarc/input_limits.hpp"
@@ -322,6 +323,8 @@ void LocatorService::locate(const bus::TrackingSignals& s,
     estimate_.position().y(loc.position.y());
     estimate_.position().z(loc.position.z());
     estimate_.stamp_ns(dds::to_stamp_ns(t.time_s()));
+    const double error_m = out[i].error_m;
+    estimate_.error_m(std::isfinite(error_m) && error_m >= 0 ? error_m : -1.0);
     auto& nb = estimate_.neighbors();
     nb.clear();
     for (int n = 0; n < loc.count; ++n) nb.push_back(site_.reference_tags[loc.neighbors[n]].id);

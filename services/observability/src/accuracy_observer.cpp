@@ -108,9 +108,10 @@ void AccuracyObserver::on_detection(const std::string& reader_id, const std::str
 }
 
 void AccuracyObserver::on_estimate(const std::string& tag_id, double t_s, const Vec3& position,
-                                   std::vector<std::string> neighbors, std::optional<Vec3> truth) {
+                                   std::vector<std::string> neighbors, std::optional<Vec3> truth,
+                                   double estimated_error_m) {
   estimates_received_->Increment();
-  state_->add_estimate(tag_id, t_s, position, std::move(neighbors), truth);
+  state_->add_estimate(tag_id, t_s, position, std::move(neighbors), truth, estimated_error_m);
   if (truth) {
     const double e = (position - *truth).norm();
     const auto cap = static_cast<std::size_t>(std::max(1.0, options_.recent_window));

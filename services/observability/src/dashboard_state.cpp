@@ -58,7 +58,8 @@ void DashboardState::changed() {
 }
 
 void DashboardState::add_estimate(const std::string& tag_id, double t_s, const Vec3& position,
-                                  std::vector<std::string> neighbors, std::optional<Vec3> truth) {
+                                  std::vector<std::string> neighbors, std::optional<Vec3> truth,
+                                  double estimated_error_m) {
   if (!position.allFinite()) return;
   if (!truth) {
     // A static tracking tag's site position is its truth; a moving one has none here.
@@ -73,6 +74,7 @@ void DashboardState::add_estimate(const std::string& tag_id, double t_s, const V
   view.position = position;
   view.neighbors = std::move(neighbors);
   view.truth = truth;
+  view.estimated_error_m = estimated_error_m;
   view.track.push_back(position);
   while (view.track.size() > limits_.track_points) view.track.pop_front();
   view.received = std::chrono::steady_clock::now();
@@ -162,6 +164,8 @@ json DashboardState::estimates_json() const {
                     {"neighbors", v.neighbors},
                     {"truth", optional_point(v.truth)},
                     {"error_m", v.truth ? json((v.position - *v.truth).norm()) : json(nullptr)},
+                    {"estimated_error_m", v.estimated_error_m >= 0 ? json(v.estimated_error_m)
+                                                                   : json(nullptr)},
                     {"track", track},
                     {"updates", v.updates},
                     {"age_s", seconds_since(v.received)}});

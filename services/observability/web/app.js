@@ -125,6 +125,11 @@ function drawEstimates(estimates) {
                    d: `M${mx(t.x) - c} ${my(t.y) - c}L${mx(t.x) + c} ${my(t.y) + c}` +
                       `M${mx(t.x) + c} ${my(t.y) - c}L${mx(t.x) - c} ${my(t.y) + c}` }, g);
     }
+    if (tag.estimated_error_m !== null && tag.estimated_error_m > 0) {
+      // The algorithm's own error radius (LocationEstimate.error_m), in metres.
+      el("circle", { cx: mx(p.x), cy: my(p.y), r: Math.abs(mx(p.x + tag.estimated_error_m) - mx(p.x)),
+                     class: "error-estimate", stroke: colour }, g);
+    }
     el("circle", { cx: mx(p.x), cy: my(p.y), r: s * 1.6, class: "estimate", fill: colour }, g);
     const label = text(g, mx(p.x) + s * 1.9, my(p.y) - s * 1.2, tag.tag_id, "tag-label");
     label.setAttribute("fill", colour);

@@ -54,7 +54,8 @@ class AccuracyObserver {
 
   void on_detection(const std::string& reader_id, const std::string& tag_id, double t_s);
   void on_estimate(const std::string& tag_id, double t_s, const Vec3& position,
-                   std::vector<std::string> neighbors, std::optional<Vec3> truth);
+                   std::vector<std::string> neighbors, std::optional<Vec3> truth,
+                   double estimated_error_m = -1);
   // Leave-one-out of a calibration: heard[i] is the site index of column i
   // of theta (readers x heard) and errors[i] its error.
   void on_reference_loo(const std::vector<std::uint32_t>& heard, const Eigen::MatrixXd& theta,

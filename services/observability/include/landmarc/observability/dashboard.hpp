@@ -47,7 +47,8 @@ class DashboardState {
   // One location estimate at site time t_s. Truth, where given (or known
   // from the site), adds the error to the CDF.
   void add_estimate(const std::string& tag_id, double t_s, const Vec3& position,
-                    std::vector<std::string> neighbors, std::optional<Vec3> truth = std::nullopt);
+                    std::vector<std::string> neighbors, std::optional<Vec3> truth = std::nullopt,
+                    double estimated_error_m = -1);  // negative: unknown
   // Figures of a scope as the monitor computed them ("all", "reference-loo", a tag).
   void set_accuracy(const std::string& scope, const ErrorStats& stats, double t_s);
   // Latest leave-one-out error of each reference tag.
@@ -83,6 +84,7 @@ class DashboardState {
     Vec3 position = Vec3::Zero();
     std::vector<std::string> neighbors;
     std::optional<Vec3> truth;
+    double estimated_error_m = -1;  // the algorithm's error radius, negative: unknown
     std::deque<Vec3> track;
     std::chrono::steady_clock::time_point received;
     std::uint64_t updates = 0;
