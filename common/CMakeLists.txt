@@ -21,6 +21,8 @@ add_library(landmarc_core STATIC
   src/algorithms/offline_locate.cpp
   src/algorithms/virtual_references.cpp
   src/algorithms/tracking_filter.cpp
+  src/algorithms/signal_smoothing.cpp
+  src/algorithms/offline_smoother.cpp
 )
 target_include_directories(landmarc_core PUBLIC include)
 find_package(nlohmann_json 3 REQUIRED)

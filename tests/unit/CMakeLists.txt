@@ -9,6 +9,7 @@ add_executable(unit_tests
   test_paper.cpp
   test_process.cpp
   test_algorithms.cpp
+  test_algorithms_smoothing.cpp
 )
 target_include_directories(unit_tests PRIVATE ${PROJECT_SOURCE_DIR}/tests/support)
 target_link_libraries(unit_tests PRIVATE landmarc_core GTest::gtest_main landmarc_warnings)

@@ -14,6 +14,7 @@ LocatedWindows locate_windows(const std::vector<WindowSignals>& windows, const S
   std::shared_ptr<const Calibration> current;
   std::vector<Fix> fixes;
   std::vector<TagTime> ids;
+  std::vector<Fix> all;  // every fix, for an algorithm that revises them at the end
   for (const auto& w : windows) {
     const std::size_t changed = calibration.update(w);
     if (changed == 0 && calibration.heard_count() == 0) continue;
@@ -35,6 +36,17 @@ LocatedWindows locate_windows(const std::vector<WindowSignals>& windows, const S
       out.estimates.push_back(
           to_estimate(fixes[c].location, w.start_s, std::string(ids[c].id), site));
       out.error_m.push_back(fixes[c].error_m);
+      if (locator.revises_at_end()) all.push_back(fixes[c]);
+    }
+  }
+  if (locator.revises_at_end()) {
+    std::vector<TagTime> when;
+    when.reserve(out.estimates.size());
+    for (const auto& e : out.estimates) when.push_back({e.tag_id, e.window_start_s});
+    locator.finish(when, all);
+    for (std::size_t i = 0; i < all.size(); ++i) {
+      out.estimates[i].position = all[i].location.position;
+      out.error_m[i] = all[i].error_m;
     }
   }
   return out;

@@ -5,18 +5,24 @@
 #include <stdexcept>
 
 #include "landmarc/algorithms/locator_algorithm.hpp"
+#include "landmarc/algorithms/offline_smoother.hpp"
+#include "landmarc/algorithms/signal_smoothing.hpp"
 #include "landmarc/algorithms/tracking_filter.hpp"
 #include "landmarc/algorithms/virtual_references.hpp"
 
 namespace landmarc::algorithms {
 
 std::span<const AlgorithmInfo> registered_algorithms() {
+  // clang-format off
   static const std::vector<AlgorithmInfo> all = {
       landmarc_algorithm(),
       vire_algorithm(),
       vire_kalman_algorithm(),
+      vire_smooth_algorithm(),
+      offline_smoother_algorithm(),
       recommended_algorithm(),
   };
+  // clang-format on
   return all;
 }
 

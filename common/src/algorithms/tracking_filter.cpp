@@ -23,7 +23,6 @@ constexpr double kRadiusPerSigma = 1.5518;
 const std::array<double, TagTrack::kModels> TagTrack::kAccelerations = {
     0.0, 0.02, 0.1, 0.3, 1.0, 2.0, 0.0, 0.02, 0.1, 0.3, 1.0, 2.0};
 
-
 void TagTrack::restart(double t_s, const Vec3& at, double sigma, const TrackingParameters& p) {
   started_ = true;
   t_s_ = t_s;
@@ -111,16 +110,14 @@ int TagTrack::best_model() const {
 
 TrackedLocator::TrackedLocator(std::string name, std::unique_ptr<Locator> fingerprint,
                                TrackingParameters params)
-    : name_(std::move(name)), fingerprint_(std::move(fingerprint)), params_(params) {}
+    : LayeredLocator(std::move(name), std::move(fingerprint)), params_(params) {}
 
 void TrackedLocator::locate(const Calibration& calibration,
                             const Eigen::Ref<const Eigen::MatrixXd>& s,
                             std::span<const TagTime> tags, std::span<Fix> out) {
-  fingerprint_->locate(calibration, s, tags, out);
+  inner().locate(calibration, s, tags, out);
   for (std::size_t c = 0; c < out.size(); ++c) {
-    auto it = tracks_.find(tags[c].id);
-    if (it == tracks_.end()) it = tracks_.emplace(std::string(tags[c].id), TagTrack{}).first;
-    out[c] = it->second.update(tags[c].time_s, out[c], params_);
+    out[c] = state_of(tracks_, tags[c].id).update(tags[c].time_s, out[c], params_);
   }
 }
 

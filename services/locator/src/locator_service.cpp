@@ -7,8 +7,8 @@
 #include <spdlog/spdlog.h>
 
 #include <algorithm>
-#include <charconv>
 #include <cmath>
+#include <charconv>
 
 #include "landmarc/evaluation.hpp"
 #include "landmarc/input_limits.hpp"
@@ -25,8 +25,9 @@ void add_locator_options(CLI::App& app, LocatorOptions& o) {
                  "Locator algorithm (default: the site's locator.algorithm, else landmarc): " +
                      algorithms::algorithm_names())
       ->check([](const std::string& name) {
-        return algorithms::find_algorithm(name) ? std::string()
-                                                : "unknown algorithm '" + name + "'";
+        const auto* a = algorithms::find_algorithm(name);
+        if (!a) return "unknown algorithm '" + name + "'";
+        return a->offline_only ? "'" + name + "' revises a whole run: offline only" : std::string();
       });
   app.add_option("--strength", o.strength,
                  "Ownership strength on landmarc/locations: subscribers follow the strongest "
@@ -85,8 +86,10 @@ LocatorService::LocatorService(const dds::CommonOptions& common, const LocatorOp
       site_(std::move(site)),
       pool_(std::make_unique<WorkerPool>(options_.threads)) {
   k_ = options_.k ? options_.k : site_.k;
-  algorithm_ = algorithms::make_locator(
-      options_.algorithm.empty() ? site_.algorithm : options_.algorithm, {k_, &site_, pool_.get()});
+  const auto& name = options_.algorithm.empty() ? site_.algorithm : options_.algorithm;
+  if (const auto* a = algorithms::find_algorithm(name); a && a->offline_only)
+    throw std::invalid_argument("algorithm '" + name + "' revises a whole run: offline only");
+  algorithm_ = algorithms::make_locator(name, {k_, &site_, pool_.get()});
   std::tie(shard_index_, shard_count_) = parse_shard(options_.shard);
   // Fast DDS 2.9 hands a tag to the standby only once the owner's writer is
   // gone (not when its liveliness lapses), so a crashed locator must be

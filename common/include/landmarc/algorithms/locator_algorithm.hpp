@@ -14,6 +14,7 @@
 #include <span>
 #include <string>
 #include <string_view>
+#include <unordered_map>
 #include <vector>
 
 #include "landmarc/locator.hpp"
@@ -60,7 +61,46 @@ class Locator {
   // calibration's answers.
   virtual void locate(const Calibration& calibration, const Eigen::Ref<const Eigen::MatrixXd>& s,
                       std::span<const TagTime> tags, std::span<Fix> out);
+  // An offline algorithm revises every fix of a whole run after its last
+  // window: finish() gets all of them, in the order locate() returned them.
+  virtual bool revises_at_end() const { return false; }
+  virtual void finish(std::span<const TagTime> /*tags*/, std::span<Fix> /*fixes*/) {}
 };
+
+// An algorithm built on another one (a fingerprint stage) and sharing its
+// calibration: smoothing before it, filtering after it.
+class LayeredLocator : public Locator {
+ public:
+  LayeredLocator(std::string name, std::unique_ptr<Locator> inner)
+      : name_(std::move(name)), inner_(std::move(inner)) {}
+  std::string_view name() const override { return name_; }
+  std::shared_ptr<const Calibration> calibrate(ReferenceSet refs) const override {
+    return inner_->calibrate(std::move(refs));
+  }
+
+ protected:
+  Locator& inner() { return *inner_; }
+
+ private:
+  std::string name_;
+  std::unique_ptr<Locator> inner_;
+};
+
+// Per-tag state of an algorithm, found by the tag's id without a copy.
+struct TagIdHash {
+  using is_transparent = void;
+  std::size_t operator()(std::string_view s) const { return std::hash<std::string_view>{}(s); }
+};
+template <typename State>
+using PerTag = std::unordered_map<std::string, State, TagIdHash, std::equal_to<>>;
+
+// The state of `id` in `states`, default-constructed on first use.
+template <typename State>
+State& state_of(PerTag<State>& states, std::string_view id) {
+  auto it = states.find(id);
+  if (it == states.end()) it = states.emplace(std::string(id), State{}).first;
+  return it->second;
+}
 
 struct LocatorConfig {
   int k = 4;                   // the site's (or --k) k: neighbours of exact LANDMARC
@@ -76,6 +116,7 @@ struct AlgorithmInfo {
   std::string_view summary;
   std::string_view alias_of;  // non-empty for an alias such as "recommended"
   std::function<std::unique_ptr<Locator>(const LocatorConfig&)> make;
+  bool offline_only = false;  // not causal: for locate and evaluate, not the live service
 };
 
 // Every registered algorithm, in registry order.

@@ -54,26 +54,16 @@ class TagTrack {
 };
 
 // Any fingerprint algorithm followed by the tracking filter.
-class TrackedLocator final : public Locator {
+class TrackedLocator final : public LayeredLocator {
  public:
   TrackedLocator(std::string name, std::unique_ptr<Locator> fingerprint,
                  TrackingParameters params = {});
-  std::string_view name() const override { return name_; }
-  std::shared_ptr<const Calibration> calibrate(ReferenceSet refs) const override {
-    return fingerprint_->calibrate(std::move(refs));
-  }
   void locate(const Calibration& calibration, const Eigen::Ref<const Eigen::MatrixXd>& s,
               std::span<const TagTime> tags, std::span<Fix> out) override;
 
  private:
-  std::string name_;
-  std::unique_ptr<Locator> fingerprint_;
   TrackingParameters params_;
-  struct Hash {
-    using is_transparent = void;
-    std::size_t operator()(std::string_view s) const { return std::hash<std::string_view>{}(s); }
-  };
-  std::unordered_map<std::string, TagTrack, Hash, std::equal_to<>> tracks_;
+  PerTag<TagTrack> tracks_;
 };
 
 AlgorithmInfo vire_kalman_algorithm();
