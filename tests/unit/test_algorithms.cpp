@@ -131,6 +131,45 @@ TEST(VirtualReferences, ReadersTheTagWasNotHeardByDoNotCountWhenLeaveOneOutSaysS
   EXPECT_TRUE(std::isfinite(fix[0].location.position.x()));
 }
 
+// On a large site the coarse search scans only the references of a tag's
+// strongest readers, as many as leave-one-out says, and still finds it.
+TEST(VirtualReferences, LargeSitesPruneTheCoarseSearchByStrongestReader) {
+  Site site;
+  site.name = "large";
+  std::vector<Vec3> readers;
+  for (int ry = 0; ry < 4; ++ry)
+    for (int rx = 0; rx < 4; ++rx) {
+      site.readers.push_back({fmt::format("A{}", ry * 4 + rx), std::nullopt});
+      readers.emplace_back(6 + 12.0 * rx, 6 + 12.0 * ry, 3);
+    }
+  ReferenceSet refs;
+  const int side = 48;  // 2,304 references 1 m apart
+  refs.signals.resize(side * side, 16);
+  refs.positions.resize(side * side, 3);
+  auto signal = [&](const Vec3& p) {
+    Eigen::VectorXd v(16);
+    for (int i = 0; i < 16; ++i) v[i] = -40 - 30 * std::log10((p - readers[i]).norm());
+    return v;
+  };
+  for (int y = 0; y < side; ++y)
+    for (int x = 0; x < side; ++x) {
+      const int r = y * side + x;
+      site.reference_tags.push_back({fmt::format("R{}", r), Vec3(x, y, 0), {}, 0});
+      refs.signals.row(r) = signal(Vec3(x, y, 0)).transpose();
+      refs.positions.row(r) = Vec3(x, y, 0).transpose();
+      refs.site_index.push_back(static_cast<std::uint32_t>(r));
+    }
+  site.index();
+  VirtualReferenceCalibration vire(refs, site, 4);
+  EXPECT_GT(vire.prune_readers(), 0);
+  EXPECT_LE(vire.prune_readers(), 4);
+  for (const Vec3& truth : {Vec3(3.3, 40.6, 0), Vec3(24.5, 24.5, 0), Vec3(45.2, 2.7, 0)}) {
+    std::vector<Fix> fix(1);
+    vire.locate_batch(signal(truth), fix);
+    EXPECT_LT((fix[0].location.position - truth).norm(), 0.6) << truth.transpose();
+  }
+}
+
 TEST(TrackingFilter, StillTagSpreadShrinksAndAWalkIsFollowed) {
   std::mt19937 rng(3);
   std::normal_distribution<double> noise(0, 0.7);

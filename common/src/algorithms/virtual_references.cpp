@@ -21,7 +21,9 @@ constexpr std::size_t kMaxHeldOut = 200;       // reference tags held out per ca
 constexpr int kLocalFit = 16;                  // real references in one local spline
 constexpr int kMaxNeighbors = 64;              // largest neighbour count tried
 constexpr int kMaxSubdivision = 4;
-constexpr double kCoverage = 0.7;  // fraction of fixes meant to fall inside the estimate
+constexpr double kCoverage = 0.7;          // fraction of fixes meant to fall inside the estimate
+constexpr std::size_t kPruneAbove = 2000;  // references: fewer are scanned in full
+constexpr double kPruneKeeps = 0.99;       // held-out references whose coarse neighbours it keeps
 
 bool is_flat(const Eigen::Matrix<double, Eigen::Dynamic, 3>& p) {
   return p.rows() > 0 && p.col(2).maxCoeff() - p.col(2).minCoeff() < 1e-9;
@@ -158,6 +160,87 @@ VirtualReferenceCalibration::VirtualReferenceCalibration(ReferenceSet refs, cons
   if (refs_.size() >= 3) choose_by_leave_one_out();
   build_lattice(choice_.subdivision);
   coarse_ = std::make_unique<LandmarcLocator>(coarse_k_, refs_);
+  if (refs_.size() > kPruneAbove) choose_pruning();
+}
+
+namespace {
+
+int strongest(const Eigen::Ref<const Eigen::RowVectorXd>& v) {
+  Eigen::Index i = 0;
+  v.maxCoeff(&i);
+  return static_cast<int>(i);
+}
+
+// The `count` readers with the largest values of v, strongest first.
+std::vector<int> strongest_readers(const Eigen::Ref<const Eigen::VectorXd>& v, int count) {
+  std::vector<int> idx(static_cast<std::size_t>(v.size()));
+  for (std::size_t i = 0; i < idx.size(); ++i) idx[i] = static_cast<int>(i);
+  const auto n = std::min<std::size_t>(static_cast<std::size_t>(count), idx.size());
+  std::partial_sort(idx.begin(), idx.begin() + static_cast<std::ptrdiff_t>(n), idx.end(),
+                    [&](int a, int b) { return v[a] > v[b]; });
+  idx.resize(n);
+  return idx;
+}
+
+}  // namespace
+
+void VirtualReferenceCalibration::choose_pruning() {
+  const Eigen::Index n = refs_.signals.cols();
+  by_strongest_.assign(static_cast<std::size_t>(n), {});
+  for (Eigen::Index r = 0; r < refs_.signals.rows(); ++r)
+    by_strongest_[static_cast<std::size_t>(strongest(refs_.signals.row(r)))].push_back(
+        static_cast<std::uint32_t>(r));
+  // Leave-one-out: the fewest strongest readers whose references hold the
+  // nearest other reference (the full search's) of at least kPruneKeeps of
+  // the held-out reference tags.
+  std::vector<int> needed;
+  const std::size_t stride = std::max<std::size_t>(1, refs_.size() / kMaxHeldOut);
+  std::vector<std::pair<double, std::uint32_t>> d;
+  for (std::size_t j = 0; j < refs_.size(); j += stride) {
+    const Eigen::VectorXd q = refs_.signals.row(static_cast<Eigen::Index>(j)).transpose();
+    d.clear();
+    for (Eigen::Index r = 0; r < refs_.signals.rows(); ++r)
+      if (static_cast<std::size_t>(r) != j)
+        d.emplace_back((refs_.signals.row(r) - q.transpose()).squaredNorm(),
+                       static_cast<std::uint32_t>(r));
+    const auto keep = std::min<std::size_t>(d.size(), static_cast<std::size_t>(coarse_k_));
+    std::partial_sort(d.begin(), d.begin() + static_cast<std::ptrdiff_t>(keep), d.end());
+    const auto order = strongest_readers(q, static_cast<int>(n));
+    if (keep == 0) continue;
+    const int reader = strongest(refs_.signals.row(d[0].second));
+    needed.push_back(
+        static_cast<int>(std::find(order.begin(), order.end(), reader) - order.begin()) + 1);
+  }
+  std::sort(needed.begin(), needed.end());
+  const auto at =
+      static_cast<std::size_t>(std::ceil(kPruneKeeps * static_cast<double>(needed.size())) - 1);
+  prune_readers_ = needed.empty() ? 0 : needed[std::min(at, needed.size() - 1)];
+  if (prune_readers_ > n / 4) prune_readers_ = 0;  // too little gain
+  rows_ = refs_.signals;
+  spdlog::debug(
+      "virtual references: coarse search over the references of each tag's {} "
+      "strongest readers",
+      prune_readers_);
+}
+
+Location VirtualReferenceCalibration::coarse_pruned(
+    const Eigen::Ref<const Eigen::VectorXd>& s) const {
+  thread_local std::vector<std::pair<double, std::uint32_t>> d;
+  d.clear();
+  for (int reader : strongest_readers(s, prune_readers_))
+    for (std::uint32_t r : by_strongest_[static_cast<std::size_t>(reader)])
+      d.emplace_back((rows_.row(r).transpose() - s).squaredNorm(), r);
+  Location loc;
+  const auto keep = std::min<std::size_t>(d.size(), static_cast<std::size_t>(coarse_k_));
+  std::partial_sort(d.begin(), d.begin() + static_cast<std::ptrdiff_t>(keep), d.end());
+  loc.count = static_cast<int>(keep);
+  for (std::size_t i = 0; i < keep; ++i) {
+    loc.neighbors[i] = refs_.site_index[d[i].second];
+    loc.distances[i] = std::sqrt(d[i].first);
+  }
+  loc.position = weighted_mean(
+      d, keep, 2, [&](std::uint32_t r) { return Vec3(refs_.positions.row(r).transpose()); });
+  return loc;
 }
 
 void VirtualReferenceCalibration::build_lattice(int subdivision) {
@@ -439,6 +522,13 @@ double VirtualReferenceCalibration::predicted_error(const Eigen::RowVector2d& at
 
 void VirtualReferenceCalibration::locate_batch(const Eigen::Ref<const Eigen::MatrixXd>& s,
                                                std::span<Fix> out) const {
+  if (prune_readers_ > 0) {
+    for (std::size_t c = 0; c < out.size(); ++c) {
+      const auto col = s.col(static_cast<Eigen::Index>(c));
+      out[c] = locate_one(col, coarse_pruned(col));
+    }
+    return;
+  }
   std::vector<Location> coarse(out.size());
   coarse_->locate_batch(s, coarse);
   for (std::size_t c = 0; c < out.size(); ++c)

@@ -40,6 +40,8 @@ class VirtualReferenceCalibration final : public Calibration {
     return static_cast<std::size_t>(dense_.rows()) - refs_.size();
   }
   const VirtualChoice& choice() const { return choice_; }
+  // Strongest readers of a tag whose references the coarse search scans (0: all).
+  int prune_readers() const { return prune_readers_; }
   void locate_batch(const Eigen::Ref<const Eigen::MatrixXd>& s, std::span<Fix> out) const override;
 
  private:
@@ -49,6 +51,10 @@ class VirtualReferenceCalibration final : public Calibration {
   // Mean leave-one-out error of the held-out references nearest to `at`.
   double predicted_error(const Eigen::RowVector2d& at, std::optional<std::uint32_t> skip) const;
   std::uint32_t row_of(std::uint32_t site_index) const;
+  // Large sites: the coarse search looks only at the references whose
+  // strongest reader is one of the tag's `prune_readers_` strongest.
+  void choose_pruning();
+  Location coarse_pruned(const Eigen::Ref<const Eigen::VectorXd>& s) const;
 
   ReferenceSet refs_;
   double missing_;
@@ -62,6 +68,9 @@ class VirtualReferenceCalibration final : public Calibration {
   std::unique_ptr<LandmarcLocator> coarse_;             // screens the real references
   int coarse_k_ = 8;
   double reach_ = INFINITY;  // virtual candidates lie this close to the coarse estimate
+  std::vector<std::vector<std::uint32_t>> by_strongest_;  // reader -> reference rows
+  int prune_readers_ = 0;                                 // 0: no pruning
+  Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor> rows_;  // refs_.signals
 };
 
 AlgorithmInfo vire_algorithm();
