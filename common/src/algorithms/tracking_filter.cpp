@@ -28,11 +28,12 @@ void TagTrack::restart(double t_s, const Vec3& at, double sigma, const TrackingP
   t_s_ = t_s;
   rejects_ = 0;
   score_.fill(0.0);
-  for (auto& m : models_)
+  for (int j = 0; j < kModels; ++j)
     for (int a = 0; a < 3; ++a) {
-      m.x[a] = Eigen::Vector2d(at[a], 0);
-      m.cov[a] =
-          Eigen::Vector2d(sigma * sigma, p.initial_speed_mps * p.initial_speed_mps).asDiagonal();
+      // The models without acceleration are a tag at rest: no velocity at all.
+      const double v = kAccelerations[j] > 0 ? p.initial_speed_mps : 0.0;
+      models_[j].x[a] = Eigen::Vector2d(at[a], 0);
+      models_[j].cov[a] = Eigen::Vector2d(sigma * sigma, v * v).asDiagonal();
     }
 }
 

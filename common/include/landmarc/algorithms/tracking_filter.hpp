@@ -1,7 +1,7 @@
 #pragma once
 // A causal tracking filter per tag over the fixes of a fingerprint algorithm:
 // a bank of constant-velocity Kalman filters whose white acceleration spans
-// a tag at rest to a briskly carried one; the one whose recent innovations
+// a tag at rest (no velocity at all) to a briskly carried one; the one whose recent innovations
 // are the most likely gives the estimate (multiple-model adaptive
 // estimation, so the noise level is estimated without truth). The measurement
 // noise of a fix comes from the fingerprint's own error estimate
