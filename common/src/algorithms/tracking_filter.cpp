@@ -23,17 +23,17 @@ constexpr double kRadiusPerSigma = 1.5518;
 const std::array<double, TagTrack::kModels> TagTrack::kAccelerations = {
     0.0, 0.02, 0.1, 0.3, 1.0, 2.0, 0.0, 0.02, 0.1, 0.3, 1.0, 2.0};
 
-
 void TagTrack::restart(double t_s, const Vec3& at, double sigma, const TrackingParameters& p) {
   started_ = true;
   t_s_ = t_s;
   rejects_ = 0;
   score_.fill(0.0);
-  for (auto& m : models_)
+  for (int j = 0; j < kModels; ++j)
     for (int a = 0; a < 3; ++a) {
-      m.x[a] = Eigen::Vector2d(at[a], 0);
-      m.cov[a] =
-          Eigen::Vector2d(sigma * sigma, p.initial_speed_mps * p.initial_speed_mps).asDiagonal();
+      // The models without acceleration are a tag at rest: no velocity at all.
+      const double v = kAccelerations[j] > 0 ? p.initial_speed_mps : 0.0;
+      models_[j].x[a] = Eigen::Vector2d(at[a], 0);
+      models_[j].cov[a] = Eigen::Vector2d(sigma * sigma, v * v).asDiagonal();
     }
 }
 
@@ -111,16 +111,14 @@ int TagTrack::best_model() const {
 
 TrackedLocator::TrackedLocator(std::string name, std::unique_ptr<Locator> fingerprint,
                                TrackingParameters params)
-    : name_(std::move(name)), fingerprint_(std::move(fingerprint)), params_(params) {}
+    : LayeredLocator(std::move(name), std::move(fingerprint)), params_(params) {}
 
 void TrackedLocator::locate(const Calibration& calibration,
                             const Eigen::Ref<const Eigen::MatrixXd>& s,
                             std::span<const TagTime> tags, std::span<Fix> out) {
-  fingerprint_->locate(calibration, s, tags, out);
+  inner().locate(calibration, s, tags, out);
   for (std::size_t c = 0; c < out.size(); ++c) {
-    auto it = tracks_.find(tags[c].id);
-    if (it == tracks_.end()) it = tracks_.emplace(std::string(tags[c].id), TagTrack{}).first;
-    out[c] = it->second.update(tags[c].time_s, out[c], params_);
+    out[c] = state_of(tracks_, tags[c].id).update(tags[c].time_s, out[c], params_);
   }
 }
 

@@ -1,7 +1,7 @@
 #pragma once
 // A causal tracking filter per tag over the fixes of a fingerprint algorithm:
 // a bank of constant-velocity Kalman filters whose white acceleration spans
-// a tag at rest to a briskly carried one; the one whose recent innovations
+// a tag at rest (no velocity at all) to a briskly carried one; the one whose recent innovations
 // are the most likely gives the estimate (multiple-model adaptive
 // estimation, so the noise level is estimated without truth). The measurement
 // noise of a fix comes from the fingerprint's own error estimate
@@ -54,26 +54,16 @@ class TagTrack {
 };
 
 // Any fingerprint algorithm followed by the tracking filter.
-class TrackedLocator final : public Locator {
+class TrackedLocator final : public LayeredLocator {
  public:
   TrackedLocator(std::string name, std::unique_ptr<Locator> fingerprint,
                  TrackingParameters params = {});
-  std::string_view name() const override { return name_; }
-  std::shared_ptr<const Calibration> calibrate(ReferenceSet refs) const override {
-    return fingerprint_->calibrate(std::move(refs));
-  }
   void locate(const Calibration& calibration, const Eigen::Ref<const Eigen::MatrixXd>& s,
               std::span<const TagTime> tags, std::span<Fix> out) override;
 
  private:
-  std::string name_;
-  std::unique_ptr<Locator> fingerprint_;
   TrackingParameters params_;
-  struct Hash {
-    using is_transparent = void;
-    std::size_t operator()(std::string_view s) const { return std::hash<std::string_view>{}(s); }
-  };
-  std::unordered_map<std::string, TagTrack, Hash, std::equal_to<>> tracks_;
+  PerTag<TagTrack> tracks_;
 };
 
 AlgorithmInfo vire_kalman_algorithm();
