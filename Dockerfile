@@ -1,5 +1,5 @@
 # One image for every LANDMARC service. The first argument picks the service:
-#   gateway | aggregator | locator | monitor | discovery | landmarc | <any command>
+#   gateway | aggregator | locator | monitor | hub | discovery | landmarc | <any command>
 # Build:  docker build -t landmarc:latest .
 # Run:    docker run --rm landmarc:latest gateway --help
 ARG DEBIAN_IMAGE=debian:bookworm
@@ -13,7 +13,7 @@ RUN apt-get update -q \
       libfastrtps-dev libfastcdr-dev fastddsgen default-jre-headless \
       libeigen3-dev libprotobuf-dev protobuf-compiler libspdlog-dev libfmt-dev \
       libcli11-dev nlohmann-json3-dev libssl-dev prometheus-cpp-dev libcpp-httplib-dev \
-      libmosquitto-dev libsqlite3-dev libpq-dev \
+      libmosquitto-dev libsqlite3-dev libpq-dev libboost-dev \
  && rm -rf /var/lib/apt/lists/*
 WORKDIR /src
 COPY . /src
@@ -45,7 +45,7 @@ RUN apt-get update -q \
  && groupadd --system --gid 10001 landmarc \
  && useradd --system --uid 10001 --gid landmarc --home-dir /var/lib/landmarc \
       --create-home --shell /usr/sbin/nologin landmarc \
- && install -d -o landmarc -g landmarc /var/lib/landmarc/mosquitto
+ && install -d -o landmarc -g landmarc /var/lib/landmarc/mosquitto /var/lib/landmarc/hub
 COPY --from=build /out/bin/ /usr/local/bin/
 COPY deploy/docker/entrypoint.sh /usr/local/bin/landmarc-entrypoint
 COPY deploy/docker/healthcheck.sh /usr/local/bin/landmarc-healthcheck

@@ -126,6 +126,35 @@ services:
     ports:
       - "${LANDMARC_DASHBOARD_PORT:-8080}:8080"
 
+  # The location hub (docs/hub.md): history, zones and fence events, the omlox
+  # hub API v2 on http://localhost:${LANDMARC_HUB_PORT:-8081}/v2. History in the
+  # hub-data volume. Writes (zones, fences) need a bearer token: mount a token
+  # file and add --token-file=FILE (docs/hub.md); without one the API is
+  # read-only.
+  hub:
+    <<: *landmarc-service
+    command:
+      - hub
+      - --site=/etc/landmarc/site.json
+      - --transport=udp
+      - --id=hub
+      - --http-host=0.0.0.0
+      - --http-port=8081
+      - --db=/var/lib/landmarc/hub/landmarc-hub.sqlite
+      - --cors-origin=http://localhost:${LANDMARC_DASHBOARD_PORT:-8080}
+      - --cors-origin=http://127.0.0.1:${LANDMARC_DASHBOARD_PORT:-8080}
+    volumes:
+      - ${LANDMARC_SITE:-./deploy/sites/paper-standard.json}:/etc/landmarc/site.json:ro
+      - hub-data:/var/lib/landmarc/hub
+    healthcheck:
+      test: ["CMD", "landmarc-healthcheck", "8081"]
+      interval: 10s
+      timeout: 5s
+      retries: 3
+      start_period: 20s
+    ports:
+      - "${LANDMARC_HUB_PORT:-8081}:8081"
+
   # MQTT readers (profile mqtt): a mosquitto broker on 1883 for ESPresense
   # nodes and a gateway subscribed to their topics. Use with
   # LANDMARC_SITE=./deploy/sites/espresense-home.json (node names = reader ids).
@@ -171,3 +200,4 @@ networks:
 
 volumes:
   mosquitto-data:
+  hub-data:

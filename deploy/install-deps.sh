@@ -17,6 +17,8 @@ PACKAGES=(
   libssl-dev
   # tests and benchmarks
   libgtest-dev libgmock-dev libbenchmark-dev python3 python3-sklearn python3-numpy
+  # the location hub: HTTP + WebSocket (Boost.Beast), and the WebSocket client of its tests
+  libboost-dev python3-websockets
   # the exact-nearest-neighbour peer the locator benchmark is compared with
   python3-faiss
   # interoperability proof: an Eclipse Cyclone DDS subscriber and ddsperf

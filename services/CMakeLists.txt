@@ -75,3 +75,20 @@ landmarc_service(accuracy_monitor landmarc-monitor)
 
 # The location hub's core (no DDS): zones, fences and the history stores.
 add_subdirectory(location_hub/core)
+
+# The location hub service (docs/hub.md) with its omlox HTTP + WebSocket API
+# (Boost.Beast, header-only; README, Dependencies).
+find_package(Boost 1.74 REQUIRED)
+add_library(landmarc_location_hub STATIC
+  location_hub/src/omlox.cpp
+  location_hub/src/access.cpp
+  location_hub/src/hub_state.cpp
+  location_hub/src/api.cpp
+  location_hub/src/server.cpp
+  location_hub/src/hub_service.cpp
+)
+target_include_directories(landmarc_location_hub PUBLIC location_hub/include)
+target_link_libraries(landmarc_location_hub
+  PUBLIC landmarc_hub_core landmarc_dds landmarc_observability nlohmann_json::nlohmann_json
+  PRIVATE Boost::headers OpenSSL::SSL OpenSSL::Crypto landmarc_warnings)
+landmarc_service(location_hub landmarc-hub)

@@ -237,6 +237,60 @@ void reject_duplicate_keys(std::string_view json, std::string_view source) {
     throw SiteError(fmt::format("{}: {}", source, finder.syntax_error));
 }
 
+void convert_zones(const config::Site& msg, Site& site, const Validator& v) {
+  std::unordered_map<std::string, int> seen;
+  for (int i = 0; i < msg.zones_size(); ++i) {
+    const auto& z = msg.zones(i);
+    const std::string f = fmt::format("zones[{}]", i);
+    ZoneInfo zone;
+    if (z.id().empty()) v.fail(f + ".id", "id must not be empty");
+    if (z.id().size() > 64) v.fail(f + ".id", "id longer than 64 characters");
+    for (unsigned char c : z.id())
+      if (c < 0x20 || c == 0x7f || c == '/')
+        v.fail(f + ".id",
+               fmt::format("id '{}' contains a control character or '/'", escape_for_log(z.id())));
+    if (auto [it, inserted] = seen.emplace(z.id(), i); !inserted)
+      v.fail(f + ".id", fmt::format("duplicate zone id '{}' (first used at zones[{}])",
+                                    escape_for_log(z.id()), it->second));
+    zone.id = z.id();
+    zone.name = z.name();
+    const bool circle = z.has_center() || z.radius_m() != 0;
+    if (circle == (z.polygon_size() > 0))
+      v.fail(f, "a zone is either a polygon or a circle (center and radius_m)");
+    for (int k = 0; k < z.polygon_size(); ++k)
+      zone.polygon.push_back(v.position(z.polygon(k), fmt::format("{}.polygon[{}]", f, k)));
+    if (!circle && zone.polygon.size() < 3)
+      v.fail(f + ".polygon", fmt::format("needs at least 3 vertices, got {}", zone.polygon.size()));
+    if (circle) {
+      if (!z.has_center()) v.fail(f + ".center", "a circle needs a center");
+      zone.center = v.position(z.center(), f + ".center");
+      v.finite(z.radius_m(), f + ".radius_m");
+      if (z.radius_m() <= 0) v.fail(f + ".radius_m", "must be positive");
+      zone.radius_m = z.radius_m();
+    }
+    auto non_negative = [&](double value, const char* name) {
+      v.finite(value, f + "." + name);
+      if (value < 0) v.fail(f + "." + name, "must not be negative");
+      return value;
+    };
+    zone.tolerance_m = non_negative(z.tolerance_m(), "tolerance_m");
+    zone.exit_delay_s = non_negative(z.exit_delay_s(), "exit_delay_s");
+    zone.min_dwell_s = non_negative(z.min_dwell_s(), "min_dwell_s");
+    if (z.has_z_min()) {
+      v.finite(z.z_min(), f + ".z_min");
+      zone.z_min = z.z_min();
+    }
+    if (z.has_z_max()) {
+      v.finite(z.z_max(), f + ".z_max");
+      zone.z_max = z.z_max();
+    }
+    if (zone.z_min && zone.z_max && *zone.z_max < *zone.z_min)
+      v.fail(f + ".z_max", "must not be below z_min");
+    if (z.has_floor()) zone.floor = z.floor();
+    site.zones.push_back(std::move(zone));
+  }
+}
+
 }  // namespace
 
 std::string_view to_string(SignalKind kind) {
@@ -331,6 +385,7 @@ Site parse_site(std::string_view json, std::string_view source) {
                                               algorithms::algorithm_names()));
     site.algorithm = loc.algorithm();
   }
+  convert_zones(msg, site, v);
   site.simulation = msg.simulation();
   try {
     simulation_parameters(site.simulation);  // durations, probabilities, ranges

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Entry point of the LANDMARC image: the first argument picks what runs.
-#   gateway | aggregator | locator | monitor   a LANDMARC service (landmarc-<name>)
+#   gateway | aggregator | locator | monitor | hub   a LANDMARC service (landmarc-<name>)
 #   discovery                                  the Fast DDS discovery server (fast-discovery-server,
 #                                              what `fastdds discovery` runs)
 #   landmarc                                   the command-line tool
@@ -14,7 +14,7 @@ set -euo pipefail
 BIN_DIR=${LANDMARC_BIN_DIR:-/usr/local/bin}
 
 usage() {
-  echo "usage: landmarc-entrypoint gateway|aggregator|locator|monitor|discovery|landmarc [ARGS...]"
+  echo "usage: landmarc-entrypoint gateway|aggregator|locator|monitor|hub|discovery|landmarc [ARGS...]"
 }
 
 if [ $# -eq 0 ] || [ "$1" = "--help" ] || [ "$1" = "-h" ]; then
@@ -25,7 +25,7 @@ fi
 service=$1
 shift
 case "$service" in
-  gateway | aggregator | locator | monitor)
+  gateway | aggregator | locator | monitor | hub)
     exe="$BIN_DIR/landmarc-$service"
     extra=()
     has_profiles=0

@@ -8,7 +8,7 @@ pkg_check_modules(HTTPLIB REQUIRED IMPORTED_TARGET GLOBAL cpp-httplib)
 
 # The dashboard's static files are compiled in: the monitor needs no files
 # beside it and works offline.
-set(WEB_ASSETS index.html app.js style.css)
+set(WEB_ASSETS index.html app.js style.css hub.js)
 set(WEB_ASSETS_CPP ${CMAKE_CURRENT_BINARY_DIR}/web_assets.cpp)
 list(TRANSFORM WEB_ASSETS PREPEND ${CMAKE_CURRENT_SOURCE_DIR}/web/ OUTPUT_VARIABLE WEB_ASSET_PATHS)
 string(JOIN "|" WEB_ASSET_NAMES ${WEB_ASSETS})

@@ -55,7 +55,8 @@ def check_services(doc, name, want):
             continue
         cmd = spec.get("command", [])
         check(isinstance(cmd, list) and cmd and cmd[0] in
-              ("gateway", "aggregator", "locator", "monitor"), f"{where}: unknown command {cmd}")
+              ("gateway", "aggregator", "locator", "monitor", "hub"),
+              f"{where}: unknown command {cmd}")
         check("--transport=udp" in cmd, f"{where}: not UDP-only (--transport=udp)")
         check("--site=/etc/landmarc/site.json" in cmd, f"{where}: does not read the mounted site")
         check(any(a.startswith("--http-port=") for a in cmd), f"{where}: no --http-port for /healthz")

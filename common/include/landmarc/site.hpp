@@ -37,6 +37,20 @@ struct TagInfo {
   double speed_mps = 0.0;
 };
 
+// A zone of the location hub (docs/hub.md): polygon or circle, site frame.
+struct ZoneInfo {
+  std::string id;
+  std::string name;
+  std::vector<Vec3> polygon;   // >= 3 vertices (z unused), or empty for a circle
+  std::optional<Vec3> center;  // a circle, with radius_m
+  double radius_m = 0.0;
+  std::optional<double> z_min, z_max;
+  std::optional<int> floor;
+  double tolerance_m = 0.0;
+  double exit_delay_s = 0.0;
+  double min_dwell_s = 0.0;
+};
+
 // A site file could not be used. what() is one line naming the file and field.
 class SiteError : public std::runtime_error {
  public:
@@ -54,6 +68,7 @@ struct Site {
   double missing_value = -110.0;
   std::string algorithm = "landmarc";  // locator.algorithm: a registered algorithm name
   config::Simulation simulation;       // project-specific radio model parameters
+  std::vector<ZoneInfo> zones;         // the location hub's zones (site file "zones")
 
   std::size_t reader_count() const { return readers.size(); }
   std::optional<std::uint32_t> reader_index(std::string_view id) const;

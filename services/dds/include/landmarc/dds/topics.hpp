@@ -18,6 +18,9 @@ inline constexpr TopicSpec kAccuracy{"landmarc/accuracy", "accuracy_writer", "ac
 // Alarms of the accuracy monitor (idl/landmarc_alarms.idl): the same QoS as
 // the accuracy reports, latest state per (kind, subject).
 inline constexpr TopicSpec kAlarms{"landmarc/alarms", "accuracy_writer", "accuracy_reader"};
+// Zone entries and exits of the location hub (docs/hub.md).
+inline constexpr TopicSpec kFenceEvents{"landmarc/fence_events", "fence_events_writer",
+                                        "fence_events_reader"};
 
 // The project's own.
 inline constexpr TopicSpec kReadings{"landmarc/internal/readings", "readings_writer",

@@ -1,0 +1,85 @@
+// Publishes LocationEstimates with known positions on landmarc/locations, as
+// a locator would, for the hub tests: one line of FIXES_CSV
+// (tag_id,x,y,z,stamp_s) per sample, in file order, each acknowledged by
+// every matched reader before the next, so none is replaced in the
+// KEEP_LAST 1 writer history.
+//
+// usage: fix_publisher DOMAIN FIXES_CSV [READERS]
+// Waits for READERS (default 1) matched readers first. Exit 0 when all were
+// published and acknowledged, 1 otherwise, 2 on bad usage.
+
+#include <chrono>
+#include <cstdio>
+#include <fstream>
+#include <sstream>
+#include <string>
+#include <thread>
+
+#include "landmarc.h"
+#include "landmarc/dds/node.hpp"
+#include "landmarc/dds/topics.hpp"
+#include "landmarcPubSubTypes.h"
+
+int main(int argc, char** argv) {
+  namespace ldds = landmarc::dds;
+  using landmarc::LocationEstimate;
+  using landmarc::LocationEstimatePubSubType;
+  if (argc < 3 || argc > 4) {
+    std::fprintf(stderr, "usage: %s DOMAIN FIXES_CSV [READERS]\n", argv[0]);
+    return 2;
+  }
+  const int readers = argc == 4 ? std::atoi(argv[3]) : 1;
+  std::ifstream in(argv[2]);
+  if (!in) {
+    std::fprintf(stderr, "%s: cannot open\n", argv[2]);
+    return 2;
+  }
+  try {
+    ldds::load_qos_profiles("");
+    ldds::Node node({std::atoi(argv[1]), "fix-publisher", "shm"});
+    auto writer = node.writer<LocationEstimatePubSubType>(ldds::kLocations);
+    const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(30);
+    while (writer.matched() < readers && std::chrono::steady_clock::now() < deadline)
+      std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    if (writer.matched() < readers) {
+      std::fprintf(stderr, "fix_publisher: %d of %d readers matched\n", writer.matched(), readers);
+      return 1;
+    }
+    LocationEstimate e;
+    e.locator_id("test-locator");
+    e.algorithm("landmarc");
+    std::string line;
+    int n = 0;
+    while (std::getline(in, line)) {
+      if (line.empty() || line[0] == '#') continue;
+      std::stringstream ss(line);
+      std::string tag, field;
+      double v[4];
+      std::getline(ss, tag, ',');
+      for (double& x : v) {
+        std::getline(ss, field, ',');
+        x = std::stod(field);
+      }
+      e.tag_id(tag);
+      e.position().x(v[0]);
+      e.position().y(v[1]);
+      e.position().z(v[2]);
+      e.stamp_ns(static_cast<unsigned long long>(v[3] * 1e9));
+      if (!writer.write(e)) {
+        std::fprintf(stderr, "fix_publisher: write %d failed\n", n);
+        return 1;
+      }
+      if (writer.get()->wait_for_acknowledgments(eprosima::fastrtps::Duration_t(10, 0)) !=
+          eprosima::fastrtps::types::ReturnCode_t::RETCODE_OK) {
+        std::fprintf(stderr, "fix_publisher: fix %d not acknowledged\n", n);
+        return 1;
+      }
+      ++n;
+    }
+    std::fprintf(stderr, "fix_publisher: %d fixes published\n", n);
+  } catch (const std::exception& ex) {
+    std::fprintf(stderr, "fix_publisher: %s\n", ex.what());
+    return 1;
+  }
+  return 0;
+}

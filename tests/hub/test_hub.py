@@ -1,0 +1,373 @@
+#!/usr/bin/env python3
+"""The location hub as a real process over real DDS and real sockets: a test
+publisher writes LocationEstimates with known positions on landmarc/locations,
+a WebSocket client (python3-websockets) subscribes to location_updates and
+fence_events, and REST calls check the history, the fences and the access
+control. Then the hub is killed with SIGKILL and restarted: every location
+the WebSocket reported (the hub reports only what is stored) is still there.
+
+usage: test_hub.py HUB FIX_PUBLISHER QOS_FILE
+"""
+import asyncio
+import json
+import os
+import re
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+import unittest
+import urllib.error
+import urllib.request
+
+import websockets
+
+HUB = PUBLISHER = QOS = None  # from the command line
+DOMAIN = str(20 + (os.getpid() + 101) % 200)
+WRITE_TOKEN = "write-token-0123456789abcdef"
+READ_TOKEN = "read-token-0123456789abcdef"
+
+SITE = {
+    "name": "hub-test",
+    "signal": "RSSI_DBM",
+    "readers": [{"id": "r1", "position": {"x": 0, "y": 0, "z": 0}}],
+    "reference_tags": [{"id": "ref1", "position": {"x": 1, "y": 1, "z": 0}}],
+    "tracking_tags": [{"id": "walker"}, {"id": "parked"}, {"id": "kept"}],
+    "zones": [{
+        "id": "room",
+        "name": "Room",
+        "polygon": [{"x": 0, "y": 0}, {"x": 4, "y": 0}, {"x": 4, "y": 4}, {"x": 0, "y": 4}],
+        "tolerance_m": 0.3,
+    }],
+}
+
+
+def wait_for(predicate, timeout_s, what):
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        value = predicate()
+        if value:
+            return value
+        time.sleep(0.05)
+    raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
+
+
+class Hub:
+    """One landmarc-hub process with its log; the API port read from the log."""
+
+    def __init__(self, workdir, name):
+        self.log_path = os.path.join(workdir, f"{name}.log")
+        self.log = open(self.log_path, "w")
+        env = dict(os.environ, FASTRTPS_DEFAULT_PROFILES_FILE=QOS)
+        self.proc = subprocess.Popen(
+            [HUB, "--site", os.path.join(workdir, "site.json"), "--domain", DOMAIN,
+             "--qos-profiles", QOS, "--id", name, "--db", os.path.join(workdir, "hub.sqlite"),
+             "--http-port", "0", "--token-file", os.path.join(workdir, "write.tokens"),
+             "--read-token-file", os.path.join(workdir, "read.tokens"), "--batch-ms", "50",
+             "--max-body", "4096", "--cors-origin", "http://localhost:8080"],
+            stdout=self.log, stderr=subprocess.STDOUT, cwd=workdir, env=env)
+        match = wait_for(lambda: self.poll_port(), 30, "the hub's API line")
+        self.port = int(match)
+
+    def poll_port(self):
+        if self.proc.poll() is not None:
+            raise AssertionError(f"hub exited with {self.proc.returncode}:\n{self.text()}")
+        m = re.search(r"omlox hub API on http://[^:]+:(\d+)/v2", self.text())
+        return m.group(1) if m else None
+
+    def text(self):
+        with open(self.log_path) as f:
+            return f.read()
+
+    def stop(self, sig=signal.SIGTERM):
+        if self.proc.poll() is None:
+            self.proc.send_signal(sig)
+            self.proc.wait(timeout=20)
+        self.log.close()
+        return self.proc.returncode
+
+
+def request(hub, method, path, body=None, token=READ_TOKEN, raw=None):
+    data = raw if raw is not None else (json.dumps(body).encode() if body is not None else None)
+    req = urllib.request.Request(f"http://127.0.0.1:{hub.port}{path}", data=data, method=method)
+    if token:
+        req.add_header("Authorization", f"Bearer {token}")
+    if data is not None:
+        req.add_header("Content-Type", "application/json")
+    try:
+        with urllib.request.urlopen(req, timeout=10) as r:
+            text = r.read().decode()
+            return r.status, (json.loads(text) if text and r.headers.get_content_type() ==
+                              "application/json" else text)
+    except urllib.error.HTTPError as e:
+        text = e.read().decode()
+        try:
+            return e.code, json.loads(text)
+        except ValueError:
+            return e.code, text
+
+
+def publish(workdir, name, fixes):
+    path = os.path.join(workdir, f"{name}.csv")
+    with open(path, "w") as f:
+        for tag, x, y, t in fixes:
+            f.write(f"{tag},{x},{y},0,{t:.3f}\n")
+    env = dict(os.environ, FASTRTPS_DEFAULT_PROFILES_FILE=QOS)
+    out = subprocess.run([PUBLISHER, DOMAIN, path], env=env, capture_output=True, text=True,
+                         timeout=120)
+    if out.returncode != 0:
+        raise AssertionError(f"fix_publisher failed: {out.stderr}")
+
+
+class Listener:
+    """A WebSocket client on its own event loop thread, collecting messages."""
+
+    def __init__(self, port, subscriptions, token=READ_TOKEN):
+        import threading
+        self.messages = []
+        self.replies = []
+        self.ready = threading.Event()
+        self.stop_flag = False
+        self.error = None
+        self.thread = threading.Thread(target=lambda: asyncio.run(
+            self.run(port, subscriptions, token)), daemon=True)
+        self.thread.start()
+        if not self.ready.wait(20):
+            raise AssertionError(f"WebSocket subscriptions not confirmed: {self.replies}")
+        if self.error:
+            raise AssertionError(self.error)
+
+    async def run(self, port, subscriptions, token):
+        try:
+            async with websockets.connect(
+                    f"ws://127.0.0.1:{port}/v2/ws/socket",
+                    extra_headers={"Authorization": f"Bearer {token}"}) as ws:
+                for topic, params in subscriptions:
+                    await ws.send(json.dumps({"event": "subscribe", "topic": topic,
+                                              "params": params}))
+                confirmed = 0
+                while not self.stop_flag:
+                    try:
+                        text = await asyncio.wait_for(ws.recv(), 0.2)
+                    except asyncio.TimeoutError:
+                        continue
+                    msg = json.loads(text)
+                    if msg["event"] == "message":
+                        self.messages.append(msg)
+                    else:
+                        self.replies.append(msg)
+                        if msg["event"] == "subscribed":
+                            confirmed += 1
+                            if confirmed == len(subscriptions):
+                                self.ready.set()
+        except Exception as e:  # reported to the test thread
+            self.error = repr(e)
+            self.ready.set()
+
+    def items(self, topic):
+        return [item for m in self.messages if m["topic"] == topic for item in m["payload"]]
+
+    def close(self):
+        self.stop_flag = True
+        self.thread.join(10)
+
+
+class HubTest(unittest.TestCase):
+    @classmethod
+    def setUpClass(cls):
+        cls.dir = tempfile.mkdtemp(prefix="landmarc-test-hub-")
+        with open(os.path.join(cls.dir, "site.json"), "w") as f:
+            json.dump(SITE, f)
+        with open(os.path.join(cls.dir, "write.tokens"), "w") as f:
+            f.write(f"# read-write\n{WRITE_TOKEN}\n")
+        with open(os.path.join(cls.dir, "read.tokens"), "w") as f:
+            f.write(f"{READ_TOKEN}\n")
+        cls.hub = Hub(cls.dir, "hub-a")
+        cls.t0 = float(int(time.time()) - 3600)
+
+    @classmethod
+    def tearDownClass(cls):
+        cls.hub.stop()
+        shutil.rmtree(cls.dir, ignore_errors=True)
+
+    def test_1_crossings_and_parked_tag(self):
+        # The walker crosses the room's west and east walls twice each way
+        # (0.25 m steps, 1 s apart); the parked tag sits on the east wall,
+        # 0.1 m either side of it, inside the 0.3 m tolerance.
+        fixes, t = [], self.t0
+        xs = [-2 + 0.25 * i for i in range(33)]  # -2 .. 6
+        for x in xs + xs[::-1]:
+            fixes.append(("walker", x, 2.0, t))
+            t += 1
+        for i in range(40):
+            fixes.append(("parked", 4.1 if i % 2 == 0 else 3.9, 2.0, t))
+            t += 1
+        ws = Listener(self.hub.port, [("location_updates", {}), ("fence_events", {}),
+                                      ("location_updates", {"provider_id": "parked"})])
+        try:
+            publish(self.dir, "walk", fixes)
+            wait_for(lambda: len(ws.items("location_updates")) >= len(fixes) + 40, 30,
+                     "every location on the WebSocket")
+            time.sleep(0.5)  # a late, wrong event would arrive by now
+            events = ws.items("fence_events")
+        finally:
+            ws.close()
+        walker = [(e["trackable_id"], e["fence_id"], e["event_type"]) for e in events]
+        self.assertEqual(walker, [("walker", "room", "region_entry"),
+                                  ("walker", "room", "region_exit"),
+                                  ("walker", "room", "region_entry"),
+                                  ("walker", "room", "region_exit")], events)
+        # The filtered subscription got the parked tag's updates only.
+        by_sub = {}
+        for m in ws.messages:
+            by_sub.setdefault(m["subscription_id"], []).extend(m["payload"])
+        filtered = [items for items in by_sub.values()
+                    if items and all(i["provider_id"] == "parked" for i in items)]
+        self.assertEqual(len(filtered), 1)
+        self.assertEqual(len(filtered[0]), 40)
+        loc = ws.items("location_updates")[0]
+        self.assertEqual(loc["position"]["type"], "Point")
+        self.assertEqual(loc["crs"], "local")
+        self.assertEqual(loc["provider_type"], "ibeacon")
+        self.assertEqual(loc["source"], "test-locator")
+        for key in ("provider_id", "timestamp_generated", "timestamp_sent", "floor"):
+            self.assertIn(key, loc)
+
+        # The same through REST: events of the fence, the history and the newest.
+        status, stored = request(self.hub, "GET", "/v2/fences/room/events")
+        self.assertEqual(status, 200)
+        self.assertEqual([e["event_type"] for e in stored],
+                         ["region_entry", "region_exit", "region_entry", "region_exit"])
+        status, track = request(self.hub, "GET", "/v2/trackables/walker/locations?limit=1000")
+        self.assertEqual(status, 200)
+        self.assertEqual(len(track), 66)
+        self.assertEqual(track[0]["position"]["coordinates"][0], -2)
+        status, newest = request(self.hub, "GET", "/v2/trackables/walker/location")
+        self.assertEqual((status, newest["position"]["coordinates"][0]), (200, -2))
+        status, part = request(
+            self.hub, "GET",
+            f"/v2/trackables/walker/locations?from={self.t0 + 10}&to={self.t0 + 19.5}")
+        self.assertEqual((status, len(part)), (200, 10))
+        status, providers = request(self.hub, "GET", "/v2/providers")
+        self.assertIn("parked", [p["id"] for p in providers])
+        status, _ = request(self.hub, "GET", "/v2/providers/parked/location")
+        self.assertEqual(status, 200)
+
+    def test_2_rest_refusals(self):
+        square = {"id": "dock", "region": {"type": "Polygon", "coordinates": [
+            [[10, 10], [12, 10], [12, 12], [10, 12], [10, 10]]]}, "exit_tolerance": 0.2}
+        # Tokens: none, unknown, read-only; a write token is needed.
+        self.assertEqual(request(self.hub, "POST", "/v2/fences", square, token=None)[0], 401)
+        self.assertEqual(request(self.hub, "POST", "/v2/fences", square,
+                                 token="not-a-valid-token-at-all")[0], 401)
+        self.assertEqual(request(self.hub, "POST", "/v2/fences", square)[0], 403)
+        self.assertEqual(request(self.hub, "GET", "/v2/fences", token=None)[0], 401)
+        # Bad polygons: self-intersecting, too few points, NaN, not JSON.
+        bowtie = dict(square, id="bowtie", region={"type": "Polygon", "coordinates": [
+            [[0, 0], [2, 2], [2, 0], [0, 2], [0, 0]]]})
+        status, why = request(self.hub, "POST", "/v2/fences", bowtie, token=WRITE_TOKEN)
+        self.assertEqual(status, 400, why)
+        self.assertIn("polygon", why["message"])
+        two = dict(square, id="two", region={"type": "Polygon", "coordinates": [[[0, 0], [1, 1]]]})
+        status, why = request(self.hub, "POST", "/v2/fences", two, token=WRITE_TOKEN)
+        self.assertEqual(status, 400, why)
+        raw = json.dumps(square).replace("12, 10]", "NaN, 10]").encode()
+        status, why = request(self.hub, "POST", "/v2/fences", raw=raw, token=WRITE_TOKEN)
+        self.assertEqual(status, 400, why)
+        status, why = request(self.hub, "POST", "/v2/fences",
+                              dict(square, region={"type": "Point", "coordinates": [1, 1]},
+                                   radius=-1), token=WRITE_TOKEN)
+        self.assertEqual(status, 400, why)
+        status, why = request(self.hub, "POST", "/v2/fences", raw=b"x" * 5000, token=WRITE_TOKEN)
+        self.assertEqual(status, 413, why)
+        # Unknown ids.
+        for method, path in (("GET", "/v2/fences/nope"), ("DELETE", "/v2/fences/nope"),
+                             ("GET", "/v2/fences/nope/events"), ("GET", "/v2/trackables/nope"),
+                             ("GET", "/v2/trackables/nope/location"),
+                             ("GET", "/v2/providers/nope/location")):
+            token = WRITE_TOKEN if method == "DELETE" else READ_TOKEN
+            self.assertEqual(request(self.hub, method, path, token=token)[0], 404, path)
+        self.assertEqual(request(self.hub, "GET", "/v2/trackables/walker/locations?from=soon")[0],
+                         400)
+        # Create, read, change, delete.
+        status, made = request(self.hub, "POST", "/v2/fences", square, token=WRITE_TOKEN)
+        self.assertEqual(status, 201, made)
+        self.assertEqual(request(self.hub, "POST", "/v2/fences", square, token=WRITE_TOKEN)[0],
+                         409)
+        status, got = request(self.hub, "GET", "/v2/zones/dock")
+        self.assertEqual((status, got["exit_tolerance"]), (200, 0.2))
+        status, changed = request(self.hub, "PUT", "/v2/fences/dock",
+                                  dict(square, exit_tolerance=0.5), token=WRITE_TOKEN)
+        self.assertEqual((status, changed["exit_tolerance"]), (200, 0.5), changed)
+        self.assertEqual(request(self.hub, "DELETE", "/v2/fences/dock", token=WRITE_TOKEN)[0], 204)
+        self.assertEqual(request(self.hub, "GET", "/v2/fences/dock")[0], 404)
+        # Refusals are counted on /metrics.
+        status, metrics = request(self.hub, "GET", "/metrics", token=None)
+        self.assertEqual(status, 200)
+        m = re.search(r'landmarc_connections_rejected_total\{[^}]*cause="unauthenticated"[^}]*\} (\d+)',
+                      metrics)
+        self.assertTrue(m and int(m.group(1)) >= 3, metrics[:2000])
+
+    def test_3_websocket_refusals(self):
+        async def check():
+            async with websockets.connect(f"ws://127.0.0.1:{self.hub.port}/v2/ws/socket") as ws:
+                await ws.send(json.dumps({"event": "subscribe", "topic": "location_updates"}))
+                no_token = json.loads(await ws.recv())
+                await ws.send(json.dumps({"event": "subscribe", "topic": "fence_events",
+                                          "params": {"token": READ_TOKEN}}))
+                ok = json.loads(await ws.recv())
+                await ws.send(json.dumps({"event": "subscribe", "topic": "weather",
+                                          "params": {"token": READ_TOKEN}}))
+                unknown = json.loads(await ws.recv())
+                await ws.send(json.dumps({"event": "unsubscribe",
+                                          "subscription_id": ok["subscription_id"]}))
+                gone = json.loads(await ws.recv())
+                await ws.send("not json")
+                bad = json.loads(await ws.recv())
+                return no_token, ok, unknown, gone, bad
+        no_token, ok, unknown, gone, bad = asyncio.run(check())
+        self.assertEqual((no_token["event"], no_token["payload"]["code"]), ("error", 10005))
+        self.assertEqual((ok["event"], ok["topic"]), ("subscribed", "fence_events"))
+        self.assertEqual((unknown["event"], unknown["payload"]["code"]), ("error", 10002))
+        self.assertEqual((gone["event"], gone["subscription_id"]),
+                         ("unsubscribed", ok["subscription_id"]))
+        self.assertEqual((bad["event"], bad["payload"]["code"]), ("error", 10000))
+
+    def test_4_history_survives_kill_9(self):
+        status, made = request(self.hub, "POST", "/v2/fences", {
+            "id": "kept-zone", "region": {"type": "Point", "coordinates": [20, 20]},
+            "radius": 2}, token=WRITE_TOKEN)
+        self.assertEqual(status, 201, made)
+        t = self.t0 + 5000
+        fixes = [("kept", 30 + 0.01 * i, 1.0, t + i) for i in range(200)]
+        ws = Listener(self.hub.port, [("location_updates", {"provider_id": "kept"})])
+        try:
+            publish(self.dir, "kept", fixes)
+            wait_for(lambda: len(ws.items("location_updates")) >= len(fixes), 30,
+                     "the kept tag's locations on the WebSocket")
+        finally:
+            ws.close()
+        reported = len(ws.items("location_updates"))
+        self.assertEqual(self.hub.stop(signal.SIGKILL), -signal.SIGKILL)
+        type(self).hub = Hub(self.dir, "hub-b")
+        status, track = request(self.hub, "GET", "/v2/trackables/kept/locations?limit=1000")
+        self.assertEqual(status, 200)
+        self.assertEqual(len(track), reported)
+        status, zone = request(self.hub, "GET", "/v2/fences/kept-zone")
+        self.assertEqual((status, zone["radius"]), (200, 2))
+        # The newest location is answered at once after the restart.
+        status, newest = request(self.hub, "GET", "/v2/trackables/kept/location")
+        self.assertEqual(status, 200)
+        self.assertAlmostEqual(newest["position"]["coordinates"][0], 30 + 0.01 * 199)
+        # A graceful stop exits 0.
+        self.assertEqual(self.hub.stop(), 0)
+        type(self).hub = Hub(self.dir, "hub-c")
+
+
+if __name__ == "__main__":
+    if len(sys.argv) != 4:
+        sys.exit(__doc__)
+    HUB, PUBLISHER, QOS = (os.path.abspath(a) for a in sys.argv[1:4])
+    unittest.main(argv=[sys.argv[0], "-v"])
