@@ -365,6 +365,28 @@ class HubTest(unittest.TestCase):
         self.assertEqual(self.hub.stop(), 0)
         type(self).hub = Hub(self.dir, "hub-c")
 
+    def test_5_bad_site_zones_exit_2_naming_the_field(self):
+        cases = [
+            ({"id": "c", "center": {"x": 1, "y": 1}, "radius_m": -1}, "zones[0].radius_m"),
+            ({"id": "p", "polygon": [{"x": 0, "y": 0}, {"x": 1, "y": 1}]}, "zones[0].polygon"),
+            ({"id": "p", "polygon": [{"x": 0, "y": 0}, {"x": 1, "y": 1}], "center": {"x": 0}},
+             "zones[0]: a zone is either"),
+            ({"id": "t", "tolerance_m": -0.5, "center": {"x": 1, "y": 1}, "radius_m": 1},
+             "zones[0].tolerance_m"),
+            ({"id": "bowtie", "polygon": [{"x": 0, "y": 0}, {"x": 2, "y": 2}, {"x": 2, "y": 0},
+                                          {"x": 0, "y": 2}]}, "zones[0] ('bowtie'): polygon"),
+        ]
+        for zone, field in cases:
+            site = dict(SITE, zones=[zone])
+            path = os.path.join(self.dir, "bad-site.json")
+            with open(path, "w") as f:
+                json.dump(site, f)
+            out = subprocess.run([HUB, "--site", path, "--domain", DOMAIN, "--db",
+                                  os.path.join(self.dir, "bad.sqlite"), "--http-port", "0"],
+                                 capture_output=True, text=True, timeout=60)
+            self.assertEqual(out.returncode, 2, out.stderr)
+            self.assertIn(field, out.stderr + out.stdout)
+
 
 if __name__ == "__main__":
     if len(sys.argv) != 4:
