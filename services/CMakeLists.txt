@@ -85,10 +85,11 @@ add_library(landmarc_location_hub STATIC
   location_hub/src/hub_state.cpp
   location_hub/src/api.cpp
   location_hub/src/server.cpp
+  location_hub/src/mqtt_out.cpp
   location_hub/src/hub_service.cpp
 )
 target_include_directories(landmarc_location_hub PUBLIC location_hub/include)
 target_link_libraries(landmarc_location_hub
   PUBLIC landmarc_hub_core landmarc_dds landmarc_observability nlohmann_json::nlohmann_json
-  PRIVATE Boost::headers OpenSSL::SSL OpenSSL::Crypto landmarc_warnings)
+  PRIVATE Boost::headers OpenSSL::SSL OpenSSL::Crypto PkgConfig::MOSQUITTO landmarc_warnings)
 landmarc_service(location_hub landmarc-hub)

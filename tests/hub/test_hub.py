@@ -57,16 +57,16 @@ def wait_for(predicate, timeout_s, what):
 class Hub:
     """One landmarc-hub process with its log; the API port read from the log."""
 
-    def __init__(self, workdir, name):
+    def __init__(self, workdir, name, db="hub.sqlite", extra=()):
         self.log_path = os.path.join(workdir, f"{name}.log")
         self.log = open(self.log_path, "w")
         env = dict(os.environ, FASTRTPS_DEFAULT_PROFILES_FILE=QOS)
         self.proc = subprocess.Popen(
             [HUB, "--site", os.path.join(workdir, "site.json"), "--domain", DOMAIN,
-             "--qos-profiles", QOS, "--id", name, "--db", os.path.join(workdir, "hub.sqlite"),
+             "--qos-profiles", QOS, "--id", name, "--db", os.path.join(workdir, db),
              "--http-port", "0", "--token-file", os.path.join(workdir, "write.tokens"),
              "--read-token-file", os.path.join(workdir, "read.tokens"), "--batch-ms", "50",
-             "--max-body", "4096", "--cors-origin", "http://localhost:8080"],
+             "--max-body", "4096", "--cors-origin", "http://localhost:8080", *extra],
             stdout=self.log, stderr=subprocess.STDOUT, cwd=workdir, env=env)
         match = wait_for(lambda: self.poll_port(), 30, "the hub's API line")
         self.port = int(match)
@@ -109,13 +109,13 @@ def request(hub, method, path, body=None, token=READ_TOKEN, raw=None):
             return e.code, text
 
 
-def publish(workdir, name, fixes):
+def publish(workdir, name, fixes, readers=1):
     path = os.path.join(workdir, f"{name}.csv")
     with open(path, "w") as f:
         for tag, x, y, t in fixes:
             f.write(f"{tag},{x},{y},0,{t:.3f}\n")
     env = dict(os.environ, FASTRTPS_DEFAULT_PROFILES_FILE=QOS)
-    out = subprocess.run([PUBLISHER, DOMAIN, path], env=env, capture_output=True, text=True,
+    out = subprocess.run([PUBLISHER, DOMAIN, path, str(readers)], env=env, capture_output=True, text=True,
                          timeout=120)
     if out.returncode != 0:
         raise AssertionError(f"fix_publisher failed: {out.stderr}")
@@ -386,6 +386,57 @@ class HubTest(unittest.TestCase):
                                  capture_output=True, text=True, timeout=60)
             self.assertEqual(out.returncode, 2, out.stderr)
             self.assertIn(field, out.stderr + out.stdout)
+
+    def test_6_mqtt_output(self):
+        import socket
+        with socket.socket() as s:
+            s.bind(("127.0.0.1", 0))
+            port = s.getsockname()[1]
+        conf = os.path.join(self.dir, "mosquitto.conf")
+        with open(conf, "w") as f:
+            f.write(f"listener {port} 127.0.0.1\nallow_anonymous true\npersistence false\n")
+        broker = subprocess.Popen(["mosquitto", "-c", conf], stdout=subprocess.DEVNULL,
+                                  stderr=subprocess.DEVNULL)
+
+        def accepting():
+            with socket.socket() as s:
+                return s.connect_ex(("127.0.0.1", port)) == 0
+        wait_for(accepting, 20, "the MQTT broker")
+        sub_out = os.path.join(self.dir, "mqtt.out")
+        fixes = [("mqtt-walker", -2 + 0.5 * i, 2.0, self.t0 + 9000 + i) for i in range(17)]
+        hub = None
+        try:
+            def subscribed():
+                with open(sub_out) as f:
+                    return "SUBACK" in f.read()
+            with open(sub_out, "w") as out:
+                sub = subprocess.Popen(
+                    ["stdbuf", "-oL", "mosquitto_sub", "-h", "127.0.0.1", "-p", str(port), "-t", "landmarc/hub/#",
+                     "-v", "-d", "-C", str(len(fixes) + 2), "-W", "60", "-i", "hub-test-sub"],
+                    stdout=out, stderr=subprocess.STDOUT)
+                wait_for(lambda: sub.poll() is None and subscribed(), 20, "mosquitto_sub")
+            hub = Hub(self.dir, "hub-mqtt", db="mqtt.sqlite",
+                      extra=("--mqtt-url", f"mqtt://127.0.0.1:{port}"))
+            wait_for(lambda: "MQTT output connected" in hub.text(), 20, "the hub's MQTT link")
+            publish(self.dir, "mqtt", fixes, readers=2)  # this hub and the class's
+            with open(sub_out) as f:
+                self.assertEqual(sub.wait(60), 0, f.read()[-3000:] + hub.text()[-3000:])
+        finally:
+            if hub:
+                hub.stop()
+            broker.terminate()
+            broker.wait(10)
+        messages = []
+        with open(sub_out) as f:
+            for line in f:
+                if line.startswith("landmarc/hub/"):
+                    topic, payload = line.rstrip("\n").split(" ", 1)
+                    messages.append((topic, json.loads(payload)))
+        locations = [m for t, m in messages if t == "landmarc/hub/location_updates/mqtt-walker"]
+        events = [m["event_type"] for t, m in messages if t == "landmarc/hub/fence_events/room"]
+        self.assertEqual(len(locations), len(fixes))
+        self.assertEqual(locations[0]["position"]["coordinates"], [-2, 2, 0])
+        self.assertEqual(events, ["region_entry", "region_exit"])
 
 
 if __name__ == "__main__":

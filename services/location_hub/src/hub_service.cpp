@@ -65,6 +65,12 @@ void add_hub_options(CLI::App& app, HubOptions& o) {
                  "Locations held while the store fails; beyond, the oldest are dropped (counted)")
       ->capture_default_str()
       ->check(CLI::Range(std::size_t{1}, std::size_t{100'000'000}));
+  app.add_option("--mqtt-url", o.mqtt_url,
+                 "Also publish locations and fence events as omlox JSON to this MQTT broker, "
+                 "mqtt://HOST[:PORT] (docs/hub.md)");
+  app.add_option("--mqtt-prefix", o.mqtt_prefix,
+                 "MQTT topic prefix: PREFIX/location_updates/TAG, PREFIX/fence_events/ZONE")
+      ->capture_default_str();
   app.add_option("--retention-age", o.retention_age_s,
                  "Seconds of history kept (0: forever); applied every minute")
       ->capture_default_str()
@@ -98,6 +104,17 @@ std::vector<Zone> site_zones(const Site& site) {
   }
   return out;
 }
+
+namespace {
+
+// An id as one MQTT topic level: no level separator or wildcard in it.
+std::string mqtt_topic_part(std::string id) {
+  for (char& c : id)
+    if (c == '/' || c == '+' || c == '#') c = '_';
+  return id;
+}
+
+}  // namespace
 
 HubService::HubService(const dds::CommonOptions& common, const HubOptions& options, Site site)
     : common_(common), options_(options), site_(std::move(site)) {
@@ -134,6 +151,15 @@ HubService::HubService(const dds::CommonOptions& common, const HubOptions& optio
     server_ = std::make_unique<HubServer>(options_.server, *api_, access_);
   } catch (const std::invalid_argument& e) {
     throw dds::ConfigError(e.what());
+  }
+
+  if (!options_.mqtt_url.empty()) {
+    try {
+      mqtt_ = std::make_unique<MqttOut>(
+          MqttOutOptions{options_.mqtt_url, options_.mqtt_prefix, "landmarc-hub-" + common_.id});
+    } catch (const std::invalid_argument& e) {
+      throw dds::ConfigError(e.what());
+    }
   }
 
   host_ = std::make_unique<dds::ServiceHost>(
@@ -174,6 +200,12 @@ HubService::HubService(const dds::CommonOptions& common, const HubOptions& optio
     obs::mirror(
         m.counter("landmarc_hub_ws_dropped_total", "WebSocket messages dropped for slow clients"),
         s.ws_messages_dropped.load());
+    if (mqtt_) {
+      obs::mirror(m.counter("landmarc_hub_mqtt_published_total", "MQTT messages queued"),
+                  mqtt_->published());
+      obs::mirror(m.counter("landmarc_hub_mqtt_failed_total", "MQTT messages not queued"),
+                  mqtt_->failed());
+    }
     m.queue_depth("ws_clients").Set(static_cast<double>(s.ws_clients.load()));
     m.queue_depth("pending_locations").Set(static_cast<double>(pending_depth_.load()));
     m.set_matched(std::string(dds::kLocations.topic), "reader", locations_.matched());
@@ -272,7 +304,11 @@ void HubService::flush() {
   const std::int64_t sent = static_cast<std::int64_t>(dds::wall_ns());
   std::vector<nlohmann::json> items;
   items.reserve(pending_.size());
-  for (const auto& r : pending_) items.push_back(location_json(r, context_, sent));
+  for (const auto& r : pending_) {
+    items.push_back(location_json(r, context_, sent));
+    if (mqtt_)
+      mqtt_->publish("location_updates/" + mqtt_topic_part(r.tag_id), items.back().dump(), 0);
+  }
   server_->publish(kTopicLocations, std::move(items));
   pending_.clear();
   pending_depth_ = 0;
@@ -287,6 +323,7 @@ void HubService::publish_events(const std::vector<FenceEventRecord>& events) {
   sample.hub_id(common_.id.substr(0, 64));
   for (const auto& e : events) {
     items.push_back(fence_event_json(e));
+    if (mqtt_) mqtt_->publish("fence_events/" + mqtt_topic_part(e.zone_id), items.back().dump(), 1);
     sample.zone_id(e.zone_id.substr(0, 64));
     sample.tag_id(e.tag_id.substr(0, 64));
     sample.event_type(event_type_name(e.kind));

@@ -17,6 +17,7 @@
 #include "landmarc/hub/model.hpp"
 #include "landmarc/hub_service/api.hpp"
 #include "landmarc/hub_service/hub_state.hpp"
+#include "landmarc/hub_service/mqtt_out.hpp"
 #include "landmarc/hub_service/server.hpp"
 #include "landmarc/site.hpp"
 #include "landmarcPubSubTypes.h"
@@ -33,6 +34,8 @@ struct HubOptions {
   double batch_ms = 100;
   std::size_t batch_max = 5000;
   std::size_t max_pending = 1'000'000;  // held while the store fails; the oldest go beyond
+  std::string mqtt_url;                 // mqtt://HOST[:PORT]: omlox JSON over MQTT too
+  std::string mqtt_prefix = "landmarc/hub";
   double retention_age_s = 0;
   std::uint64_t retention_bytes = 0;
 };
@@ -78,6 +81,7 @@ class HubService {
   std::unique_ptr<HubState> state_;
   std::unique_ptr<HubApi> api_;
   std::unique_ptr<HubServer> server_;
+  std::unique_ptr<MqttOut> mqtt_;
 
   std::vector<LocationRecord> pending_;
   std::chrono::steady_clock::time_point oldest_pending_{};

@@ -1,0 +1,43 @@
+#pragma once
+// The hub's optional MQTT output (--mqtt-url, docs/hub.md): omlox Location
+// objects on PREFIX/location_updates/TAG (QoS 0) and FenceEvent objects on
+// PREFIX/fence_events/ZONE (QoS 1), for consumers without DDS (Home
+// Assistant, Node-RED). libmosquitto's network thread sends; publishing only
+// queues, so the worker never waits on the broker.
+
+#include <atomic>
+#include <cstdint>
+#include <string>
+
+struct mosquitto;
+
+namespace landmarc::hub {
+
+struct MqttOutOptions {
+  std::string url;  // mqtt://HOST[:PORT]
+  std::string prefix = "landmarc/hub";
+  std::string client_id;
+};
+
+class MqttOut {
+ public:
+  // Throws std::invalid_argument for a bad URL; connects in the background
+  // and reconnects with back-off.
+  explicit MqttOut(const MqttOutOptions& options);
+  ~MqttOut();
+  MqttOut(const MqttOut&) = delete;
+  MqttOut& operator=(const MqttOut&) = delete;
+
+  void publish(const std::string& subtopic, const std::string& payload, int qos);
+  bool connected() const { return connected_; }
+  std::uint64_t published() const { return published_; }
+  std::uint64_t failed() const { return failed_; }
+
+ private:
+  MqttOutOptions options_;
+  mosquitto* mosq_ = nullptr;
+  std::atomic<bool> connected_{false};
+  std::atomic<std::uint64_t> published_{0}, failed_{0};
+};
+
+}  // namespace landmarc::hub
