@@ -66,7 +66,7 @@ target_link_libraries(landmarc_up_tests PRIVATE
   landmarc_core GTest::gtest_main fmt::fmt landmarc_warnings)
 target_compile_definitions(landmarc_up_tests PRIVATE ${_integration_defs})
 add_dependencies(landmarc_up_tests landmarc landmarc-gateway landmarc-aggregator
-  landmarc-locator landmarc-monitor)
+  landmarc-locator landmarc-monitor landmarc-hub)
 gtest_discover_tests(landmarc_up_tests PROPERTIES LABELS integration TIMEOUT 300
   DISCOVERY_TIMEOUT 30)
 

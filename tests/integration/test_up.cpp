@@ -89,15 +89,15 @@ TEST(LandmarcUp, ShowsEveryTagRestartsKilledServicesAndStopsOnSigterm) {
 
   Process up(LANDMARC_CLI,
              {"up", "--plain", "--site", site, "--domain", std::to_string(own_domain()),
-              "--log-dir", (dir / "logs").string()},
+              "--log-dir", (dir / "logs").string(), "--hub-db", (dir / "hub.sqlite").string()},
              dir / "up.log");
   ASSERT_TRUE(wait_for([&] { return every_tag_shown(up.log(), tags); }, 60s))
       << "no estimate for every tracking tag within a minute:\n"
       << up.log();
 
   auto before = children_of(up.pid());
-  for (const char* s :
-       {"landmarc-gateway", "landmarc-aggregator", "landmarc-locator", "landmarc-monitor"})
+  for (const char* s : {"landmarc-gateway", "landmarc-aggregator", "landmarc-locator",
+                        "landmarc-monitor", "landmarc-hub"})
     ASSERT_TRUE(before.count(s)) << s << " is not a child of landmarc up";
 
   // The locator first, then the aggregator; each one is reported and
@@ -118,12 +118,13 @@ TEST(LandmarcUp, ShowsEveryTagRestartsKilledServicesAndStopsOnSigterm) {
   std::map<std::string, pid_t> after;
   ASSERT_TRUE(wait_for(
       [&] {
-        // All four running their programs (a child between fork and exec
+        // All five running their programs (a child between fork and exec
         // still runs `landmarc`), the two killed ones as new processes.
         after = children_of(up.pid());
         auto running = [&](const char* name) { return after.count(name) == 1; };
-        return after.size() == 4 && running("landmarc-gateway") && running("landmarc-monitor") &&
-               running("landmarc-locator") && running("landmarc-aggregator") &&
+        return after.size() == 5 && running("landmarc-gateway") && running("landmarc-monitor") &&
+               running("landmarc-hub") && running("landmarc-locator") &&
+               running("landmarc-aggregator") &&
                after.at("landmarc-locator") != before.at("landmarc-locator") &&
                after.at("landmarc-aggregator") != before.at("landmarc-aggregator");
       },
@@ -197,14 +198,18 @@ std::string http_get(int port, const std::string& path) {
 
 TEST(LandmarcUp, HttpPortGivesEveryServiceItsOwnPort) {
   const auto dir = scratch_dir("up-http");
-  const int base = free_port_block(4);
+  const int base = free_port_block(5);
   ASSERT_GT(base, 0);
   Process up(LANDMARC_CLI,
              {"up", "--plain", "--domain", std::to_string(own_domain()), "--log-dir",
-              (dir / "logs").string(), "--http-port", std::to_string(base)},
+              (dir / "logs").string(), "--http-port", std::to_string(base), "--hub-db",
+              (dir / "hub.sqlite").string()},
              dir / "up.log");
-  const std::vector<std::pair<std::string, int>> services{
-      {"monitor", base}, {"gateway", base + 1}, {"aggregator", base + 2}, {"locator", base + 3}};
+  const std::vector<std::pair<std::string, int>> services{{"monitor", base},
+                                                          {"gateway", base + 1},
+                                                          {"aggregator", base + 2},
+                                                          {"locator", base + 3},
+                                                          {"hub", base + 4}};
   for (const auto& [name, port] : services)
     EXPECT_TRUE(wait_for(
         [&] {

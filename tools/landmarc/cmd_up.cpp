@@ -115,6 +115,8 @@ Action add_up_command(CLI::App& root) {
   struct Options {
     std::string site, readings, qos_profiles, transport, log_dir, window_mode = "tumbling";
     std::string source, mqtt_url, id_map;
+    std::string hub_db = "landmarc-hub.sqlite";
+    bool no_hub = false;
     std::vector<std::string> mqtt_subscribe;
     std::optional<double> window, speed;
     std::optional<int> http_port;
@@ -127,8 +129,8 @@ Action add_up_command(CLI::App& root) {
   if (const char* env = std::getenv("LANDMARC_DOMAIN_ID"); env && *env) o->domain = std::atoi(env);
   auto* cmd = root.add_subcommand(
       "up",
-      "Run the whole system here: gateway, aggregator, locator and monitor as supervised "
-      "processes, with a live table of estimates");
+      "Run the whole system here: gateway, aggregator, locator, monitor and location hub as "
+      "supervised processes, with a live table of estimates");
   cmd->add_option("--site", o->site,
                   "Site file (default: deploy/sites/paper-standard.json, the paper's testbed)");
   cmd->add_option("--readings", o->readings,
@@ -167,9 +169,12 @@ Action add_up_command(CLI::App& root) {
       ->check(cli_checks::NonNegative);
   cmd->add_option("--http-port", o->http_port,
                   "Base port of the services' HTTP endpoints: dashboard and monitor on P, "
-                  "gateway P+1, aggregator P+2, locator P+3; 0 = each on a free port "
-                  "(default: the monitor on 8080, the others off)")
+                  "gateway P+1, aggregator P+2, locator P+3, hub P+4; 0 = each on a free port "
+                  "(default: the monitor on 8080, the hub on 8081, the others off)")
       ->check(CLI::Range(0, 65532));
+  cmd->add_flag("--no-hub", o->no_hub, "Do not start the location hub (docs/hub.md)");
+  cmd->add_option("--hub-db", o->hub_db, "The location hub's history store (its --db)")
+      ->capture_default_str();
   cmd->add_flag("--plain", o->plain,
                 "Print the table every few seconds instead of redrawing the screen");
 
@@ -257,11 +262,26 @@ Action add_up_command(CLI::App& root) {
       monitor_args.push_back(w);
     }
     add_child("landmarc-monitor", with(monitor_args));
+    if (!o->no_hub) {
+      const bool url = o->hub_db.find("://") != std::string::npos;
+      std::vector<std::string> hub_args{"--id", "hub", "--db",
+                                        url ? o->hub_db : fs::absolute(o->hub_db).string()};
+      // The dashboard (the monitor's port) reads the hub's API from the browser.
+      const int dashboard = o->http_port.value_or(8080);
+      if (dashboard == 0)
+        hub_args.insert(hub_args.end(), {"--cors-origin", "*"});
+      else
+        for (const char* host : {"localhost", "127.0.0.1"})
+          hub_args.insert(hub_args.end(),
+                          {"--cors-origin", fmt::format("http://{}:{}", host, dashboard)});
+      add_child("landmarc-hub", with(hub_args));
+    }
     if (o->http_port) {
       const std::map<std::string, int> offset{{"landmarc-monitor", 0},
                                               {"landmarc-gateway", 1},
                                               {"landmarc-aggregator", 2},
-                                              {"landmarc-locator", 3}};
+                                              {"landmarc-locator", 3},
+                                              {"landmarc-hub", 4}};
       for (auto& c : children)
         c.args.insert(
             c.args.end(),
