@@ -23,8 +23,9 @@ target_compile_definitions(interop_tests PRIVATE
   LANDMARC_SERVICE_DIR="${LANDMARC_SERVICE_BIN_DIR}"
   LANDMARC_CLI="$<TARGET_FILE:landmarc>"
   LANDMARC_CYCLONE_SUBSCRIBER="$<TARGET_FILE:cyclone_subscriber>"
+  LANDMARC_HUB_FIX_PUBLISHER="$<TARGET_FILE:hub_fix_publisher>"
   LANDMARC_QOS_FILE="${PROJECT_SOURCE_DIR}/deploy/qos/landmarc_qos.xml"
   LANDMARC_FIXTURES="${PROJECT_SOURCE_DIR}/tests/fixtures")
 add_dependencies(interop_tests cyclone_subscriber landmarc landmarc-gateway landmarc-aggregator
-  landmarc-locator)
+  landmarc-locator landmarc-hub hub_fix_publisher)
 gtest_discover_tests(interop_tests PROPERTIES LABELS interop TIMEOUT 120 DISCOVERY_TIMEOUT 30)

@@ -3,7 +3,11 @@
  * as one CSV line: tag_id,x,y,z,stamp_ns,neighbours(;),locator_id,algorithm.
  * The proof that a DDS implementation other than Fast DDS can subscribe.
  *
- * usage: cyclone_subscriber DOMAIN EXPECTED TIMEOUT_S
+ * With "fence_events" as a fourth argument it subscribes to
+ * landmarc/fence_events of the location hub instead and prints
+ * zone_id,tag_id,event_type,x,y,z,stamp_ns,hub_id.
+ *
+ * usage: cyclone_subscriber DOMAIN EXPECTED TIMEOUT_S [fence_events]
  * Exit 0 once EXPECTED distinct samples arrived, 1 on timeout, 2 on bad usage. */
 #include <dds/dds.h>
 #include <stdio.h>
@@ -13,10 +17,11 @@
 #include "landmarc.h"
 
 int main(int argc, char** argv) {
-  if (argc != 4) {
-    fprintf(stderr, "usage: %s DOMAIN EXPECTED TIMEOUT_S\n", argv[0]);
+  if (argc != 4 && !(argc == 5 && strcmp(argv[4], "fence_events") == 0)) {
+    fprintf(stderr, "usage: %s DOMAIN EXPECTED TIMEOUT_S [fence_events]\n", argv[0]);
     return 2;
   }
+  const int fences = argc == 5;
   const dds_domainid_t domain = (dds_domainid_t)atoi(argv[1]);
   const int expected = atoi(argv[2]);
   const double timeout_s = atof(argv[3]);
@@ -26,8 +31,10 @@ int main(int argc, char** argv) {
     fprintf(stderr, "dds_create_participant: %s\n", dds_strretcode(-participant));
     return 1;
   }
-  dds_entity_t topic = dds_create_topic(participant, &landmarc_LocationEstimate_desc,
-                                        "landmarc/locations", NULL, NULL);
+  dds_entity_t topic = fences ? dds_create_topic(participant, &landmarc_FenceEvent_desc,
+                                                 "landmarc/fence_events", NULL, NULL)
+                              : dds_create_topic(participant, &landmarc_LocationEstimate_desc,
+                                                 "landmarc/locations", NULL, NULL);
   if (topic < 0) {
     fprintf(stderr, "dds_create_topic: %s\n", dds_strretcode(-topic));
     return 1;
@@ -37,8 +44,9 @@ int main(int argc, char** argv) {
   dds_qos_t* qos = dds_create_qos();
   dds_qset_reliability(qos, DDS_RELIABILITY_RELIABLE, DDS_SECS(1));
   dds_qset_durability(qos, DDS_DURABILITY_TRANSIENT_LOCAL);
-  dds_qset_history(qos, DDS_HISTORY_KEEP_LAST, 64);
-  dds_qset_ownership(qos, DDS_OWNERSHIP_EXCLUSIVE);
+  dds_qset_history(qos, DDS_HISTORY_KEEP_LAST, fences ? 16 : 64);
+  /* Fence events are SHARED (the default): several hubs may publish. */
+  if (!fences) dds_qset_ownership(qos, DDS_OWNERSHIP_EXCLUSIVE);
   dds_entity_t reader = dds_create_reader(participant, topic, qos, NULL);
   dds_delete_qos(qos);
   if (reader < 0) {
@@ -58,6 +66,14 @@ int main(int argc, char** argv) {
     }
     for (int i = 0; i < n; ++i) {
       if (!infos[i].valid_data) continue;
+      if (fences) {
+        const landmarc_FenceEvent* f = (const landmarc_FenceEvent*)samples[i];
+        printf("%s,%s,%s,%.17g,%.17g,%.17g,%llu,%s\n", f->zone_id, f->tag_id, f->event_type,
+               f->position.x, f->position.y, f->position.z, (unsigned long long)f->stamp_ns,
+               f->hub_id);
+        ++received;
+        continue;
+      }
       const landmarc_LocationEstimate* e = (const landmarc_LocationEstimate*)samples[i];
       printf("%s,%.17g,%.17g,%.17g,%llu,", e->tag_id, e->position.x, e->position.y,
              e->position.z, (unsigned long long)e->stamp_ns);

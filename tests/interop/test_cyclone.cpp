@@ -66,5 +66,46 @@ TEST(CycloneInterop, CycloneSubscriberDecodesLocations) {
   expect_same_estimates(dir / "offline.csv", dir / "cyclone.csv");
 }
 
+// The location hub's landmarc/fence_events, read by Cyclone DDS: a tag walks
+// into a zone and out again, and the Cyclone subscriber decodes one entry
+// and one exit with the positions that decided them.
+TEST(CycloneInterop, CycloneSubscriberDecodesFenceEvents) {
+  const auto dir = scratch_dir("cyclone-fences");
+  const std::string domain = std::to_string(own_domain());
+  {
+    std::ofstream site(dir / "site.json");
+    site << R"({"name": "fences", "readers": [{"id": "r1"}],
+      "reference_tags": [{"id": "ref", "position": {"x": 0, "y": 0, "z": 0}}],
+      "zones": [{"id": "room", "tolerance_m": 0.2, "polygon":
+        [{"x": 0, "y": 0}, {"x": 4, "y": 0}, {"x": 4, "y": 4}, {"x": 0, "y": 4}]}]})";
+    std::ofstream fixes(dir / "fixes.csv");
+    for (int i = 0; i <= 16; ++i)
+      fixes << fmt::format("walker,{},2,0,{}\n", -2 + 0.5 * i, 1000 + i);
+  }
+  Process subscriber(LANDMARC_CYCLONE_SUBSCRIBER, {domain, "2", "60", "fence_events"},
+                     dir / "cyclone.out");
+  Process hub(service("landmarc-hub"),
+              {"--site", (dir / "site.json").string(), "--domain", domain, "--id", "hub-1",
+               "--qos-profiles", LANDMARC_QOS_FILE, "--db", (dir / "hub.sqlite").string(),
+               "--http-port", "0"},
+              dir / "hub.log");
+  ASSERT_EQ(run(LANDMARC_HUB_FIX_PUBLISHER, {domain, (dir / "fixes.csv").string()},
+                dir / "publisher.log"),
+            0)
+      << hub.log();
+  ASSERT_EQ(subscriber.wait(std::chrono::seconds(70)), std::optional<int>(0))
+      << subscriber.log() << hub.log();
+  std::vector<std::string> lines;
+  std::istringstream out(subscriber.log());
+  for (std::string line; std::getline(out, line);)
+    if (line.rfind("room,", 0) == 0) lines.push_back(line);
+  ASSERT_EQ(lines.size(), 2u) << subscriber.log();
+  // zone,tag,event_type,x,y,z,stamp_ns,hub: inside by more than 0.2 m at
+  // x = 0.5, outside by more than 0.2 m at x = 4.5.
+  EXPECT_EQ(lines[0].substr(0, lines[0].find(",2,")), "room,walker,region_entry,0.5");
+  EXPECT_EQ(lines[1].substr(0, lines[1].find(",2,")), "room,walker,region_exit,4.5");
+  EXPECT_NE(lines[0].find(",hub-1"), std::string::npos) << lines[0];
+}
+
 }  // namespace
 }  // namespace landmarc::test
