@@ -119,7 +119,9 @@ struct HubServer::Impl {
   http::response<http::string_body> respond(const http::request<http::string_body>& req,
                                             const std::string& peer) {
     http::response<http::string_body> res;
-    res.version(req.version());
+    // HTTP/1.1 answers to 1.0 requests too (RFC 9110: the highest version
+    // the server supports); a 1.0 client without keep-alive gets "close".
+    res.version(11);
     res.keep_alive(req.keep_alive());
     res.set(http::field::server, "landmarc-hub");
     if (req.method() == http::verb::options) {
