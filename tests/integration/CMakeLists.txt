@@ -29,7 +29,7 @@ add_dependencies(services_tcp_tests landmarc landmarc-gateway landmarc-aggregato
 gtest_discover_tests(services_tcp_tests PROPERTIES LABELS integration TIMEOUT 120
   DISCOVERY_TIMEOUT 30)
 
-add_executable(services_unit_tests test_services_unit.cpp test_swap_protocol.cpp
+add_executable(services_unit_tests test_services_unit.cpp test_swap_protocol.cpp test_standby.cpp
   test_calibration_history.cpp test_stop_source.cpp test_monitor_state.cpp)
 target_link_libraries(services_unit_tests PRIVATE
   landmarc_reader_gateway landmarc_calibration_aggregator landmarc_locator
@@ -127,3 +127,18 @@ gtest_discover_tests(services_mqtt_tests PROPERTIES LABELS integration TIMEOUT 1
 foreach(_t gateway_restart_tests services_mqtt_tests)
   target_link_libraries(${_t} PRIVATE landmarc_process)
 endforeach()
+
+# Chaos: kill -9 and SIGSTOP/SIGCONT of each service in turn, checked by an
+# independent subscriber that recomputes every window from the detections.
+# About 90 s, so not part of the default run (./deploy/test.sh -L chaos).
+add_executable(chaos_checker chaos_checker.cpp)
+target_link_libraries(chaos_checker PRIVATE landmarc_dds landmarc_core landmarc_warnings)
+add_executable(services_chaos_tests test_chaos.cpp)
+target_link_libraries(services_chaos_tests PRIVATE
+  landmarc_core landmarc_process GTest::gtest_main fmt::fmt landmarc_warnings)
+target_compile_definitions(services_chaos_tests PRIVATE ${_integration_defs}
+  LANDMARC_CHAOS_CHECKER="$<TARGET_FILE:chaos_checker>")
+add_dependencies(services_chaos_tests landmarc-gateway landmarc-aggregator landmarc-locator
+  landmarc-monitor chaos_checker)
+gtest_discover_tests(services_chaos_tests PROPERTIES LABELS chaos TIMEOUT 300 RUN_SERIAL TRUE
+  DISCOVERY_TIMEOUT 30)

@@ -7,6 +7,7 @@
 #include <filesystem>
 #include <fstream>
 
+#include "landmarc/monitor/seen_estimates.hpp"
 #include "landmarc/monitor/state_file.hpp"
 #include "process.hpp"
 
@@ -70,6 +71,26 @@ TEST(MonitorState, AnUnwritablePlaceIsAnErrorWithTheReason) {
   } catch (const StateError& e) {
     EXPECT_NE(std::string(e.what()).find("No such file"), std::string::npos) << e.what();
   }
+}
+
+}  // namespace
+}  // namespace landmarc::monitor
+
+namespace landmarc::monitor {
+namespace {
+
+// Beyond its capacity the monitor forgets the estimate it counted longest
+// ago, not the one with the smallest tag id: a redelivered recent estimate
+// of tag "A" is still known, an old one of "B" is forgotten.
+TEST(SeenEstimates, ForgetsTheOldestNotTheSmallest) {
+  SeenEstimates seen(2);
+  EXPECT_TRUE(seen.first_time("B", 1));
+  EXPECT_TRUE(seen.first_time("A", 2));
+  EXPECT_TRUE(seen.first_time("C", 3));
+  EXPECT_EQ(seen.size(), 2u);
+  EXPECT_FALSE(seen.first_time("A", 2));  // recent: still a duplicate
+  EXPECT_FALSE(seen.first_time("C", 3));
+  EXPECT_TRUE(seen.first_time("B", 1));  // the oldest was forgotten
 }
 
 }  // namespace

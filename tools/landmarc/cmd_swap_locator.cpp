@@ -19,6 +19,7 @@
 
 #include "commands.hpp"
 #include "landmarc.h"
+#include "landmarc/cli_checks.hpp"
 #include "landmarc/dds/node.hpp"
 #include "landmarc/dds/service.hpp"
 #include "landmarc/dds/topics.hpp"
@@ -63,7 +64,7 @@ Action add_swap_locator_command(CLI::App& root) {
   cmd->add_option("--new", o->new_id, "--id of the new locator")->required();
   cmd->add_option("--strength", o->strength,
                   "Ownership strength of the new one (default and minimum: the old one's + 1)")
-      ->check(CLI::NonNegativeNumber);
+      ->check(cli_checks::NonNegative);
   cmd->add_option("--shard", o->shard, "i/N of the old locator (default 0/1)");
   cmd->add_option("--domain", o->domain, "DDS domain (default: LANDMARC_DOMAIN_ID, else 0)")
       ->check(CLI::Range(0, 232));
@@ -77,7 +78,7 @@ Action add_swap_locator_command(CLI::App& root) {
                   "Log file of the new locator (default: landmarc-locator-NEW.log here)");
   cmd->add_option("--timeout", o->timeout_s, "Give up (and stop the new one) after this long")
       ->capture_default_str()
-      ->check(CLI::PositiveNumber);
+      ->check(cli_checks::Positive);
   cmd->add_option("locator-args", o->extra,
                   "After --: more landmarc-locator options for the new instance (e.g. --k 4)");
 

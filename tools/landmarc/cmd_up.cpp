@@ -120,7 +120,7 @@ Action add_up_command(CLI::App& root) {
     std::optional<int> http_port;
     double run_for = 0;
     int domain = 0;
-    bool plain = false;
+    bool plain = false, standby_aggregator = false;
     std::uint64_t seed = 1;
   };
   auto o = std::make_shared<Options>();
@@ -170,6 +170,9 @@ Action add_up_command(CLI::App& root) {
                   "gateway P+1, aggregator P+2, locator P+3; 0 = each on a free port "
                   "(default: the monitor on 8080, the others off)")
       ->check(CLI::Range(0, 65532));
+  cmd->add_flag("--standby-aggregator", o->standby_aggregator,
+                "Run a second, hot-standby aggregator: a crashed or paused aggregator then "
+                "loses no window (tumbling windows; README \"Hot-standby aggregator\")");
   cmd->add_flag("--plain", o->plain,
                 "Print the table every few seconds instead of redrawing the screen");
 
@@ -188,6 +191,8 @@ Action add_up_command(CLI::App& root) {
       throw UsageError("--source mqtt and --mqtt-url are given together");
     if (!mqtt && (!o->mqtt_subscribe.empty() || !o->id_map.empty()))
       throw UsageError("--mqtt-subscribe and --id-map are used with --source mqtt");
+    if (o->standby_aggregator && o->window_mode != "tumbling")
+      throw UsageError("--standby-aggregator needs tumbling windows");
     if (replay && !fs::is_regular_file(o->readings))
       throw UsageError(fmt::format("--readings: '{}' does not exist", o->readings));
     const double speed = o->speed.value_or(replay || mqtt ? 1.0 : 60.0);
@@ -248,8 +253,23 @@ Action add_up_command(CLI::App& root) {
                       std::to_string(o->seed), "--wait-readers", "2",
                       // A restarted gateway goes on with the site clock.
                       "--clock-origin", fmt::format("{:.3f}", dds::wall_ns() / 1e9)}));
-    add_child("landmarc-aggregator",
-              with({"--id", "aggregator", "--window", w, "--window-mode", o->window_mode}));
+    std::vector<std::string> aggregator_args{"--id", "aggregator",    "--window",
+                                             w,      "--window-mode", o->window_mode};
+    if (o->standby_aggregator) {
+      // One run for both: the locators cannot tell whose windows they get;
+      // the primary's count while it lives.
+      const std::string run = std::to_string(dds::wall_ns());
+      aggregator_args.insert(aggregator_args.end(), {"--run-id", run, "--strength", "1"});
+      for (std::size_t i = 0; i + 1 < children.front().args.size(); ++i)
+        if (children.front().args[i] == "--wait-readers") children.front().args[i + 1] = "3";
+      add_child("landmarc-aggregator", with(aggregator_args));
+      add_child("landmarc-aggregator",
+                with({"--id", "aggregator-standby", "--window", w, "--window-mode", o->window_mode,
+                      "--run-id", run, "--strength", "0"}));
+      children.back().log = fs::path(o->log_dir) / "aggregator-standby.log";
+    } else {
+      add_child("landmarc-aggregator", with(aggregator_args));
+    }
     add_child("landmarc-locator", with({"--id", "locator-1"}, dds::kLocatorTransport));
     std::vector<std::string> monitor_args{"--id", "monitor"};
     if (o->window_mode == "tumbling") {
@@ -262,10 +282,14 @@ Action add_up_command(CLI::App& root) {
                                               {"landmarc-gateway", 1},
                                               {"landmarc-aggregator", 2},
                                               {"landmarc-locator", 3}};
-      for (auto& c : children)
+      for (auto& c : children) {
+        // The standby aggregator on a free port: P+2 is the primary's.
+        const bool standby = c.log.filename() == "aggregator-standby.log";
         c.args.insert(
             c.args.end(),
-            {"--http-port", std::to_string(*o->http_port ? *o->http_port + offset.at(c.name) : 0)});
+            {"--http-port",
+             std::to_string(*o->http_port && !standby ? *o->http_port + offset.at(c.name) : 0)});
+      }
     }
 
     // Signals are taken synchronously in the loop below.

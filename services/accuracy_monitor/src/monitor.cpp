@@ -33,6 +33,11 @@ void add_monitor_options(CLI::App& app, MonitorOptions& o) {
   app.add_option("--state", o.state,
                  "State file: the figures so far are restored from it at start and saved to it "
                  "before every report, so a restart continues them (docs/services.md)");
+  app.add_option("--lease", o.lease_s,
+                 "Participant lease in seconds: how long a paused or crashed monitor holds up "
+                 "the gateways before they drop it")
+      ->capture_default_str()
+      ->check(CLI::Range(0.2, 300.0));
   obs::add_observer_options(app, o.observe);
 }
 
@@ -75,7 +80,11 @@ void Monitor::Scope::add(double e, std::size_t cap, std::uint64_t stamp) {
 }
 
 Monitor::Monitor(const dds::CommonOptions& common, const MonitorOptions& options, Site site)
-    : common_(common), options_(options), site_(std::move(site)) {
+    : common_(common),
+      options_(options),
+      site_(std::move(site)),
+      // Four per counted error kept: the scopes' rings forget beyond that.
+      seen_(4 * options_.max_errors) {
   k_ = options_.k ? options_.k : site_.k;
   if (options_.window_s && !(std::isfinite(*options_.window_s) && *options_.window_s > 0))
     throw dds::ConfigError("--window: must be a positive number of seconds");
@@ -87,15 +96,18 @@ Monitor::Monitor(const dds::CommonOptions& common, const MonitorOptions& options
       if (t.position) truth_.by_tag[t.id].push_back({0.0, *t.position});
   }
   restore_state();
-  node_ = std::make_unique<dds::Node>(
-      dds::NodeOptions{common_.domain, "landmarc-monitor/" + common_.id, common_.transport});
-  locations_ = node_->reader<LocationEstimatePubSubType>(dds::kLocations);
-  snapshots_ = node_->reader<bus::CalibrationSnapshotPubSubType>(dds::kCalibration);
-  truth_reader_ = node_->reader<bus::TruthPositionPubSubType>(dds::kTruth);
-  accuracy_ = node_->writer<AccuracyReportPubSubType>(dds::kAccuracy);
-  health_ = std::make_unique<dds::HealthPublisher>(*node_, "monitor", common_.id);
-  readings_ = node_->reader<bus::ReadingBatchPubSubType>(dds::kReadings);
-  alarm_writer_ = node_->writer<AlarmReportPubSubType>(dds::kAlarms);
+  host_ = std::make_unique<dds::ServiceHost>(dds::HostOptions{
+      {common_.domain, "landmarc-monitor/" + common_.id, common_.transport, options_.lease_s},
+      "monitor",
+      common_.id,
+      {}});
+  auto& node = host_->node();
+  locations_ = node.reader<LocationEstimatePubSubType>(dds::kLocations);
+  snapshots_ = node.reader<bus::CalibrationSnapshotPubSubType>(dds::kCalibration);
+  truth_reader_ = node.reader<bus::TruthPositionPubSubType>(dds::kTruth);
+  accuracy_ = node.writer<AccuracyReportPubSubType>(dds::kAccuracy);
+  readings_ = node.reader<bus::ReadingBatchPubSubType>(dds::kReadings);
+  alarm_writer_ = node.writer<AlarmReportPubSubType>(dds::kAlarms);
   try {
     observer_ = std::make_unique<obs::AccuracyObserver>(site_, options_.observe, options_.window_s,
                                                         [this] { return health(); });
@@ -103,13 +115,13 @@ Monitor::Monitor(const dds::CommonOptions& common, const MonitorOptions& options
   } catch (const std::invalid_argument& e) {
     throw dds::ConfigError(fmt::format("alarm thresholds: {}", e.what()));
   }
+  // The dashboard's HTTP server is the monitor's observer: the host starts
+  // it with the worker and stops it first.
+  host_->observe(dds::ServiceHost::ExternalObserver{[this] { return observer_->start(); },
+                                                    [this] { observer_->stop(); }});
 }
 
-Monitor::~Monitor() {
-  observer_.reset();  // its HTTP handlers read this monitor
-  health_.reset();
-  node_.reset();
-}
+Monitor::~Monitor() = default;
 
 void Monitor::on_truth(const bus::TruthPosition& t) {
   if (!options_.truth.empty()) return;  // a truth file wins
@@ -127,11 +139,10 @@ void Monitor::on_truth(const bus::TruthPosition& t) {
 void Monitor::on_estimate(const LocationEstimate& e) {
   counters_.estimates_in.fetch_add(1, std::memory_order_relaxed);
   const std::string tag = e.tag_id().to_string();
-  if (!seen_.emplace(tag, e.stamp_ns()).second) {
+  if (!seen_.first_time(tag, e.stamp_ns())) {
     counters_.duplicates.fetch_add(1, std::memory_order_relaxed);
     return;
   }
-  if (seen_.size() > 4 * options_.max_errors) seen_.erase(seen_.begin());
   // Counted before a restart (DDS delivers the newest estimate per tag again).
   if (auto r = restored_newest_.find(tag);
       r != restored_newest_.end() && e.stamp_ns() <= r->second) {
@@ -286,29 +297,26 @@ void Monitor::log_summary() {
 }
 
 int Monitor::run(dds::StopSource& stop) {
-  dds::Dispatcher dispatcher;
-  const auto stop_registration = stop.on_stop([&dispatcher] { dispatcher.stop(); });
   auto drain_all = [this] {
     truth_reader_.drain([this](const bus::TruthPosition& t, const auto&) { on_truth(t); });
     snapshots_.drain([this](const bus::CalibrationSnapshot& s, const auto&) { on_snapshot(s); });
     locations_.drain([this](const LocationEstimate& e, const auto&) { on_estimate(e); });
   };
-  dispatcher.add(locations_.get(), drain_all);
-  dispatcher.add(snapshots_.get(), drain_all);
-  dispatcher.add(truth_reader_.get(), drain_all);
-  dispatcher.add(readings_.get(), [this] {
+  host_->on_data(locations_.get(), drain_all);
+  host_->on_data(snapshots_.get(), drain_all);
+  host_->on_data(truth_reader_.get(), drain_all);
+  host_->on_data(readings_.get(), [this] {
     readings_.drain([this](const bus::ReadingBatch& b, const auto&) {
       for (const auto& d : b.detections())
         observer_->on_detection(d.reader_id().to_string(), d.tag_id().to_string(), d.time_s());
     });
   });
-  observer_->start();
   spdlog::info("monitoring site '{}' ({}), domain {}", site_.name,
                options_.truth.empty() ? "truth: site positions or simulator" : options_.truth,
                common_.domain);
   using Clock = std::chrono::steady_clock;
   auto last_report = Clock::now(), last_summary = Clock::now();
-  dispatcher.run(std::chrono::milliseconds(100), [&] {
+  host_->run(stop, std::chrono::milliseconds(100), [&] {
     const auto now = Clock::now();
     if (now - last_report >= std::chrono::duration<double>(options_.report_period_s)) {
       publish_reports();
@@ -319,17 +327,23 @@ int Monitor::run(dds::StopSource& stop) {
       last_summary = now;
     }
     observe_tick();
-    health_->maybe_publish(counters_.estimates_in.load(), counters_.without_truth.load(),
-                           fmt::format("{} estimates, {} reports", counters_.estimates_in.load(),
-                                       counters_.reports_out.load()));
+    host_->health().maybe_publish(
+        counters_.estimates_in.load(), counters_.without_truth.load(),
+        fmt::format("{} estimates, {} reports", counters_.estimates_in.load(),
+                    counters_.reports_out.load()));
   });
   drain_all();
   publish_reports();
   log_summary();
   observe_tick();
-  observer_->stop();
-  accuracy_.get()->wait_for_acknowledgments(eprosima::fastrtps::Duration_t(2, 0));
-  alarm_writer_.get()->wait_for_acknowledgments(eprosima::fastrtps::Duration_t(2, 0));
+  using eprosima::fastrtps::types::ReturnCode_t;
+  if (accuracy_.get()->wait_for_acknowledgments(eprosima::fastrtps::Duration_t(2, 0)) !=
+      ReturnCode_t::RETCODE_OK)
+    spdlog::warn(
+        "stopping: not every subscriber acknowledged the last accuracy reports within 2 s");
+  if (alarm_writer_.get()->wait_for_acknowledgments(eprosima::fastrtps::Duration_t(2, 0)) !=
+      ReturnCode_t::RETCODE_OK)
+    spdlog::warn("stopping: not every subscriber acknowledged the last alarms within 2 s");
   spdlog::info(
       "stopped: {} estimates ({} duplicates, {} without truth), {} reports; peak RSS {} "
       "KiB",

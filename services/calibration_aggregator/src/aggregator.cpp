@@ -18,8 +18,9 @@ void add_aggregator_options(CLI::App& app, AggregatorOptions& o) {
                  "as readings arrive")
       ->capture_default_str()
       ->check(CLI::IsMember({"tumbling", "sliding"}));
-  app.add_option("--window", o.window_s, "Window length W in seconds (event time)")
-      ->capture_default_str()
+  app.add_option("--window", o.window_s,
+                 "Window length W in seconds (event time; default: one scan cycle, range dwell x "
+                 "ranges, for power-level sites, else 60)")
       ->check(cli_checks::Positive);
   app.add_option("--grace", o.grace_s,
                  "tumbling: seconds of event time a window stays open after its end, for late "
@@ -34,6 +35,24 @@ void add_aggregator_options(CLI::App& app, AggregatorOptions& o) {
                  "Tracking-tag vectors per signals sample; a larger window is split into chunks")
       ->capture_default_str()
       ->check(CLI::Range(1, 65536));
+  app.add_option("--run-id", o.run_id,
+                 "Hot standby (tumbling): aggregators started with the same run id publish the "
+                 "same windows under the same numbers, and a locator uses each once, from "
+                 "whichever comes first (default: a new run per start)");
+  app.add_option("--lease", o.lease_s,
+                 "Participant lease in seconds: how long a crashed aggregator holds up the "
+                 "gateways before they drop it")
+      ->capture_default_str()
+      ->check(CLI::Range(0.2, 300.0));
+}
+
+double default_window_s(const Site& site) {
+  if (site.signal != SignalKind::PowerLevel) return 60;
+  const double dwell = site.simulation.has_range_dwell_s() ? site.simulation.range_dwell_s() : 30.0;
+  const int ranges = site.simulation.range_thresholds_dbm_size()
+                         ? site.simulation.range_thresholds_dbm_size()
+                         : 8;
+  return dwell * ranges;
 }
 
 Aggregator::Aggregator(const dds::CommonOptions& common, const AggregatorOptions& options,
@@ -43,6 +62,7 @@ Aggregator::Aggregator(const dds::CommonOptions& common, const AggregatorOptions
       site_(std::move(site)),
       tags_(site_),
       calibration_(site_) {
+  if (options_.window_s == 0) options_.window_s = default_window_s(site_);
   if (!std::isfinite(options_.window_s) || options_.window_s <= 0)
     throw dds::ConfigError("--window: must be a positive number of seconds");
   if (site_.reader_count() > 1024)
@@ -53,11 +73,14 @@ Aggregator::Aggregator(const dds::CommonOptions& common, const AggregatorOptions
                       options_.grace_s);
   else
     sliding_.emplace(site_.reader_count(), site_.missing_value, options_.window_s);
-  host_ = std::make_unique<dds::ServiceHost>(
-      dds::HostOptions{{common_.domain, "landmarc-aggregator/" + common_.id, common_.transport},
-                       "aggregator",
-                       common_.id,
-                       options_.http});
+  if (options_.run_id && !tumbling_)
+    throw dds::ConfigError(
+        "--run-id: a hot standby needs tumbling windows (sliding ones depend on arrival times)");
+  host_ = std::make_unique<dds::ServiceHost>(dds::HostOptions{
+      {common_.domain, "landmarc-aggregator/" + common_.id, common_.transport, options_.lease_s},
+      "aggregator",
+      common_.id,
+      options_.http});
   auto& node = host_->node();
   readings_ = node.reader<bus::ReadingBatchPubSubType>(dds::kReadings);
   calibration_writer_ = node.writer<bus::CalibrationSnapshotPubSubType>(dds::kCalibration);
@@ -86,8 +109,9 @@ Aggregator::Aggregator(const dds::CommonOptions& common, const AggregatorOptions
   snapshot_.aggregator_id(common_.id);
   for (const auto& r : site_.readers) snapshot_.reader_ids().push_back(r.id);
   signals_.aggregator_id(common_.id);
-  signals_.incarnation(dds::wall_ns());
-  // Epochs count from 1 in every run: a locator tells runs apart by this.
+  signals_.incarnation(options_.run_id.value_or(dds::wall_ns()));
+  // Sliding epochs count from 1 in every run: a locator tells runs apart
+  // by this. Tumbling ones are numbered by window (window_epoch).
   snapshot_.incarnation(signals_.incarnation());
   signals_.tumbling(tumbling_.has_value());
 }
@@ -106,10 +130,24 @@ void Aggregator::on_batch(const bus::ReadingBatch& batch) {
   if (batch.sequence_number() <= gw.last_sequence) {
     spdlog::info("gateway {} restarted its stream", batch.gateway_id().to_string());
   }
+  // A first batch numbered above 1: this aggregator joined a running stream.
+  const bool missed = gw.last_sequence ? batch.sequence_number() > gw.last_sequence + 1
+                                       : batch.sequence_number() > 1;
+  if (missed && tumbling_)
+    spdlog::info("gateway {}: batches before {} not seen; windows they reach are withheld",
+                 batch.gateway_id().to_string(), batch.sequence_number());
   gw.last_sequence = batch.sequence_number();
   gw.ended = batch.end_of_stream();
 
   const auto& ds = batch.detections();
+  if (tumbling_) {
+    std::optional<std::int64_t> newest;
+    for (const auto& d : ds)
+      if (const auto j = window_index(d.time_s(), options_.window_s);
+          j && (!newest || *j > *newest))
+        newest = j;
+    trust_.on_batch(missed, newest);
+  }
   counters_.detections_in.fetch_add(ds.size(), std::memory_order_relaxed);
   std::uint64_t used = 0;
   for (const auto& d : ds) {
@@ -167,44 +205,50 @@ void Aggregator::on_batch(const bus::ReadingBatch& batch) {
 void Aggregator::close_windows(bool everything) {
   for (auto& w : tumbling_->close(everything)) {
     counters_.windows_closed.fetch_add(1, std::memory_order_relaxed);
+    // Only a window seen whole is published; its readings still update the
+    // table, as they would in a peer that saw them all.
+    const bool whole = trust_.whole(w.index);
+    if (!whole) counters_.windows_withheld.fetch_add(1, std::memory_order_relaxed);
     // CONTRACT 5.3: the window's reference tags update the calibration first.
     if (calibration_.update(w) > 0) {
-      ++epoch_;
-      publish_snapshot(w.start_s);
+      epoch_ = window_epoch(w.index);
+      if (whole) publish_snapshot(w.start_s);
     }
-    if (calibration_.heard_count() == 0) continue;  // nothing to compare with yet
     std::size_t first = 0;
     while (first < w.tags.size() && tags_.is_reference(w.tags[first])) ++first;
-    if (first == w.tags.size()) continue;
-    const std::size_t tracking = w.tags.size() - first;
-    const std::size_t chunks = (tracking + options_.tags_per_sample - 1) / options_.tags_per_sample;
-    signals_.window_index(w.index);
-    signals_.calibration_epoch(epoch_);
-    signals_.ingest_ns(0);
-    signals_.chunk_count(static_cast<std::uint32_t>(chunks));
-    for (std::size_t k = 0; k < chunks; ++k) {
-      auto& out = signals_.tags();
-      out.clear();
-      const std::size_t from = first + k * options_.tags_per_sample;
-      const std::size_t to = std::min(w.tags.size(), from + options_.tags_per_sample);
-      for (std::size_t c = from; c < to; ++c) {
-        out.emplace_back();
-        auto& s = out.back();
-        s.tag_id(tags_.id(w.tags[c]));
-        s.time_s(w.start_s);
-        const auto col = w.vectors.col(static_cast<Eigen::Index>(c));
-        s.values().assign(col.data(), col.data() + col.size());
+    if (whole && calibration_.heard_count() > 0 && first < w.tags.size()) {
+      const std::size_t tracking = w.tags.size() - first;
+      const std::size_t per = tags_per_chunk(tracking, options_.tags_per_sample);
+      const std::size_t chunks = (tracking + per - 1) / per;
+      signals_.window_index(w.index);
+      signals_.calibration_epoch(epoch_);
+      signals_.ingest_ns(0);
+      signals_.chunk_count(static_cast<std::uint32_t>(chunks));
+      for (std::size_t k = 0; k < chunks; ++k) {
+        auto& out = signals_.tags();
+        out.clear();
+        const std::size_t from = first + k * per;
+        const std::size_t to = std::min(w.tags.size(), from + per);
+        for (std::size_t c = from; c < to; ++c) {
+          out.emplace_back();
+          auto& s = out.back();
+          s.tag_id(tags_.id(w.tags[c]));
+          s.time_s(w.start_s);
+          const auto col = w.vectors.col(static_cast<Eigen::Index>(c));
+          s.values().assign(col.data(), col.data() + col.size());
+        }
+        signals_.chunk(static_cast<std::uint32_t>(k));
+        signals_.sequence_number(window_sequence(w.index, static_cast<std::uint32_t>(k)));
+        write_signals(fmt::format("window {} chunk {}/{}", w.index, k + 1, chunks));
       }
-      signals_.chunk(static_cast<std::uint32_t>(k));
-      write_signals(fmt::format("window {} chunk {}/{}", w.index, k + 1, chunks));
     }
   }
 }
 
-// Every signals sample gets the next sequence number, published or not, so
-// a missing number tells a locator that something was lost.
+// Sliding samples are numbered in order within the run; tumbling ones by
+// window (window_sequence). A number written but not delivered tells a
+// locator that something was lost.
 bool Aggregator::write_signals(const std::string& what) {
-  signals_.sequence_number(++signals_sequence_);
   if (!signals_writer_.write(signals_)) {
     spdlog::error("{}: tracking signals not published (locators not keeping up)", what);
     return false;
@@ -254,6 +298,10 @@ void Aggregator::publish_sliding(std::uint64_t ingest_ns) {
   signals_.chunk(0);
   signals_.chunk_count(1);
   pending_ingest_ns_ = 0;
+  auto write = [this](std::size_t n) {
+    signals_.sequence_number(++signals_sequence_);
+    write_signals(fmt::format("sliding update of {} tags", n));
+  };
   auto& out = signals_.tags();
   out.clear();
   for (auto tag : touched_) {
@@ -266,12 +314,12 @@ void Aggregator::publish_sliding(std::uint64_t ingest_ns) {
     s.time_s(newest);
     s.values().assign(vec.data(), vec.data() + vec.size());
     if (out.size() >= options_.tags_per_sample) {
-      write_signals(fmt::format("sliding update of {} tags", out.size()));
+      write(out.size());
       out.clear();
     }
   }
   touched_.clear();
-  if (!out.empty()) write_signals(fmt::format("sliding update of {} tags", out.size()));
+  if (!out.empty()) write(out.size());
 }
 
 void Aggregator::tick() {
@@ -280,19 +328,21 @@ void Aggregator::tick() {
   if (sliding_ && calibration_dirty_) publish_sliding(pending_ingest_ns_);
   host_->health().maybe_publish(
       counters_.detections_in.load(), counters_.late.load() + counters_.unknown_reader.load(),
-      fmt::format("{} {} s: {} detections in {} batches, {} windows, epoch {}, {} late, {} "
-                  "missing batches",
+      fmt::format("{} {} s: {} detections in {} batches, {} windows ({} withheld), epoch {}, {} "
+                  "late, {} missing batches",
                   options_.mode, options_.window_s, counters_.detections_in.load(),
-                  counters_.batches_in.load(), counters_.windows_closed.load(), epoch_,
-                  counters_.late.load(), counters_.sequence_gaps.load()));
+                  counters_.batches_in.load(), counters_.windows_closed.load(),
+                  counters_.windows_withheld.load(), epoch_, counters_.late.load(),
+                  counters_.sequence_gaps.load()));
 }
 
 int Aggregator::run(dds::StopSource& stop) {
   host_->on_data(readings_.get(), [this] {
     readings_.drain([this](const bus::ReadingBatch& b, const auto&) { on_batch(b); });
   });
-  spdlog::info("aggregating site '{}' in {} windows of {} s (grace {} s) on domain {}", site_.name,
-               options_.mode, options_.window_s, options_.grace_s, common_.domain);
+  spdlog::info("aggregating site '{}' in {} windows of {} s (grace {} s) on domain {}, run {}{}",
+               site_.name, options_.mode, options_.window_s, options_.grace_s, common_.domain,
+               signals_.incarnation(), options_.run_id ? " (hot-standby group)" : "");
   host_->run(stop, std::chrono::milliseconds(50), [this] { tick(); });
   // In-flight work: whatever already arrived is processed before leaving.
   readings_.drain([this](const bus::ReadingBatch& b, const auto&) { on_batch(b); });
@@ -301,13 +351,15 @@ int Aggregator::run(dds::StopSource& stop) {
     spdlog::warn("stopping: not every locator acknowledged the last signals within 2 s");
   spdlog::info(
       "stopped: {} detections in {} batches ({} used, {} late, {} unknown reader, {} "
-      "missing batches), {} windows, {} snapshots, {} tag vectors out in {} samples; first "
+      "missing batches), {} windows ({} withheld), {} snapshots, {} tag "
+      "vectors out in {} samples; first "
       "batch at wall {:.6f} s; peak RSS {} KiB",
       counters_.detections_in.load(), counters_.batches_in.load(), counters_.detections_used.load(),
       counters_.late.load(), counters_.unknown_reader.load(), counters_.sequence_gaps.load(),
-      counters_.windows_closed.load(), counters_.snapshots_out.load(),
-      counters_.tag_vectors_out.load(), counters_.signals_out.load(),
-      static_cast<double>(first_batch_wall_ns_) / 1e9, dds::peak_rss_kib());
+      counters_.windows_closed.load(), counters_.windows_withheld.load(),
+      counters_.snapshots_out.load(), counters_.tag_vectors_out.load(),
+      counters_.signals_out.load(), static_cast<double>(first_batch_wall_ns_) / 1e9,
+      dds::peak_rss_kib());
   return dds::kExitOk;
 }
 

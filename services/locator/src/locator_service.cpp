@@ -211,13 +211,33 @@ void LocatorService::on_snapshot(const bus::CalibrationSnapshot& s) {
 void LocatorService::on_signals(const bus::TrackingSignals& s) {
   counters_.signals_in.fetch_add(1, std::memory_order_relaxed);
   counters_.vectors_in.fetch_add(s.tags().size(), std::memory_order_relaxed);
-  if (s.incarnation() == last_incarnation_ && s.sequence_number() > last_sequence_ + 1) {
-    counters_.sequence_gaps.fetch_add(s.sequence_number() - last_sequence_ - 1);
-    spdlog::warn("signals samples {}..{} of aggregator {} never arrived", last_sequence_ + 1,
-                 s.sequence_number() - 1, s.aggregator_id().to_string());
+  if (!seen_.first_time(s.incarnation(), s.sequence_number())) {
+    counters_.duplicate_samples.fetch_add(1, std::memory_order_relaxed);
+    return;
   }
-  last_incarnation_ = s.incarnation();
-  last_sequence_ = s.sequence_number();
+  if (s.incarnation() != last_incarnation_ || s.sequence_number() > last_sequence_) {
+    // Sliding samples are numbered one by one; tumbling ones by window and
+    // chunk (a window without tracking tags has no sample at all).
+    std::uint64_t missing = 0;
+    if (s.incarnation() == last_incarnation_ && !s.tumbling())
+      missing = s.sequence_number() - last_sequence_ - 1;
+    else if (s.incarnation() == last_incarnation_)
+      missing =
+          s.window_index() == last_window_
+              ? s.chunk() - std::min(s.chunk(), last_chunk_ + 1)
+              : s.chunk() + (last_chunk_count_ - std::min(last_chunk_count_, last_chunk_ + 1));
+    if (missing) {
+      counters_.sequence_gaps.fetch_add(missing);
+      spdlog::warn("{} signals samples before window {} chunk {} of aggregator {} never arrived",
+                   missing, s.window_index(), s.chunk(),
+                   escape_for_log(s.aggregator_id().to_string()));
+    }
+    last_incarnation_ = s.incarnation();
+    last_sequence_ = s.sequence_number();
+    last_window_ = s.window_index();
+    last_chunk_ = s.chunk();
+    last_chunk_count_ = s.chunk_count();
+  }
   auto step = swap::on_sample(swap_, {s.incarnation(), s.sequence_number()});
   swap_ = std::move(step.state);
   if (step.use == swap::SampleUse::Hold) {
@@ -471,7 +491,8 @@ int LocatorService::run(dds::StopSource& stop) {
     spdlog::warn("stopping: the last handover message was not acknowledged within 1 s");
   const auto [p50, p99] = latency_us();
   spdlog::info(
-      "stopped: {} signal samples ({} vectors, {} missing samples), {} estimates published, "
+      "stopped: {} signal samples ({} vectors, {} missing samples, {} duplicates), {} estimates "
+      "published, "
       "{} not written, {} left to a swap peer, {} without calibration, {} without one of their "
       "aggregator run, {} with a newer epoch; "
       "last estimate at "
@@ -479,11 +500,11 @@ int LocatorService::run(dds::StopSource& stop) {
       "{:.0f} us p99 {:.0f} us "
       "over {} samples; peak RSS {} KiB",
       counters_.signals_in.load(), counters_.vectors_in.load(), counters_.sequence_gaps.load(),
-      counters_.estimates_out.load(), counters_.write_failures.load(),
-      counters_.vectors_handed_over.load(), counters_.no_calibration.load(),
-      counters_.no_run_calibration.load(), counters_.stale_calibration.load(),
-      static_cast<double>(last_estimate_wall_ns_) / 1e9, p50, p99, latency_samples_us_.size(),
-      dds::peak_rss_kib());
+      counters_.duplicate_samples.load(), counters_.estimates_out.load(),
+      counters_.write_failures.load(), counters_.vectors_handed_over.load(),
+      counters_.no_calibration.load(), counters_.no_run_calibration.load(),
+      counters_.stale_calibration.load(), static_cast<double>(last_estimate_wall_ns_) / 1e9, p50,
+      p99, latency_samples_us_.size(), dds::peak_rss_kib());
   return exit_code_;
 }
 

@@ -15,8 +15,10 @@
 #include "landmarc/dds/health.hpp"
 #include "landmarc/dds/node.hpp"
 #include "landmarc/dds/service.hpp"
+#include "landmarc/dds/service_host.hpp"
 #include "landmarc/evaluation.hpp"
 #include "landmarc/locator.hpp"
+#include "landmarc/monitor/seen_estimates.hpp"
 #include "landmarc/observability/accuracy_observer.hpp"
 #include "landmarc/site.hpp"
 #include "landmarcPubSubTypes.h"
@@ -32,7 +34,10 @@ struct MonitorOptions {
   double summary_period_s = 10;
   std::size_t max_errors = 1'000'000;  // per scope; older errors are forgotten beyond it
   int k = 0;
-  std::string state;             // state file: restored at start, saved before each report
+  std::string state;  // state file: restored at start, saved before each report
+  // Participant lease: how long a paused or dead monitor holds up the
+  // gateways' reliable detections before they drop it.
+  double lease_s = 5;
   obs::ObserverOptions observe;  // alarms, dashboard, /metrics, /healthz
 };
 
@@ -85,8 +90,8 @@ class Monitor {
   int k_;
   TruthFile truth_;
   bool truth_from_topic_ = false;
-  std::map<std::string, Scope> scopes_;                   // "all", tag ids, "reference-loo"
-  std::set<std::pair<std::string, std::uint64_t>> seen_;  // (tag, stamp) already counted
+  std::map<std::string, Scope> scopes_;  // "all", tag ids, "reference-loo"
+  SeenEstimates seen_;                   // (tag, stamp) already counted
   std::optional<bus::CalibrationSnapshot> latest_snapshot_;
   bool loo_due_ = false;
   std::map<std::string, std::uint64_t> newest_counted_;   // tag -> newest stamp counted
@@ -94,12 +99,10 @@ class Monitor {
   bool state_dirty_ = false;
   bool state_failing_ = false;  // the last save failed (said once)
 
-  std::unique_ptr<dds::Node> node_;
   dds::Reader<LocationEstimate> locations_;
   dds::Reader<bus::CalibrationSnapshot> snapshots_;
   dds::Reader<bus::TruthPosition> truth_reader_;
   dds::Writer<AccuracyReport> accuracy_;
-  std::unique_ptr<dds::HealthPublisher> health_;
   MonitorCounters counters_;
 
   std::unique_ptr<obs::AccuracyObserver> observer_;
@@ -107,6 +110,8 @@ class Monitor {
   dds::Writer<AlarmReport> alarm_writer_;
   std::atomic<int> matched_locations_{0};
   std::atomic<std::int64_t> last_tick_ns_{0};
+  // Last: destroyed first, so HTTP stops before anything it reads goes.
+  std::unique_ptr<dds::ServiceHost> host_;
 };
 
 int monitor_main(int argc, char** argv);

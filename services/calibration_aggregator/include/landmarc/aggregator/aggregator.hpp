@@ -10,6 +10,7 @@
 #include <string>
 #include <unordered_map>
 
+#include "landmarc/aggregator/standby.hpp"
 #include "landmarc/aggregator/windows.hpp"
 #include "landmarc/dds/health.hpp"
 #include "landmarc/dds/node.hpp"
@@ -25,13 +26,26 @@ namespace landmarc::aggregator {
 struct AggregatorOptions {
   obs::HttpOptions http;          // /metrics and /healthz (docs/observability.md)
   std::string mode = "tumbling";  // tumbling | sliding
-  double window_s = 60;
+  double window_s = 0;  // 0: default_window_s(site)
   double grace_s = 0;
   double calibration_period_ms = 100;  // sliding: at most one snapshot per period
   std::size_t tags_per_sample = 512;   // tracking-tag vectors per signals sample (chunking)
+  // Hot standby (docs/services.md): aggregators given the same run id are
+  // one run to the locators, which take each sample once, from either.
+  std::optional<std::uint64_t> run_id;
+  // Participant lease: how long a dead aggregator holds up the gateways'
+  // reliable writers before they drop it. Not shorter: a gateway paused
+  // for longer than this drops every aggregator when it resumes, and
+  // batches it sends before it finds them again are lost to both.
+  double lease_s = 5;
 };
 
 void add_aggregator_options(CLI::App& app, AggregatorOptions& options);
+
+// The window when --window is not given: one scan cycle (range dwell x
+// ranges) for power-level sites, whose readers step through every range
+// once per cycle; 60 s for RSSI sites.
+double default_window_s(const Site& site);
 
 struct AggregatorCounters {
   std::atomic<std::uint64_t> batches_in{0};
@@ -46,6 +60,7 @@ struct AggregatorCounters {
   std::atomic<std::uint64_t> signals_out{0};
   std::atomic<std::uint64_t> tag_vectors_out{0};
   std::atomic<std::uint64_t> ends_of_stream{0};
+  std::atomic<std::uint64_t> windows_withheld{0};  // not seen whole (joined late, batches lost)
 };
 
 class Aggregator {
@@ -89,7 +104,8 @@ class Aggregator {
   std::atomic<std::uint64_t> last_tick_ns_{0};
   bus::CalibrationSnapshot snapshot_;
   bus::TrackingSignals signals_;
-  std::uint64_t signals_sequence_ = 0;
+  std::uint64_t signals_sequence_ = 0;  // sliding: per run, one per sample
+  WindowTrust trust_;
   std::uint64_t first_batch_wall_ns_ = 0;  // for throughput figures (stop line)
   AggregatorCounters counters_;
   // Last: destroyed first, so HTTP stops before anything it reads goes.

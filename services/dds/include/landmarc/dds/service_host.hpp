@@ -16,6 +16,7 @@
 #include <chrono>
 #include <functional>
 #include <memory>
+#include <optional>
 #include <string>
 
 #include "landmarc/dds/health.hpp"
@@ -46,6 +47,13 @@ class ServiceHost {
   // heartbeat and the observer with the service's health check (run on the
   // HTTP thread: read atomics only).
   void observe(obs::HealthCheck health);
+  // The same for a service with an HTTP observer of its own (the monitor's
+  // dashboard): the host starts it in run() and stops it first, as its own.
+  struct ExternalObserver {
+    std::function<int()> start;  // the port, or -1 when HTTP is off
+    std::function<void()> stop;
+  };
+  void observe(ExternalObserver observer);
   HealthPublisher& health() { return *health_; }
   obs::ServiceObserver& observer() { return *observer_; }
 
@@ -66,6 +74,7 @@ class ServiceHost {
   std::unique_ptr<HealthPublisher> health_;
   std::unique_ptr<Dispatcher> dispatcher_;
   std::unique_ptr<obs::ServiceObserver> observer_;
+  std::optional<ExternalObserver> external_;
 };
 
 }  // namespace landmarc::dds

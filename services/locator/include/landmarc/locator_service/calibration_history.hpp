@@ -20,8 +20,10 @@ class CalibrationHistory {
   static constexpr std::size_t kEpochsPerRun = 64;
   static constexpr std::size_t kRuns = 4;
 
+  // The first snapshot of a (run, epoch) stays: hot-standby aggregators of
+  // one run send the same one twice.
   void add(std::uint64_t incarnation, std::uint64_t epoch, Value value) {
-    by_key_[{incarnation, epoch}] = std::move(value);
+    by_key_.try_emplace({incarnation, epoch}, std::move(value));
     // Oldest epochs of this run first, then whole runs, oldest first.
     while (count(incarnation) > kEpochsPerRun) by_key_.erase(by_key_.lower_bound({incarnation, 0}));
     while (runs().size() > kRuns) {

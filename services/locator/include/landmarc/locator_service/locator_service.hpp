@@ -20,6 +20,7 @@
 #include "landmarc/dds/service_host.hpp"
 #include "landmarc/locator.hpp"
 #include "landmarc/locator_service/calibration_history.hpp"
+#include "landmarc/locator_service/seen_samples.hpp"
 #include "landmarc/locator_service/swap_protocol.hpp"
 #include "landmarc/observability/service_observer.hpp"
 #include "landmarc/site.hpp"
@@ -61,6 +62,7 @@ struct LocatorCounters {
   std::atomic<std::uint64_t> no_run_calibration{0};   // dropped: no snapshot of the window's run
   std::atomic<std::uint64_t> vectors_handed_over{0};  // published by the other side of a swap
   std::atomic<std::uint64_t> sequence_gaps{0};        // signals samples that never arrived
+  std::atomic<std::uint64_t> duplicate_samples{0};    // already used (hot-standby aggregators)
   std::atomic<std::uint64_t> write_failures{0};  // estimates the writer refused (not counted out)
 };
 
@@ -121,6 +123,9 @@ class LocatorService {
   std::set<std::string> expected_tags_;    // tags still to publish before releasing the old one
   std::deque<bus::TrackingSignals> held_;  // Joining: samples not published yet
   std::uint64_t last_incarnation_ = 0, last_sequence_ = 0;
+  std::uint32_t last_chunk_ = 0, last_chunk_count_ = 0;  // tumbling: of the newest sample
+  std::int64_t last_window_ = 0;
+  SeenSamples seen_;
   dds::StopSource* stop_ = nullptr;
   int exit_code_ = dds::kExitOk;
   std::uint64_t last_estimate_wall_ns_ = 0;  // for throughput figures (stop line)
