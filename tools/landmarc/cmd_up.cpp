@@ -256,16 +256,15 @@ Action add_up_command(CLI::App& root) {
     std::vector<std::string> aggregator_args{"--id", "aggregator",    "--window",
                                              w,      "--window-mode", o->window_mode};
     if (o->standby_aggregator) {
-      // One run for both: the locators cannot tell whose windows they get;
-      // the primary's count while it lives.
+      // One run for both: they publish the same windows under the same
+      // numbers, and a locator uses each window once, from either.
       const std::string run = std::to_string(dds::wall_ns());
-      aggregator_args.insert(aggregator_args.end(), {"--run-id", run, "--strength", "1"});
+      aggregator_args.insert(aggregator_args.end(), {"--run-id", run});
       for (std::size_t i = 0; i + 1 < children.front().args.size(); ++i)
         if (children.front().args[i] == "--wait-readers") children.front().args[i + 1] = "3";
       add_child("landmarc-aggregator", with(aggregator_args));
-      add_child("landmarc-aggregator",
-                with({"--id", "aggregator-standby", "--window", w, "--window-mode", o->window_mode,
-                      "--run-id", run, "--strength", "0"}));
+      add_child("landmarc-aggregator", with({"--id", "aggregator-standby", "--window", w,
+                                             "--window-mode", o->window_mode, "--run-id", run}));
       children.back().log = fs::path(o->log_dir) / "aggregator-standby.log";
     } else {
       add_child("landmarc-aggregator", with(aggregator_args));
