@@ -222,5 +222,35 @@ TEST(LandmarcUp, HttpPortGivesEveryServiceItsOwnPort) {
   EXPECT_EQ(*status, 0) << up.log();
 }
 
+// --standby-aggregator: two aggregators of one run see the same windows, and
+// the locator uses each once (the other copy is counted as a duplicate and
+// dropped). Faults of either are the chaos test's (test_chaos.cpp).
+TEST(LandmarcUp, StandbyAggregatorWindowsAreUsedOnce) {
+  const auto dir = scratch_dir("up-standby");
+  const std::string site = std::string(LANDMARC_SITES_DIR) + "/paper-standard.json";
+  std::vector<std::string> tags;
+  for (const auto& t : load_site(site).tracking_tags) tags.push_back(t.id);
+  const auto logs = dir / "logs";
+  Process up(LANDMARC_CLI,
+             {"up", "--plain", "--standby-aggregator", "--site", site, "--domain",
+              std::to_string(own_domain()), "--log-dir", logs.string(), "--run-for", "25"},
+             dir / "up.log");
+  ASSERT_TRUE(wait_for([&] { return every_tag_shown(up.log(), tags); }, 60s)) << up.log();
+  const auto status = up.wait(60s);
+  ASSERT_TRUE(status.has_value()) << up.log();
+  EXPECT_EQ(*status, 0) << up.log();
+  const auto primary = process::read_text((logs / "aggregator.log").string());
+  const auto standby = process::read_text((logs / "aggregator-standby.log").string());
+  const auto locator = process::read_text((logs / "locator.log").string());
+  const std::regex windows("stopped: .* ([0-9]+) windows \\(([0-9]+) withheld\\)");
+  std::smatch a, b, l;
+  ASSERT_TRUE(std::regex_search(primary, a, windows)) << primary;
+  ASSERT_TRUE(std::regex_search(standby, b, windows)) << standby;
+  EXPECT_GT(std::stoul(a[1]), 2u);
+  EXPECT_EQ(a[1], b[1]);  // both saw the whole stream
+  ASSERT_TRUE(std::regex_search(locator, l, std::regex("([0-9]+) duplicates\\)"))) << locator;
+  EXPECT_GT(std::stoul(l[1]), 0u) << locator;
+}
+
 }  // namespace
 }  // namespace landmarc::test
