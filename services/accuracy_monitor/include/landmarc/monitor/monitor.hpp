@@ -16,6 +16,7 @@
 #include "landmarc/dds/health.hpp"
 #include "landmarc/dds/node.hpp"
 #include "landmarc/dds/service.hpp"
+#include "landmarc/dds/service_host.hpp"
 #include "landmarc/evaluation.hpp"
 #include "landmarc/locator.hpp"
 #include "landmarc/observability/accuracy_observer.hpp"
@@ -36,7 +37,10 @@ struct MonitorOptions {
   // the tag's recent errors only (its figures are over them).
   std::size_t max_tag_errors = 32;
   int k = 0;
-  std::string state;             // state file: restored at start, saved before each report
+  std::string state;  // state file: restored at start, saved before each report
+  // Participant lease: how long a paused or dead monitor holds up the
+  // gateways' reliable detections before they drop it.
+  double lease_s = 5;
   obs::ObserverOptions observe;  // alarms, dashboard, /metrics, /healthz
 };
 
@@ -116,12 +120,10 @@ class Monitor {
   bool state_dirty_ = false;
   bool state_failing_ = false;  // the last save failed (said once)
 
-  std::unique_ptr<dds::Node> node_;
   dds::Reader<LocationEstimate> locations_;
   dds::Reader<bus::CalibrationSnapshot> snapshots_;
   dds::Reader<bus::TruthPosition> truth_reader_;
   dds::Writer<AccuracyReport> accuracy_;
-  std::unique_ptr<dds::HealthPublisher> health_;
   MonitorCounters counters_;
 
   std::unique_ptr<obs::AccuracyObserver> observer_;
@@ -129,6 +131,8 @@ class Monitor {
   dds::Writer<AlarmReport> alarm_writer_;
   std::atomic<int> matched_locations_{0};
   std::atomic<std::int64_t> last_tick_ns_{0};
+  // Last: destroyed first, so HTTP stops before anything it reads goes.
+  std::unique_ptr<dds::ServiceHost> host_;
 };
 
 int monitor_main(int argc, char** argv);
