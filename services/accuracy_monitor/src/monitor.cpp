@@ -86,9 +86,7 @@ void Monitor::Scope::add(double e, std::size_t cap, std::uint64_t stamp) {
 Monitor::Monitor(const dds::CommonOptions& common, const MonitorOptions& options, Site site)
     : common_(common),
       options_(options),
-      site_(std::move(site)),
-      // Four per counted error kept: the scopes' rings forget beyond that.
-      seen_(4 * options_.max_errors) {
+      site_(std::move(site)) {
   k_ = options_.k ? options_.k : site_.k;
   if (options_.window_s && !(std::isfinite(*options_.window_s) && *options_.window_s > 0))
     throw dds::ConfigError("--window: must be a positive number of seconds");
