@@ -37,6 +37,36 @@ TEST(SwapProtocol, InitialRoles) {
   EXPECT_EQ(on_sample(p.old_s, {1, 1}).use, SampleUse::Locate);
 }
 
+// Tumbling samples are numbered by window (a step of many numbers between
+// one window's sample and the next): the boundary still leaves the old one
+// one whole sample, so YIELDED has an update interval to arrive.
+TEST(SwapProtocol, WindowNumberedSamplesKeepOneSampleOfLead) {
+  Pair p;
+  auto n = on_tick(p.new_s, p.new_cfg, {t0, 777, 0, false, {}});
+  p.new_s = n.state;
+  auto o = on_message(p.old_s, p.old_cfg, wire(p.new_cfg, p.new_s, n.effects.send[0]),
+                      {t0, {42, 10 * 512}, 3, {}});
+  p.old_s = o.state;
+  n = on_message(p.new_s, p.new_cfg, wire(p.old_cfg, p.old_s, o.effects.send[0], 3),
+                 {t0, {42, 10 * 512}, 0, {}});
+  p.new_s = n.state;
+  n = on_tick(p.new_s, p.new_cfg, {t0 + 200ms, 0, 3, false, {}});
+  p.new_s = n.state;
+  n = on_tick(p.new_s, p.new_cfg, {t0 + 450ms, 0, 3, false, {}});
+  ASSERT_EQ(n.effects.send.size(), 1u);
+  ASSERT_EQ(n.effects.send[0].kind, bus::HANDOVER_READY);
+  p.new_s = n.state;
+  // Window 17's sample was the newest, window 16's the one before.
+  o = on_message(p.old_s, p.old_cfg, wire(p.new_cfg, p.new_s, n.effects.send[0]),
+                 {t0 + 460ms, {42, 17 * 512}, 3, {}, 16 * 512});
+  ASSERT_EQ(o.effects.send.size(), 1u);
+  EXPECT_EQ(o.state.role, Role::Yielding);
+  // Window 18 is still the old one's, window 19 the new one's.
+  EXPECT_EQ(o.state.boundary.sequence, 19u * 512);
+  EXPECT_TRUE(may_publish(o.state, {42, 18 * 512}));
+  EXPECT_FALSE(may_publish(o.state, {42, 19 * 512}));
+}
+
 TEST(SwapProtocol, FullSwapPublishesEverySampleExactlyOnce) {
   Pair p;
   // The new one asks.

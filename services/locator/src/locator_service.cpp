@@ -7,8 +7,8 @@
 #include <spdlog/spdlog.h>
 
 #include <algorithm>
-#include <cmath>
 #include <charconv>
+#include <cmath>
 
 #include "landmarc/evaluation.hpp"
 #include "landmarc/input_limits.hpp"
@@ -236,6 +236,7 @@ void LocatorService::on_signals(const bus::TrackingSignals& s) {
                    missing, s.window_index(), s.chunk(),
                    escape_for_log(s.aggregator_id().to_string()));
     }
+    previous_sequence_ = s.incarnation() == last_incarnation_ ? last_sequence_ : 0;
     last_incarnation_ = s.incarnation();
     last_sequence_ = s.sequence_number();
     last_window_ = s.window_index();
@@ -414,7 +415,8 @@ void LocatorService::on_handover(const bus::LocatorHandover& h) {
                          {std::chrono::steady_clock::now(),
                           {last_incarnation_, last_sequence_},
                           locations_.get() ? locations_.matched() : 0,
-                          held}));
+                          held,
+                          previous_sequence_}));
 }
 
 void LocatorService::handover_tick() {

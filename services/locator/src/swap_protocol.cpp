@@ -123,7 +123,12 @@ Step on_message(const State& state, const Config& config, const bus::LocatorHand
       // One sample of lead: the old one still publishes the next sample, so
       // YIELDED has a whole update interval to reach the new one before the
       // first sample that is its own arrives.
-      s.boundary = {c.last_seen.incarnation, c.last_seen.sequence + 2};
+      {
+        const std::uint64_t last = c.last_seen.sequence;
+        const std::uint64_t step =
+            c.previous_seen && c.previous_seen < last ? last - c.previous_seen : 1;
+        s.boundary = {c.last_seen.incarnation, last + 2 * step};
+      }
       s.has_boundary = true;
       s.role = Role::Yielding;
       s.offered = false;

@@ -123,6 +123,7 @@ class LocatorService {
   std::set<std::string> expected_tags_;    // tags still to publish before releasing the old one
   std::deque<bus::TrackingSignals> held_;  // Joining: samples not published yet
   std::uint64_t last_incarnation_ = 0, last_sequence_ = 0;
+  std::uint64_t previous_sequence_ = 0;  // the sample before last_sequence_, same run
   std::uint32_t last_chunk_ = 0, last_chunk_count_ = 0;  // tumbling: of the newest sample
   std::int64_t last_window_ = 0;
   SeenSamples seen_;

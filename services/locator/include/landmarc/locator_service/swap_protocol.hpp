@@ -107,6 +107,10 @@ struct MessageContext {
   SampleId last_seen;                // the newest signals sample received
   int writer_matched = 0;            // subscribers matched to our writer now
   std::span<const SampleId> held{};  // Joining: the samples held so far, oldest first
+  // The sequence number of the sample received before last_seen, in the
+  // same aggregator run (0: none). Tumbling samples are numbered by window,
+  // so the step between the two is what "one sample later" means.
+  std::uint64_t previous_seen = 0;
 };
 Step on_message(const State& state, const Config& config, const bus::LocatorHandover& message,
                 const MessageContext& context);
