@@ -35,3 +35,4 @@ services:
   locator-primary: *discovery-client
   locator-standby: *discovery-client
   monitor: *discovery-client
+  hub: *discovery-client

@@ -80,3 +80,8 @@ services:
       - ./deploy/security/out/permissions.smime:/etc/landmarc/security/permissions.smime:ro
       - ./deploy/security/out/monitor.cert.pem:/etc/landmarc/security/monitor.cert.pem:ro
       - ./deploy/security/out/monitor.key.pem:/etc/landmarc/security/monitor.key.pem:ro
+
+  # The location hub has no identity in the PKI yet: it is left out of this
+  # variant (a profile nothing enables) rather than run unauthenticated.
+  hub:
+    profiles: [hub-without-security]

@@ -298,8 +298,8 @@ def cmd_compose(src, cyclone_subscriber):
             f"{first_s:.1f} s after it")
         if first_s > 30 + up_s:
             raise RuntimeError(f"estimates for every tag took {first_s:.0f} s (promised: 30 s)")
-        p.wait_healthy(5, 120)
-        log(f"all 5 containers healthy by their own checks {time.monotonic() - t0:.1f} s after up")
+        p.wait_healthy(6, 120)
+        log(f"all 6 containers healthy by their own checks {time.monotonic() - t0:.1f} s after up")
         status, page = http_get(f"http://127.0.0.1:{port}/")
         if status != 200 or "<html" not in page.lower():
             raise RuntimeError(f"dashboard page: HTTP {status}")
@@ -395,10 +395,12 @@ def cmd_variant(src, variant):
     tags = site_tracking_ids(src, SITE)
     files = ["docker-compose.yml", f"deploy/compose/docker-compose.{variant}.yml"]
     env = {"LANDMARC_DOMAIN_ID": str(domain), "LANDMARC_DASHBOARD_PORT": str(port)}
-    expected = 5
+    expected = 6  # five services, two locators, the hub
     pki = None
     if variant == "discovery":
-        expected = 6
+        expected = 7
+    if variant == "secure":
+        expected = 5  # the hub has no identity in the PKI: left out
     if variant == "secure":
         pki = os.path.join(src, "deploy/security/out")
         if not os.path.exists(os.path.join(pki, "container-profiles")):
@@ -436,8 +438,8 @@ def cmd_scale(src):
     with Project(src, env=env) as p:
         p.compose("up", "-d", "--scale", "locator-standby=2")
         wait_all_tags(port, tags, 90)
-        p.wait_healthy(6, 120)
-        log("--scale locator-standby=2: 6 containers healthy, every tag estimated")
+        p.wait_healthy(7, 120)
+        log("--scale locator-standby=2: 7 containers healthy, every tag estimated")
         p.down()
         p.assert_gone()
 
