@@ -39,12 +39,22 @@ set_tests_properties(deploy.security_services PROPERTIES LABELS security TIMEOUT
 # Real containers on a real Docker engine (label container; root only, exit
 # 77 = skipped elsewhere). The image is built once per run (the fixture) and
 # shared by the compose tests; they take the engine in turn (RESOURCE_LOCK).
+# The fixture puts this build's binaries on the Dockerfile's runtime stage;
+# deploy.container_image_source (label image-source, run on request:
+# ./deploy/test.sh -L image-source) builds the Dockerfile whole, compiler
+# stage included, under another tag.
 add_test(NAME deploy.container_image
          COMMAND ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/test_containers.py image
-                 ${PROJECT_SOURCE_DIR})
+                 ${PROJECT_SOURCE_DIR} ${PROJECT_BINARY_DIR})
 set_tests_properties(deploy.container_image PROPERTIES LABELS container TIMEOUT 3600
                      SKIP_RETURN_CODE 77 FIXTURES_SETUP landmarc_image
                      RESOURCE_LOCK docker_engine)
+add_test(NAME deploy.container_image_source
+         COMMAND ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/test_containers.py image
+                 ${PROJECT_SOURCE_DIR})
+set_tests_properties(deploy.container_image_source PROPERTIES LABELS image-source TIMEOUT 3600
+                     SKIP_RETURN_CODE 77 RESOURCE_LOCK docker_engine
+                     ENVIRONMENT LANDMARC_IMAGE=landmarc:from-source)
 set(_containers ${CMAKE_CURRENT_SOURCE_DIR}/test_containers.py)
 add_test(NAME deploy.container_compose
          COMMAND ${Python3_EXECUTABLE} ${_containers} compose ${PROJECT_SOURCE_DIR}

@@ -2,7 +2,9 @@
 """The containers for real: builds the image with the shipped Dockerfile and
 runs the shipped compose files on a real Docker engine.
 
-  test_containers.py image    SRC              build the image; --help and ldd of every binary in it
+  test_containers.py image    SRC [BUILD]      build the image; --help and ldd of every binary in it
+                                               (with BUILD: the runtime stage plus that host
+                                               build's binaries, not compiled again)
   test_containers.py compose  SRC CYCLONE_SUB  up, healthy, estimates, Cyclone DDS, failover, down
   test_containers.py variant  SRC discovery|secure   up, healthy, estimates flow, down
   test_containers.py scale    SRC              --scale locator-standby=2; TCP readers on 2 gateways
@@ -176,17 +178,47 @@ def wait_all_tags(port, tags, timeout_s):
 # --- image ---------------------------------------------------------------------
 
 BINARIES = ["landmarc", "landmarc-gateway", "landmarc-aggregator", "landmarc-locator",
-            "landmarc-monitor"]
+            "landmarc-monitor", "landmarc-hub"]
 
 
-def cmd_image(src):
-    prepare_engine(src)
-    t0 = time.monotonic()
-    r = run(["docker", "build", "-t", IMAGE, src], check=False, timeout=3600)
-    build_s = time.monotonic() - t0
+def docker_build(args, what):
+    r = run(["docker", "build"] + args, check=False, timeout=3600)
     if r.returncode != 0:
         print(r.stdout[-20000:], r.stderr[-5000:])
-        raise RuntimeError("docker build failed")
+        raise RuntimeError(f"docker build of {what} failed")
+
+
+def build_from_host_binaries(src, build_dir):
+    """The Dockerfile's runtime stage, then the host build's binaries on top:
+    the same image as `docker build .` but for -march (the host build's own),
+    without compiling everything a second time."""
+    runtime = IMAGE + "-runtime"
+    docker_build(["--target", "runtime", "-t", runtime, src], "the runtime stage")
+    context = tempfile.mkdtemp(prefix="landmarc-image-")
+    try:
+        os.makedirs(os.path.join(context, "bin"))
+        for name in BINARIES:
+            found = os.path.join(build_dir, "tools" if name == "landmarc" else "bin", name)
+            if not os.access(found, os.X_OK):
+                raise RuntimeError(f"{found}: not built (build the host tree first)")
+            staged = os.path.join(context, "bin", name)
+            shutil.copy2(found, staged)
+            run(["strip", staged])
+        with open(os.path.join(context, "Dockerfile"), "w") as f:
+            f.write(f"FROM {runtime}\nCOPY bin/ /usr/local/bin/\n")
+        docker_build(["-t", IMAGE, context], "the image from the host build")
+    finally:
+        shutil.rmtree(context, ignore_errors=True)
+
+
+def cmd_image(src, build_dir=None):
+    prepare_engine(src)
+    t0 = time.monotonic()
+    if build_dir:
+        build_from_host_binaries(src, build_dir)
+    else:
+        docker_build(["-t", IMAGE, src], "the Dockerfile")
+    build_s = time.monotonic() - t0
     size = int(run(["docker", "image", "inspect", "-f", "{{.Size}}", IMAGE]).stdout.strip())
     log(f"image {IMAGE}: built in {build_s:.0f} s, {size / 1e6:.0f} MB")
 
@@ -198,7 +230,7 @@ def cmd_image(src):
     r = run(["docker", "run", "--rm", "--entrypoint", "bash", IMAGE, "-c", script])
     if "MISSING" in r.stdout:
         raise RuntimeError(f"shared libraries missing in the image:\n{r.stdout}")
-    for service in ["gateway", "aggregator", "locator", "monitor", "landmarc"]:
+    for service in ["gateway", "aggregator", "locator", "monitor", "hub", "landmarc"]:
         r = run(["docker", "run", "--rm", IMAGE, service, "--help"], check=False)
         if r.returncode != 0 or "--help" not in r.stdout + r.stderr:
             raise RuntimeError(f"{service} --help in the image exited {r.returncode}:\n"
@@ -544,7 +576,7 @@ def main(argv):
     t0 = time.monotonic()
     try:
         if mode == "image":
-            cmd_image(src)
+            cmd_image(src, os.path.abspath(argv[3]) if len(argv) > 3 else None)
         elif mode == "compose":
             cmd_compose(src, argv[3])
         elif mode == "variant":
