@@ -71,7 +71,12 @@ if(LANDMARC_FUZZ)
   if(NOT CMAKE_CXX_COMPILER_ID STREQUAL "Clang")
     message(FATAL_ERROR "LANDMARC_FUZZ needs clang (libFuzzer): configure with -DCMAKE_CXX_COMPILER=clang++")
   endif()
-  # Coverage for the fuzzer in every library; the targets add the driver.
+  if(LANDMARC_SANITIZE STREQUAL "thread")
+    message(FATAL_ERROR "LANDMARC_FUZZ runs under AddressSanitizer: not with LANDMARC_SANITIZE=thread")
+  endif()
+  # Coverage for the fuzzer in every library, the drivers added by the fuzz
+  # targets only, so the same build also runs the unit and integration tests
+  # under ASan + UBSan (deploy/test.sh --sanitize address).
   set(_landmarc_sanitize_flags -fsanitize=fuzzer-no-link,address,undefined
       -fno-sanitize-recover=all -fsanitize=float-cast-overflow)
 endif()

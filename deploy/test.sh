@@ -4,17 +4,41 @@
 #
 #   ./deploy/test.sh --sanitize address [ctest args]  ASan + UBSan build in build-asan
 #   ./deploy/test.sh --sanitize thread  [ctest args]  TSan build in build-tsan
-#   ./deploy/test.sh --fuzz SECONDS     [ctest args]  every libFuzzer target for SECONDS (build-fuzz)
+#   ./deploy/test.sh --fuzz SECONDS     [ctest args]  every libFuzzer target for SECONDS
 #
 # The sanitizer builds run the unit and integration tests (the thread build
 # those of the services); any sanitizer report fails the test it happens in
-# (the services' reports are in their logs). Without arguments every test
-# runs but the chaos test (./deploy/test.sh -L chaos).
+# (the services' reports are in their logs). With clang the address build is
+# also the fuzzing build (coverage for libFuzzer in every library), so
+# --fuzz after --sanitize address compiles only the fuzz drivers. Without
+# arguments every test runs but the chaos test (./deploy/test.sh -L chaos)
+# and the image built from source (./deploy/test.sh -L image-source).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 ./deploy/install-deps.sh
 
 jobs=$(nproc)
+have_clang=0
+command -v clang++ >/dev/null && have_clang=1
+
+# configure_sanitized DIR address|thread [cmake args]: clang when installed
+# (GCC 12 accepts -fsanitize=float-cast-overflow but misses the double ->
+# int64 casts that matter here, (int64)floor(x)); -O1 with line tables only,
+# enough for reports that name the source line at a fraction of full debug
+# information's compile and link time.
+configure_sanitized() {
+  local dir=$1 kind=$2
+  shift 2
+  local args=(-DCMAKE_BUILD_TYPE=RelWithDebInfo -DLANDMARC_SANITIZE="$kind")
+  if [ "$have_clang" = 1 ]; then
+    args+=(-DCMAKE_C_COMPILER=clang -DCMAKE_CXX_COMPILER=clang++
+           "-DCMAKE_CXX_FLAGS_RELWITHDEBINFO=-O1 -gline-tables-only")
+    [ "$kind" = address ] && args+=(-DLANDMARC_FUZZ=ON)
+  else
+    args+=("-DCMAKE_CXX_FLAGS_RELWITHDEBINFO=-O1 -g1")
+  fi
+  cmake -S . -B "$dir" -G Ninja "${args[@]}" "$@"
+}
 case "${1:-}" in
   --sanitize)
     kind=${2:-}
@@ -24,25 +48,21 @@ case "${1:-}" in
       *) echo "test.sh: --sanitize takes address or thread, got '${kind}'" >&2; exit 2 ;;
     esac
     shift 2
-    # clang when installed: GCC 12 accepts -fsanitize=float-cast-overflow but
-    # misses the double -> int64 casts that matter here ((int64)floor(x)).
-    compilers=()
-    if command -v clang++ >/dev/null; then
-      compilers=(-DCMAKE_C_COMPILER=clang -DCMAKE_CXX_COMPILER=clang++)
-    fi
-    cmake -S . -B "$dir" -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo -DLANDMARC_SANITIZE="$kind" \
-      "${compilers[@]}"
+    configure_sanitized "$dir" "$kind"
     # Only what the tests need. The thread build covers the services and
     # their integration tests (the threads are theirs), the address build
     # every unit and integration test; tests of targets left out register
     # as *_NOT_BUILT and are excluded below.
     if [ "$kind" = thread ]; then
       targets=(landmarc landmarc-gateway landmarc-aggregator landmarc-locator landmarc-monitor
-               location_recorder calibration_checker services_unit_tests
-               services_integration_tests services_tcp_tests services_swap_tests
-               services_restart_tests landmarc_up_tests gateway_restart_tests)
+               landmarc-hub location_recorder calibration_checker hub_fix_publisher
+               services_unit_tests services_integration_tests services_tcp_tests
+               services_tcp_access_tests services_swap_tests services_restart_tests
+               landmarc_up_tests gateway_restart_tests services_mqtt_tests
+               services_http_source_tests hub_service_unit_tests)
     else
       targets=(unit_and_integration_tests)
+      [ "$have_clang" = 1 ] && targets+=(fuzz_targets)
     fi
     cmake --build "$dir" -j"$jobs" --target "${targets[@]}"
     # Reports name the source line; leaks and UB abort the program.
@@ -59,20 +79,19 @@ case "${1:-}" in
       exit 2
     fi
     shift 2
-    dir=${BUILD_DIR:-build-fuzz}
-    cmake -S . -B "$dir" -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo \
-      -DCMAKE_C_COMPILER=clang -DCMAKE_CXX_COMPILER=clang++ \
-      -DLANDMARC_FUZZ=ON -DLANDMARC_FUZZ_SECONDS="$seconds"
+    [ "$have_clang" = 1 ] || { echo "test.sh: --fuzz needs clang (libFuzzer); install clang" >&2; exit 2; }
+    dir=${BUILD_DIR:-build-asan}
+    configure_sanitized "$dir" address -DLANDMARC_FUZZ_SECONDS="$seconds"
     cmake --build "$dir" -j"$jobs" --target fuzz_targets
     ctest --test-dir "$dir" --output-on-failure -j"$jobs" -L fuzz "$@"
     ;;
   *)
     ./deploy/build.sh
-    # The chaos test (label chaos, about 90 s of faults) runs when asked
-    # for: ./deploy/test.sh -L chaos.
-    exclude=(-LE chaos)
+    # The chaos test (label chaos, about 90 s of faults) and the image built
+    # from source (label image-source) run when asked for.
+    exclude=(-LE 'chaos|image-source')
     for arg in "$@"; do
-      case "$arg" in *chaos*) exclude=() ;; esac
+      case "$arg" in *chaos* | *image-source*) exclude=() ;; esac
     done
     ctest --test-dir "${BUILD_DIR:-build}" --output-on-failure --timeout 600 -j"$jobs" \
       "${exclude[@]}" "$@"
