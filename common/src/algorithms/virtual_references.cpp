@@ -353,13 +353,16 @@ void VirtualReferenceCalibration::choose_by_leave_one_out() {
   using PerVariant = std::array<std::vector<double>, kVariants>;
   // err[f][variant][kv - 1]: summed error over the held-out references;
   // per_ref[f][variant][h * kMaxNeighbors + kv - 1]: each one's error;
+  // per_x, per_y: where it was located;
   // nearest[f][variant][h]: signal distance to its nearest candidate.
   std::vector<PerVariant> err(static_cast<std::size_t>(max_f) + 1), per_ref(err.size()),
-      nearest(err.size());
+      per_x(err.size()), per_y(err.size()), nearest(err.size());
   for (std::size_t f = 0; f < err.size(); ++f)
     for (int v = 0; v < kVariants; ++v) {
       err[f][v].assign(kMaxNeighbors, 0.0);
       per_ref[f][v].assign(held_count(m) * kMaxNeighbors, NAN);
+      per_x[f][v].assign(held_count(m) * kMaxNeighbors, NAN);
+      per_y[f][v].assign(held_count(m) * kMaxNeighbors, NAN);
       nearest[f][v].assign(held_count(m), NAN);
     }
   std::vector<int> usable(err.size(), kMaxNeighbors);
@@ -451,7 +454,10 @@ void VirtualReferenceCalibration::choose_by_leave_one_out() {
               [&](std::uint32_t r) { return Vec3(cand_pos(r, 0), cand_pos(r, 1), 0.0); });
           const double e = (p.head<2>() - at.transpose()).norm();
           err[fi][variant][static_cast<std::size_t>(kv - 1)] += e;
-          per_ref[fi][variant][h * kMaxNeighbors + static_cast<std::size_t>(kv - 1)] = e;
+          const std::size_t slot = h * kMaxNeighbors + static_cast<std::size_t>(kv - 1);
+          per_ref[fi][variant][slot] = e;
+          per_x[fi][variant][slot] = p.x();
+          per_y[fi][variant][slot] = p.y();
         }
       }
     }
@@ -483,12 +489,24 @@ void VirtualReferenceCalibration::choose_by_leave_one_out() {
         per_ref[fc][best_variant]
                [h * kMaxNeighbors + static_cast<std::size_t>(choice_.neighbors - 1)];
   held_ = held;
+  // The scale that makes the neighbours' errors, taken around each held-out
+  // reference's estimate as a tag's are, cover kCoverage of the held-out
+  // references: the conformal quantile (the ceil((n + 1) kCoverage)-th
+  // smallest ratio of n), so that a new tag exchangeable with the held-out
+  // references falls inside with probability at least kCoverage however few
+  // they are (the residual factor below only ever widens it).
   std::vector<double> ratios;
   for (std::size_t h = 0; h < held.size(); ++h) {
-    const double predicted = predicted_error(p2.row(held[h]), held[h]);
+    // Around where it was located, as a tag's estimate is published.
+    const std::size_t slot = h * kMaxNeighbors + static_cast<std::size_t>(choice_.neighbors - 1);
+    const Eigen::RowVector2d located(per_x[fc][best_variant][slot], per_y[fc][best_variant][slot]);
+    const double predicted = predicted_error(located, held[h]);
     if (predicted > 0) ratios.push_back(loo_error_[held[h]] / predicted);
   }
-  choice_.error_scale = ratios.empty() ? 1.0 : percentile(ratios, kCoverage);
+  std::sort(ratios.begin(), ratios.end());
+  const auto rank =
+      static_cast<std::size_t>(std::ceil((static_cast<double>(ratios.size()) + 1) * kCoverage));
+  choice_.error_scale = ratios.empty() ? 1.0 : ratios[std::min(rank, ratios.size()) - 1];
   choice_.typical_residual = percentile(nearest[fc][best_variant], 0.5);
   spdlog::debug(
       "virtual references: leave-one-out over {} reference tags chose step 1/{}, {} neighbours, "
