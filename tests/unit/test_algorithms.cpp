@@ -131,6 +131,45 @@ TEST(VirtualReferences, ReadersTheTagWasNotHeardByDoNotCountWhenLeaveOneOutSaysS
   EXPECT_TRUE(std::isfinite(fix[0].location.position.x()));
 }
 
+// The published error radius is calibrated on the held-out references only,
+// yet fresh tags as noisy as the references fall inside it for about 70 %
+// of fixes (the target band is 60-80 %; a few dozen references leave some
+// slack either way).
+TEST(VirtualReferences, ErrorEstimateCoversAboutSeventyPercentOfNoisyTags) {
+  Site site;
+  site.name = "noisy";
+  site.readers = {{"A", std::nullopt}, {"B", std::nullopt}, {"C", std::nullopt}};
+  for (int y = 0; y < 7; ++y)
+    for (int x = 0; x < 7; ++x)
+      site.reference_tags.push_back(
+          {fmt::format("R{}", y * 7 + x), Vec3(0.7 * x, 0.7 * y, 0), {}, 0});
+  site.index();
+  std::mt19937 rng(11);
+  std::normal_distribution<double> noise(0, 3);
+  auto noisy = [&](const Vec3& p) {
+    Eigen::VectorXd s = linear_signal(p);
+    for (Eigen::Index i = 0; i < s.size(); ++i) s[i] += noise(rng);
+    return s;
+  };
+  ReferenceSet refs = references_of(site);
+  for (Eigen::Index r = 0; r < refs.signals.rows(); ++r)
+    refs.signals.row(r) = noisy(refs.positions.row(r).transpose()).transpose();
+  VirtualReferenceCalibration vire(refs, site, 4);
+  std::uniform_real_distribution<double> at(0, 4.2);
+  int inside = 0;
+  const int tags = 400;
+  for (int t = 0; t < tags; ++t) {
+    const Vec3 truth(at(rng), at(rng), 0);
+    std::vector<Fix> fix(1);
+    vire.locate_batch(noisy(truth), fix);
+    ASSERT_TRUE(std::isfinite(fix[0].error_m));
+    inside += (fix[0].location.position - truth).norm() <= fix[0].error_m;
+  }
+  const double covered = static_cast<double>(inside) / tags;
+  EXPECT_GT(covered, 0.55);
+  EXPECT_LT(covered, 0.9);
+}
+
 // On a large site the coarse search scans only the references of a tag's
 // strongest readers, as many as leave-one-out says, and still finds it.
 TEST(VirtualReferences, LargeSitesPruneTheCoarseSearchByStrongestReader) {
