@@ -216,7 +216,16 @@ void VirtualReferenceCalibration::choose_pruning() {
       static_cast<std::size_t>(std::ceil(kPruneKeeps * static_cast<double>(needed.size())) - 1);
   prune_readers_ = needed.empty() ? 0 : needed[std::min(at, needed.size() - 1)];
   if (prune_readers_ > n / 4) prune_readers_ = 0;  // too little gain
-  rows_ = refs_.signals;
+  // The rows bucket after bucket, so that a tag's search streams through
+  // memory instead of jumping across the whole matrix.
+  rows_.resize(refs_.signals.rows(), n);
+  bucket_start_.assign(static_cast<std::size_t>(n) + 1, 0);
+  Eigen::Index at_row = 0;
+  for (std::size_t b = 0; b < by_strongest_.size(); ++b) {
+    bucket_start_[b] = static_cast<std::size_t>(at_row);
+    for (std::uint32_t r : by_strongest_[b]) rows_.row(at_row++) = refs_.signals.row(r);
+  }
+  bucket_start_.back() = static_cast<std::size_t>(at_row);
   spdlog::debug(
       "virtual references: coarse search over the references of each tag's {} "
       "strongest readers",
@@ -227,12 +236,17 @@ Location VirtualReferenceCalibration::coarse_pruned(
     const Eigen::Ref<const Eigen::VectorXd>& s) const {
   thread_local std::vector<std::pair<double, std::uint32_t>> d;
   d.clear();
-  for (int reader : strongest_readers(s, prune_readers_))
-    for (std::uint32_t r : by_strongest_[static_cast<std::size_t>(reader)])
-      d.emplace_back((rows_.row(r).transpose() - s).squaredNorm(), r);
-  Location loc;
+  for (int reader : strongest_readers(s, prune_readers_)) {
+    const auto& bucket = by_strongest_[static_cast<std::size_t>(reader)];
+    const auto first = static_cast<Eigen::Index>(bucket_start_[static_cast<std::size_t>(reader)]);
+    for (std::size_t p = 0; p < bucket.size(); ++p)
+      d.emplace_back(
+          (rows_.row(first + static_cast<Eigen::Index>(p)).transpose() - s).squaredNorm(),
+          bucket[p]);
+  }
   const auto keep = std::min<std::size_t>(d.size(), static_cast<std::size_t>(coarse_k_));
   std::partial_sort(d.begin(), d.begin() + static_cast<std::ptrdiff_t>(keep), d.end());
+  Location loc;
   loc.count = static_cast<int>(keep);
   for (std::size_t i = 0; i < keep; ++i) {
     loc.neighbors[i] = refs_.site_index[d[i].second];

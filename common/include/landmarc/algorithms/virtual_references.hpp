@@ -70,7 +70,9 @@ class VirtualReferenceCalibration final : public Calibration {
   double reach_ = INFINITY;  // virtual candidates lie this close to the coarse estimate
   std::vector<std::vector<std::uint32_t>> by_strongest_;  // reader -> reference rows
   int prune_readers_ = 0;                                 // 0: no pruning
-  Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor> rows_;  // refs_.signals
+  // refs_.signals in bucket order: by_strongest_[b][p] is row bucket_start_[b] + p
+  Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor> rows_;
+  std::vector<std::size_t> bucket_start_;
 };
 
 AlgorithmInfo vire_algorithm();
