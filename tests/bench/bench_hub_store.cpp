@@ -322,7 +322,7 @@ int main(int argc, char** argv) {
   double batch_ms = 100;
   int queries = 500;
   std::string postgres_url, dir;
-  bool start_postgres = false;
+  bool start_postgres = false, no_fences = false;
   app.add_option("--tags", tags, "tags in the stream")->check(CLI::Range(1, 10'000'000));
   app.add_option("--updates", updates, "updates the store rates are measured on")
       ->check(CLI::PositiveNumber);
@@ -335,6 +335,7 @@ int main(int argc, char** argv) {
   app.add_flag(
       "--start-postgres", start_postgres,
       "also PostgreSQL, on a throwaway server started in a temporary folder (server defaults)");
+  app.add_flag("--no-fences", no_fences, "leave out the fence evaluation figures");
   app.add_option("--dir", dir, "folder for the SQLite files (default: a temporary one)");
   CLI11_PARSE(app, argc, argv);
   rows = std::max(rows, updates);
@@ -349,7 +350,7 @@ int main(int argc, char** argv) {
     std::cout << fmt::format(
         "warehouse stream: {} tags, one update each per {} s ({:.0f} updates/s)\n", tags, kPeriodS,
         tags / kPeriodS);
-    fence_figures(tags, batch_ms, std::min<std::uint64_t>(updates, 1'000'000));
+    if (!no_fences) fence_figures(tags, batch_ms, std::min<std::uint64_t>(updates, 1'000'000));
     const Rate raw = raw_sqlite_rate(work / "raw.db", tags, batch_ms, updates);
     std::cout << fmt::format(
         "{:<11} {:>10.0f} rows/s (plain prepared INSERT, one transaction); per CPU second "

@@ -16,6 +16,9 @@
 #include <charconv>
 #include <cmath>
 #include <cstring>
+#include <map>
+#include <tuple>
+#include <unordered_map>
 
 #include "store_common.hpp"
 
@@ -23,24 +26,33 @@ namespace landmarc::hub::detail {
 namespace {
 
 constexpr const char* kSchema = R"sql(
--- Rows in arrival order (a batch appends at the end of the table). Every
--- lookup goes through one index keyed by 2-second slots of event time,
--- then tag, then time: a batch touches only the index pages of the current
--- slot (not one page per tag, which made the log grow by a page per
--- update), a tag's track seeks once per slot, and time ranges (at_instant,
--- retention) are ranges of slots. It also rejects a repeat of
--- (tag_id, event_ns).
+-- Locations are clustered on (2-second slot of event time, tag, time) in one
+-- B-tree (WITHOUT ROWID): a batch touches only the pages of the current slot
+-- (not one page per tag, which made the log grow by a page per update), a
+-- tag's track seeks once per slot, time ranges (at_instant, retention) are
+-- ranges of slots, and the key rejects a repeat of (tag, event_ns). Tag ids
+-- and (provider, algorithm) pairs are numbered once in their own tables, so
+-- a row is numbers only; received_ns is kept as its offset from event_ns.
+CREATE TABLE IF NOT EXISTS tags (
+  id   INTEGER PRIMARY KEY,
+  name TEXT    NOT NULL UNIQUE
+);
+CREATE TABLE IF NOT EXISTS sources (
+  id          INTEGER PRIMARY KEY,
+  provider_id TEXT    NOT NULL,
+  algorithm   TEXT    NOT NULL,
+  UNIQUE (provider_id, algorithm)
+);
 CREATE TABLE IF NOT EXISTS locations (
-  tag_id      TEXT    NOT NULL,
+  slot        INTEGER NOT NULL,  -- event_ns / 2000000000
+  tag         INTEGER NOT NULL,  -- tags.id
   event_ns    INTEGER NOT NULL,
-  received_ns INTEGER NOT NULL,
+  received_dt INTEGER NOT NULL,  -- received_ns - event_ns (two's complement)
   x REAL NOT NULL, y REAL NOT NULL, z REAL NOT NULL,
   accuracy_m  REAL    NOT NULL,
-  provider_id TEXT    NOT NULL,
-  algorithm   TEXT    NOT NULL
-);
-CREATE UNIQUE INDEX IF NOT EXISTS locations_slot_tag
-  ON locations (event_ns / 2000000000, tag_id, event_ns);
+  source      INTEGER NOT NULL,  -- sources.id
+  PRIMARY KEY (slot, tag, event_ns)
+) WITHOUT ROWID;
 CREATE TABLE IF NOT EXISTS fence_events (
   id       INTEGER PRIMARY KEY,
   zone_id  TEXT    NOT NULL,
@@ -56,12 +68,17 @@ CREATE TABLE IF NOT EXISTS zones (
   revision INTEGER NOT NULL,
   body     TEXT    NOT NULL
 );
+PRAGMA user_version = 2;
 )sql";
+
+// The layout above; files of the earlier text-keyed layout are refused.
+constexpr int kSchemaVersion = 2;
 
 constexpr std::int64_t kSlotNs = 2'000'000'000;  // the index's slot width (schema)
 
-constexpr const char* kLocationColumns =
-    "tag_id, event_ns, received_ns, x, y, z, accuracy_m, provider_id, algorithm";
+// Rows of one multi-row INSERT: fewer statement steps per update.
+constexpr std::size_t kRowsPerInsert = 64;
+constexpr int kLocationParams = 9;
 
 class Statement {
  public:
@@ -96,19 +113,22 @@ std::string column_text(sqlite3_stmt* s, int i) {
   return p ? std::string(p, static_cast<std::size_t>(sqlite3_column_bytes(s, i))) : std::string();
 }
 
-LocationRecord read_location(sqlite3_stmt* s) {
+// A stored row back to a record (tag and source names filled in by the caller):
+// columns event_ns, received_dt, x, y, z, accuracy_m.
+LocationRecord read_location(sqlite3_stmt* s, int first) {
   LocationRecord r;
-  r.tag_id = column_text(s, 0);
-  r.event_ns = sqlite3_column_int64(s, 1);
-  r.received_ns = sqlite3_column_int64(s, 2);
-  r.x = sqlite3_column_double(s, 3);
-  r.y = sqlite3_column_double(s, 4);
-  r.z = sqlite3_column_double(s, 5);
-  r.accuracy_m = sqlite3_column_double(s, 6);
-  r.provider_id = column_text(s, 7);
-  r.algorithm = column_text(s, 8);
+  r.event_ns = sqlite3_column_int64(s, first);
+  r.received_ns =
+      static_cast<std::int64_t>(static_cast<std::uint64_t>(r.event_ns) +
+                                static_cast<std::uint64_t>(sqlite3_column_int64(s, first + 1)));
+  r.x = sqlite3_column_double(s, first + 2);
+  r.y = sqlite3_column_double(s, first + 3);
+  r.z = sqlite3_column_double(s, first + 4);
+  r.accuracy_m = sqlite3_column_double(s, first + 5);
   return r;
 }
+
+std::int64_t slot_of(std::int64_t event_ns) { return event_ns / 2'000'000'000; }
 
 FenceEventRecord read_event(sqlite3_stmt* s) {
   FenceEventRecord e;
@@ -166,26 +186,31 @@ class SqliteStore final : public HistoryStore {
       }
       exec("PRAGMA cache_size = -65536", "set cache_size");
       exec("PRAGMA journal_size_limit = 67108864", "set journal_size_limit");
+      check_layout();
       exec(kSchema, "create the schema");
-      prepare(insert_location_, std::string("INSERT OR IGNORE INTO locations (") +
-                                    kLocationColumns +
-                                    ") VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9)");
+      prepare(insert_location_, insert_sql(1));
+      prepare(insert_locations_, insert_sql(kRowsPerInsert));
+      prepare(insert_tag_, "INSERT INTO tags (name) VALUES (?1)");
+      prepare(find_tag_, "SELECT id FROM tags WHERE name = ?1");
+      prepare(tag_name_, "SELECT name FROM tags WHERE id = ?1");
+      prepare(insert_source_, "INSERT INTO sources (provider_id, algorithm) VALUES (?1, ?2)");
+      prepare(find_source_, "SELECT id FROM sources WHERE provider_id = ?1 AND algorithm = ?2");
+      prepare(source_name_, "SELECT provider_id, algorithm FROM sources WHERE id = ?1");
       prepare(insert_event_,
               "INSERT INTO fence_events (zone_id, tag_id, kind, event_ns, x, y, z) "
               "VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7)");
-      prepare(track_, std::string("SELECT ") + kLocationColumns +
-                          " FROM locations INDEXED BY locations_slot_tag "
-                          "WHERE event_ns / 2000000000 = ?1 AND tag_id = ?2 "
-                          "AND event_ns BETWEEN ?3 AND ?4 ORDER BY event_ns");
+      prepare(track_,
+              "SELECT event_ns, received_dt, x, y, z, accuracy_m, source FROM locations "
+              "WHERE slot = ?1 AND tag = ?2 AND event_ns BETWEEN ?3 AND ?4 ORDER BY event_ns");
+      // Two ordered look-ups: min() and max() together would scan the table.
       prepare(time_span_,
-              "SELECT (SELECT event_ns / 2000000000 AS s FROM locations ORDER BY s LIMIT 1), "
-              "(SELECT event_ns / 2000000000 AS s FROM locations ORDER BY s DESC LIMIT 1)");
+              "SELECT (SELECT slot FROM locations ORDER BY slot LIMIT 1), "
+              "(SELECT slot FROM locations ORDER BY slot DESC LIMIT 1)");
       // The bare columns come from the row holding max(event_ns) (SQLite).
       prepare(at_instant_,
-              "SELECT tag_id, max(event_ns), received_ns, x, y, z, accuracy_m, provider_id, "
-              "algorithm FROM locations INDEXED BY locations_slot_tag "
-              "WHERE event_ns / 2000000000 BETWEEN ?1 / 2000000000 AND ?2 / 2000000000 "
-              "AND event_ns BETWEEN ?1 AND ?2 GROUP BY tag_id ORDER BY tag_id");
+              "SELECT max(event_ns), received_dt, x, y, z, accuracy_m, source, tag "
+              "FROM locations WHERE slot BETWEEN ?1 / 2000000000 AND ?2 / 2000000000 "
+              "AND event_ns BETWEEN ?1 AND ?2 GROUP BY tag");
       prepare(zone_events_,
               "SELECT zone_id, tag_id, kind, event_ns, x, y, z FROM fence_events "
               "WHERE zone_id = ?1 AND event_ns BETWEEN ?2 AND ?3 ORDER BY event_ns, id LIMIT ?4");
@@ -206,34 +231,58 @@ class SqliteStore final : public HistoryStore {
   ~SqliteStore() override { close(); }
 
   std::size_t append_locations(std::span<const LocationRecord> batch) override {
-    std::vector<std::size_t> rows = storable_locations(batch);
-    if (rows.empty()) return 0;
-    // In index order, the batch's index updates sweep the slot once.
-    std::sort(rows.begin(), rows.end(), [&](std::size_t a, std::size_t b) {
-      const LocationRecord& ra = batch[a];
-      const LocationRecord& rb = batch[b];
-      const std::int64_t sa = ra.event_ns / kSlotNs, sb = rb.event_ns / kSlotNs;
-      if (sa != sb) return sa < sb;
-      if (const int c = ra.tag_id.compare(rb.tag_id); c != 0) return c < 0;
-      return ra.event_ns < rb.event_ns;
-    });
+    struct Row {
+      std::int64_t slot, tag, event_ns;
+      std::size_t index;
+      auto key() const { return std::tie(slot, tag, event_ns); }
+    };
+    std::vector<Row> rows;
+    rows.reserve(batch.size());
     std::size_t stored = 0;
     transaction("append_locations", [&] {
+      rows.clear();
       stored = 0;
-      sqlite3_stmt* s = insert_location_.get();
-      for (std::size_t i : rows) {
+      for (std::size_t i = 0; i < batch.size(); ++i) {
         const LocationRecord& r = batch[i];
-        Use use(s);
-        bind_text(s, 1, r.tag_id);
-        sqlite3_bind_int64(s, 2, r.event_ns);
-        sqlite3_bind_int64(s, 3, r.received_ns);
-        sqlite3_bind_double(s, 4, r.x);
-        sqlite3_bind_double(s, 5, r.y);
-        sqlite3_bind_double(s, 6, r.z);
-        sqlite3_bind_double(s, 7, stored_accuracy(r.accuracy_m));
-        bind_text(s, 8, r.provider_id);
-        bind_text(s, 9, r.algorithm);
-        step_done(s, "append_locations");
+        if (r.tag_id.empty() || !std::isfinite(r.x) || !std::isfinite(r.y) || !std::isfinite(r.z)) {
+          continue;
+        }
+        rows.push_back({slot_of(r.event_ns), tag_id_for(r.tag_id), r.event_ns, i});
+      }
+      // In key order the batch sweeps the current slot's pages once; of a
+      // repeated key the first in the batch is kept.
+      std::sort(rows.begin(), rows.end(), [](const Row& a, const Row& b) {
+        return a.key() < b.key() || (a.key() == b.key() && a.index < b.index);
+      });
+      rows.erase(std::unique(rows.begin(), rows.end(),
+                             [](const Row& a, const Row& b) { return a.key() == b.key(); }),
+                 rows.end());
+      std::size_t next = 0;
+      auto bind_row = [&](sqlite3_stmt* s, int first, const Row& row) {
+        const LocationRecord& r = batch[row.index];
+        sqlite3_bind_int64(s, first, row.slot);
+        sqlite3_bind_int64(s, first + 1, row.tag);
+        sqlite3_bind_int64(s, first + 2, r.event_ns);
+        sqlite3_bind_int64(s, first + 3,
+                           static_cast<std::int64_t>(static_cast<std::uint64_t>(r.received_ns) -
+                                                     static_cast<std::uint64_t>(r.event_ns)));
+        sqlite3_bind_double(s, first + 4, r.x);
+        sqlite3_bind_double(s, first + 5, r.y);
+        sqlite3_bind_double(s, first + 6, r.z);
+        sqlite3_bind_double(s, first + 7, stored_accuracy(r.accuracy_m));
+        sqlite3_bind_int64(s, first + 8, source_id_for(r.provider_id, r.algorithm));
+      };
+      for (sqlite3_stmt* many = insert_locations_.get(); rows.size() - next >= kRowsPerInsert;) {
+        Use use(many);
+        for (std::size_t k = 0; k < kRowsPerInsert; ++k)
+          bind_row(many, 1 + static_cast<int>(k) * kLocationParams, rows[next++]);
+        step_done(many, "append_locations");
+        stored += static_cast<std::size_t>(sqlite3_changes(db_));
+      }
+      for (sqlite3_stmt* one = insert_location_.get(); next < rows.size();) {
+        Use use(one);
+        bind_row(one, 1, rows[next++]);
+        step_done(one, "append_locations");
         stored += static_cast<std::size_t>(sqlite3_changes(db_));
       }
     });
@@ -261,6 +310,8 @@ class SqliteStore final : public HistoryStore {
   std::vector<LocationRecord> track(const std::string& tag_id, std::int64_t from_ns,
                                     std::int64_t to_ns, std::size_t limit) override {
     std::vector<LocationRecord> out;
+    const std::int64_t tag = find_tag(tag_id);
+    if (tag == 0) return out;
     {
       // Only the slots of the stored span are searched.
       sqlite3_stmt* span = time_span_.get();
@@ -275,26 +326,41 @@ class SqliteStore final : public HistoryStore {
     }
     // One seek per slot, each answering in time order (no sort).
     sqlite3_stmt* s = track_.get();
-    for (std::int64_t slot = from_ns / kSlotNs, last = to_ns / kSlotNs;
+    for (std::int64_t slot = slot_of(from_ns), last = slot_of(to_ns);
          slot <= last && out.size() < limit; ++slot) {
       Use use(s);
       sqlite3_bind_int64(s, 1, slot);
-      bind_text(s, 2, tag_id);
+      sqlite3_bind_int64(s, 2, tag);
       sqlite3_bind_int64(s, 3, from_ns);
       sqlite3_bind_int64(s, 4, to_ns);
-      while (out.size() < limit && step_row(s, "track")) out.push_back(read_location(s));
+      while (out.size() < limit && step_row(s, "track")) {
+        out.push_back(read_location(s, 0));
+        name_record(out.back(), tag_id, sqlite3_column_int64(s, 6));
+      }
     }
     return out;
   }
 
   std::vector<LocationRecord> at_instant(std::int64_t at_ns, std::int64_t max_age_ns) override {
     std::vector<LocationRecord> out;
-    sqlite3_stmt* s = at_instant_.get();
-    Use use(s);
-    const std::int64_t from = instant_from(at_ns, max_age_ns);
-    sqlite3_bind_int64(s, 1, from);
-    sqlite3_bind_int64(s, 2, at_ns);
-    while (step_row(s, "at_instant")) out.push_back(read_location(s));
+    {
+      sqlite3_stmt* s = at_instant_.get();
+      Use use(s);
+      const std::int64_t from = instant_from(at_ns, max_age_ns);
+      sqlite3_bind_int64(s, 1, from);
+      sqlite3_bind_int64(s, 2, at_ns);
+      std::vector<std::pair<std::int64_t, std::int64_t>> ids;  // tag, source
+      while (step_row(s, "at_instant")) {
+        out.push_back(read_location(s, 0));
+        ids.emplace_back(sqlite3_column_int64(s, 7), sqlite3_column_int64(s, 6));
+      }
+      sqlite3_reset(s);  // before the name look-ups below
+      for (std::size_t i = 0; i < out.size(); ++i)
+        name_record(out[i], tag_name(ids[i].first), ids[i].second);
+    }
+    // By tag id, byte by byte (as PostgreSQL's COLLATE "C").
+    std::sort(out.begin(), out.end(),
+              [](const LocationRecord& a, const LocationRecord& b) { return a.tag_id < b.tag_id; });
     return out;
   }
 
@@ -348,9 +414,9 @@ class SqliteStore final : public HistoryStore {
     std::uint64_t removed = 0;
     if (const std::int64_t cutoff = retention_cutoff(rule, now_ns); cutoff != INT64_MIN) {
       transaction("apply_retention", [&] {
-        removed += exec_count(
-            "DELETE FROM locations WHERE event_ns / 2000000000 <= " + std::to_string(cutoff) +
-            " / 2000000000 AND event_ns < " + std::to_string(cutoff));
+        removed +=
+            exec_count("DELETE FROM locations WHERE slot <= " + std::to_string(slot_of(cutoff)) +
+                       " AND event_ns < " + std::to_string(cutoff));
         removed +=
             exec_count("DELETE FROM fence_events WHERE event_ns < " + std::to_string(cutoff));
       });
@@ -372,14 +438,11 @@ class SqliteStore final : public HistoryStore {
           // The slots before the one holding the (n+1)-th oldest row (at
           // least the oldest slot, so every round makes progress).
           const std::string slot_of_nth =
-              "(SELECT event_ns / 2000000000 AS s FROM locations ORDER BY s LIMIT 1 OFFSET " +
-              std::to_string(n) + ")";
-          const std::string oldest_slot =
-              "(SELECT event_ns / 2000000000 AS s FROM locations ORDER BY s LIMIT 1)";
-          removed +=
-              exec_count(n >= rows ? std::string("DELETE FROM locations")
-                                   : "DELETE FROM locations WHERE event_ns / 2000000000 < max(" +
-                                         slot_of_nth + ", " + oldest_slot + " + 1)");
+              "(SELECT slot FROM locations ORDER BY slot LIMIT 1 OFFSET " + std::to_string(n) + ")";
+          const std::string oldest_slot = "(SELECT slot FROM locations ORDER BY slot LIMIT 1)";
+          removed += exec_count(n >= rows ? std::string("DELETE FROM locations")
+                                          : "DELETE FROM locations WHERE slot < max(" +
+                                                slot_of_nth + ", " + oldest_slot + " + 1)");
           removed += exec_count("DELETE FROM fence_events WHERE event_ns < coalesce(" +
                                 oldest_slot + " * 2000000000, 9223372036854775807)");
         });
@@ -419,9 +482,10 @@ class SqliteStore final : public HistoryStore {
 
   void close() {
     if (!db_) return;
-    for (Statement* s :
-         {&insert_location_, &insert_event_, &track_, &time_span_, &at_instant_, &zone_events_,
-          &all_events_, &put_zone_, &delete_zone_, &zones_, &begin_, &commit_}) {
+    for (Statement* s : {&insert_location_, &insert_locations_, &insert_tag_, &find_tag_,
+                         &tag_name_, &insert_source_, &find_source_, &source_name_, &insert_event_,
+                         &track_, &time_span_, &at_instant_, &zone_events_, &all_events_,
+                         &put_zone_, &delete_zone_, &zones_, &begin_, &commit_}) {
       sqlite3_finalize(s->get());
       *s->out() = nullptr;
     }
@@ -495,6 +559,8 @@ class SqliteStore final : public HistoryStore {
       Use use(begin_.get());
       step_done(begin_.get(), what);
     }
+    new_tags_.clear();
+    new_sources_.clear();
     try {
       body();
       Use use(commit_.get());
@@ -502,14 +568,152 @@ class SqliteStore final : public HistoryStore {
     } catch (...) {
       if (sqlite3_get_autocommit(db_) == 0)
         sqlite3_exec(db_, "ROLLBACK", nullptr, nullptr, nullptr);
+      forget_new_names();
       throw;
     }
   }
 
+  static std::string insert_sql(std::size_t rows) {
+    std::string sql =
+        "INSERT OR IGNORE INTO locations (slot, tag, event_ns, received_dt, x, y, z, accuracy_m, "
+        "source) VALUES ";
+    for (std::size_t i = 0; i < rows; ++i)
+      sql += i ? ",(?,?,?,?,?,?,?,?,?)" : "(?,?,?,?,?,?,?,?,?)";
+    return sql;
+  }
+
+  // A file written by the earlier layout (text tag ids in every row) is not
+  // read as this one.
+  void check_layout() {
+    const std::int64_t version = query_int("PRAGMA user_version");
+    const std::int64_t tables =
+        query_int("SELECT count(*) FROM sqlite_schema WHERE name = 'locations'");
+    if (tables > 0 && version != kSchemaVersion) {
+      throw StoreError("sqlite " + path_ + ": the history was written in layout " +
+                       std::to_string(version) + " by an older hub; this hub reads layout " +
+                       std::to_string(kSchemaVersion) +
+                       " (move the file aside to start a new history)");
+    }
+  }
+
+  // Looks a name up in the file; 0 when it is not there (ids start at 1).
+  std::int64_t lookup_id(sqlite3_stmt* s, const std::string& a, const std::string* b) {
+    Use use(s);
+    bind_text(s, 1, a);
+    if (b) bind_text(s, 2, *b);
+    return step_row(s, "look up a name") ? sqlite3_column_int64(s, 0) : 0;
+  }
+
+  // Inside a write transaction: the tag's number, numbering it if new.
+  std::int64_t tag_id_for(const std::string& name) {
+    if (const auto it = tag_ids_.find(name); it != tag_ids_.end()) return it->second;
+    std::int64_t id = lookup_id(find_tag_.get(), name, nullptr);
+    if (id == 0) {
+      Use use(insert_tag_.get());
+      bind_text(insert_tag_.get(), 1, name);
+      step_done(insert_tag_.get(), "number a new tag");
+      id = sqlite3_last_insert_rowid(db_);
+      new_tags_.push_back(name);
+    }
+    tag_ids_.emplace(name, id);
+    tag_names_.emplace(id, name);
+    return id;
+  }
+
+  std::int64_t source_id_for(const std::string& provider, const std::string& algorithm) {
+    if (last_source_ && last_source_->first.first == provider &&
+        last_source_->first.second == algorithm) {
+      return last_source_->second;
+    }
+    auto key = std::make_pair(provider, algorithm);
+    auto it = source_ids_.find(key);
+    if (it == source_ids_.end()) {
+      std::int64_t id = lookup_id(find_source_.get(), provider, &algorithm);
+      if (id == 0) {
+        sqlite3_stmt* s = insert_source_.get();
+        Use use(s);
+        bind_text(s, 1, provider);
+        bind_text(s, 2, algorithm);
+        step_done(s, "number a new source");
+        id = sqlite3_last_insert_rowid(db_);
+        new_sources_.push_back(key);
+      }
+      source_names_.emplace(id, key);
+      it = source_ids_.emplace(std::move(key), id).first;
+    }
+    last_source_ = &*it;
+    return it->second;
+  }
+
+  // Reading: a tag's number, 0 if it was never stored.
+  std::int64_t find_tag(const std::string& name) {
+    if (const auto it = tag_ids_.find(name); it != tag_ids_.end()) return it->second;
+    return lookup_id(find_tag_.get(), name, nullptr);
+  }
+
+  const std::string& tag_name(std::int64_t id) {
+    auto it = tag_names_.find(id);
+    if (it == tag_names_.end()) {
+      sqlite3_stmt* s = tag_name_.get();
+      Use use(s);
+      sqlite3_bind_int64(s, 1, id);
+      if (!step_row(s, "tag name"))
+        throw StoreError("sqlite " + path_ + ": a row names tag " + std::to_string(id) +
+                         ", which the tags table lacks (damaged file)");
+      it = tag_names_.emplace(id, column_text(s, 0)).first;
+    }
+    return it->second;
+  }
+
+  void name_record(LocationRecord& r, const std::string& tag, std::int64_t source) {
+    r.tag_id = tag;
+    auto it = source_names_.find(source);
+    if (it == source_names_.end()) {
+      sqlite3_stmt* s = source_name_.get();
+      Use use(s);
+      sqlite3_bind_int64(s, 1, source);
+      if (!step_row(s, "source name"))
+        throw StoreError("sqlite " + path_ + ": a row names source " + std::to_string(source) +
+                         ", which the sources table lacks (damaged file)");
+      it =
+          source_names_.emplace(source, std::make_pair(column_text(s, 0), column_text(s, 1))).first;
+    }
+    r.provider_id = it->second.first;
+    r.algorithm = it->second.second;
+  }
+
+  // After a rollback, the numbers given in it are forgotten.
+  void forget_new_names() {
+    for (const auto& name : new_tags_) {
+      if (auto it = tag_ids_.find(name); it != tag_ids_.end()) {
+        tag_names_.erase(it->second);
+        tag_ids_.erase(it);
+      }
+    }
+    for (const auto& key : new_sources_) {
+      if (auto it = source_ids_.find(key); it != source_ids_.end()) {
+        source_names_.erase(it->second);
+        source_ids_.erase(it);
+      }
+    }
+    last_source_ = nullptr;
+  }
+
   std::string path_;
   sqlite3* db_ = nullptr;
-  Statement insert_location_, insert_event_, track_, time_span_, at_instant_, zone_events_,
+  Statement insert_location_, insert_locations_, insert_tag_, find_tag_, tag_name_, insert_source_,
+      find_source_, source_name_, insert_event_, track_, time_span_, at_instant_, zone_events_,
       all_events_, put_zone_, delete_zone_, zones_, begin_, commit_;
+  // Numbers of tags and sources already in the file (they are never
+  // renumbered, so a cached number stays right; a miss asks the file).
+  std::unordered_map<std::string, std::int64_t> tag_ids_;
+  std::unordered_map<std::int64_t, std::string> tag_names_;
+  std::map<std::pair<std::string, std::string>, std::int64_t> source_ids_;
+  std::unordered_map<std::int64_t, std::pair<std::string, std::string>> source_names_;
+  const std::pair<const std::pair<std::string, std::string>, std::int64_t>* last_source_ = nullptr;
+  // Numbers given in the open transaction, forgotten if it rolls back.
+  std::vector<std::string> new_tags_;
+  std::vector<std::pair<std::string, std::string>> new_sources_;
 };
 
 }  // namespace
