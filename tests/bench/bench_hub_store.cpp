@@ -26,6 +26,7 @@
 #include <iostream>
 #include <memory>
 #include <numeric>
+#include <queue>
 #include <random>
 #include <vector>
 
@@ -68,7 +69,10 @@ struct Rate {
 };
 
 // The warehouse stream, generated batch by batch (10 M records would not
-// fit in memory comfortably).
+// fit in memory comfortably). Each interval between a tag's reports is the
+// period +-10 % at random, as active tags randomise their beacon interval
+// against collisions: the tags' order changes from round to round, as on a
+// real site (a fixed order would let stores profit from it unrealistically).
 class Stream {
  public:
   Stream(int tags, double batch_ms) : batch_ns_(static_cast<std::int64_t>(batch_ms * 1e6)) {
@@ -76,22 +80,21 @@ class Stream {
     std::uniform_real_distribution<double> ux(0, 300), uy(0, 200);
     const auto period_ns = static_cast<std::int64_t>(kPeriodS * 1e9);
     for (int t = 0; t < tags; ++t) {
-      tags_.push_back({fmt::format("pallet-{:06}", t), ux(rng), uy(rng),
-                       static_cast<std::int64_t>(rng() % static_cast<std::uint64_t>(period_ns))});
+      tags_.push_back({fmt::format("pallet-{:06}", t), ux(rng), uy(rng)});
+      due_.push(
+          {kStartNs + static_cast<std::int64_t>(rng() % static_cast<std::uint64_t>(period_ns)),
+           static_cast<std::size_t>(t)});
     }
-    std::sort(tags_.begin(), tags_.end(),
-              [](const Tag& a, const Tag& b) { return a.phase < b.phase; });
-    period_ns_ = period_ns;
   }
 
   // The next batch_ms of the stream (event time).
   const std::vector<LocationRecord>& next() {
     batch_.clear();
     const std::int64_t end = window_end_ += batch_ns_;
-    while (true) {
-      Tag& t = tags_[cursor_];
-      const std::int64_t ev = kStartNs + round_ * period_ns_ + t.phase;
-      if (ev >= end) break;
+    while (due_.top().first < end) {
+      const auto [ev, i] = due_.top();
+      due_.pop();
+      Tag& t = tags_[i];
       t.x = std::clamp(t.x + step_(rng_), 0.0, 300.0);
       t.y = std::clamp(t.y + step_(rng_), 0.0, 200.0);
       LocationRecord r;
@@ -105,7 +108,7 @@ class Stream {
       r.provider_id = "locator-1";
       r.algorithm = "landmarc";
       batch_.push_back(std::move(r));
-      if (++cursor_ == tags_.size()) cursor_ = 0, ++round_;
+      due_.push({ev + static_cast<std::int64_t>(kPeriodS * 1e9 * jitter_(rng_)), i});
     }
     return batch_;
   }
@@ -117,15 +120,14 @@ class Stream {
   struct Tag {
     std::string id;
     double x, y;
-    std::int64_t phase;
   };
+  using Due = std::pair<std::int64_t, std::size_t>;  // next report, tag
   std::vector<Tag> tags_;
+  std::priority_queue<Due, std::vector<Due>, std::greater<>> due_;
   std::vector<LocationRecord> batch_;
-  std::int64_t batch_ns_, period_ns_ = 0, window_end_ = kStartNs;
-  std::int64_t round_ = 0;
-  std::size_t cursor_ = 0;
+  std::int64_t batch_ns_, window_end_ = kStartNs;
   std::mt19937_64 rng_{7};
-  std::uniform_real_distribution<double> step_{-0.8, 0.8};
+  std::uniform_real_distribution<double> step_{-0.8, 0.8}, jitter_{0.9, 1.1};
 };
 
 void check(int rc, sqlite3* db, const char* what) {

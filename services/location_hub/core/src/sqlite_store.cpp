@@ -19,6 +19,7 @@
 #include <map>
 #include <tuple>
 #include <unordered_map>
+#include <unordered_set>
 
 #include "store_common.hpp"
 
@@ -27,15 +28,20 @@ namespace {
 
 constexpr const char* kSchema = R"sql(
 -- Locations are clustered on (2-second slot of event time, tag, time) in one
--- B-tree (WITHOUT ROWID): a batch touches only the pages of the current slot
--- (not one page per tag, which made the log grow by a page per update), a
--- tag's track seeks once per slot, time ranges (at_instant, retention) are
--- ranges of slots, and the key rejects a repeat of (tag, event_ns). Tag ids
--- and (provider, algorithm) pairs are numbered once in their own tables, so
--- a row is numbers only; received_ns is kept as its offset from event_ns.
+-- B-tree (WITHOUT ROWID): a tag's track seeks once per slot, time ranges
+-- (at_instant, retention) are ranges of slots, and the key rejects a repeat
+-- of (tag, event_ns). The newest slot's rows wait in recent_locations, in
+-- arrival order (a plain append, as cheap as SQLite's raw insert); when a
+-- newer slot begins they move to locations in key order, which appends whole
+-- pages there. (Inserted straight into locations, every batch rewrote most of
+-- its slot's pages, about a page of log per 2.5 updates.) Tag ids and
+-- (provider, algorithm) pairs are numbered once in their own tables, so a row
+-- is numbers only; received_ns is kept as its offset from event_ns.
+-- Every tag once (no index on the name: the store reads the whole table into
+-- memory, so numbering a new tag is an append, not a random index write).
 CREATE TABLE IF NOT EXISTS tags (
   id   INTEGER PRIMARY KEY,
-  name TEXT    NOT NULL UNIQUE
+  name TEXT    NOT NULL
 );
 CREATE TABLE IF NOT EXISTS sources (
   id          INTEGER PRIMARY KEY,
@@ -53,6 +59,11 @@ CREATE TABLE IF NOT EXISTS locations (
   source      INTEGER NOT NULL,  -- sources.id
   PRIMARY KEY (slot, tag, event_ns)
 ) WITHOUT ROWID;
+CREATE TABLE IF NOT EXISTS recent_locations (
+  slot INTEGER NOT NULL, tag INTEGER NOT NULL, event_ns INTEGER NOT NULL,
+  received_dt INTEGER NOT NULL, x REAL NOT NULL, y REAL NOT NULL, z REAL NOT NULL,
+  accuracy_m REAL NOT NULL, source INTEGER NOT NULL
+);
 CREATE TABLE IF NOT EXISTS fence_events (
   id       INTEGER PRIMARY KEY,
   zone_id  TEXT    NOT NULL,
@@ -188,10 +199,22 @@ class SqliteStore final : public HistoryStore {
       exec("PRAGMA journal_size_limit = 67108864", "set journal_size_limit");
       check_layout();
       exec(kSchema, "create the schema");
-      prepare(insert_location_, insert_sql(1));
-      prepare(insert_locations_, insert_sql(kRowsPerInsert));
+      prepare(insert_location_, insert_sql("INSERT OR IGNORE INTO locations", 1));
+      prepare(insert_locations_, insert_sql("INSERT OR IGNORE INTO locations", kRowsPerInsert));
+      prepare(insert_recent_, insert_sql("INSERT INTO recent_locations", 1));
+      prepare(insert_recents_, insert_sql("INSERT INTO recent_locations", kRowsPerInsert));
+      prepare(settle_,
+              "INSERT OR IGNORE INTO locations SELECT slot, tag, event_ns, received_dt, x, y, z, "
+              "accuracy_m, source FROM recent_locations WHERE slot < ?1 "
+              "ORDER BY slot, tag, event_ns");
+      prepare(settled_rows_, "DELETE FROM recent_locations WHERE slot < ?1");
+      prepare(recent_keys_query_, "SELECT tag, event_ns FROM recent_locations");
+      prepare(recent_track_,
+              "SELECT event_ns, received_dt, x, y, z, accuracy_m, source FROM recent_locations "
+              "WHERE tag = ?1 AND event_ns BETWEEN ?2 AND ?3 ORDER BY event_ns LIMIT ?4");
+      prepare(data_version_, "PRAGMA data_version");
       prepare(insert_tag_, "INSERT INTO tags (name) VALUES (?1)");
-      prepare(find_tag_, "SELECT id FROM tags WHERE name = ?1");
+      prepare(all_tags_, "SELECT id, name FROM tags");
       prepare(tag_name_, "SELECT name FROM tags WHERE id = ?1");
       prepare(insert_source_, "INSERT INTO sources (provider_id, algorithm) VALUES (?1, ?2)");
       prepare(find_source_, "SELECT id FROM sources WHERE provider_id = ?1 AND algorithm = ?2");
@@ -207,10 +230,14 @@ class SqliteStore final : public HistoryStore {
               "SELECT (SELECT slot FROM locations ORDER BY slot LIMIT 1), "
               "(SELECT slot FROM locations ORDER BY slot DESC LIMIT 1)");
       // The bare columns come from the row holding max(event_ns) (SQLite).
-      prepare(at_instant_,
-              "SELECT max(event_ns), received_dt, x, y, z, accuracy_m, source, tag "
-              "FROM locations WHERE slot BETWEEN ?1 / 2000000000 AND ?2 / 2000000000 "
-              "AND event_ns BETWEEN ?1 AND ?2 GROUP BY tag");
+      for (const char* table : {"locations", "recent_locations"}) {
+        prepare(table[0] == 'l' ? at_instant_ : recent_at_instant_,
+                std::string("SELECT max(event_ns), received_dt, x, y, z, accuracy_m, source, tag "
+                            "FROM ") +
+                    table +
+                    " WHERE slot BETWEEN ?1 / 2000000000 AND ?2 / 2000000000 "
+                    "AND event_ns BETWEEN ?1 AND ?2 GROUP BY tag");
+      }
       prepare(zone_events_,
               "SELECT zone_id, tag_id, kind, event_ns, x, y, z FROM fence_events "
               "WHERE zone_id = ?1 AND event_ns BETWEEN ?2 AND ?3 ORDER BY event_ns, id LIMIT ?4");
@@ -221,6 +248,7 @@ class SqliteStore final : public HistoryStore {
       prepare(delete_zone_, "DELETE FROM zones WHERE id = ?1");
       prepare(zones_, "SELECT body FROM zones ORDER BY id");
       prepare(begin_, "BEGIN IMMEDIATE");
+      prepare(begin_read_, "BEGIN");
       prepare(commit_, "COMMIT");
     } catch (...) {
       close();
@@ -242,6 +270,7 @@ class SqliteStore final : public HistoryStore {
     transaction("append_locations", [&] {
       rows.clear();
       stored = 0;
+      load_recent();
       for (std::size_t i = 0; i < batch.size(); ++i) {
         const LocationRecord& r = batch[i];
         if (r.tag_id.empty() || !std::isfinite(r.x) || !std::isfinite(r.y) || !std::isfinite(r.z)) {
@@ -257,7 +286,6 @@ class SqliteStore final : public HistoryStore {
       rows.erase(std::unique(rows.begin(), rows.end(),
                              [](const Row& a, const Row& b) { return a.key() == b.key(); }),
                  rows.end());
-      std::size_t next = 0;
       auto bind_row = [&](sqlite3_stmt* s, int first, const Row& row) {
         const LocationRecord& r = batch[row.index];
         sqlite3_bind_int64(s, first, row.slot);
@@ -272,20 +300,43 @@ class SqliteStore final : public HistoryStore {
         sqlite3_bind_double(s, first + 7, stored_accuracy(r.accuracy_m));
         sqlite3_bind_int64(s, first + 8, source_id_for(r.provider_id, r.algorithm));
       };
-      for (sqlite3_stmt* many = insert_locations_.get(); rows.size() - next >= kRowsPerInsert;) {
-        Use use(many);
-        for (std::size_t k = 0; k < kRowsPerInsert; ++k)
-          bind_row(many, 1 + static_cast<int>(k) * kLocationParams, rows[next++]);
-        step_done(many, "append_locations");
-        stored += static_cast<std::size_t>(sqlite3_changes(db_));
+      auto insert = [&](sqlite3_stmt* many, sqlite3_stmt* one, std::span<const Row> part) {
+        std::size_t next = 0;
+        for (; part.size() - next >= kRowsPerInsert;) {
+          Use use(many);
+          for (std::size_t k = 0; k < kRowsPerInsert; ++k)
+            bind_row(many, 1 + static_cast<int>(k) * kLocationParams, part[next++]);
+          step_done(many, "append_locations");
+          stored += static_cast<std::size_t>(sqlite3_changes(db_));
+        }
+        for (; next < part.size();) {
+          Use use(one);
+          bind_row(one, 1, part[next++]);
+          step_done(one, "append_locations");
+          stored += static_cast<std::size_t>(sqlite3_changes(db_));
+        }
+      };
+      // Late rows (of a slot already settled) go straight to locations; the
+      // others wait in recent_locations unless already there.
+      std::vector<Row> late, recent;
+      std::int64_t newest = recent_newest_slot_, oldest = recent_oldest_slot_;
+      for (const Row& row : rows) {
+        if (row.slot <= settled_slot_) {
+          late.push_back(row);
+        } else if (recent_keys_.insert(RecentKey{row.tag, row.event_ns}).second) {
+          recent.push_back(row);
+          newest = std::max(newest, row.slot);
+          oldest = std::min(oldest, row.slot);
+        }
       }
-      for (sqlite3_stmt* one = insert_location_.get(); next < rows.size();) {
-        Use use(one);
-        bind_row(one, 1, rows[next++]);
-        step_done(one, "append_locations");
-        stored += static_cast<std::size_t>(sqlite3_changes(db_));
-      }
+      recent_valid_ = false;  // until this transaction commits
+      insert(insert_locations_.get(), insert_location_.get(), late);
+      insert(insert_recents_.get(), insert_recent_.get(), recent);
+      recent_newest_slot_ = newest;
+      recent_oldest_slot_ = oldest;
+      if (oldest < newest) settle_before(newest);
     });
+    recent_valid_ = true;
     return stored;
   }
 
@@ -310,54 +361,51 @@ class SqliteStore final : public HistoryStore {
   std::vector<LocationRecord> track(const std::string& tag_id, std::int64_t from_ns,
                                     std::int64_t to_ns, std::size_t limit) override {
     std::vector<LocationRecord> out;
-    const std::int64_t tag = find_tag(tag_id);
-    if (tag == 0) return out;
-    {
-      // Only the slots of the stored span are searched.
-      sqlite3_stmt* span = time_span_.get();
-      Use use(span);
-      if (!step_row(span, "track") || sqlite3_column_type(span, 0) == SQLITE_NULL) return out;
-      // Slots truncate toward zero, so slot 0 spans (-2 s, 2 s).
-      const std::int64_t lo = sqlite3_column_int64(span, 0), hi = sqlite3_column_int64(span, 1);
-      if (lo > 0) from_ns = std::max<std::int64_t>(from_ns, lo * kSlotNs);
-      if (hi < 0) to_ns = std::min<std::int64_t>(to_ns, hi * kSlotNs);
-      if (hi >= 0 && hi < INT64_MAX / kSlotNs - 1)
-        to_ns = std::min<std::int64_t>(to_ns, (hi + 1) * kSlotNs - 1);
-    }
-    // One seek per slot, each answering in time order (no sort).
-    sqlite3_stmt* s = track_.get();
-    for (std::int64_t slot = slot_of(from_ns), last = slot_of(to_ns);
-         slot <= last && out.size() < limit; ++slot) {
-      Use use(s);
-      sqlite3_bind_int64(s, 1, slot);
-      sqlite3_bind_int64(s, 2, tag);
-      sqlite3_bind_int64(s, 3, from_ns);
-      sqlite3_bind_int64(s, 4, to_ns);
-      while (out.size() < limit && step_row(s, "track")) {
-        out.push_back(read_location(s, 0));
-        name_record(out.back(), tag_id, sqlite3_column_int64(s, 6));
+    read_transaction("track", [&] {
+      out.clear();
+      const std::int64_t tag = find_tag(tag_id);
+      if (tag == 0) return;
+      settled_track(out, tag, tag_id, from_ns, to_ns, limit);
+      // The newest rows (all later than those above).
+      if (out.size() >= limit) return;
+      sqlite3_stmt* r = recent_track_.get();
+      Use use(r);
+      sqlite3_bind_int64(r, 1, tag);
+      sqlite3_bind_int64(r, 2, from_ns);
+      sqlite3_bind_int64(r, 3, to_ns);
+      sqlite3_bind_int64(r, 4, clamp_limit(limit - out.size()));
+      while (step_row(r, "track")) {
+        out.push_back(read_location(r, 0));
+        name_record(out.back(), tag_id, sqlite3_column_int64(r, 6));
       }
-    }
+    });
     return out;
   }
 
   std::vector<LocationRecord> at_instant(std::int64_t at_ns, std::int64_t max_age_ns) override {
     std::vector<LocationRecord> out;
-    {
-      sqlite3_stmt* s = at_instant_.get();
-      Use use(s);
-      const std::int64_t from = instant_from(at_ns, max_age_ns);
-      sqlite3_bind_int64(s, 1, from);
-      sqlite3_bind_int64(s, 2, at_ns);
-      std::vector<std::pair<std::int64_t, std::int64_t>> ids;  // tag, source
-      while (step_row(s, "at_instant")) {
-        out.push_back(read_location(s, 0));
-        ids.emplace_back(sqlite3_column_int64(s, 7), sqlite3_column_int64(s, 6));
+    read_transaction("at_instant", [&] {
+      out.clear();
+      std::unordered_map<std::int64_t, std::size_t> row_of_tag;
+      std::vector<std::int64_t> sources;
+      // Settled rows first; a tag's recent row is newer and replaces it.
+      for (sqlite3_stmt* s : {at_instant_.get(), recent_at_instant_.get()}) {
+        Use use(s);
+        sqlite3_bind_int64(s, 1, instant_from(at_ns, max_age_ns));
+        sqlite3_bind_int64(s, 2, at_ns);
+        while (step_row(s, "at_instant")) {
+          const auto [it, fresh] = row_of_tag.emplace(sqlite3_column_int64(s, 7), out.size());
+          if (fresh) {
+            out.push_back(read_location(s, 0));
+            sources.push_back(sqlite3_column_int64(s, 6));
+          } else if (sqlite3_column_int64(s, 0) > out[it->second].event_ns) {
+            out[it->second] = read_location(s, 0);
+            sources[it->second] = sqlite3_column_int64(s, 6);
+          }
+        }
       }
-      sqlite3_reset(s);  // before the name look-ups below
-      for (std::size_t i = 0; i < out.size(); ++i)
-        name_record(out[i], tag_name(ids[i].first), ids[i].second);
-    }
+      for (const auto& [tag, i] : row_of_tag) name_record(out[i], tag_name(tag), sources[i]);
+    });
     // By tag id, byte by byte (as PostgreSQL's COLLATE "C").
     std::sort(out.begin(), out.end(),
               [](const LocationRecord& a, const LocationRecord& b) { return a.tag_id < b.tag_id; });
@@ -418,37 +466,46 @@ class SqliteStore final : public HistoryStore {
             exec_count("DELETE FROM locations WHERE slot <= " + std::to_string(slot_of(cutoff)) +
                        " AND event_ns < " + std::to_string(cutoff));
         removed +=
+            exec_count("DELETE FROM recent_locations WHERE event_ns < " + std::to_string(cutoff));
+        removed +=
             exec_count("DELETE FROM fence_events WHERE event_ns < " + std::to_string(cutoff));
       });
     }
     if (rule.max_bytes > 0) {
       // Oldest first, in rounds of whole slots: deleting frees whole pages of
-      // the arrival-ordered table, the estimate is refined each round.
+      // the slot-ordered table, the estimate is refined each round.
       for (int round = 0; round < 16; ++round) {
         const std::uint64_t used = used_bytes();
         if (used <= rule.max_bytes) break;
         const auto rows = static_cast<std::uint64_t>(query_int("SELECT count(*) FROM locations"));
-        if (rows == 0) break;
-        const double per_row = static_cast<double>(used) / static_cast<double>(rows);
+        const auto recent =
+            static_cast<std::uint64_t>(query_int("SELECT count(*) FROM recent_locations"));
+        if (rows + recent == 0) break;
+        const double per_row = static_cast<double>(used) / static_cast<double>(rows + recent);
         auto n = static_cast<std::uint64_t>(
                      std::ceil(static_cast<double>(used - rule.max_bytes) / per_row * 1.05)) +
                  1;
-        n = std::min(n, rows);
+        n = std::min(n, rows + recent);
         transaction("apply_retention", [&] {
           // The slots before the one holding the (n+1)-th oldest row (at
           // least the oldest slot, so every round makes progress).
           const std::string slot_of_nth =
               "(SELECT slot FROM locations ORDER BY slot LIMIT 1 OFFSET " + std::to_string(n) + ")";
           const std::string oldest_slot = "(SELECT slot FROM locations ORDER BY slot LIMIT 1)";
+          // The newest slot's rows (recent_locations) go only after all others.
+          if (n > rows) removed += exec_count("DELETE FROM recent_locations");
           removed += exec_count(n >= rows ? std::string("DELETE FROM locations")
                                           : "DELETE FROM locations WHERE slot < max(" +
                                                 slot_of_nth + ", " + oldest_slot + " + 1)");
-          removed += exec_count("DELETE FROM fence_events WHERE event_ns < coalesce(" +
-                                oldest_slot + " * 2000000000, 9223372036854775807)");
+          removed += exec_count("DELETE FROM fence_events WHERE event_ns < coalesce(coalesce(" +
+                                oldest_slot +
+                                ", (SELECT min(slot) FROM recent_locations)) * 2000000000, "
+                                "9223372036854775807)");
         });
         exec("PRAGMA incremental_vacuum", "incremental vacuum");
       }
     }
+    recent_valid_ = false;
     exec("PRAGMA incremental_vacuum", "incremental vacuum");
     exec("PRAGMA wal_checkpoint(TRUNCATE)", "checkpoint");
     return removed;
@@ -482,10 +539,34 @@ class SqliteStore final : public HistoryStore {
 
   void close() {
     if (!db_) return;
-    for (Statement* s : {&insert_location_, &insert_locations_, &insert_tag_, &find_tag_,
-                         &tag_name_, &insert_source_, &find_source_, &source_name_, &insert_event_,
-                         &track_, &time_span_, &at_instant_, &zone_events_, &all_events_,
-                         &put_zone_, &delete_zone_, &zones_, &begin_, &commit_}) {
+    for (Statement* s : {&insert_recent_,
+                         &insert_recents_,
+                         &settle_,
+                         &settled_rows_,
+                         &recent_keys_query_,
+                         &recent_track_,
+                         &data_version_,
+                         &recent_at_instant_,
+                         &begin_read_,
+                         &insert_location_,
+                         &insert_locations_,
+                         &insert_tag_,
+                         &all_tags_,
+                         &tag_name_,
+                         &insert_source_,
+                         &find_source_,
+                         &source_name_,
+                         &insert_event_,
+                         &track_,
+                         &time_span_,
+                         &at_instant_,
+                         &zone_events_,
+                         &all_events_,
+                         &put_zone_,
+                         &delete_zone_,
+                         &zones_,
+                         &begin_,
+                         &commit_}) {
       sqlite3_finalize(s->get());
       *s->out() = nullptr;
     }
@@ -573,13 +654,125 @@ class SqliteStore final : public HistoryStore {
     }
   }
 
-  static std::string insert_sql(std::size_t rows) {
-    std::string sql =
-        "INSERT OR IGNORE INTO locations (slot, tag, event_ns, received_dt, x, y, z, accuracy_m, "
-        "source) VALUES ";
+  static std::string insert_sql(const char* verb, std::size_t rows) {
+    std::string sql = std::string(verb) +
+                      " (slot, tag, event_ns, received_dt, x, y, z, accuracy_m, source) VALUES ";
     for (std::size_t i = 0; i < rows; ++i)
       sql += i ? ",(?,?,?,?,?,?,?,?,?)" : "(?,?,?,?,?,?,?,?,?)";
     return sql;
+  }
+
+  // A tag's settled rows in [from_ns, to_ns]: one seek per slot of the
+  // settled span, each answering in time order (no sort).
+  void settled_track(std::vector<LocationRecord>& out, std::int64_t tag, const std::string& tag_id,
+                     std::int64_t from_ns, std::int64_t to_ns, std::size_t limit) {
+    {
+      sqlite3_stmt* span = time_span_.get();
+      Use use(span);
+      if (!step_row(span, "track") || sqlite3_column_type(span, 0) == SQLITE_NULL) return;
+      // Slots truncate toward zero, so slot 0 spans (-2 s, 2 s).
+      const std::int64_t lo = sqlite3_column_int64(span, 0), hi = sqlite3_column_int64(span, 1);
+      if (lo > 0) from_ns = std::max<std::int64_t>(from_ns, lo * kSlotNs);
+      if (hi < 0) to_ns = std::min<std::int64_t>(to_ns, hi * kSlotNs);
+      if (hi >= 0 && hi < INT64_MAX / kSlotNs - 1)
+        to_ns = std::min<std::int64_t>(to_ns, (hi + 1) * kSlotNs - 1);
+    }
+    sqlite3_stmt* s = track_.get();
+    for (std::int64_t slot = slot_of(from_ns), last = slot_of(to_ns);
+         slot <= last && out.size() < limit; ++slot) {
+      Use use(s);
+      sqlite3_bind_int64(s, 1, slot);
+      sqlite3_bind_int64(s, 2, tag);
+      sqlite3_bind_int64(s, 3, from_ns);
+      sqlite3_bind_int64(s, 4, to_ns);
+      while (out.size() < limit && step_row(s, "track")) {
+        out.push_back(read_location(s, 0));
+        name_record(out.back(), tag_id, sqlite3_column_int64(s, 6));
+      }
+    }
+  }
+
+  // Inside a write transaction: what this connection knows of
+  // recent_locations, read again when another connection has written the
+  // file or a transaction of ours rolled back.
+  void load_recent() {
+    refresh_names();
+    if (recent_valid_) return;
+    recent_keys_.clear();
+    recent_newest_slot_ = INT64_MIN;
+    recent_oldest_slot_ = INT64_MAX;
+    {
+      sqlite3_stmt* s = recent_keys_query_.get();
+      Use use(s);
+      while (step_row(s, "read recent_locations")) {
+        const RecentKey key{sqlite3_column_int64(s, 0), sqlite3_column_int64(s, 1)};
+        recent_keys_.insert(key);
+        recent_newest_slot_ = std::max(recent_newest_slot_, slot_of(key.event_ns));
+        recent_oldest_slot_ = std::min(recent_oldest_slot_, slot_of(key.event_ns));
+      }
+    }
+    sqlite3_stmt* span = time_span_.get();
+    Use use(span);
+    settled_slot_ = step_row(span, "read locations") && sqlite3_column_type(span, 1) != SQLITE_NULL
+                        ? sqlite3_column_int64(span, 1)
+                        : INT64_MIN;
+  }
+
+  // Inside a transaction: after another connection wrote the file, the
+  // numbered names are read again and recent_locations at the next write.
+  void refresh_names() {
+    std::int64_t version = 0;
+    {
+      Use use(data_version_.get());
+      if (step_row(data_version_.get(), "data_version"))
+        version = sqlite3_column_int64(data_version_.get(), 0);
+    }
+    if (names_valid_ && version == data_version_seen_) return;
+    data_version_seen_ = version;
+    recent_valid_ = false;
+    tag_ids_.clear();
+    tag_names_.clear();
+    sqlite3_stmt* s = all_tags_.get();
+    Use use(s);
+    while (step_row(s, "read tags")) {
+      std::string name = column_text(s, 1);
+      tag_names_.emplace(sqlite3_column_int64(s, 0), name);
+      tag_ids_.emplace(std::move(name), sqlite3_column_int64(s, 0));
+    }
+    names_valid_ = true;
+  }
+
+  // Moves the rows of slots before `slot` from recent_locations to
+  // locations, in key order.
+  void settle_before(std::int64_t slot) {
+    for (sqlite3_stmt* s : {settle_.get(), settled_rows_.get()}) {
+      Use use(s);
+      sqlite3_bind_int64(s, 1, slot);
+      step_done(s, "append_locations (settling a slot)");
+    }
+    settled_slot_ = std::max(settled_slot_, slot - 1);
+    std::erase_if(recent_keys_, [&](const RecentKey& k) { return slot_of(k.event_ns) < slot; });
+    recent_oldest_slot_ = recent_keys_.empty() ? INT64_MAX : slot;
+  }
+
+  // Reads of one consistent snapshot (rows move between the two tables).
+  template <typename Body>
+  void read_transaction(const char* what, Body&& body) {
+    if (sqlite3_get_autocommit(db_) == 0) return body();
+    {
+      Use use(begin_read_.get());
+      step_done(begin_read_.get(), what);
+    }
+    try {
+      refresh_names();
+      body();
+      Use use(commit_.get());
+      step_done(commit_.get(), what);
+    } catch (...) {
+      if (sqlite3_get_autocommit(db_) == 0)
+        sqlite3_exec(db_, "ROLLBACK", nullptr, nullptr, nullptr);
+      throw;
+    }
   }
 
   // A file written by the earlier layout (text tag ids in every row) is not
@@ -607,14 +800,13 @@ class SqliteStore final : public HistoryStore {
   // Inside a write transaction: the tag's number, numbering it if new.
   std::int64_t tag_id_for(const std::string& name) {
     if (const auto it = tag_ids_.find(name); it != tag_ids_.end()) return it->second;
-    std::int64_t id = lookup_id(find_tag_.get(), name, nullptr);
-    if (id == 0) {
+    {
       Use use(insert_tag_.get());
       bind_text(insert_tag_.get(), 1, name);
       step_done(insert_tag_.get(), "number a new tag");
-      id = sqlite3_last_insert_rowid(db_);
-      new_tags_.push_back(name);
     }
+    const std::int64_t id = sqlite3_last_insert_rowid(db_);
+    new_tags_.push_back(name);
     tag_ids_.emplace(name, id);
     tag_names_.emplace(id, name);
     return id;
@@ -647,8 +839,8 @@ class SqliteStore final : public HistoryStore {
 
   // Reading: a tag's number, 0 if it was never stored.
   std::int64_t find_tag(const std::string& name) {
-    if (const auto it = tag_ids_.find(name); it != tag_ids_.end()) return it->second;
-    return lookup_id(find_tag_.get(), name, nullptr);
+    const auto it = tag_ids_.find(name);
+    return it == tag_ids_.end() ? 0 : it->second;
   }
 
   const std::string& tag_name(std::int64_t id) {
@@ -701,7 +893,25 @@ class SqliteStore final : public HistoryStore {
 
   std::string path_;
   sqlite3* db_ = nullptr;
-  Statement insert_location_, insert_locations_, insert_tag_, find_tag_, tag_name_, insert_source_,
+  struct RecentKey {
+    std::int64_t tag, event_ns;
+    bool operator==(const RecentKey&) const = default;
+  };
+  struct RecentKeyHash {
+    std::size_t operator()(const RecentKey& k) const {
+      return std::hash<std::int64_t>{}(k.event_ns ^ (k.tag * 0x9e3779b97f4a7c15ll));
+    }
+  };
+  // The keys in recent_locations, its slot span, and the newest slot in
+  // locations (rows of a slot up to it are late and go there directly).
+  std::unordered_set<RecentKey, RecentKeyHash> recent_keys_;
+  std::int64_t recent_newest_slot_ = INT64_MIN, recent_oldest_slot_ = INT64_MAX;
+  std::int64_t settled_slot_ = INT64_MIN;
+  std::int64_t data_version_seen_ = 0;
+  bool recent_valid_ = false, names_valid_ = false;
+  Statement insert_recent_, insert_recents_, settle_, settled_rows_, recent_keys_query_,
+      recent_track_, data_version_, recent_at_instant_, begin_read_;
+  Statement insert_location_, insert_locations_, insert_tag_, all_tags_, tag_name_, insert_source_,
       find_source_, source_name_, insert_event_, track_, time_span_, at_instant_, zone_events_,
       all_events_, put_zone_, delete_zone_, zones_, begin_, commit_;
   // Numbers of tags and sources already in the file (they are never
