@@ -150,7 +150,8 @@ Rate raw_sqlite_rate(const fs::path& path, int tags, double batch_ms, std::uint6
   check(sqlite3_open(path.c_str(), &db), db, "open");
   check(
       sqlite3_exec(db,
-                   "PRAGMA journal_mode=WAL; PRAGMA synchronous=NORMAL; CREATE TABLE plain (tag_id "
+                   "PRAGMA journal_mode=WAL; PRAGMA synchronous=NORMAL; PRAGMA cache_size=-65536; "
+                   "CREATE TABLE plain (tag_id "
                    "TEXT, event_ns INTEGER, received_ns INTEGER, x REAL, y REAL, z REAL, "
                    "accuracy_m REAL, provider_id TEXT, algorithm TEXT)",
                    nullptr, nullptr, nullptr),
@@ -353,11 +354,20 @@ int main(int argc, char** argv) {
         "warehouse stream: {} tags, one update each per {} s ({:.0f} updates/s)\n", tags, kPeriodS,
         tags / kPeriodS);
     if (!no_fences) fence_figures(tags, batch_ms, std::min<std::uint64_t>(updates, 1'000'000));
-    const Rate raw = raw_sqlite_rate(work / "raw.db", tags, batch_ms, updates);
-    std::cout << fmt::format(
-        "{:<11} {:>10.0f} rows/s (plain prepared INSERT, one transaction); per CPU second "
-        "{:.0f}/s\n",
-        "raw SQLite", raw.wall, raw.cpu);
+    // Raw SQLite before and after the store (the machine's load varies);
+    // the ratios use the faster of the two, the harder anchor.
+    auto raw_run = [&](const char* when) {
+      for (const char* suffix : {"", "-wal", "-shm"})
+        fs::remove(work / (std::string("raw.db") + suffix));
+      const Rate r = raw_sqlite_rate(work / "raw.db", tags, batch_ms, updates);
+      std::cout << fmt::format(
+          "{:<11} {:>10.0f} rows/s {}; per CPU second {:.0f}/s (the same records with text tag "
+          "ids, one prepared INSERT per row into a table without index or key, all in one "
+          "transaction, WAL, synchronous=NORMAL, 64 MiB cache as the store)\n",
+          "raw SQLite", r.wall, when, r.cpu);
+      return r;
+    };
+    Rate raw = raw_run("(before the store)");
 
     const fs::path store_path = work / "store.db";
     {
@@ -366,6 +376,8 @@ int main(int argc, char** argv) {
         store->apply_retention({}, 0);  // checkpoints the log into the file
         return sqlite_file_bytes(store_path);
       });
+      const Rate again = raw_run("(after the store)");
+      raw = {std::max(raw.wall, again.wall), std::max(raw.cpu, again.cpu)};
       print("SQLite", f, raw, true);
     }
     std::unique_ptr<landmarc::testing::PgServer> server;

@@ -1,5 +1,6 @@
 // The SQLite history store: answers, duplicates, persistence, retention,
-// and a read-only or full database (clear error, nothing damaged).
+// and a read-only or full database (clear error, nothing damaged), on real
+// file systems mounted for the test (root, as in CI).
 
 #include <gtest/gtest.h>
 #include <sqlite3.h>
@@ -13,6 +14,7 @@
 #include <cstdlib>
 #include <cstring>
 #include <filesystem>
+#include <iostream>
 #include <string>
 
 #include "hub_stream.hpp"
@@ -385,26 +387,81 @@ TEST(SqliteHistoryStore, FullDatabaseGivesAClearErrorAndNoDamage) {
   });
 }
 
-// A real full file system: a 2 MiB tmpfs (needs the right to mount, as root).
+// Mounts a file system for a test and unmounts it however the test ends
+// (before TempDir removes the folder). Mounting needs root, as CI runs:
+// elsewhere the test fails and says so rather than passing without testing.
+class Mount {
+ public:
+  Mount(const std::string& source, const std::string& dir, const char* type, unsigned long flags,
+        const char* data)
+      : dir_(dir) {
+    fs::create_directories(dir);
+    ok_ = mount(source.c_str(), dir.c_str(), type, flags, data) == 0;
+    if (!ok_) error_ = std::strerror(errno);
+  }
+  ~Mount() {
+    if (ok_) umount2(dir_.c_str(), MNT_DETACH);
+  }
+  bool ok() const { return ok_; }
+  std::string why() const {
+    return "cannot mount at " + dir_ + " (" + error_ +
+           "); this test needs root (CI runs as root) and is not skipped";
+  }
+
+ private:
+  std::string dir_, error_;
+  bool ok_ = false;
+};
+
+// A real full file system: a 2 MiB tmpfs.
 TEST(SqliteHistoryStore, FullDiskGivesAClearErrorAndNoDamage) {
   TempDir dir;
   const std::string mnt = dir.file("small");
-  fs::create_directory(mnt);
-  if (mount("tmpfs", mnt.c_str(), "tmpfs", 0, "size=2m") != 0) {
-    GTEST_SKIP() << "cannot mount a tmpfs here (" << std::strerror(errno)
-                 << "); FullDatabaseGivesAClearErrorAndNoDamage covers SQLITE_FULL";
-  }
-  // Unmounted however the test ends (before TempDir removes the folder).
-  struct Unmount {
-    std::string dir;
-    ~Unmount() { umount2(dir.c_str(), MNT_DETACH); }
-  } unmount{mnt};
+  Mount small("tmpfs", mnt, "tmpfs", 0, "size=2m");
+  ASSERT_TRUE(small.ok()) << small.why();
   const std::string path = mnt + "/h.db";
   // Deleting needs log space too, so here room comes from a larger disk.
   fill_until_full(path, path, [&](HistoryStore&) {
     ASSERT_EQ(mount("tmpfs", mnt.c_str(), "tmpfs", MS_REMOUNT, "size=8m"), 0)
         << std::strerror(errno);
   });
+}
+
+// A history on a file system mounted read-only (root ignores file modes, a
+// read-only mount it does not): the store refuses to open, naming the file;
+// the file is untouched and everything stored before is there.
+TEST(SqliteHistoryStore, ReadOnlyMountGivesAClearErrorAndNoDamage) {
+  TempDir dir;
+  const std::string data = dir.file("data"), ro = dir.file("ro");
+  fs::create_directories(data);
+  const std::string path = data + "/h.db";
+  const auto stream = make_stream(50, 1.0, 30.0);
+  std::size_t stored = 0;
+  {
+    auto store = open_history_store(path);
+    for (std::size_t i = 0; i < stream.size(); i += 250)
+      stored += store->append_locations(std::span(stream).subspan(i, 250));
+  }
+  ASSERT_EQ(stored, stream.size());
+  Mount bind(data, ro, nullptr, MS_BIND, nullptr);
+  ASSERT_TRUE(bind.ok()) << bind.why();
+  ASSERT_EQ(mount(nullptr, ro.c_str(), nullptr, MS_REMOUNT | MS_BIND | MS_RDONLY, nullptr), 0)
+      << std::strerror(errno);
+  const std::string ro_path = ro + "/h.db";
+  try {
+    open_history_store(ro_path)->append_locations(stream);
+    FAIL() << "opened and wrote a database on a read-only mount";
+  } catch (const StoreError& e) {
+    std::cerr << "refused as it should be: " << e.what() << "\n";
+    EXPECT_NE(std::string(e.what()).find(ro_path), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("read-only"), std::string::npos) << e.what();
+  }
+  EXPECT_EQ(integrity(path), "ok");
+  auto store = open_history_store(path);
+  std::size_t rows = 0;
+  for (int t = 0; t < 50; ++t)
+    rows += store->track(testing::tag_name(t), INT64_MIN, INT64_MAX, 100000).size();
+  EXPECT_EQ(rows, stored);
 }
 
 TEST(SqliteHistoryStore, OpenErrorsNameTheDatabase) {
