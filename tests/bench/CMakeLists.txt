@@ -75,3 +75,15 @@ add_dependencies(bench_ingest_mqtt landmarc-gateway)
 add_test(NAME bench_ingest_mqtt_smoke
   COMMAND bench_ingest_mqtt --messages 50 --batch 10 --repeats 1)
 set_tests_properties(bench_ingest_mqtt_smoke PROPERTIES LABELS bench TIMEOUT 120)
+
+# The running hub fed the warehouse stream over DDS (docs/hub.md): updates
+# stored per second, read from its /metrics.
+add_executable(hub_stream_publisher hub_stream_publisher.cpp)
+target_link_libraries(hub_stream_publisher PRIVATE landmarc_dds landmarc_warnings)
+add_test(NAME bench_hub_throughput_smoke
+  COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/hub_throughput.py
+          --hub $<TARGET_FILE:landmarc-hub> --publisher $<TARGET_FILE:hub_stream_publisher>
+          --qos ${PROJECT_SOURCE_DIR}/deploy/qos/landmarc_qos.xml
+          --site ${PROJECT_SOURCE_DIR}/deploy/sites/warehouse.json
+          --tags 2000 --updates 5000 --rates 5000 --domain 78)
+set_tests_properties(bench_hub_throughput_smoke PROPERTIES LABELS bench TIMEOUT 120)
