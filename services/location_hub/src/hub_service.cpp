@@ -277,7 +277,9 @@ void HubService::on_location(const LocationEstimate& e) {
     newest_event_ns_ = stamp;
     newest_event_at_ = std::chrono::steady_clock::now();
   }
-  if (pending_.size() >= options_.batch_max) flush();
+  // While the store fails, the tick retries (every --batch-ms): retrying on
+  // every arrival would redo the whole held batch per location.
+  if (pending_.size() >= options_.batch_max && !store_failing_) flush();
 }
 
 void HubService::flush() {
