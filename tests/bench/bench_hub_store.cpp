@@ -26,6 +26,7 @@
 #include <iostream>
 #include <memory>
 #include <numeric>
+#include <queue>
 #include <random>
 #include <vector>
 
@@ -68,7 +69,10 @@ struct Rate {
 };
 
 // The warehouse stream, generated batch by batch (10 M records would not
-// fit in memory comfortably).
+// fit in memory comfortably). Each interval between a tag's reports is the
+// period +-10 % at random, as active tags randomise their beacon interval
+// against collisions: the tags' order changes from round to round, as on a
+// real site (a fixed order would let stores profit from it unrealistically).
 class Stream {
  public:
   Stream(int tags, double batch_ms) : batch_ns_(static_cast<std::int64_t>(batch_ms * 1e6)) {
@@ -76,22 +80,21 @@ class Stream {
     std::uniform_real_distribution<double> ux(0, 300), uy(0, 200);
     const auto period_ns = static_cast<std::int64_t>(kPeriodS * 1e9);
     for (int t = 0; t < tags; ++t) {
-      tags_.push_back({fmt::format("pallet-{:06}", t), ux(rng), uy(rng),
-                       static_cast<std::int64_t>(rng() % static_cast<std::uint64_t>(period_ns))});
+      tags_.push_back({fmt::format("pallet-{:06}", t), ux(rng), uy(rng)});
+      due_.push(
+          {kStartNs + static_cast<std::int64_t>(rng() % static_cast<std::uint64_t>(period_ns)),
+           static_cast<std::size_t>(t)});
     }
-    std::sort(tags_.begin(), tags_.end(),
-              [](const Tag& a, const Tag& b) { return a.phase < b.phase; });
-    period_ns_ = period_ns;
   }
 
   // The next batch_ms of the stream (event time).
   const std::vector<LocationRecord>& next() {
     batch_.clear();
     const std::int64_t end = window_end_ += batch_ns_;
-    while (true) {
-      Tag& t = tags_[cursor_];
-      const std::int64_t ev = kStartNs + round_ * period_ns_ + t.phase;
-      if (ev >= end) break;
+    while (due_.top().first < end) {
+      const auto [ev, i] = due_.top();
+      due_.pop();
+      Tag& t = tags_[i];
       t.x = std::clamp(t.x + step_(rng_), 0.0, 300.0);
       t.y = std::clamp(t.y + step_(rng_), 0.0, 200.0);
       LocationRecord r;
@@ -105,7 +108,7 @@ class Stream {
       r.provider_id = "locator-1";
       r.algorithm = "landmarc";
       batch_.push_back(std::move(r));
-      if (++cursor_ == tags_.size()) cursor_ = 0, ++round_;
+      due_.push({ev + static_cast<std::int64_t>(kPeriodS * 1e9 * jitter_(rng_)), i});
     }
     return batch_;
   }
@@ -117,15 +120,14 @@ class Stream {
   struct Tag {
     std::string id;
     double x, y;
-    std::int64_t phase;
   };
+  using Due = std::pair<std::int64_t, std::size_t>;  // next report, tag
   std::vector<Tag> tags_;
+  std::priority_queue<Due, std::vector<Due>, std::greater<>> due_;
   std::vector<LocationRecord> batch_;
-  std::int64_t batch_ns_, period_ns_ = 0, window_end_ = kStartNs;
-  std::int64_t round_ = 0;
-  std::size_t cursor_ = 0;
+  std::int64_t batch_ns_, window_end_ = kStartNs;
   std::mt19937_64 rng_{7};
-  std::uniform_real_distribution<double> step_{-0.8, 0.8};
+  std::uniform_real_distribution<double> step_{-0.8, 0.8}, jitter_{0.9, 1.1};
 };
 
 void check(int rc, sqlite3* db, const char* what) {
@@ -148,7 +150,8 @@ Rate raw_sqlite_rate(const fs::path& path, int tags, double batch_ms, std::uint6
   check(sqlite3_open(path.c_str(), &db), db, "open");
   check(
       sqlite3_exec(db,
-                   "PRAGMA journal_mode=WAL; PRAGMA synchronous=NORMAL; CREATE TABLE plain (tag_id "
+                   "PRAGMA journal_mode=WAL; PRAGMA synchronous=NORMAL; PRAGMA cache_size=-65536; "
+                   "CREATE TABLE plain (tag_id "
                    "TEXT, event_ns INTEGER, received_ns INTEGER, x REAL, y REAL, z REAL, "
                    "accuracy_m REAL, provider_id TEXT, algorithm TEXT)",
                    nullptr, nullptr, nullptr),
@@ -322,7 +325,7 @@ int main(int argc, char** argv) {
   double batch_ms = 100;
   int queries = 500;
   std::string postgres_url, dir;
-  bool start_postgres = false;
+  bool start_postgres = false, no_fences = false;
   app.add_option("--tags", tags, "tags in the stream")->check(CLI::Range(1, 10'000'000));
   app.add_option("--updates", updates, "updates the store rates are measured on")
       ->check(CLI::PositiveNumber);
@@ -335,6 +338,7 @@ int main(int argc, char** argv) {
   app.add_flag(
       "--start-postgres", start_postgres,
       "also PostgreSQL, on a throwaway server started in a temporary folder (server defaults)");
+  app.add_flag("--no-fences", no_fences, "leave out the fence evaluation figures");
   app.add_option("--dir", dir, "folder for the SQLite files (default: a temporary one)");
   CLI11_PARSE(app, argc, argv);
   rows = std::max(rows, updates);
@@ -349,12 +353,21 @@ int main(int argc, char** argv) {
     std::cout << fmt::format(
         "warehouse stream: {} tags, one update each per {} s ({:.0f} updates/s)\n", tags, kPeriodS,
         tags / kPeriodS);
-    fence_figures(tags, batch_ms, std::min<std::uint64_t>(updates, 1'000'000));
-    const Rate raw = raw_sqlite_rate(work / "raw.db", tags, batch_ms, updates);
-    std::cout << fmt::format(
-        "{:<11} {:>10.0f} rows/s (plain prepared INSERT, one transaction); per CPU second "
-        "{:.0f}/s\n",
-        "raw SQLite", raw.wall, raw.cpu);
+    if (!no_fences) fence_figures(tags, batch_ms, std::min<std::uint64_t>(updates, 1'000'000));
+    // Raw SQLite before and after the store (the machine's load varies);
+    // the ratios use the faster of the two, the harder anchor.
+    auto raw_run = [&](const char* when) {
+      for (const char* suffix : {"", "-wal", "-shm"})
+        fs::remove(work / (std::string("raw.db") + suffix));
+      const Rate r = raw_sqlite_rate(work / "raw.db", tags, batch_ms, updates);
+      std::cout << fmt::format(
+          "{:<11} {:>10.0f} rows/s {}; per CPU second {:.0f}/s (the same records with text tag "
+          "ids, one prepared INSERT per row into a table without index or key, all in one "
+          "transaction, WAL, synchronous=NORMAL, 64 MiB cache as the store)\n",
+          "raw SQLite", r.wall, when, r.cpu);
+      return r;
+    };
+    Rate raw = raw_run("(before the store)");
 
     const fs::path store_path = work / "store.db";
     {
@@ -363,6 +376,8 @@ int main(int argc, char** argv) {
         store->apply_retention({}, 0);  // checkpoints the log into the file
         return sqlite_file_bytes(store_path);
       });
+      const Rate again = raw_run("(after the store)");
+      raw = {std::max(raw.wall, again.wall), std::max(raw.cpu, again.cpu)};
       print("SQLite", f, raw, true);
     }
     std::unique_ptr<landmarc::testing::PgServer> server;
