@@ -67,17 +67,28 @@ void add_hub_options(CLI::App& app, HubOptions& o) {
       ->check(CLI::Range(std::size_t{1}, std::size_t{100'000'000}));
   app.add_option("--mqtt-url", o.mqtt_url,
                  "Also publish locations and fence events as omlox JSON to this MQTT broker, "
-                 "mqtt://HOST[:PORT] (docs/hub.md)");
+                 "mqtt://HOST[:PORT], or mqtts://HOST[:PORT] with --mqtt-ca (docs/hub.md)");
+  app.add_option("--mqtt-ca", o.mqtt_ca,
+                 "mqtts: PEM file of the CA the broker's certificate must chain to")
+      ->check(CLI::ExistingFile);
+  app.add_option("--mqtt-cert", o.mqtt_cert, "mqtts: PEM client certificate, if the broker asks")
+      ->check(CLI::ExistingFile);
+  app.add_option("--mqtt-key", o.mqtt_key, "mqtts: PEM private key of --mqtt-cert")
+      ->check(CLI::ExistingFile);
   app.add_option("--mqtt-prefix", o.mqtt_prefix,
                  "MQTT topic prefix: PREFIX/location_updates/TAG, PREFIX/fence_events/ZONE")
       ->capture_default_str();
   app.add_option("--retention-age", o.retention_age_s,
-                 "Seconds of history kept (0: forever); applied every minute")
+                 "Seconds of history kept (0: forever); applied every --retention-interval")
       ->capture_default_str()
       ->check(cli_checks::NonNegative);
   app.add_option("--retention-bytes", o.retention_bytes,
                  "Largest history store in bytes (0: no bound); the oldest go first")
       ->capture_default_str();
+  app.add_option("--retention-interval", o.retention_interval_s,
+                 "Seconds between two applications of the retention bounds")
+      ->capture_default_str()
+      ->check(cli_checks::Positive);
 }
 
 std::vector<Zone> site_zones(const Site& site) {
@@ -156,7 +167,8 @@ HubService::HubService(const dds::CommonOptions& common, const HubOptions& optio
   if (!options_.mqtt_url.empty()) {
     try {
       mqtt_ = std::make_unique<MqttOut>(
-          MqttOutOptions{options_.mqtt_url, options_.mqtt_prefix, "landmarc-hub-" + common_.id});
+          MqttOutOptions{options_.mqtt_url, options_.mqtt_ca, options_.mqtt_cert, options_.mqtt_key,
+                         options_.mqtt_prefix, "landmarc-hub-" + common_.id});
     } catch (const std::invalid_argument& e) {
       throw dds::ConfigError(e.what());
     }
@@ -195,6 +207,7 @@ HubService::HubService(const dds::CommonOptions& common, const HubOptions& optio
     obs::mirror(m.connections_rejected("body_too_large"), s.bodies_too_large.load());
     obs::mirror(m.connections_rejected("tls_failed"), s.tls_failed.load());
     obs::mirror(m.connections_rejected("ws_not_authorized"), s.ws_refused.load());
+    obs::mirror(m.connections_rejected("origin_not_allowed"), s.ws_origin_refused.load());
     obs::mirror(m.counter("landmarc_hub_ws_messages_total", "WebSocket messages sent"),
                 s.ws_messages_out.load());
     obs::mirror(
@@ -358,7 +371,7 @@ void HubService::tick() {
     }
   }
   if ((options_.retention_age_s > 0 || options_.retention_bytes > 0) &&
-      now - last_retention_ >= std::chrono::minutes(1)) {
+      now - last_retention_ >= std::chrono::duration<double>(options_.retention_interval_s)) {
     last_retention_ = now;
     try {
       const auto removed =

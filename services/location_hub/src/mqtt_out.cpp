@@ -2,6 +2,9 @@
 
 #include <fmt/format.h>
 #include <mosquitto.h>
+#include <openssl/pem.h>
+#include <openssl/ssl.h>
+#include <openssl/x509.h>
 #include <spdlog/spdlog.h>
 
 #include <charconv>
@@ -18,15 +21,34 @@ void init_library() {
   std::call_once(once, [] { mosquitto_lib_init(); });
 }
 
+// At least one PEM certificate in `path`, or why not: libmosquitto would
+// only find out at the first connection attempt.
+void check_pem_certificate(const std::string& flag, const std::string& path) {
+  FILE* f = std::fopen(path.c_str(), "r");
+  if (!f) throw std::invalid_argument(fmt::format("{} {}: cannot open", flag, path));
+  X509* cert = PEM_read_X509(f, nullptr, nullptr, nullptr);
+  std::fclose(f);
+  if (!cert)
+    throw std::invalid_argument(fmt::format("{} {}: no PEM certificate in it", flag, path));
+  X509_free(cert);
+}
+
 }  // namespace
 
 MqttOut::MqttOut(const MqttOutOptions& options) : options_(options) {
   std::string_view rest = options_.url;
-  if (!rest.starts_with("mqtt://"))
-    throw std::invalid_argument(
-        fmt::format("--mqtt-url: '{}' is not mqtt://HOST[:PORT]", options_.url));
-  rest.remove_prefix(7);
-  int port = 1883;
+  const bool tls = rest.starts_with("mqtts://");
+  if (!tls && !rest.starts_with("mqtt://"))
+    throw std::invalid_argument(fmt::format(
+        "--mqtt-url: '{}' is not mqtt://HOST[:PORT] or mqtts://HOST[:PORT]", options_.url));
+  rest.remove_prefix(tls ? 8 : 7);
+  if (!tls && (!options_.ca_file.empty() || !options_.cert_file.empty()))
+    throw std::invalid_argument("--mqtt-ca and --mqtt-cert need an mqtts:// --mqtt-url");
+  if (tls && options_.ca_file.empty())
+    throw std::invalid_argument("--mqtt-url mqtts://...: --mqtt-ca names the broker's CA");
+  if (options_.cert_file.empty() != options_.key_file.empty())
+    throw std::invalid_argument("--mqtt-cert and --mqtt-key go together");
+  int port = tls ? 8883 : 1883;
   if (const auto colon = rest.rfind(':'); colon != std::string_view::npos) {
     const auto digits = rest.substr(colon + 1);
     auto [end, ec] = std::from_chars(digits.data(), digits.data() + digits.size(), port);
@@ -39,9 +61,37 @@ MqttOut::MqttOut(const MqttOutOptions& options) : options_(options) {
   init_library();
   mosq_ = mosquitto_new(options_.client_id.c_str(), true, this);
   if (!mosq_) throw std::runtime_error("mosquitto_new failed");
+  if (tls) {
+    check_pem_certificate("--mqtt-ca", options_.ca_file);
+    if (!options_.cert_file.empty()) check_pem_certificate("--mqtt-cert", options_.cert_file);
+    const int trc =
+        mosquitto_tls_set(mosq_, options_.ca_file.c_str(), nullptr,
+                          options_.cert_file.empty() ? nullptr : options_.cert_file.c_str(),
+                          options_.key_file.empty() ? nullptr : options_.key_file.c_str(), nullptr);
+    // Peer verification and the host name check stay on (no tls_insecure).
+    const int orc = trc == MOSQ_ERR_SUCCESS
+                        ? mosquitto_tls_opts_set(mosq_, SSL_VERIFY_PEER, "tlsv1.2", nullptr)
+                        : trc;
+    if (orc != MOSQ_ERR_SUCCESS) {
+      mosquitto_destroy(mosq_);
+      mosq_ = nullptr;
+      throw std::invalid_argument(
+          fmt::format("--mqtt-ca/--mqtt-cert: {}", mosquitto_strerror(orc)));
+    }
+  }
+  // libmosquitto says why a connection failed (a certificate that does not
+  // verify, a refused handshake) only through its log: errors become
+  // warnings here, at most one per reconnect back-off.
+  mosquitto_log_callback_set(mosq_, [](mosquitto*, void* self, int level, const char* text) {
+    if (level != MOSQ_LOG_ERR || !text) return;
+    auto* out = static_cast<MqttOut*>(self);
+    if (out->log_errors_.fetch_add(1) < 20)
+      spdlog::warn("MQTT output {}: {}", out->options_.url, text);
+  });
   mosquitto_connect_callback_set(mosq_, [](mosquitto*, void* self, int rc) {
     auto* out = static_cast<MqttOut*>(self);
     out->connected_ = rc == 0;
+    if (rc == 0) out->log_errors_ = 0;
     if (rc == 0)
       spdlog::info("MQTT output connected to {}", out->options_.url);
     else

@@ -3,6 +3,7 @@
 #include <fmt/format.h>
 #include <spdlog/spdlog.h>
 
+#include <array>
 #include <boost/asio/co_spawn.hpp>
 #include <boost/asio/detached.hpp>
 #include <boost/asio/io_context.hpp>
@@ -158,6 +159,22 @@ struct HubServer::Impl {
     co_await http::async_write(stream, res, asio::redirect_error(use_awaitable, ec));
   }
 
+  // After an answer sent before the request was read whole (413): stop
+  // sending and read what the client still sends, for a moment, so that
+  // closing with unread data does not reset the connection and destroy the
+  // answer before the client has read it.
+  template <class Stream>
+  awaitable<void> linger(Stream& stream) {
+    beast::error_code ec;
+    auto& socket = beast::get_lowest_layer(stream).socket();
+    socket.shutdown(tcp::socket::shutdown_send, ec);
+    beast::get_lowest_layer(stream).expires_after(std::chrono::seconds(2));
+    std::array<char, 16 * 1024> discard;
+    for (std::size_t total = 0; !ec && total < (std::size_t{4} << 20);)
+      total += co_await beast::get_lowest_layer(stream).async_read_some(
+          asio::buffer(discard), asio::redirect_error(use_awaitable, ec));
+  }
+
   template <class Stream>
   awaitable<void> serve(Stream stream, std::string peer) {
     beast::flat_buffer buffer;
@@ -175,6 +192,7 @@ struct HubServer::Impl {
                      options.max_body_bytes);
         co_await write_simple(stream, 413,
                               fmt::format("request body over {} bytes", options.max_body_bytes));
+        co_await linger(stream);
         co_return;
       }
       if (ec) co_return;  // closed, timed out or malformed
@@ -196,6 +214,17 @@ struct HubServer::Impl {
     std::map<std::string, std::string> query;
     if (!split_target(std::string(req.target()), path, query) || path != "/v2/ws/socket") {
       co_await write_simple(stream, 404, "the WebSocket is at /v2/ws/socket");
+      co_return;
+    }
+    // Browsers send any page's WebSocket to any host (no CORS for
+    // WebSockets): a page of an origin that --cors-origin does not allow
+    // may not read the stream either.
+    if (const auto origin = req[http::field::origin];
+        !origin.empty() && cors_origin(std::string_view(origin.data(), origin.size())).empty()) {
+      counters.ws_origin_refused.fetch_add(1);
+      spdlog::warn("refused a WebSocket from {}: origin '{}' not allowed (--cors-origin) (403)",
+                   peer, escape_for_log(std::string_view(origin.data(), origin.size()), 128));
+      co_await write_simple(stream, 403, "origin not allowed (--cors-origin)");
       co_return;
     }
     bool authorized = !access.reads_need_token;

@@ -13,6 +13,7 @@ const hub = {
   timer: null,
 };
 const HUB_EVENTS_SHOWN = 20;
+const HUB_REFRESH_MS = 5000;
 
 async function hubJson(path) {
   const headers = hub.token ? { Authorization: `Bearer ${hub.token}` } : {};
@@ -113,11 +114,27 @@ function followHub() {
     if (msg.event !== "message") return;
     hub.events = msg.payload.slice().reverse().concat(hub.events).slice(0, 200);
     drawEvents();
+    refreshTrackables().catch(() => {});
   };
   ws.onclose = () => {
     setHubState("hub offline", "pill-bad");
     setTimeout(followHub, 3000);
   };
+}
+
+// Tags first seen after the page loaded join the playback list too.
+async function refreshTrackables() {
+  const trackables = await hubJson("/v2/trackables");
+  const select = document.getElementById("playback-tag");
+  const chosen = select.value;
+  const have = new Set([...select.options].map((o) => o.value));
+  for (const t of trackables) {
+    if (have.has(t.id)) continue;
+    const option = document.createElement("option");
+    option.value = option.textContent = t.id;
+    select.appendChild(option);
+  }
+  if (chosen) select.value = chosen;
 }
 
 async function replay() {
@@ -131,7 +148,12 @@ async function replay() {
                               `?from=${to - minutes * 60}&to=${to}&limit=100000`);
   const g = layer("playback", "estimates");
   g.replaceChildren();
-  if (!track.length) return;
+  g.dataset.tagId = tag;
+  g.dataset.points = String(track.length);
+  if (!track.length) {
+    document.getElementById("playback-time").textContent = `no locations of ${tag} in the last ${minutes} min`;
+    return;
+  }
   const pts = track.map((l) => l.position.coordinates);
   el("polyline", { class: "playback-track", points: pts.map((p) => `${mx(p[0])},${my(p[1])}`).join(" ") }, g);
   const dot = el("circle", { class: "playback-dot", r: (view.markSize || 0.1) * 2 }, g);
@@ -157,17 +179,14 @@ async function replay() {
 async function startHub() {
   while (!document.getElementById("estimates")) await new Promise((r) => setTimeout(r, 200));
   hubPanel();
-  document.getElementById("playback-run").onclick = () => replay().catch(() => {});
+  document.getElementById("playback-run").onclick = () => replay().catch((e) => {
+    document.getElementById("playback-time").textContent = `replay failed: ${e.message}`;
+  });
   for (;;) {
     try {
-      const [fences, trackables] = await Promise.all([hubJson("/v2/fences"), hubJson("/v2/trackables")]);
+      const fences = await hubJson("/v2/fences");
       drawZones(fences);
-      const select = document.getElementById("playback-tag");
-      for (const t of trackables) {
-        const option = document.createElement("option");
-        option.value = option.textContent = t.id;
-        select.appendChild(option);
-      }
+      await refreshTrackables();
       for (const f of fences) hub.events.push(...await hubJson(`/v2/fences/${encodeURIComponent(f.id)}/events?limit=${HUB_EVENTS_SHOWN}`));
       hub.events.sort((a, b) => (b.entry_time || b.exit_time).localeCompare(a.entry_time || a.exit_time));
       drawEvents();
@@ -178,6 +197,12 @@ async function startHub() {
     }
   }
   followHub();
+  // Zones created, changed or deleted over the API, and new tags, show up
+  // within one refresh.
+  setInterval(() => {
+    hubJson("/v2/fences").then(drawZones).catch(() => {});
+    refreshTrackables().catch(() => {});
+  }, HUB_REFRESH_MS);
 }
 
 startHub();

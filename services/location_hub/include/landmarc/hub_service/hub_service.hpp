@@ -33,11 +33,13 @@ struct HubOptions {
   int floor = 0;
   double batch_ms = 100;
   std::size_t batch_max = 5000;
-  std::size_t max_pending = 1'000'000;  // held while the store fails; the oldest go beyond
-  std::string mqtt_url;                 // mqtt://HOST[:PORT]: omlox JSON over MQTT too
+  std::size_t max_pending = 1'000'000;       // held while the store fails; the oldest go beyond
+  std::string mqtt_url;                      // mqtt[s]://HOST[:PORT]: omlox JSON over MQTT too
+  std::string mqtt_ca, mqtt_cert, mqtt_key;  // mqtts: broker CA, optional client certificate
   std::string mqtt_prefix = "landmarc/hub";
   double retention_age_s = 0;
   std::uint64_t retention_bytes = 0;
+  double retention_interval_s = 60;  // how often retention runs
 };
 
 void add_hub_options(CLI::App& app, HubOptions& options);

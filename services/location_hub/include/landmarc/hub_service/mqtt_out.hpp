@@ -14,15 +14,19 @@ struct mosquitto;
 namespace landmarc::hub {
 
 struct MqttOutOptions {
-  std::string url;  // mqtt://HOST[:PORT]
+  std::string url;                  // mqtt://HOST[:PORT] or mqtts://HOST[:PORT] (TLS)
+  std::string ca_file;              // mqtts: PEM CA certificates the broker's must chain to
+  std::string cert_file, key_file;  // mqtts: optional client certificate and key
   std::string prefix = "landmarc/hub";
   std::string client_id;
 };
 
 class MqttOut {
  public:
-  // Throws std::invalid_argument for a bad URL; connects in the background
-  // and reconnects with back-off.
+  // Throws std::invalid_argument for a bad URL or unusable TLS files;
+  // connects in the background and reconnects with back-off. A broker whose
+  // certificate does not chain to the CA, or names another host, is refused
+  // at every attempt, and the reason is logged.
   explicit MqttOut(const MqttOutOptions& options);
   ~MqttOut();
   MqttOut(const MqttOut&) = delete;
@@ -37,6 +41,7 @@ class MqttOut {
   MqttOutOptions options_;
   mosquitto* mosq_ = nullptr;
   std::atomic<bool> connected_{false};
+  std::atomic<std::uint64_t> log_errors_{0};
   std::atomic<std::uint64_t> published_{0}, failed_{0};
 };
 

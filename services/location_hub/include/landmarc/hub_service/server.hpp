@@ -37,6 +37,7 @@ struct ServerCounters {
   std::atomic<std::uint64_t> ws_messages_out{0};
   std::atomic<std::uint64_t> ws_messages_dropped{0};  // a slow client's queue was full
   std::atomic<std::uint64_t> ws_refused{0};           // unauthorised subscriptions
+  std::atomic<std::uint64_t> ws_origin_refused{0};    // upgrades from a foreign page
 };
 
 inline constexpr const char* kTopicLocations = "location_updates";
