@@ -81,7 +81,14 @@ services:
       - ./deploy/security/out/monitor.cert.pem:/etc/landmarc/security/monitor.cert.pem:ro
       - ./deploy/security/out/monitor.key.pem:/etc/landmarc/security/monitor.key.pem:ro
 
-  # The location hub has no identity in the PKI yet: it is left out of this
-  # variant (a profile nothing enables) rather than run unauthenticated.
   hub:
-    profiles: [hub-without-security]
+    environment:
+      FASTRTPS_DEFAULT_PROFILES_FILE: /etc/landmarc/security/profile.xml
+    volumes:
+      - ./deploy/security/out/container-profiles/hub.xml:/etc/landmarc/security/profile.xml:ro
+      - ./deploy/security/out/identity_ca.cert.pem:/etc/landmarc/security/identity_ca.cert.pem:ro
+      - ./deploy/security/out/permissions_ca.cert.pem:/etc/landmarc/security/permissions_ca.cert.pem:ro
+      - ./deploy/security/out/governance.smime:/etc/landmarc/security/governance.smime:ro
+      - ./deploy/security/out/permissions.smime:/etc/landmarc/security/permissions.smime:ro
+      - ./deploy/security/out/hub.cert.pem:/etc/landmarc/security/hub.cert.pem:ro
+      - ./deploy/security/out/hub.key.pem:/etc/landmarc/security/hub.key.pem:ro

@@ -21,7 +21,7 @@ OUT=$HERE/out
 BASE=$HERE/../qos/landmarc_qos.xml
 ORG=LANDMARC
 DAYS=3650
-IDENTITIES="gateway aggregator locator monitor client guest"
+IDENTITIES="gateway aggregator locator monitor hub client guest"
 CONTAINER_PATH=/etc/landmarc/security
 OWNER=""
 

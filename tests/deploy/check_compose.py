@@ -106,7 +106,9 @@ def main():
     if os.path.exists(secure):
         sdoc = config(src, ["docker-compose.yml", "deploy/compose/docker-compose.secure.yml"],
                       ["readers"])
-        for svc in LANDMARC:
+        check(not sdoc.get("services", {}).get("hub", {}).get("profiles"),
+              "secure variant: the hub must start by default")
+        for svc in LANDMARC | {"hub"}:
             spec = sdoc.get("services", {}).get(svc, {})
             env = spec.get("environment", {})
             profile = env.get("FASTRTPS_DEFAULT_PROFILES_FILE", "")

@@ -400,8 +400,6 @@ def cmd_variant(src, variant):
     if variant == "discovery":
         expected = 7
     if variant == "secure":
-        expected = 5  # the hub has no identity in the PKI: left out
-    if variant == "secure":
         pki = os.path.join(src, "deploy/security/out")
         if not os.path.exists(os.path.join(pki, "container-profiles")):
             run([os.path.join(src, "deploy/security/make-pki.sh"), "--owner", "10001"])

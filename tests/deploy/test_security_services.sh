@@ -7,7 +7,9 @@
 # without a certificate, by one certified by another CA (impersonating a
 # gateway) and by a guest (valid certificate, no write permission); none of
 # them may become an estimate, and none of the three may read
-# landmarc/locations. tests/deploy/test_multihost.sh shows the same forgery
+# landmarc/locations. The location hub runs secured too, with its own
+# identity: it must store a location of every tracking tag and none of the
+# forged ones. tests/deploy/test_multihost.sh shows the same forgery
 # succeeding on an unsecured system.
 #
 # Usage: test_security_services.sh SOURCE_DIR BIN_DIR PROBE [SITE]
@@ -57,6 +59,15 @@ if [ -x "$BIN/landmarc-monitor" ]; then
   monitor=$LAST_PID
 fi
 
+hub=""
+HUB_PORT=18081
+if [ -x "$BIN/landmarc-hub" ]; then
+  # shellcheck disable=SC2046
+  start "$NET" 5 hub "$BIN/landmarc-hub" $(svc hub) --id hub --db "$TMP/hub.sqlite" \
+    --http-port "$HUB_PORT"
+  hub=$LAST_PID
+fi
+
 FORGED=FORGED-NOCERT,FORGED-ROGUE,FORGED-GUEST
 start "$NET" 6 forge-nocert "$PROBE" write-readings --profiles "$PLAIN" --gateway-id forger \
   --tags FORGED-NOCERT --reader-id "$READER" --value 1 --follow-time \
@@ -100,6 +111,29 @@ if [ -n "$monitor" ]; then
   check "the secured monitor is running (its permissions allow its topics)" kill -0 "$monitor"
 fi
 check "the secured locator is running" kill -0 "$locator"
+
+# The secured hub, on the client's host, answers its API there: a stored
+# location for every tracking tag, none for a forged one.
+hub_stored() {
+  "$LMNET" exec "$NET" 5 python3 -c 'import json, sys, urllib.request, urllib.error
+port, tags, forged = sys.argv[1], sys.argv[2].split(","), sys.argv[3].split(",")
+def status(tag):
+    try:
+        with urllib.request.urlopen(f"http://127.0.0.1:{port}/v2/trackables/{tag}/location",
+                                    timeout=5) as r:
+            json.load(r)
+            return r.status
+    except urllib.error.HTTPError as e:
+        return e.code
+missing = [t for t in tags if status(t) != 200]
+leaked = [t for t in forged if status(t) != 404]
+print("hub: missing", missing, "forged", leaked)
+sys.exit(1 if missing or leaked else 0)' "$HUB_PORT" "$TAGS" "$FORGED"
+}
+if [ -n "$hub" ]; then
+  check "the secured hub is running (its permissions allow its topics)" kill -0 "$hub"
+  check "the secured hub stored every tracking tag's location, no forged one" hub_stored
+fi
 
 # Not one forged detection even reached the aggregator: it received exactly
 # what the gateway published (a forged one would count, late or not).
