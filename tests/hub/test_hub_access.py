@@ -489,11 +489,14 @@ class AccessTest(unittest.TestCase):
         self.assertRegex(wrong.text(), r"MQTT output mqtts://127\.0\.0\.1:\d+: .*certificate "
                                        r"verify failed")
         self.assertNotIn("MQTT output connected", wrong.text())
+        # Without --mqtt-ca the system's CAs are trusted, and they did not sign it either.
+        system = self.hub("mqtt-system-ca", "--mqtt-url", url)
+        wait_for(lambda: "certificate verify failed" in system.text(), 20,
+                 "the refusal with the system's CAs")
         # Unusable TLS settings stop the hub at start (exit 2), naming the flag.
         base = [HUB, "--site", self.site, "--domain", DOMAIN, "--http-port", "0",
                 "--db", os.path.join(self.dir, "bad-mqtt.sqlite")]
-        for flags, says in ((["--mqtt-url", url], "--mqtt-ca"),
-                            (["--mqtt-url", url, "--mqtt-ca", self.site], "no PEM certificate"),
+        for flags, says in ((["--mqtt-url", url, "--mqtt-ca", self.site], "no PEM certificate"),
                             (["--mqtt-url", f"mqtt://127.0.0.1:{port}", "--mqtt-ca",
                               self.pki["ca"]], "mqtts://"),
                             (["--mqtt-url", url, "--mqtt-ca", self.pki["ca"], "--mqtt-cert",

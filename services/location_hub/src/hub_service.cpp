@@ -67,9 +67,10 @@ void add_hub_options(CLI::App& app, HubOptions& o) {
       ->check(CLI::Range(std::size_t{1}, std::size_t{100'000'000}));
   app.add_option("--mqtt-url", o.mqtt_url,
                  "Also publish locations and fence events as omlox JSON to this MQTT broker, "
-                 "mqtt://HOST[:PORT], or mqtts://HOST[:PORT] with --mqtt-ca (docs/hub.md)");
+                 "mqtt://HOST[:PORT], or mqtts://HOST[:PORT] for TLS (docs/hub.md)");
   app.add_option("--mqtt-ca", o.mqtt_ca,
-                 "mqtts: PEM file of the CA the broker's certificate must chain to")
+                 "mqtts: PEM file of the CA the broker's certificate must chain to "
+                 "(default: the system's CAs)")
       ->check(CLI::ExistingFile);
   app.add_option("--mqtt-cert", o.mqtt_cert, "mqtts: PEM client certificate, if the broker asks")
       ->check(CLI::ExistingFile);

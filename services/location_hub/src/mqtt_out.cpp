@@ -21,6 +21,8 @@ void init_library() {
   std::call_once(once, [] { mosquitto_lib_init(); });
 }
 
+constexpr const char* kSystemCaPath = "/etc/ssl/certs";
+
 // At least one PEM certificate in `path`, or why not: libmosquitto would
 // only find out at the first connection attempt.
 void check_pem_certificate(const std::string& flag, const std::string& path) {
@@ -44,8 +46,6 @@ MqttOut::MqttOut(const MqttOutOptions& options) : options_(options) {
   rest.remove_prefix(tls ? 8 : 7);
   if (!tls && (!options_.ca_file.empty() || !options_.cert_file.empty()))
     throw std::invalid_argument("--mqtt-ca and --mqtt-cert need an mqtts:// --mqtt-url");
-  if (tls && options_.ca_file.empty())
-    throw std::invalid_argument("--mqtt-url mqtts://...: --mqtt-ca names the broker's CA");
   if (options_.cert_file.empty() != options_.key_file.empty())
     throw std::invalid_argument("--mqtt-cert and --mqtt-key go together");
   int port = tls ? 8883 : 1883;
@@ -62,10 +62,12 @@ MqttOut::MqttOut(const MqttOutOptions& options) : options_(options) {
   mosq_ = mosquitto_new(options_.client_id.c_str(), true, this);
   if (!mosq_) throw std::runtime_error("mosquitto_new failed");
   if (tls) {
-    check_pem_certificate("--mqtt-ca", options_.ca_file);
+    // Without --mqtt-ca, the system's CA certificates (Debian's ca-certificates).
+    if (!options_.ca_file.empty()) check_pem_certificate("--mqtt-ca", options_.ca_file);
     if (!options_.cert_file.empty()) check_pem_certificate("--mqtt-cert", options_.cert_file);
     const int trc =
-        mosquitto_tls_set(mosq_, options_.ca_file.c_str(), nullptr,
+        mosquitto_tls_set(mosq_, options_.ca_file.empty() ? nullptr : options_.ca_file.c_str(),
+                          options_.ca_file.empty() ? kSystemCaPath : nullptr,
                           options_.cert_file.empty() ? nullptr : options_.cert_file.c_str(),
                           options_.key_file.empty() ? nullptr : options_.key_file.c_str(), nullptr);
     // Peer verification and the host name check stay on (no tls_insecure).
