@@ -26,7 +26,7 @@ PACKAGES=(
   # process tools used by the integration tests
   procps iproute2 netcat-openbsd
   # deployment: compose file validation, DDS Security PKI
-  docker-compose python3-yaml openssl
+  docker-compose python3-yaml openssl ca-certificates
   # containers: the engine and a local Debian base image (deploy/docker/prepare-engine.sh)
   docker.io debootstrap
   # observability: Prometheus metrics, HTTP server, dashboard tests in headless Chromium

@@ -83,11 +83,11 @@ MqttOut::MqttOut(const MqttOutOptions& options) : options_(options) {
   }
   // libmosquitto says why a connection failed (a certificate that does not
   // verify, a refused handshake) only through its log: errors become
-  // warnings here, at most one per reconnect back-off.
+  // warnings here: the first ten while disconnected, then one in a hundred.
   mosquitto_log_callback_set(mosq_, [](mosquitto*, void* self, int level, const char* text) {
     if (level != MOSQ_LOG_ERR || !text) return;
     auto* out = static_cast<MqttOut*>(self);
-    if (out->log_errors_.fetch_add(1) < 20)
+    if (const auto n = out->log_errors_.fetch_add(1); n < 10 || n % 100 == 0)
       spdlog::warn("MQTT output {}: {}", out->options_.url, text);
   });
   mosquitto_connect_callback_set(mosq_, [](mosquitto*, void* self, int rc) {
