@@ -49,6 +49,31 @@ def metric(port, name):
     return total
 
 
+def stage_table(port):
+    """{stage: (seconds, items)} from landmarc_stage_*_total on localhost:port."""
+    try:
+        text = urllib.request.urlopen(f"http://127.0.0.1:{port}/metrics", timeout=2).read().decode()
+    except OSError:
+        return {}
+    out = {}
+    for line in text.splitlines():
+        m = re.match(r'landmarc_stage_(seconds|items)_total\{.*stage="([a-z_]+)".*\} (\S+)', line)
+        if m:
+            secs, items = out.get(m.group(2), (0.0, 0.0))
+            if m.group(1) == "seconds":
+                secs = float(m.group(3))
+            else:
+                items = float(m.group(3))
+            out[m.group(2)] = (secs, items)
+    return out
+
+
+def exited(pid):
+    """True once the child has exited (a zombie, not yet reaped)."""
+    with open(f"/proc/{pid}/stat") as f:
+        return f.read().rsplit(")", 1)[1].split()[0] == "Z"
+
+
 def stop_line(log):
     with open(log) as f:
         lines = [l for l in f if "stopped:" in l]
@@ -123,6 +148,10 @@ def run_once(args, shards, domain, out):
         rss[name] = usage.ru_maxrss / 1024
         return procs[name][0].returncode
 
+    gw_stages = {}
+    while not exited(procs["gw"][0].pid):
+        gw_stages = stage_table(procs["gw"][1]) or gw_stages
+        time.sleep(0.2)
     if reap("gw") != 0:
         sys.exit(f"pipeline_throughput: the gateway failed, see {out}/gw.log")
     # The locators are done when their estimate counters stop moving.
@@ -132,11 +161,23 @@ def run_once(args, shards, domain, out):
         if now != last:
             last, still_since = now, time.time()
         time.sleep(0.5)
+    stage_times = {name: stage_table(port) for name, (_, port, _) in procs.items() if name != "gw"}
     for name, (p, _, _) in procs.items():
         if name != "gw":
             p.send_signal(signal.SIGTERM)
+    killed = []
     for name, (p, _, log) in procs.items():
         if name != "gw":
+            # Fast DDS can take minutes to tear down a writer holding 100,000
+            # instances while a heartbeat walks them; that is after the
+            # figures, so it is cut short and reported.
+            deadline = time.time() + args.stop_timeout
+            while not exited(p.pid):
+                if time.time() >= deadline:
+                    p.kill()
+                    killed.append(name)
+                    break
+                time.sleep(0.2)
             reap(name)
         log.close()
 
@@ -164,6 +205,7 @@ def run_once(args, shards, domain, out):
         "lost": lost if loc_vectors_ok else float("nan"), "seconds": seconds,
         "rate": published / seconds if seconds > 0 else 0, "agg_rss_mb": agg_rss / 1024,
         "loc_rss_mb": max(loc_rss) / 1024, "rss": rss, "stages": stages(out, last_estimate),
+        "stage_times": dict(stage_times, gw=gw_stages), "killed": killed,
     }
 
 
@@ -192,6 +234,8 @@ def main():
     ap.add_argument("--window", type=float, required=True)
     ap.add_argument("--shards", default="1")
     ap.add_argument("--ddsperf-seconds", type=int, default=10)
+    ap.add_argument("--stop-timeout", type=float, default=30,
+                    help="seconds a service may take to stop after SIGTERM before it is killed")
     ap.add_argument("--monitor", action="store_true",
                     help="run the accuracy monitor too (its memory; it reads readings as well)")
     args = ap.parse_args()
@@ -222,6 +266,13 @@ def main():
                   f"the aggregator has consumed it {st['aggregator_done_s']:.2f} s after the "
                   f"gateway started; the last estimate comes "
                   f"{st['locator_after_aggregator_s']:.2f} s after that", flush=True)
+        for name, table in sorted(r["stage_times"].items()):
+            if table:
+                print(f"  {name} stages (s / items): " + ", ".join(
+                    f"{st} {secs:.3f} / {items:.0f}" for st, (secs, items) in table.items()),
+                    flush=True)
+        if r["killed"]:
+            print(f"  killed after {args.stop_timeout:.0f} s of teardown: {', '.join(r['killed'])}")
     perf = ddsperf(args.ddsperf_seconds) if args.ddsperf_seconds > 0 else None
     if perf:
         print(f"ddsperf (Cyclone DDS), 64-byte samples, one publisher to one subscriber: "
@@ -229,6 +280,8 @@ def main():
         for r in results:
             print(f"  {r['shards']} shard(s): our detections/s = {r['rate'] / perf:.2f} x "
                   f"ddsperf's 64-byte samples/s")
+    print(f"load average {' '.join(f'{x:.1f}' for x in os.getloadavg())} (1, 5, 15 min) "
+          f"on {os.cpu_count()} cores")
     print(f"logs in {out}")
     return 0 if all(r["lost"] == 0 for r in results) else 1
 

@@ -143,6 +143,37 @@ TEST(TumblingWindows, MatchesTheOfflineWindowsAndCountsLateReadings) {
   }
 }
 
+TEST(TumblingWindows, ReusedWindowStorageGivesTheOfflineBitsOverManyWindows) {
+  // Two windows open at a time (grace), tags in any order and reused
+  // storage of closed windows: still the offline means, bit for bit.
+  std::vector<Reading> readings;
+  std::uint64_t x = 12345;
+  auto next = [&x] { return x = x * 6364136223846793005ull + 1442695040888963407ull; };
+  for (int i = 0; i < 4000; ++i) {
+    const double t = i * 0.0025 + static_cast<double>(next() >> 40) * 1e-9;
+    readings.push_back({t, static_cast<std::uint32_t>(next() % 3),
+                        static_cast<std::uint32_t>(next() % 50),
+                        -40.0 - static_cast<double>(next() % 1000) / 7.0});
+  }
+  std::stable_sort(readings.begin(), readings.end(),
+                   [](const Reading& a, const Reading& b) { return a.time_s < b.time_s; });
+  aggregator::TumblingWindows tw(3, -110, 0.5, 0.3);
+  std::vector<WindowSignals> online;
+  for (const auto& r : readings) {
+    ASSERT_TRUE(tw.add(r.tag, r.reader, r.value, r.time_s));
+    for (auto& w : tw.close()) online.push_back(std::move(w));
+  }
+  for (auto& w : tw.close(true)) online.push_back(std::move(w));
+  const auto offline = window_signals(readings, 3, -110, 0.5);
+  ASSERT_EQ(online.size(), offline.size());
+  ASSERT_GT(online.size(), 10u);
+  for (std::size_t i = 0; i < online.size(); ++i) {
+    EXPECT_EQ(online[i].index, offline[i].index);
+    EXPECT_EQ(online[i].tags, offline[i].tags);
+    EXPECT_EQ(online[i].vectors, offline[i].vectors);
+  }
+}
+
 TEST(TumblingWindows, TimesWithoutAWindowNumberAreRejectedAndCounted) {
   aggregator::TumblingWindows tw(1, 9, 1.0, 0.0);
   EXPECT_TRUE(tw.add(0, 0, 2, 0.5));

@@ -49,9 +49,8 @@ void add_aggregator_options(CLI::App& app, AggregatorOptions& o) {
 double default_window_s(const Site& site) {
   if (site.signal != SignalKind::PowerLevel) return 60;
   const double dwell = site.simulation.has_range_dwell_s() ? site.simulation.range_dwell_s() : 30.0;
-  const int ranges = site.simulation.range_thresholds_dbm_size()
-                         ? site.simulation.range_thresholds_dbm_size()
-                         : 8;
+  const int ranges =
+      site.simulation.range_thresholds_dbm_size() ? site.simulation.range_thresholds_dbm_size() : 8;
   return dwell * ranges;
 }
 
@@ -95,6 +94,7 @@ Aggregator::Aggregator(const dds::CommonOptions& common, const AggregatorOptions
   });
   host_->observer().watch_output("signals samples out",
                                  [this] { return counters_.signals_out.load(); });
+  stages_ = std::make_unique<obs::StageMetrics>(host_->observer().metrics());
   host_->observer().on_scrape([this](obs::ServiceMetrics& m) {
     obs::mirror(m.detections_in(), counters_.detections_in.load());
     obs::mirror(m.detections_out(), counters_.detections_used.load());
@@ -105,6 +105,13 @@ Aggregator::Aggregator(const dds::CommonOptions& common, const AggregatorOptions
     m.set_matched(std::string(dds::kReadings.topic), "reader", readings_.matched());
     m.set_matched(std::string(dds::kCalibration.topic), "writer", calibration_writer_.matched());
     m.set_matched(std::string(dds::kSignals.topic), "writer", signals_writer_.matched());
+    stages_->mirror("receive", counters_.stage_receive);
+    stages_->mirror("accumulate", counters_.stage_accumulate);
+    stages_->mirror("window_close", counters_.stage_window_close);
+    stages_->mirror("calibration_publish", counters_.stage_calibration_publish);
+    stages_->mirror("signals_publish", counters_.stage_signals_publish);
+    m.queue_depth("open_windows").Set(static_cast<double>(open_windows_.load()));
+    m.queue_depth("readings_unread").Set(static_cast<double>(readings_unread_.load()));
   });
   snapshot_.aggregator_id(common_.id);
   for (const auto& r : site_.readers) snapshot_.reader_ids().push_back(r.id);
@@ -150,6 +157,11 @@ void Aggregator::on_batch(const bus::ReadingBatch& batch) {
   }
   counters_.detections_in.fetch_add(ds.size(), std::memory_order_relaxed);
   std::uint64_t used = 0;
+  std::optional<obs::StageTimer> accumulating(std::in_place, counters_.stage_accumulate, ds.size());
+  // A reader's detections of one beacon come together: most detections are
+  // of the previous one's tag, which then needs no hash lookup.
+  std::string_view last_tag_id;
+  std::uint32_t last_tag = 0;
   for (const auto& d : ds) {
     const auto reader =
         site_.reader_index(std::string_view(d.reader_id().c_str(), d.reader_id().size()));
@@ -164,7 +176,12 @@ void Aggregator::on_batch(const bus::ReadingBatch& batch) {
                      d.time_s(), options_.window_s);
       continue;
     }
-    const auto tag = tags_.intern(std::string_view(d.tag_id().c_str(), d.tag_id().size()));
+    const std::string_view tag_id(d.tag_id().c_str(), d.tag_id().size());
+    if (last_tag_id.data() == nullptr || tag_id != last_tag_id) {
+      last_tag = tags_.intern(tag_id);
+      last_tag_id = tag_id;
+    }
+    const auto tag = last_tag;
     if (tumbling_) {
       if (tumbling_->add(tag, *reader, d.value(), d.time_s()))
         ++used;
@@ -185,6 +202,7 @@ void Aggregator::on_batch(const bus::ReadingBatch& batch) {
     }
   }
   counters_.detections_used.fetch_add(used, std::memory_order_relaxed);
+  accumulating.reset();
   if (tumbling_) {
     if (counters_.late.load() && counters_.late.load() == used + counters_.late.load())
       spdlog::debug("batch entirely late");
@@ -203,14 +221,24 @@ void Aggregator::on_batch(const bus::ReadingBatch& batch) {
 }
 
 void Aggregator::close_windows(bool everything) {
-  for (auto& w : tumbling_->close(everything)) {
+  std::optional<obs::StageTimer> closing(std::in_place, counters_.stage_window_close);
+  auto closed = tumbling_->close(everything);
+  closing->set_items(closed.size());
+  closing.reset();
+  open_windows_.store(tumbling_->open_windows(), std::memory_order_relaxed);
+  for (auto& w : closed) {
     counters_.windows_closed.fetch_add(1, std::memory_order_relaxed);
     // Only a window seen whole is published; its readings still update the
     // table, as they would in a peer that saw them all.
     const bool whole = trust_.whole(w.index);
     if (!whole) counters_.windows_withheld.fetch_add(1, std::memory_order_relaxed);
     // CONTRACT 5.3: the window's reference tags update the calibration first.
-    if (calibration_.update(w) > 0) {
+    std::size_t changed = 0;
+    {
+      obs::StageTimer updating(counters_.stage_window_close);
+      changed = calibration_.update(w);
+    }
+    if (changed > 0) {
       epoch_ = window_epoch(w.index);
       if (whole) publish_snapshot(w.start_s);
     }
@@ -218,6 +246,7 @@ void Aggregator::close_windows(bool everything) {
     while (first < w.tags.size() && tags_.is_reference(w.tags[first])) ++first;
     if (whole && calibration_.heard_count() > 0 && first < w.tags.size()) {
       const std::size_t tracking = w.tags.size() - first;
+      obs::StageTimer publishing(counters_.stage_signals_publish, tracking);
       const std::size_t per = tags_per_chunk(tracking, options_.tags_per_sample);
       const std::size_t chunks = (tracking + per - 1) / per;
       signals_.window_index(w.index);
@@ -259,6 +288,7 @@ bool Aggregator::write_signals(const std::string& what) {
 }
 
 void Aggregator::publish_snapshot(double time_s) {
+  obs::StageTimer publishing(counters_.stage_calibration_publish, 1);
   snapshot_.epoch(epoch_);
   snapshot_.time_s(time_s);
   auto& refs = snapshot_.references();
@@ -324,6 +354,7 @@ void Aggregator::publish_sliding(std::uint64_t ingest_ns) {
 
 void Aggregator::tick() {
   last_tick_ns_ = dds::monotonic_ns();
+  readings_unread_.store(readings_.get()->get_unread_count(), std::memory_order_relaxed);
   // A snapshot held back by the sliding rate limit goes out when due.
   if (sliding_ && calibration_dirty_) publish_sliding(pending_ingest_ns_);
   host_->health().maybe_publish(
@@ -338,7 +369,13 @@ void Aggregator::tick() {
 
 int Aggregator::run(dds::StopSource& stop) {
   host_->on_data(readings_.get(), [this] {
-    readings_.drain([this](const bus::ReadingBatch& b, const auto&) { on_batch(b); });
+    // receive: the time in the reader between two batches handled.
+    auto mark = std::chrono::steady_clock::now();
+    readings_.drain([this, &mark](const bus::ReadingBatch& b, const auto&) {
+      counters_.stage_receive.add(std::chrono::steady_clock::now() - mark, b.detections().size());
+      on_batch(b);
+      mark = std::chrono::steady_clock::now();
+    });
   });
   spdlog::info("aggregating site '{}' in {} windows of {} s (grace {} s) on domain {}, run {}{}",
                site_.name, options_.mode, options_.window_s, options_.grace_s, common_.domain,

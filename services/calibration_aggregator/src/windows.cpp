@@ -23,9 +23,50 @@ bool TumblingWindows::add(std::uint32_t tag, std::uint32_t reader, double value,
   }
   newest_ = std::max(newest_, time_s);
   auto it = open_.find(j);
-  if (it == open_.end()) it = open_.emplace(j, SignalAccumulator(readers_, missing_)).first;
-  it->second.add(tag, reader, value);
+  if (it == open_.end()) {
+    Cells cells;
+    if (!spare_.empty()) {
+      cells = std::move(spare_.back());
+      spare_.pop_back();
+    }
+    it = open_.emplace(j, std::move(cells)).first;
+  }
+  it->second.add(tag, reader, value, readers_);
   return true;
+}
+
+void TumblingWindows::Cells::add(std::uint32_t tag, std::uint32_t reader, double value,
+                                 std::size_t readers) {
+  if (tag >= slot_of_.size()) slot_of_.resize(std::max<std::size_t>(tag + 1, slot_of_.size() * 2));
+  auto& slot = slot_of_[tag];
+  if (slot == 0) {
+    tags_.push_back(tag);
+    slot = static_cast<std::uint32_t>(tags_.size());
+    cells_.resize(cells_.size() + readers);
+  }
+  Cell& c = cells_[(slot - 1) * readers + reader];
+  c.sum += value;
+  ++c.count;
+}
+
+WindowSignals TumblingWindows::Cells::take(std::int64_t index, double start_s, std::size_t readers,
+                                           double missing) {
+  WindowSignals w;
+  w.index = index;
+  w.start_s = start_s;
+  w.tags = tags_;
+  std::sort(w.tags.begin(), w.tags.end());
+  w.vectors.resize(static_cast<Eigen::Index>(readers), static_cast<Eigen::Index>(w.tags.size()));
+  for (std::size_t c = 0; c < w.tags.size(); ++c) {
+    const Cell* cell = &cells_[(slot_of_[w.tags[c]] - 1) * readers];
+    double* out = w.vectors.col(static_cast<Eigen::Index>(c)).data();
+    for (std::size_t r = 0; r < readers; ++r)
+      out[r] = cell[r].count ? cell[r].sum / cell[r].count : missing;
+  }
+  for (auto t : tags_) slot_of_[t] = 0;
+  tags_.clear();
+  cells_.clear();
+  return w;
 }
 
 std::vector<WindowSignals> TumblingWindows::close(bool everything) {
@@ -35,7 +76,8 @@ std::vector<WindowSignals> TumblingWindows::close(bool everything) {
     auto it = open_.begin();
     const std::int64_t j = it->first;
     if (!everything && static_cast<double>(j + 1) * window_ > mark) break;
-    out.push_back(it->second.take(j, static_cast<double>(j) * window_));
+    out.push_back(it->second.take(j, static_cast<double>(j) * window_, readers_, missing_));
+    if (spare_.size() < 2) spare_.push_back(std::move(it->second));
     open_.erase(it);
     any_closed_ = true;
     last_closed_ = j;

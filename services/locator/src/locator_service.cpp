@@ -125,6 +125,7 @@ LocatorService::LocatorService(const dds::CommonOptions& common, const LocatorOp
   });
   host_->observer().watch_output("estimates out",
                                  [this] { return counters_.estimates_out.load(); });
+  stages_ = std::make_unique<obs::StageMetrics>(host_->observer().metrics());
   host_->observer().on_scrape([this](obs::ServiceMetrics& m) {
     obs::mirror(m.detections_in(), counters_.vectors_in.load());
     obs::mirror(m.detections_rejected("no_calibration"),
@@ -132,6 +133,11 @@ LocatorService::LocatorService(const dds::CommonOptions& common, const LocatorOp
     obs::mirror(m.detections_rejected("other_shard"), counters_.vectors_other_shard.load());
     obs::mirror(m.detections_rejected("snapshot_rejected"), counters_.snapshots_rejected.load());
     m.set_matched(std::string(dds::kSignals.topic), "reader", signals_.matched());
+    stages_->mirror("queue_wait", counters_.stage_queue_wait);
+    stages_->mirror("calibrate", counters_.stage_calibrate);
+    stages_->mirror("locate", counters_.stage_locate);
+    stages_->mirror("publish", counters_.stage_publish);
+    m.queue_depth("signals_unread").Set(static_cast<double>(signals_unread_.load()));
     m.set_matched(std::string(dds::kCalibration.topic), "reader", snapshots_.matched());
     fdds::PublicationMatchedStatus matched;
     auto* writer = shared_locations_.load(std::memory_order_acquire);
@@ -197,6 +203,7 @@ std::optional<ReferenceSet> reference_set_of(const Site& site, const bus::Calibr
 
 void LocatorService::on_snapshot(const bus::CalibrationSnapshot& s) {
   counters_.snapshots_in.fetch_add(1, std::memory_order_relaxed);
+  std::optional<obs::StageTimer> calibrating(std::in_place, counters_.stage_calibrate, 1);
   std::string error;
   auto refs = reference_set_of(site_, s, error);
   if (!refs) {
@@ -208,8 +215,9 @@ void LocatorService::on_snapshot(const bus::CalibrationSnapshot& s) {
     spdlog::info("calibration from aggregator run {} ('{}'), epoch {}", s.incarnation(),
                  escape_for_log(s.aggregator_id().to_string()), s.epoch());
   calibrations_.add(s.incarnation(), s.epoch(), algorithm_->calibrate(std::move(*refs)));
+  calibrating.reset();
   // Windows that waited for this epoch can go now.
-  while (!pending_.empty() && try_locate(pending_.front().signals, false)) pending_.pop_front();
+  while (!pending_.empty() && try_locate(pending_.front().signals, false)) pop_pending();
 }
 
 void LocatorService::on_signals(const bus::TrackingSignals& s) {
@@ -268,7 +276,7 @@ void LocatorService::locate_when_calibrated(const bus::TrackingSignals& s) {
     pending_.push_back({s, std::chrono::steady_clock::now()});
     if (pending_.size() > 4096) {
       try_locate(pending_.front().signals, true);
-      pending_.pop_front();
+      pop_pending();
     }
   }
 }
@@ -337,7 +345,11 @@ void LocatorService::locate(const bus::TrackingSignals& s,
     ids.push_back({std::string_view(id.c_str(), id.size()), s.tags()[c].time_s()});
   }
   std::vector<algorithms::Fix> out(mine.size());
-  algorithm_->locate(calibration, vectors, ids, out);
+  {
+    obs::StageTimer locating(counters_.stage_locate, mine.size());
+    algorithm_->locate(calibration, vectors, ids, out);
+  }
+  obs::StageTimer publishing(counters_.stage_publish, mine.size());
   std::size_t written = 0;
   for (std::size_t i = 0; i < mine.size(); ++i) {
     const auto& t = s.tags()[mine[i]];
@@ -372,6 +384,13 @@ void LocatorService::locate(const bus::TrackingSignals& s,
           static_cast<std::uint32_t>(std::min<std::uint64_t>(us, UINT32_MAX)));
     host_->observer().metrics().estimate_latency().Observe(static_cast<double>(us) / 1e6);
   }
+}
+
+void LocatorService::pop_pending() {
+  const auto& p = pending_.front();
+  counters_.stage_queue_wait.add(std::chrono::steady_clock::now() - p.since,
+                                 p.signals.tags().size());
+  pending_.pop_front();
 }
 
 bool LocatorService::serves(const eprosima::fastrtps::fixed_string<64>& tag_id) const {
@@ -449,6 +468,7 @@ void LocatorService::tick() {
       .metrics()
       .queue_depth("pending_windows")
       .Set(static_cast<double>(pending_.size()));
+  signals_unread_.store(signals_.get()->get_unread_count(), std::memory_order_relaxed);
   const auto now = std::chrono::steady_clock::now();
   const auto limit = std::chrono::duration<double>(options_.wait_calibration_s);
   while (!pending_.empty() && now - pending_.front().since > limit) {
@@ -456,7 +476,7 @@ void LocatorService::tick() {
                  pending_.front().signals.window_index(), options_.wait_calibration_s,
                  pending_.front().signals.calibration_epoch());
     try_locate(pending_.front().signals, true);
-    pending_.pop_front();
+    pop_pending();
   }
   host_->health().maybe_publish(
       counters_.estimates_out.load(),
@@ -486,7 +506,7 @@ int LocatorService::run(dds::StopSource& stop) {
   signals_.drain([this](const bus::TrackingSignals& s, const auto&) { on_signals(s); });
   while (!pending_.empty()) {
     try_locate(pending_.front().signals, true);
-    pending_.pop_front();
+    pop_pending();
   }
   if (!held_.empty())
     spdlog::warn("stopped while joining: {} held signals samples not published", held_.size());

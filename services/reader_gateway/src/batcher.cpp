@@ -48,13 +48,16 @@ bool Batcher::flush(dds::StopSource* stop, bool end_of_stream) {
   if (batch_.detections().empty() && !end_of_stream) return true;
   batch_.sequence_number(++sequence_);
   batch_.end_of_stream(end_of_stream);
+  const auto n = batch_.detections().size();
+  const auto publish_from = Clock::now();
+  if (n) counters_.stage_batch.add(publish_from - first_at_, n);
   if (batch_.detections().empty()) batch_.ingest_ns(dds::monotonic_ns());
+  obs::StageTimer publishing(counters_.stage_publish, n);
   bool ok = writer_.write(batch_);
   while (!ok && stop && !stop->stop_requested()) {
     counters_.write_failures.fetch_add(1, std::memory_order_relaxed);
     ok = writer_.write(batch_);
   }
-  const auto n = batch_.detections().size();
   if (ok) {
     counters_.detections_out.fetch_add(n, std::memory_order_relaxed);
     counters_.batches_out.fetch_add(1, std::memory_order_relaxed);

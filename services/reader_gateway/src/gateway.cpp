@@ -206,6 +206,7 @@ Gateway::Gateway(const dds::CommonOptions& common, const GatewayOptions& options
     return obs::Health{true, fmt::format("{} detections out", counters_.detections_out.load())};
   });
   auto& observer = host_->observer();
+  stages_ = std::make_unique<obs::StageMetrics>(observer.metrics());
   observer.watch_output("detections out", [this] { return counters_.detections_out.load(); });
   observer.on_scrape([this](obs::ServiceMetrics& m) {
     obs::mirror(m.detections_in(), counters_.detections_in.load());
@@ -225,6 +226,9 @@ Gateway::Gateway(const dds::CommonOptions& common, const GatewayOptions& options
     // connections_open already goes down on close.
     m.queue_depth("connections").Set(static_cast<double>(counters_.connections_open.load()));
     m.set_matched(std::string(dds::kReadings.topic), "writer", batcher_->writer().matched());
+    stages_->mirror("decode", counters_.stage_decode);
+    stages_->mirror("batch", counters_.stage_batch);
+    stages_->mirror("publish", counters_.stage_publish);
   });
 }
 

@@ -3,6 +3,7 @@
 #include <spdlog/spdlog.h>
 
 #include <algorithm>
+#include <optional>
 #include <thread>
 
 #include "batcher.hpp"
@@ -25,6 +26,7 @@ class ReplaySource final : public Source {
     using Clock = std::chrono::steady_clock;
     const auto& o = c_.options;
     TagTable tags(c_.site);
+    std::optional<obs::StageTimer> decoding(std::in_place, c_.counters.stage_decode);
     auto file = read_readings(o.readings, c_.site, tags);
     if (file.rejected.total()) spdlog::warn("{}: {}", o.readings, file.rejected.summary());
     const auto unknown = file.rejected.of(RejectReason::UnknownReader);
@@ -35,6 +37,8 @@ class ReplaySource final : public Source {
     // in; equal times keep file order.
     std::stable_sort(rows.begin(), rows.end(),
                      [](const Reading& a, const Reading& b) { return a.time_s < b.time_s; });
+    decoding->set_items(rows.size());
+    decoding.reset();
     spdlog::info("replaying {} detections from {} at {}", rows.size(), o.readings,
                  o.rate > 0      ? fmt::format("{} detections/s", o.rate)
                  : c_.speed == 0 ? std::string("maximum speed")

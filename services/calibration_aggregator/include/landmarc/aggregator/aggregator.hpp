@@ -17,6 +17,7 @@
 #include "landmarc/dds/service.hpp"
 #include "landmarc/dds/service_host.hpp"
 #include "landmarc/observability/service_observer.hpp"
+#include "landmarc/observability/stage_metrics.hpp"
 #include "landmarc/site.hpp"
 #include "landmarc/tag_table.hpp"
 #include "landmarc_internalPubSubTypes.h"
@@ -26,7 +27,7 @@ namespace landmarc::aggregator {
 struct AggregatorOptions {
   obs::HttpOptions http;          // /metrics and /healthz (docs/observability.md)
   std::string mode = "tumbling";  // tumbling | sliding
-  double window_s = 0;  // 0: default_window_s(site)
+  double window_s = 0;            // 0: default_window_s(site)
   double grace_s = 0;
   double calibration_period_ms = 100;  // sliding: at most one snapshot per period
   std::size_t tags_per_sample = 512;   // tracking-tag vectors per signals sample (chunking)
@@ -61,6 +62,13 @@ struct AggregatorCounters {
   std::atomic<std::uint64_t> tag_vectors_out{0};
   std::atomic<std::uint64_t> ends_of_stream{0};
   std::atomic<std::uint64_t> windows_withheld{0};  // not seen whole (joined late, batches lost)
+  // Stages (landmarc_stage_*_total, docs/observability.md): receive = taking
+  // a batch from DDS (deserialising, copying); accumulate = adding its
+  // detections to their windows; window_close = closing windows into mean
+  // vectors and updating the calibration table; calibration_publish and
+  // signals_publish = building and writing those samples.
+  obs::StageCounter stage_receive, stage_accumulate, stage_window_close, stage_calibration_publish,
+      stage_signals_publish;
 };
 
 class Aggregator {
@@ -106,8 +114,11 @@ class Aggregator {
   bus::TrackingSignals signals_;
   std::uint64_t signals_sequence_ = 0;  // sliding: per run, one per sample
   WindowTrust trust_;
-  std::uint64_t first_batch_wall_ns_ = 0;  // for throughput figures (stop line)
+  std::atomic<std::uint64_t> open_windows_{0};     // queue depths for /metrics
+  std::atomic<std::uint64_t> readings_unread_{0};  // batches waiting in the reader
+  std::uint64_t first_batch_wall_ns_ = 0;          // for throughput figures (stop line)
   AggregatorCounters counters_;
+  std::unique_ptr<obs::StageMetrics> stages_;  // families in host_'s registry
   // Last: destroyed first, so HTTP stops before anything it reads goes.
   std::unique_ptr<dds::ServiceHost> host_;
 };

@@ -41,10 +41,28 @@ class TumblingWindows {
   double missing_;
   double window_;
   double grace_;
+  // One open window's sums per (tag, reader), indexed directly by the
+  // TagTable index (no hash lookup per reading); the means are those of
+  // SignalAccumulator, summed in the same order, so the same bits.
+  class Cells {
+   public:
+    void add(std::uint32_t tag, std::uint32_t reader, double value, std::size_t readers);
+    WindowSignals take(std::int64_t index, double start_s, std::size_t readers, double missing);
+
+   private:
+    struct Cell {
+      double sum = 0;
+      std::uint32_t count = 0;
+    };
+    std::vector<std::uint32_t> slot_of_;  // tag -> slot + 1; 0: not in this window
+    std::vector<std::uint32_t> tags_;     // tag of each slot, in arrival order
+    std::vector<Cell> cells_;             // slot * readers + reader
+  };
   double newest_ = -1e300;
   bool any_closed_ = false;
   std::int64_t last_closed_ = 0;
-  std::map<std::int64_t, SignalAccumulator> open_;
+  std::map<std::int64_t, Cells> open_;
+  std::vector<Cells> spare_;  // closed windows' storage, reused (capacity kept)
   std::uint64_t late_ = 0;
   std::uint64_t out_of_range_ = 0;
 };

@@ -23,6 +23,7 @@
 #include "landmarc/locator_service/seen_samples.hpp"
 #include "landmarc/locator_service/swap_protocol.hpp"
 #include "landmarc/observability/service_observer.hpp"
+#include "landmarc/observability/stage_metrics.hpp"
 #include "landmarc/site.hpp"
 #include "landmarc/worker_pool.hpp"
 #include "landmarcPubSubTypes.h"
@@ -64,6 +65,10 @@ struct LocatorCounters {
   std::atomic<std::uint64_t> sequence_gaps{0};        // signals samples that never arrived
   std::atomic<std::uint64_t> duplicate_samples{0};    // already used (hot-standby aggregators)
   std::atomic<std::uint64_t> write_failures{0};  // estimates the writer refused (not counted out)
+  // Stages (landmarc_stage_*_total, docs/observability.md): queue_wait = a
+  // window waiting for its calibration epoch; calibrate = building the
+  // reference set of a snapshot; locate = the estimates; publish = writing them.
+  obs::StageCounter stage_queue_wait, stage_calibrate, stage_locate, stage_publish;
 };
 
 // The reference set a snapshot describes, in site order (ties go to the
@@ -98,6 +103,7 @@ class LocatorService {
   void send_handover(const swap::Outgoing& message);
   void handover_tick();
   bool serves(const eprosima::fastrtps::fixed_string<64>& tag_id) const;
+  void pop_pending();  // the front of pending_, its wait counted
   // Locates now if the calibration is at hand; false to retry later.
   bool try_locate(const bus::TrackingSignals& s, bool force);
   void locate(const bus::TrackingSignals& s, const algorithms::Calibration& calibration);
@@ -142,6 +148,8 @@ class LocatorService {
   LocationEstimate estimate_;
   std::vector<std::uint32_t> latency_samples_us_;
   std::atomic<std::uint64_t> last_tick_ns_{0};
+  std::atomic<std::uint64_t> signals_unread_{0};  // samples waiting in the signals reader
+  std::unique_ptr<obs::StageMetrics> stages_;     // families in host_'s registry
   // Last: destroyed first, so HTTP stops before anything it reads goes.
   std::unique_ptr<dds::ServiceHost> host_;
 };

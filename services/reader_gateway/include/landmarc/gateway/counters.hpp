@@ -7,6 +7,7 @@
 #include <string_view>
 
 #include "landmarc/gateway/ingest.hpp"
+#include "landmarc/observability/stage_metrics.hpp"
 
 namespace landmarc::gateway {
 
@@ -35,6 +36,10 @@ struct GatewayCounters {
   std::atomic<std::uint64_t> connections_open{0};
   std::atomic<std::uint64_t> connections_closed{0};
   std::array<std::atomic<std::uint64_t>, static_cast<std::size_t>(Refusal::kCount)> refused{};
+  // Stages (landmarc_stage_*_total): decode = the replay's CSV parse and
+  // event-time sort; batch = a batch's first detection to its publication;
+  // publish = the DDS write, back-pressure included.
+  obs::StageCounter stage_decode, stage_batch, stage_publish;
 
   void refuse(Refusal r) { refused[static_cast<std::size_t>(r)].fetch_add(1); }
   void reject(Reject r, std::uint64_t n = 1) {

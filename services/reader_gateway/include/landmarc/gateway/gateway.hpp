@@ -93,6 +93,7 @@ class Gateway final : private SourceHost {
   dds::Writer<bus::TruthPosition> truth_writer_;
   double speed_ = 1;  // 0 = as fast as possible
   std::atomic<bool> running_{false};
+  std::unique_ptr<obs::StageMetrics> stages_;  // families in host_'s registry
   // Last, so destroyed first: HTTP stopped before anything it reads goes.
   std::unique_ptr<dds::ServiceHost> host_;
 };
