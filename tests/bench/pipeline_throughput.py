@@ -268,7 +268,10 @@ def main():
                   f"{st['locator_after_aggregator_s']:.2f} s after that", flush=True)
         for name, table in sorted(r["stage_times"].items()):
             if table:
-                print(f"  {name} stages (s / items): " + ", ".join(
+                # The gateway exits at the end of its stream: its figures
+                # are from the last scrape before, so they may fall short.
+                what = " (last scrape before it exited)" if name == "gw" else ""
+                print(f"  {name} stages{what} (s / items): " + ", ".join(
                     f"{st} {secs:.3f} / {items:.0f}" for st, (secs, items) in table.items()),
                     flush=True)
         if r["killed"]:
