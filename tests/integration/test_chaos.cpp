@@ -9,9 +9,10 @@
 // detection arrived; the table of windows lost per fault is printed.
 //
 // What must hold: nothing is ever falsified (no mismatch anywhere), and no
-// fault of an aggregator, the gateway or the monitor loses or duplicates a
-// window. A locator's failover is bounded by its lease and is reported, not
-// asserted (docs/services.md, "Failover").
+// fault of any service loses or duplicates a window: the locators' standby
+// fills the windows a lost owner left, and a restarted or resumed owner
+// takes its tags back at a window boundary (docs/services.md, "Hot
+// standby").
 
 #include <fmt/format.h>
 #include <gtest/gtest.h>
@@ -154,11 +155,10 @@ TEST(Chaos, EveryWindowOnceAndExactThroughKillsAndPausesOfEachService) {
     const auto& t = tally[p];
     windows += t.windows;
     EXPECT_EQ(t.mismatched, 0u) << phases[p].service << " " << phases[p].fault << "\n" << out;
-    if (phases[p].service.rfind("locator", 0) == 0) continue;
     EXPECT_EQ(t.lost, 0u) << phases[p].service << " " << phases[p].fault << "\n" << table.str();
     // At start-up the two locators may both publish a tag's first window
-    // (the standby's estimate arrives before the stronger one takes the
-    // tag); that is the locator pair's, reported in the table.
+    // (neither sees the other before it publishes, and the standby's
+    // estimate may arrive before the stronger one takes the tag).
     if (p == 0) continue;
     EXPECT_EQ(t.duplicated, 0u) << phases[p].service << " " << phases[p].fault << "\n"
                                 << table.str();

@@ -6,10 +6,14 @@
 #include <fmt/format.h>
 #include <spdlog/spdlog.h>
 
+#include <signal.h>
+
 #include <algorithm>
 #include <charconv>
 #include <cmath>
+#include <cstring>
 
+#include "landmarc/cli_checks.hpp"
 #include "landmarc/evaluation.hpp"
 #include "landmarc/input_limits.hpp"
 
@@ -17,10 +21,56 @@ namespace landmarc::locator_service {
 
 namespace fdds = eprosima::fastdds::dds;
 
+namespace {
+
+// Set by SIGCONT: the process was stopped, perhaps longer than its lease.
+std::atomic<bool> g_continued{false};
+void on_sigcont(int) { g_continued.store(true); }
+
+failover::WriterKey key_of(const fdds::InstanceHandle_t& handle) {
+  failover::WriterKey key{};
+  const eprosima::fastrtps::rtps::octet* bytes = handle.value;
+  std::memcpy(key.data(), bytes, key.size());
+  return key;
+}
+
+}  // namespace
+
+void LocatorService::LostWriters::on_subscription_matched(
+    fdds::DataReader*, const fdds::SubscriptionMatchedStatus& s) {
+  if (s.current_count_change >= 0) return;
+  std::lock_guard lock(mutex_);
+  lost_.push_back(key_of(s.last_publication_handle));
+}
+
+std::vector<failover::WriterKey> LocatorService::LostWriters::take() {
+  std::lock_guard lock(mutex_);
+  return std::exchange(lost_, {});
+}
+
+namespace {
+
+// A number in [lo, hi] (a whole one if `whole`), with a message that names
+// the bounds as written and the value given; NaN and infinities refused.
+CLI::Validator within(double lo, double hi, bool whole, const char* name) {
+  return CLI::Validator(
+      [=](std::string& input) -> std::string {
+        double v = 0;
+        if (!CLI::detail::lexical_cast(input, v) || !std::isfinite(v))
+          return fmt::format("'{}' is not a {}", input, whole ? "whole number" : "finite number");
+        if (whole && v != std::floor(v)) return fmt::format("'{}' is not a whole number", input);
+        if (v < lo || v > hi) return fmt::format("must be from {} to {}, got {}", lo, hi, input);
+        return {};
+      },
+      name);
+}
+
+}  // namespace
+
 void add_locator_options(CLI::App& app, LocatorOptions& o) {
   obs::add_http_options(app, o.http, -1);
   app.add_option("--k", o.k, "Nearest reference tags used (default: the site's k)")
-      ->check(CLI::Range(1, kMaxK));
+      ->check(within(1, kMaxK, true, "1..MAX_K"));
   app.add_option("--algorithm", o.algorithm,
                  "Locator algorithm (default: the site's locator.algorithm, else landmarc): " +
                      algorithms::algorithm_names())
@@ -33,28 +83,36 @@ void add_locator_options(CLI::App& app, LocatorOptions& o) {
                  "Ownership strength on landmarc/locations: subscribers follow the strongest "
                  "live locator per tag")
       ->capture_default_str()
-      ->check(CLI::NonNegativeNumber);
+      ->check(within(0, 2147483647, true, "0..2^31-1"));
   app.add_option("--shard", o.shard,
                  "i/N: serve only tags whose FNV-1a hash of tag_id modulo N is i")
-      ->capture_default_str();
+      ->capture_default_str()
+      ->check([](const std::string& text) {
+        try {
+          parse_shard(text);
+          return std::string();
+        } catch (const dds::ConfigError&) {
+          return fmt::format("'{}' is not i/N with 0 <= i < N", text);
+        }
+      });
   app.add_option("--wait-calibration", o.wait_calibration_s,
                  "Seconds a window waits for the calibration epoch it was computed with")
       ->capture_default_str()
-      ->check(CLI::NonNegativeNumber);
+      ->check(cli_checks::NonNegative);
   app.add_option("--lease", o.lease_s,
                  "Participant lease in seconds: how soon subscribers drop a crashed locator and "
                  "follow the standby")
       ->capture_default_str()
-      ->check(CLI::Range(0.2, 300.0));
+      ->check(within(0.2, 300, false, "0.2..300"));
   app.add_option("--replace", o.replace,
                  "Planned swap: take over from the running locator with this --id without a gap "
                  "or a duplicate; it exits once this instance publishes (docs/services.md)");
   app.add_option("--handover-timeout", o.handover_timeout_s,
                  "Seconds a swap step may wait for the other locator before it is given up")
       ->capture_default_str()
-      ->check(CLI::PositiveNumber);
+      ->check(cli_checks::Positive);
   app.add_option("--threads", o.threads, "Locator threads (default 0: the machine's cores)")
-      ->check(CLI::Range(0u, 1024u));
+      ->check(within(0, 1024, true, "0..1024"));
 }
 
 std::uint64_t shard_hash(std::string_view tag_id) {
@@ -109,6 +167,25 @@ LocatorService::LocatorService(const dds::CommonOptions& common, const LocatorOp
   swap_config_ = {common_.id, options_.replace, options_.shard, options_.strength,
                   std::chrono::duration_cast<swap::Clock::duration>(
                       std::chrono::duration<double>(options_.handover_timeout_s))};
+  // A starting locator first watches for one that publishes its shard
+  // already (a restarted owner and its standby): two lease periods, at
+  // least a second, so discovery and the durable last estimates arrive.
+  swap_config_.discover = std::chrono::duration_cast<swap::Clock::duration>(
+      std::chrono::duration<double>(std::max(1.0, 2 * options_.lease_s)));
+  const auto lease = std::chrono::duration<double>(options_.lease_s);
+  ledger_ = failover::Ledger<LocationEstimate>(
+      {std::chrono::duration_cast<failover::Clock::duration>(6 * lease + std::chrono::seconds(1)),
+       std::chrono::duration_cast<failover::Clock::duration>(lease / 2)});
+  observed_ = node.reader<LocationEstimatePubSubType>(dds::kLocations);
+  if (observed_.get()->set_listener(&lost_writers_, fdds::StatusMask::subscription_matched()) !=
+      eprosima::fastrtps::types::ReturnCode_t::RETCODE_OK)
+    throw dds::ConfigError("landmarc/locations: cannot watch its writers");
+  struct sigaction action {};
+  action.sa_handler = on_sigcont;
+  sigemptyset(&action.sa_mask);
+  action.sa_flags = SA_RESTART;
+  if (sigaction(SIGCONT, &action, nullptr) != 0)
+    throw dds::ConfigError(fmt::format("SIGCONT handler: {}", std::strerror(errno)));
   // Joining a swap, the writer waits for the old instance's strength.
   swap_ = swap::initial_state(swap_config_);
   shared_role_.set(swap_.role);
@@ -120,7 +197,7 @@ LocatorService::LocatorService(const dds::CommonOptions& common, const LocatorOp
     if (signals_.matched() == 0)
       return obs::Health{false, fmt::format("no aggregator matched on {}", dds::kSignals.topic)};
     if (shared_role_.get() == swap::Role::Joining)
-      return obs::Health{true, fmt::format("joining: taking over from '{}'", options_.replace)};
+      return obs::Health{true, "joining: not publishing yet (a swap or a reclaim)"};
     return obs::Health{true, fmt::format("{} estimates", counters_.estimates_out.load())};
   });
   host_->observer().watch_output("estimates out",
@@ -133,13 +210,7 @@ LocatorService::LocatorService(const dds::CommonOptions& common, const LocatorOp
     obs::mirror(m.detections_rejected("snapshot_rejected"), counters_.snapshots_rejected.load());
     m.set_matched(std::string(dds::kSignals.topic), "reader", signals_.matched());
     m.set_matched(std::string(dds::kCalibration.topic), "reader", snapshots_.matched());
-    fdds::PublicationMatchedStatus matched;
-    auto* writer = shared_locations_.load(std::memory_order_acquire);
-    m.set_matched(std::string(dds::kLocations.topic), "writer",
-                  writer && writer->get_publication_matched_status(matched) ==
-                                eprosima::fastrtps::types::ReturnCode_t::RETCODE_OK
-                      ? matched.current_count
-                      : 0);
+    m.set_matched(std::string(dds::kLocations.topic), "writer", locations_matched_.load());
   });
   estimate_.locator_id(common_.id);
   estimate_.algorithm(std::string(algorithm_->name()));
@@ -150,7 +221,73 @@ void LocatorService::create_locations_writer(int strength) {
       dds::kLocations, [strength](fdds::DataWriterQos& q) {
         q.ownership_strength().value = static_cast<std::uint32_t>(strength);
       });
-  shared_locations_.store(locations_.get(), std::memory_order_release);
+  own_writers_.insert(key_of(locations_.get()->get_instance_handle()));
+}
+
+void LocatorService::drop_locations_writer() {
+  auto* writer = locations_.get();
+  if (!writer) return;
+  locations_ = {};
+  locations_matched_ = 0;
+  // Fast DDS 2.9 hands out its publisher only as const; deleting a writer
+  // through it is what the publisher is for.
+  if (const_cast<fdds::Publisher*>(writer->get_publisher())->delete_datawriter(writer) !=
+      eprosima::fastrtps::types::ReturnCode_t::RETCODE_OK)
+    spdlog::error("landmarc/locations: the old writer could not be deleted");
+}
+
+void LocatorService::on_observed(const LocationEstimate& e, const fdds::SampleInfo& info) {
+  const auto tag = e.tag_id().to_string();
+  ledger_.observed(tag, e.stamp_ns(), key_of(info.publication_handle),
+                   std::chrono::steady_clock::now());
+  if (swap_.discovering && e.locator_id().to_string() != common_.id && serves(e.tag_id()))
+    publisher_seen_ = e.locator_id().to_string();
+}
+
+void LocatorService::take_over_lost_owners() {
+  const auto now = std::chrono::steady_clock::now();
+  for (const auto& key : lost_writers_.take())
+    if (!own_writers_.count(key)) ledger_.writer_lost(key, now);
+  if (!ledger_.has_gaps()) return;
+  const auto due = ledger_.due(now);
+  if (due.empty()) return;
+  std::size_t sent = 0;
+  std::set<std::string> tags;
+  for (const auto& k : due) {
+    // Only what this instance may publish now (not while joining, not past
+    // a swap boundary that is the other side's).
+    if (!locations_.get() || swap_.role == swap::Role::Joining ||
+        !swap::may_publish(swap_, k.sample))
+      continue;
+    if (!locations_.write(k.estimate)) {
+      counters_.write_failures.fetch_add(1);
+      continue;
+    }
+    ++sent;
+    tags.insert(k.tag);
+  }
+  if (sent == 0) return;
+  counters_.taken_over.fetch_add(sent);
+  counters_.estimates_out.fetch_add(sent);
+  host_->observer().metrics().estimates_published(sent);
+  spdlog::info("took over {} estimate(s) of {} tag(s) that a lost locator had not published", sent,
+               tags.size());
+}
+
+void LocatorService::check_resumed() {
+  const auto now = dds::monotonic_ns();
+  const auto lease_ns = static_cast<std::uint64_t>(options_.lease_s * 1e9);
+  const bool continued = g_continued.exchange(false);
+  // A frozen host sends no SIGCONT: a worker that stood still for four
+  // leases was most likely not running at all.
+  const bool frozen = last_worker_ns_ && now - last_worker_ns_ > 4 * lease_ns;
+  last_worker_ns_ = now;
+  if (!continued && !frozen) return;
+  auto step = swap::on_resumed(swap_, swap_config_);
+  if (!step.effects.drop_writer && step.state.role == swap_.role) return;
+  publisher_seen_.clear();
+  held_.clear();
+  apply(std::move(step));
 }
 
 LocatorService::~LocatorService() = default;
@@ -339,6 +476,7 @@ void LocatorService::locate(const bus::TrackingSignals& s,
   std::vector<algorithms::Fix> out(mine.size());
   algorithm_->locate(calibration, vectors, ids, out);
   std::size_t written = 0;
+  const auto kept_at = std::chrono::steady_clock::now();
   for (std::size_t i = 0; i < mine.size(); ++i) {
     const auto& t = s.tags()[mine[i]];
     const auto& loc = out[i].location;
@@ -360,6 +498,8 @@ void LocatorService::locate(const bus::TrackingSignals& s,
       continue;
     }
     ++written;
+    ledger_.kept(t.tag_id().to_string(), estimate_.stamp_ns(),
+                 {s.incarnation(), s.sequence_number()}, estimate_, kept_at);
     if (swap_.taking_over) expected_tags_.erase(t.tag_id().to_string());
   }
   counters_.estimates_out.fetch_add(written, std::memory_order_relaxed);
@@ -394,6 +534,7 @@ void LocatorService::apply(swap::Step step) {
                                                       : spdlog::level::err;
     spdlog::log(level, "{}", n.text);
   }
+  if (e.drop_writer) drop_locations_writer();
   if (e.create_writer) create_locations_writer(*e.create_writer);
   if (!swap_.taking_over) expected_tags_.clear();
   shared_role_.set(swap_.role);
@@ -425,6 +566,7 @@ void LocatorService::handover_tick() {
   c.new_session = dds::wall_ns();
   c.writer_matched = locations_.get() ? locations_.matched() : 0;
   c.expected_published = expected_tags_.empty();
+  c.publisher_seen = publisher_seen_;
   if (swap::wants_acknowledgment(swap_, swap_config_, c.now, c.expected_published))
     c.acknowledged = locations_.get()->wait_for_acknowledgments(eprosima::fastrtps::Duration_t(
                          0, 20'000'000)) == eprosima::fastrtps::types::ReturnCode_t::RETCODE_OK;
@@ -439,6 +581,9 @@ std::pair<double, double> LocatorService::latency_us() const {
 
 void LocatorService::tick() {
   last_tick_ns_ = dds::monotonic_ns();
+  check_resumed();
+  if (locations_.get()) locations_matched_ = locations_.matched();
+  take_over_lost_owners();
   // MANUAL_BY_TOPIC liveliness: only a worker loop that runs keeps this
   // instance the owner of its tags (a hung process loses them).
   if (locations_.get() &&
@@ -471,6 +616,8 @@ int LocatorService::run(dds::StopSource& stop) {
   // that is already in the reader's queue.
   stop_ = &stop;
   auto drain_all = [this] {
+    check_resumed();
+    observed_.drain([this](const LocationEstimate& e, const auto& info) { on_observed(e, info); });
     snapshots_.drain([this](const bus::CalibrationSnapshot& s, const auto&) { on_snapshot(s); });
     signals_.drain([this](const bus::TrackingSignals& s, const auto&) { on_signals(s); });
     handover_in_.drain([this](const bus::LocatorHandover& h, const auto&) { on_handover(h); });
@@ -478,6 +625,7 @@ int LocatorService::run(dds::StopSource& stop) {
   host_->on_data(snapshots_.get(), drain_all);
   host_->on_data(signals_.get(), drain_all);
   host_->on_data(handover_in_.get(), drain_all);
+  host_->on_data(observed_.get(), drain_all);
   spdlog::info("locating site '{}' with {} k={} as '{}' (shard {}, strength {}) on domain {}",
                site_.name, algorithm_->name(), k_, common_.id, options_.shard, options_.strength,
                common_.domain);

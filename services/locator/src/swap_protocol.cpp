@@ -48,6 +48,7 @@ void on_request(State& s, Effects& e, const Config& config, const bus::LocatorHa
   }
   s.peer = from;
   s.offered = true;
+  s.reclaim = h.reason().to_string() == kReclaim;
   s.step_since = c.now;
   note(e, Level::Info,
        fmt::format("swap requested by '{}': offering strength {}, {} subscriber(s)", from,
@@ -96,13 +97,32 @@ const char* to_string(Role role) {
 
 State initial_state(const Config& config) {
   State s;
-  if (config.replace.empty()) {
+  s.replace = config.replace;
+  if (!config.replace.empty()) {
+    s.role = Role::Joining;
+  } else if (config.discover > Clock::duration::zero()) {
+    s.role = Role::Joining;
+    s.discovering = true;
+  } else {
     s.has_writer = true;
     s.strength = config.strength;
-  } else {
-    s.role = Role::Joining;
   }
   return s;
+}
+
+Step on_resumed(const State& state, const Config& config) {
+  Step step{state, {}};
+  if (!config.replace.empty() || state.role != Role::Active || state.taking_over || state.offered ||
+      config.discover == Clock::duration::zero())
+    return step;
+  auto& s = step.state;
+  s = initial_state(config);
+  s.session = state.session;  // replies to an old session stay ignored
+  step.effects.drop_writer = state.has_writer;
+  note(step.effects, Level::Warn,
+       "stopped for longer than the lease: subscribers may follow another locator now; "
+       "joining again");
+  return step;
 }
 
 Step on_message(const State& state, const Config& config, const bus::LocatorHandover& h,
@@ -112,7 +132,7 @@ Step on_message(const State& state, const Config& config, const bus::LocatorHand
   Effects& e = step.effects;
   if (h.receiver().to_string() != config.id) return step;
   const std::string from = h.sender().to_string();
-  const bool from_replaced = from == config.replace && h.session() == s.session;
+  const bool from_replaced = from == s.replace && h.session() == s.session;
   const bool from_peer = from == s.peer && h.session() == s.session;
   switch (h.state()) {
     case bus::HANDOVER_REQUEST:
@@ -140,6 +160,17 @@ Step on_message(const State& state, const Config& config, const bus::LocatorHand
       break;
     case bus::HANDOVER_TAKEN:
       if (!from_peer || s.role != Role::Yielding) break;
+      if (s.reclaim) {
+        // The stronger one is back: stay matched, in reserve.
+        note(e, Level::Info,
+             fmt::format("'{}' publishes from sample {} on: handed back, in reserve now", from,
+                         s.boundary.sequence));
+        s.role = Role::Active;
+        s.has_boundary = false;
+        s.reclaim = false;
+        s.peer.clear();
+        break;
+      }
       note(e, Level::Info,
            fmt::format("'{}' publishes from sample {} on: handed over, stopping", from,
                        s.boundary.sequence));
@@ -147,6 +178,18 @@ Step on_message(const State& state, const Config& config, const bus::LocatorHand
       break;
     case bus::HANDOVER_OFFER: {  // the new instance
       if (s.role != Role::Joining || !from_replaced || s.has_writer) break;
+      if (s.reclaim && h.strength() >= static_cast<std::uint32_t>(std::max(config.strength, 0))) {
+        // Not the stronger: publish too, in reserve (subscribers keep
+        // following '{}'), and let it drop its offer.
+        note(e, Level::Info,
+             fmt::format("'{}' (strength {}) is at least as strong as this one ({}): in reserve",
+                         from, h.strength(), config.strength));
+        e.send.push_back({from, bus::HANDOVER_REFUSED, "in reserve"});
+        s.reclaim = false;
+        s.replace.clear();
+        activate(s, e, config, "in reserve behind a stronger locator");
+        break;
+      }
       int strength = config.strength;
       if (strength <= static_cast<int>(h.strength())) {
         strength = static_cast<int>(h.strength()) + 1;
@@ -169,6 +212,12 @@ Step on_message(const State& state, const Config& config, const bus::LocatorHand
       on_yielded(s, e, config, h, c);
       break;
     case bus::HANDOVER_REFUSED:
+      if (from_peer && s.offered) {  // a reclaim by a weaker one: it stays in reserve
+        s.offered = false;
+        s.reclaim = false;
+        s.peer.clear();
+        break;
+      }
       if (!from_replaced) break;
       note(e, Level::Error, fmt::format("'{}' refused the swap: {}", from, h.reason().to_string()));
       e.exit_code = kExitUsage;
@@ -190,13 +239,33 @@ Step on_tick(const State& state, const Config& config, const TickContext& c) {
   State& s = step.state;
   Effects& e = step.effects;
   const auto since_step = c.now - s.step_since;
+  if (s.role == Role::Joining && s.discovering) {
+    if (s.step_since == Clock::time_point{}) s.step_since = c.now;
+    if (!c.publisher_seen.empty() && c.publisher_seen != config.id) {
+      // Someone publishes the shard: take it over by the swap protocol if
+      // we are the stronger, else stay in reserve (decided at OFFER).
+      s.discovering = false;
+      s.reclaim = true;
+      s.replace = c.publisher_seen;
+      s.session = 0;
+      note(e, Level::Info,
+           fmt::format("'{}' publishes shard {}: asking for it (strength {})", s.replace,
+                       config.shard, config.strength));
+    } else if (c.now - s.step_since > config.discover) {
+      s.discovering = false;
+      activate(s, e, config, "no other locator publishes this shard");
+      return step;
+    } else {
+      return step;
+    }
+  }
   if (s.role == Role::Joining) {
     if (s.session == 0) {
       s.session = c.new_session;
       s.step_since = c.now;
       note(e, Level::Info,
-           fmt::format("asking '{}' to hand shard {} over", config.replace, config.shard));
-      e.send.push_back({config.replace, bus::HANDOVER_REQUEST, {}});
+           fmt::format("asking '{}' to hand shard {} over", s.replace, config.shard));
+      e.send.push_back({s.replace, bus::HANDOVER_REQUEST, s.reclaim ? kReclaim : ""});
     }
     if (s.has_writer && !s.ready_sent) {
       // The subscribers the old one has must know our writer before it stops.
@@ -210,13 +279,12 @@ Step on_tick(const State& state, const Config& config, const TickContext& c) {
                            c.writer_matched, s.peer_matched_readers));
         s.ready_sent = true;
         s.step_since = c.now;
-        e.send.push_back({config.replace, bus::HANDOVER_READY, {}});
+        e.send.push_back({s.replace, bus::HANDOVER_READY, {}});
       }
     }
     if (c.now - s.step_since > config.timeout) {
       note(e, Level::Warn,
-           fmt::format("'{}' did not complete the handover in time (gone already?)",
-                       config.replace));
+           fmt::format("'{}' did not complete the handover in time (gone already?)", s.replace));
       activate(s, e, config, "no answer from the instance it replaces");
     }
   } else if (s.role == Role::Active && s.taking_over) {
@@ -231,14 +299,14 @@ Step on_tick(const State& state, const Config& config, const TickContext& c) {
     if (!published_all)
       note(e, Level::Warn,
            fmt::format("tags of '{}' not all estimated since the handover; releasing it",
-                       config.replace));
+                       s.replace));
     else if (!acknowledged)
       note(e, Level::Warn,
            fmt::format("not every subscriber acknowledged the estimates in time; releasing '{}'",
-                       config.replace));
+                       s.replace));
     s.taking_over = false;
     s.awaiting_own_sample = false;
-    e.send.push_back({config.replace, bus::HANDOVER_TAKEN, {}});
+    e.send.push_back({s.replace, bus::HANDOVER_TAKEN, {}});
   } else if (s.role == Role::Yielding && since_step > config.timeout) {
     note(e, Level::Warn, fmt::format("'{}' did not take over in time: publishing again", s.peer));
     s.role = Role::Active;

@@ -8,6 +8,7 @@
 #include <deque>
 #include <map>
 #include <memory>
+#include <mutex>
 #include <optional>
 #include <set>
 #include <string>
@@ -20,6 +21,7 @@
 #include "landmarc/dds/service_host.hpp"
 #include "landmarc/locator.hpp"
 #include "landmarc/locator_service/calibration_history.hpp"
+#include "landmarc/locator_service/failover_ledger.hpp"
 #include "landmarc/locator_service/seen_samples.hpp"
 #include "landmarc/locator_service/swap_protocol.hpp"
 #include "landmarc/observability/service_observer.hpp"
@@ -64,6 +66,7 @@ struct LocatorCounters {
   std::atomic<std::uint64_t> sequence_gaps{0};        // signals samples that never arrived
   std::atomic<std::uint64_t> duplicate_samples{0};    // already used (hot-standby aggregators)
   std::atomic<std::uint64_t> write_failures{0};  // estimates the writer refused (not counted out)
+  std::atomic<std::uint64_t> taken_over{0};      // a lost owner's estimates sent by this one
 };
 
 // The reference set a snapshot describes, in site order (ties go to the
@@ -102,6 +105,12 @@ class LocatorService {
   bool try_locate(const bus::TrackingSignals& s, bool force);
   void locate(const bus::TrackingSignals& s, const algorithms::Calibration& calibration);
   void tick();
+  // Failover (failover_ledger.hpp): what subscribers took, the writers
+  // they lost, and a pause longer than the lease.
+  void on_observed(const LocationEstimate& e, const eprosima::fastdds::dds::SampleInfo& info);
+  void take_over_lost_owners();
+  void check_resumed();
+  void drop_locations_writer();
 
   dds::CommonOptions common_;
   LocatorOptions options_;
@@ -134,8 +143,26 @@ class LocatorService {
   dds::Reader<bus::CalibrationSnapshot> snapshots_;
   dds::Reader<bus::TrackingSignals> signals_;
   dds::Writer<LocationEstimate> locations_;  // created late when joining a swap
-  // The same writer for the HTTP thread, published once it exists.
-  std::atomic<eprosima::fastdds::dds::DataWriter*> shared_locations_{nullptr};
+  std::atomic<int> locations_matched_{0};    // its subscribers, for the HTTP thread
+  // landmarc/locations as a subscriber sees it (EXCLUSIVE ownership).
+  dds::Reader<LocationEstimate> observed_;
+  // Writers that observed_ lost, handed from the DDS thread to the worker.
+  class LostWriters : public eprosima::fastdds::dds::DataReaderListener {
+   public:
+    void on_subscription_matched(
+        eprosima::fastdds::dds::DataReader*,
+        const eprosima::fastdds::dds::SubscriptionMatchedStatus& s) override;
+    std::vector<failover::WriterKey> take();
+
+   private:
+    std::mutex mutex_;
+    std::vector<failover::WriterKey> lost_;
+  };
+  LostWriters lost_writers_;
+  failover::Ledger<LocationEstimate> ledger_;
+  std::set<failover::WriterKey> own_writers_;  // every locations writer this process had
+  std::string publisher_seen_;                 // discovering: a locator publishing our shard
+  std::uint64_t last_worker_ns_ = 0;           // monotonic, the worker's last round
   dds::Reader<bus::LocatorHandover> handover_in_;
   dds::Writer<bus::LocatorHandover> handover_out_;
   LocatorCounters counters_;

@@ -45,7 +45,15 @@ struct Config {
   std::string shard;    // --shard
   int strength = 0;     // --strength
   Clock::duration timeout = std::chrono::seconds(10);  // --handover-timeout
+  // Without --replace: how long a starting (or resumed) locator watches
+  // landmarc/locations for another one that publishes its shard before it
+  // publishes itself; zero starts it active at once.
+  Clock::duration discover = Clock::duration::zero();
 };
+
+// The reason a REQUEST carries when it is a reclaim: the old instance goes
+// back to reserve afterwards instead of stopping.
+inline constexpr const char* kReclaim = "reclaim";
 
 // A signals sample by its place in the aggregator's stream.
 struct SampleId {
@@ -55,6 +63,9 @@ struct SampleId {
 
 struct State {
   Role role = Role::Active;
+  std::string replace;       // the locator taken over from: --replace, or one found publishing
+  bool discovering = false;  // Joining: still looking for a locator that publishes the shard
+  bool reclaim = false;      // the swap is a reclaim: the old instance stays, in reserve
   HandoverBoundary boundary;
   bool has_boundary = false;
   std::string peer;              // the other locator of a swap in progress
@@ -88,6 +99,7 @@ struct Effects {
   std::optional<int> create_writer;  // create the locations writer with this strength
   bool activate = false;             // publish from now on, held samples first
   bool stop = false;                 // this instance is done
+  bool drop_writer = false;          // delete the locations writer (resumed after a pause)
   std::optional<int> exit_code;
   std::vector<Note> notes;  // for the log
 };
@@ -122,12 +134,22 @@ struct TickContext {
   int writer_matched = 0;
   bool expected_published = false;     // every tag expected since the takeover was estimated
   std::optional<bool> acknowledged{};  // asked only when wants_acknowledgment() says so
+  // Discovering: the id of another locator seen publishing tags of this
+  // shard since the discovery began (empty: none).
+  std::string publisher_seen{};
 };
 // Taking over: whether this tick must ask the writer if every subscriber
 // acknowledged our estimates (a blocking call, so the service makes it).
 bool wants_acknowledgment(const State& state, const Config& config, Clock::time_point now,
                           bool expected_published);
 Step on_tick(const State& state, const Config& config, const TickContext& context);
+
+// The process was stopped (SIGSTOP, a frozen host) for longer than its
+// lease: subscribers have dropped it and may follow a standby now. Its
+// writer goes (its history would take the tags back from the standby when
+// it is matched again) and it joins again as at start-up, reclaiming the
+// shard from whoever publishes it. Not during a planned swap.
+Step on_resumed(const State& state, const Config& config);
 
 // What the service does with a signals sample that just arrived.
 enum class SampleUse : std::uint8_t {
