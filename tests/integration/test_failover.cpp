@@ -69,6 +69,10 @@ TEST(FailoverLedger, OnlyRecentEstimatesAreKept) {
   EXPECT_EQ(ledger.kept_count(), 2u);
   ledger.writer_lost(owner, t0 + 1500ms);
   EXPECT_EQ(texts(ledger.due(t0 + 1750ms)), (std::vector<std::string>{"a2", "a3"}));
+
+  Ledger small({10s, 250ms, 2});
+  for (std::uint64_t w = 1; w <= 5; ++w) small.kept("a", w, {7, w}, "a" + std::to_string(w), t0);
+  EXPECT_EQ(small.kept_count(), 2u) << "bounded by count too";
 }
 
 // Two locators of one shard: the standby publishes, the owner restarts.

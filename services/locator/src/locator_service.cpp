@@ -175,7 +175,7 @@ LocatorService::LocatorService(const dds::CommonOptions& common, const LocatorOp
   const auto lease = std::chrono::duration<double>(options_.lease_s);
   ledger_ = failover::Ledger<LocationEstimate>(
       {std::chrono::duration_cast<failover::Clock::duration>(6 * lease + std::chrono::seconds(1)),
-       std::chrono::duration_cast<failover::Clock::duration>(lease / 2)});
+       std::chrono::duration_cast<failover::Clock::duration>(lease / 2), std::size_t{1} << 18});
   observed_ = node.reader<LocationEstimatePubSubType>(dds::kLocations);
   if (observed_.get()->set_listener(&lost_writers_, fdds::StatusMask::subscription_matched()) !=
       eprosima::fastrtps::types::ReturnCode_t::RETCODE_OK)
@@ -648,8 +648,9 @@ int LocatorService::run(dds::StopSource& stop) {
   const auto [p50, p99] = latency_us();
   spdlog::info(
       "stopped: {} signal samples ({} vectors, {} missing samples, {} duplicates), {} estimates "
-      "published, "
-      "{} not written, {} left to a swap peer, {} without calibration, {} without one of their "
+      "published "
+      "({} of them a lost locator's), {} not written, {} left to a swap peer, {} without "
+      "calibration, {} without one of their "
       "aggregator run, {} with a newer epoch; "
       "last estimate at "
       "wall {:.6f} s; sliding latency p50 "
@@ -657,10 +658,11 @@ int LocatorService::run(dds::StopSource& stop) {
       "over {} samples; peak RSS {} KiB",
       counters_.signals_in.load(), counters_.vectors_in.load(), counters_.sequence_gaps.load(),
       counters_.duplicate_samples.load(), counters_.estimates_out.load(),
-      counters_.write_failures.load(), counters_.vectors_handed_over.load(),
-      counters_.no_calibration.load(), counters_.no_run_calibration.load(),
-      counters_.stale_calibration.load(), static_cast<double>(last_estimate_wall_ns_) / 1e9, p50,
-      p99, latency_samples_us_.size(), dds::peak_rss_kib());
+      counters_.taken_over.load(), counters_.write_failures.load(),
+      counters_.vectors_handed_over.load(), counters_.no_calibration.load(),
+      counters_.no_run_calibration.load(), counters_.stale_calibration.load(),
+      static_cast<double>(last_estimate_wall_ns_) / 1e9, p50, p99, latency_samples_us_.size(),
+      dds::peak_rss_kib());
   return exit_code_;
 }
 

@@ -78,7 +78,7 @@ void on_yielded(State& s, Effects& e, const Config& config, const bus::LocatorHa
   // tag over for a window we publish too.
   s.taking_over = true;
   s.step_since = c.now;
-  activate(s, e, config, "took over in a planned swap");
+  activate(s, e, config, s.reclaim ? "took the shard back" : "took over in a planned swap");
 }
 
 }  // namespace

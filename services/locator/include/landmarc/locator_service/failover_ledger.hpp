@@ -41,6 +41,9 @@ class Ledger {
   struct Config {
     Clock::duration keep = std::chrono::seconds(3);           // own estimates kept this long
     Clock::duration margin = std::chrono::milliseconds(250);  // after the owner is dropped
+    // At most this many estimates kept (and as many seen): a fast stream of
+    // many tags keeps fewer seconds, never unbounded memory.
+    std::size_t max_kept = std::size_t{1} << 18;
   };
 
   Ledger() = default;
@@ -115,8 +118,11 @@ class Ledger {
   };
 
   void prune(Clock::time_point now) {
-    while (!kept_.empty() && now - kept_.front().at > config_.keep) kept_.pop_front();
-    while (!seen_order_.empty() && now - seen_order_.front().first > config_.keep) {
+    while (!kept_.empty() &&
+           (now - kept_.front().at > config_.keep || kept_.size() > config_.max_kept))
+      kept_.pop_front();
+    while (!seen_order_.empty() && (now - seen_order_.front().first > config_.keep ||
+                                    seen_order_.size() > config_.max_kept)) {
       seen_.erase(seen_order_.front().second);
       seen_order_.pop_front();
     }
