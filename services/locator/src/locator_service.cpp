@@ -52,7 +52,7 @@ namespace {
 
 // A number in [lo, hi] (a whole one if `whole`), with a message that names
 // the bounds as written and the value given; NaN and infinities refused.
-CLI::Validator within(double lo, double hi, bool whole, const char* name) {
+CLI::Validator within(double lo, double hi, bool whole, std::string name) {
   return CLI::Validator(
       [=](std::string& input) -> std::string {
         double v = 0;
@@ -62,7 +62,7 @@ CLI::Validator within(double lo, double hi, bool whole, const char* name) {
         if (v < lo || v > hi) return fmt::format("must be from {} to {}, got {}", lo, hi, input);
         return {};
       },
-      name);
+      std::move(name));
 }
 
 }  // namespace
@@ -70,7 +70,7 @@ CLI::Validator within(double lo, double hi, bool whole, const char* name) {
 void add_locator_options(CLI::App& app, LocatorOptions& o) {
   obs::add_http_options(app, o.http, -1);
   app.add_option("--k", o.k, "Nearest reference tags used (default: the site's k)")
-      ->check(within(1, kMaxK, true, "1..MAX_K"));
+      ->check(within(1, kMaxK, true, fmt::format("1..{}", kMaxK)));
   app.add_option("--algorithm", o.algorithm,
                  "Locator algorithm (default: the site's locator.algorithm, else landmarc): " +
                      algorithms::algorithm_names())
