@@ -275,14 +275,9 @@ void LocatorService::take_over_lost_owners() {
 }
 
 void LocatorService::check_resumed() {
-  const auto now = dds::monotonic_ns();
-  const auto lease_ns = static_cast<std::uint64_t>(options_.lease_s * 1e9);
-  const bool continued = g_continued.exchange(false);
-  // A frozen host sends no SIGCONT: a worker that stood still for four
-  // leases was most likely not running at all.
-  const bool frozen = last_worker_ns_ && now - last_worker_ns_ > 4 * lease_ns;
-  last_worker_ns_ = now;
-  if (!continued && !frozen) return;
+  // Only SIGCONT: a worker round that takes long (a big site) is no pause,
+  // and subscribers drop a participant only when its DDS threads stop too.
+  if (!g_continued.exchange(false)) return;
   auto step = swap::on_resumed(swap_, swap_config_);
   if (!step.effects.drop_writer && step.state.role == swap_.role) return;
   publisher_seen_.clear();

@@ -120,8 +120,7 @@ Step on_resumed(const State& state, const Config& config) {
   s.session = state.session;  // replies to an old session stay ignored
   step.effects.drop_writer = state.has_writer;
   note(step.effects, Level::Warn,
-       "stopped for longer than the lease: subscribers may follow another locator now; "
-       "joining again");
+       "continued after a stop: subscribers may follow another locator now; joining again");
   return step;
 }
 

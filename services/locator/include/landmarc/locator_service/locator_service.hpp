@@ -106,7 +106,7 @@ class LocatorService {
   void locate(const bus::TrackingSignals& s, const algorithms::Calibration& calibration);
   void tick();
   // Failover (failover_ledger.hpp): what subscribers took, the writers
-  // they lost, and a pause longer than the lease.
+  // they lost, and a resumed pause.
   void on_observed(const LocationEstimate& e, const eprosima::fastdds::dds::SampleInfo& info);
   void take_over_lost_owners();
   void check_resumed();
@@ -162,7 +162,6 @@ class LocatorService {
   failover::Ledger<LocationEstimate> ledger_;
   std::set<failover::WriterKey> own_writers_;  // every locations writer this process had
   std::string publisher_seen_;                 // discovering: a locator publishing our shard
-  std::uint64_t last_worker_ns_ = 0;           // monotonic, the worker's last round
   dds::Reader<bus::LocatorHandover> handover_in_;
   dds::Writer<bus::LocatorHandover> handover_out_;
   LocatorCounters counters_;

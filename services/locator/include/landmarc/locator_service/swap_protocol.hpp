@@ -144,8 +144,8 @@ bool wants_acknowledgment(const State& state, const Config& config, Clock::time_
                           bool expected_published);
 Step on_tick(const State& state, const Config& config, const TickContext& context);
 
-// The process was stopped (SIGSTOP, a frozen host) for longer than its
-// lease: subscribers have dropped it and may follow a standby now. Its
+// The process was stopped (SIGSTOP, then SIGCONT), perhaps for longer than
+// its lease: subscribers may have dropped it and follow a standby now. Its
 // writer goes (its history would take the tags back from the standby when
 // it is matched again) and it joins again as at start-up, reclaiming the
 // shard from whoever publishes it. Not during a planned swap.
