@@ -18,6 +18,7 @@ add_library(landmarc_core STATIC
   src/alarms.cpp
   src/algorithms/registry.cpp
   src/algorithms/landmarc.cpp
+  src/algorithms/leave_one_out.cpp
   src/algorithms/offline_locate.cpp
   src/algorithms/virtual_references.cpp
   src/algorithms/tracking_filter.cpp

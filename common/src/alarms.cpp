@@ -7,7 +7,7 @@
 #include <cmath>
 #include <stdexcept>
 
-#include "landmarc/locator.hpp"
+#include "landmarc/algorithms/locator_algorithm.hpp"
 
 namespace landmarc {
 
@@ -46,7 +46,8 @@ void validate(const AlarmThresholds& t) {
     throw std::invalid_argument(
         fmt::format("jump_margin_m: must be zero or more, got {}", t.jump_margin_m));
   if (t.jump_factor < 1.0)
-    throw std::invalid_argument(fmt::format("jump_factor: must be at least 1, got {}", t.jump_factor));
+    throw std::invalid_argument(
+        fmt::format("jump_factor: must be at least 1, got {}", t.jump_factor));
   if (!(t.baseline_follow >= 0 && t.baseline_follow <= 1))
     throw std::invalid_argument(
         fmt::format("baseline_follow: must be within 0..1, got {}", t.baseline_follow));
@@ -71,7 +72,7 @@ AlarmThresholds thresholds_for_interval(double report_interval_s) {
 AlarmEngine::AlarmEngine(const Site& site, AlarmThresholds thresholds)
     : site_(&site),
       thresholds_(thresholds),
-      signal_jump_(thresholds.signal_jump > 0                 ? thresholds.signal_jump
+      signal_jump_(thresholds.signal_jump > 0           ? thresholds.signal_jump
                    : site.signal == SignalKind::RssiDbm ? 3.0
                                                         : 1.5) {
   validate(thresholds_);
@@ -80,7 +81,7 @@ AlarmEngine::AlarmEngine(const Site& site, AlarmThresholds thresholds)
     reference_silence_.emplace(r.id, Silence{});
     references_.emplace(r.id, Reference{});
   }
-  for (const auto& t : site.tracking_tags) tracking_.emplace(t.id, Silence{});
+  tracking_.resize(site.tracking_tags.size());
 }
 
 void AlarmEngine::note_time(double t_s) {
@@ -99,10 +100,14 @@ void AlarmEngine::reader_heard(std::string_view reader_id, double t_s) {
 void AlarmEngine::tag_heard(std::string_view tag_id, double t_s) {
   if (!std::isfinite(t_s) || tag_id.empty()) return;
   note_time(t_s);
-  auto it = reference_silence_.find(tag_id);
-  if (it == reference_silence_.end()) it = tracking_.try_emplace(std::string(tag_id)).first;
-  auto& last = it->second.last_heard_s;
-  if (!last || t_s > *last) last = t_s;
+  std::optional<double>* last = nullptr;
+  if (auto it = reference_silence_.find(tag_id); it != reference_silence_.end())
+    last = &it->second.last_heard_s;
+  else if (auto i = site_->tracking_index(tag_id))
+    last = &tracking_[*i].last_heard_s;
+  else
+    last = &visitors_.try_emplace(std::string(tag_id)).first->second.last_heard_s;
+  if (!*last || t_s > **last) *last = t_s;
 }
 
 void AlarmEngine::reference_sample(std::string_view reference_id, double loo_error_m,
@@ -163,8 +168,8 @@ void AlarmEngine::reference_sample(std::string_view reference_id, double loo_err
   const double shift = use_signal ? std::sqrt(sq / static_cast<double>(compared)) : 0.0;
   const double signal_limit = std::max(signal_jump_, 3.0 * ref.signal_spread);
   const bool error_bad = loo_error_m > limit, signal_bad = use_signal && shift > signal_limit;
-  const bool good =
-      loo_error_m <= clear_level && (!use_signal || shift <= thresholds_.clear_ratio * signal_limit);
+  const bool good = loo_error_m <= clear_level &&
+                    (!use_signal || shift <= thresholds_.clear_ratio * signal_limit);
   const std::string_view unit = site_->signal == SignalKind::RssiDbm ? "dB" : "levels";
   // The alarm reports the test that fired: the signal shift when it did.
   const bool report_signal = signal_bad && !error_bad;
@@ -228,7 +233,7 @@ void AlarmEngine::check_silence(AlarmKind kind, const std::string& subject, cons
   const double silent_for = std::max(0.0, now_s - since);
   const bool active = is_active(kind, subject);
   if (!active && silent_for > limit) {
-    std::string_view what = kind == AlarmKind::ReaderSilent           ? "reader"
+    std::string_view what = kind == AlarmKind::ReaderSilent         ? "reader"
                             : kind == AlarmKind::ReferenceTagSilent ? "reference tag"
                                                                     : "tracking tag";
     raise(kind, subject, silent_for, limit, now_s,
@@ -243,6 +248,64 @@ void AlarmEngine::check_silence(AlarmKind kind, const std::string& subject, cons
   }
 }
 
+void AlarmEngine::check_tracking_silence(double now_s) {
+  const double limit = thresholds_.tracking_silent_s;
+  std::size_t silent = 0;
+  // The longest silent, as (seconds, id), kept sorted: longest first, ties by site order.
+  std::vector<std::pair<double, const std::string*>> longest;
+  auto judge = [&](const std::string& id, TagSilence& s) {
+    const double silent_for = std::max(0.0, now_s - s.last_heard_s.value_or(*start_s_));
+    if (!s.silent && silent_for > limit) s.silent = true;
+    if (s.silent && silent_for <= thresholds_.clear_ratio * limit) s.silent = false;
+    if (!s.silent) return;
+    ++silent;
+    if (longest.size() == kSilentExamples && silent_for <= longest.back().first) return;
+    auto at = std::upper_bound(longest.begin(), longest.end(), silent_for,
+                               [](double v, const auto& e) { return v > e.first; });
+    longest.insert(at, {silent_for, &id});
+    if (longest.size() > kSilentExamples) longest.pop_back();
+  };
+  for (std::size_t i = 0; i < tracking_.size(); ++i)
+    judge(site_->tracking_tags[i].id, tracking_[i]);
+  for (auto& [id, s] : visitors_) judge(id, s);
+
+  const std::string subject(kSilentTrackingSubject);
+  const bool active = is_active(AlarmKind::TrackingTagSilent, subject);
+  if (silent == 0) {
+    if (active) {
+      alarms_[{AlarmKind::TrackingTagSilent, subject}].examples.clear();
+      clear(AlarmKind::TrackingTagSilent, subject, 0, now_s);
+    }
+    return;
+  }
+  std::vector<std::string> examples;
+  std::string names;
+  for (const auto& [_, id] : longest) {
+    examples.push_back(*id);
+    names += (names.empty() ? "" : ", ") + *id;
+  }
+  const auto count = static_cast<double>(silent);
+  std::string message = fmt::format(
+      "{} tracking tag{} not heard for more than {:.1f} s (longest silent {:.1f} s): {}{}", silent,
+      silent == 1 ? "" : "s", limit, longest.front().first, names,
+      silent > longest.size() ? fmt::format(" and {} more", silent - longest.size()) : "");
+  if (!active) {
+    raise(AlarmKind::TrackingTagSilent, subject, count, limit, now_s, std::move(message));
+    alarms_[{AlarmKind::TrackingTagSilent, subject}].examples = examples;
+    transitions_.back().examples = std::move(examples);
+    return;
+  }
+  auto& a = alarms_[{AlarmKind::TrackingTagSilent, subject}];
+  const bool changed = a.value != count || a.examples != examples;
+  a.value = count;
+  a.message = std::move(message);
+  a.examples = std::move(examples);
+  if (changed) {
+    transitions_.push_back(a);
+    transitions_.back().update = true;
+  }
+}
+
 std::vector<Alarm> AlarmEngine::evaluate(double now_s) {
   if (std::isfinite(now_s)) {
     note_time(now_s);
@@ -250,8 +313,7 @@ std::vector<Alarm> AlarmEngine::evaluate(double now_s) {
       check_silence(AlarmKind::ReaderSilent, id, s, thresholds_.reader_silent_s, now_s);
     for (const auto& [id, s] : reference_silence_)
       check_silence(AlarmKind::ReferenceTagSilent, id, s, thresholds_.reference_silent_s, now_s);
-    for (const auto& [id, s] : tracking_)
-      check_silence(AlarmKind::TrackingTagSilent, id, s, thresholds_.tracking_silent_s, now_s);
+    check_tracking_silence(now_s);
   }
   std::vector<Alarm> out;
   out.swap(transitions_);
@@ -310,16 +372,15 @@ std::optional<double> AlarmEngine::baseline(std::string_view reference_id) const
 
 std::vector<ReferenceLooError> leave_one_out_errors(const CalibrationTable& table, const Site& site,
                                                     int k) {
+  const auto algorithm = algorithms::make_locator("landmarc", {k, &site, nullptr});
+  return leave_one_out_errors(table, *algorithm);
+}
+
+std::vector<ReferenceLooError> leave_one_out_errors(const CalibrationTable& table,
+                                                    const algorithms::Locator& algorithm) {
   std::vector<ReferenceLooError> out;
-  for (std::uint32_t j = 0; j < site.reference_tags.size(); ++j) {
-    if (!table.heard(j)) continue;
-    auto others = table.candidates(j);
-    if (others.size() == 0) continue;
-    const LandmarcLocator locator(k, std::move(others));
-    const Location loc = locator.locate(table.vectors().col(j));
-    if (loc.count == 0) continue;
-    out.push_back({j, (loc.position - *site.reference_tags[j].position).norm(), loc.position});
-  }
+  for (const auto& e : algorithms::leave_one_out_errors(algorithm, table.candidates()))
+    out.push_back({e.reference, e.error_m, e.fix.location.position});
   return out;
 }
 

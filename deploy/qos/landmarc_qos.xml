@@ -269,6 +269,68 @@
       </times>
     </data_reader>
 
+    <!-- The accuracy monitor's readers, sized for it (its memory target is
+         150 MB on a site of 100,000 tags). It uses only the newest calibration
+         (each is 10,000 x 64 doubles on the warehouse, 5 MB), so it keeps one,
+         not 64. Readings: 32 batches (of up to 4,096 detections) instead of
+         512; KEEP_ALL, so a monitor that falls behind slows the gateway rather
+         than losing detections, and it only stamps each one. Locations: a few
+         per tag and at most 16,384 in all (about 8 MB): between two drains a
+         tag gets one estimate per window. Matching QoS of the writers is
+         unchanged. -->
+    <data_reader profile_name="monitor_calibration_reader">
+      <topic>
+        <historyQos><kind>KEEP_LAST</kind><depth>1</depth></historyQos>
+        <resourceLimitsQos><allocated_samples>1</allocated_samples></resourceLimitsQos>
+      </topic>
+      <qos>
+        <reliability><kind>RELIABLE</kind></reliability>
+        <durability><kind>TRANSIENT_LOCAL</kind></durability>
+      </qos>
+      <times>
+        <heartbeatResponseDelay><sec>0</sec><nanosec>0</nanosec></heartbeatResponseDelay>
+      </times>
+      <historyMemoryPolicy>DYNAMIC_REUSABLE</historyMemoryPolicy>
+    </data_reader>
+    <data_reader profile_name="monitor_readings_reader">
+      <topic>
+        <historyQos><kind>KEEP_ALL</kind></historyQos>
+        <resourceLimitsQos>
+          <max_samples>32</max_samples>
+          <max_instances>1</max_instances>
+          <max_samples_per_instance>32</max_samples_per_instance>
+          <allocated_samples>4</allocated_samples>
+        </resourceLimitsQos>
+      </topic>
+      <qos>
+        <reliability><kind>RELIABLE</kind></reliability>
+        <durability><kind>VOLATILE</kind></durability>
+      </qos>
+      <times>
+        <heartbeatResponseDelay><sec>0</sec><nanosec>0</nanosec></heartbeatResponseDelay>
+      </times>
+      <historyMemoryPolicy>DYNAMIC_REUSABLE</historyMemoryPolicy>
+    </data_reader>
+    <data_reader profile_name="monitor_locations_reader">
+      <historyMemoryPolicy>DYNAMIC_REUSABLE</historyMemoryPolicy>
+      <topic>
+        <historyQos><kind>KEEP_LAST</kind><depth>4</depth></historyQos>
+        <resourceLimitsQos><max_samples>16384</max_samples><max_instances>0</max_instances><max_samples_per_instance>4</max_samples_per_instance><allocated_samples>256</allocated_samples></resourceLimitsQos>
+      </topic>
+      <qos>
+        <reliability><kind>RELIABLE</kind></reliability>
+        <durability><kind>TRANSIENT_LOCAL</kind></durability>
+        <ownership><kind>EXCLUSIVE</kind></ownership>
+        <liveliness>
+          <kind>AUTOMATIC</kind>
+          <lease_duration><sec>0</sec><nanosec>500000000</nanosec></lease_duration>
+        </liveliness>
+      </qos>
+      <times>
+        <heartbeatResponseDelay><sec>0</sec><nanosec>0</nanosec></heartbeatResponseDelay>
+      </times>
+    </data_reader>
+
     <!-- landmarc/accuracy (public, CONTRACT 8): RELIABLE, TRANSIENT_LOCAL, KEEP_LAST 1. -->
     <data_writer profile_name="accuracy_writer">
       <topic>

@@ -67,11 +67,18 @@ def main():
         print(f"{t:6.0f} s  " + "  ".join(f"{n} {k / 1024:.0f} MB" for n, k in sorted(row.items())),
               flush=True)
     up.wait(timeout=60)
-    print("service: first / peak / last RSS, change over the second half")
+    # Growth without bound shows as a service still growing at the end: the
+    # change over the second half and over the last quarter of the run.
+    print("| service | first sample | peak | at the end | change over the second half "
+          "| over the last quarter |")
+    print("|---|---|---|---|---|---|")
     for name, rows in sorted(samples.items()):
-        half = [k for t, k in rows if t >= rows[-1][0] / 2]
-        print(f"  {name}: {rows[0][1] / 1024:.0f} / {max(k for _, k in rows) / 1024:.0f} / "
-              f"{rows[-1][1] / 1024:.0f} MB, {(half[-1] - half[0]) / 1024:+.1f} MB")
+        end = rows[-1][0]
+        half = [k for t, k in rows if t >= end / 2]
+        quarter = [k for t, k in rows if t >= end * 3 / 4]
+        print(f"| {name} | {rows[0][1] / 1024:.0f} MB ({rows[0][0]:.0f} s) | "
+              f"{max(k for _, k in rows) / 1024:.0f} MB | {rows[-1][1] / 1024:.0f} MB | "
+              f"{(half[-1] - half[0]) / 1024:+.1f} MB | {(quarter[-1] - quarter[0]) / 1024:+.1f} MB |")
     return 0
 
 

@@ -1,6 +1,7 @@
 # Alarms, metrics, HTTP endpoints and the dashboard.
 add_executable(observability_unit_tests
   test_alarms.cpp
+  test_leave_one_out.cpp
   test_output_watch.cpp
 )
 # Alarms on simulated data need the core's radio simulator.

@@ -35,7 +35,7 @@ struct Tally {
 Tally tally(const std::vector<Alarm>& events, AlarmKind kind, const std::string& subject) {
   Tally t;
   for (const auto& a : events) {
-    if (a.kind != kind || a.subject != subject) continue;
+    if (a.kind != kind || a.subject != subject || a.update) continue;
     if (a.active) {
       ++t.raised;
       t.raised_at = a.raised_s;
@@ -105,7 +105,8 @@ TEST(AlarmEngine, ReaderNeverHeardIsRaisedAfterTheThresholdFromStart) {
   th.reader_silent_s = 10;
   AlarmEngine engine(site, th);
   std::vector<Alarm> events;
-  run(engine, site, 0, 20, [](const std::string& id, double) { return id == "R1"; }, events);
+  run(
+      engine, site, 0, 20, [](const std::string& id, double) { return id == "R1"; }, events);
   const auto r1 = tally(events, AlarmKind::ReaderSilent, "R1");
   EXPECT_EQ(r1.raised, 1);
   ASSERT_TRUE(r1.raised_at);
@@ -126,16 +127,23 @@ TEST(AlarmEngine, TrackingAndReferenceTagSilence) {
         return (id == "T1" && t >= 50 && t < 100) || (id == "B" && t >= 20 && t < 150);
       },
       events);
-  const auto t1 = tally(events, AlarmKind::TrackingTagSilent, "T1");
+  const std::string tracking(kSilentTrackingSubject);
+  const auto t1 = tally(events, AlarmKind::TrackingTagSilent, tracking);
   EXPECT_EQ(t1.raised, 1);
   EXPECT_EQ(t1.cleared, 1);
+  ASSERT_TRUE(t1.raised_at);
+  EXPECT_GT(*t1.raised_at, 49 + 20);
+  for (const auto& a : events) {
+    if (a.kind == AlarmKind::TrackingTagSilent && a.active) {
+      EXPECT_EQ(a.examples, std::vector<std::string>{"T1"});  // B is a reference tag
+    }
+  }
   const auto b = tally(events, AlarmKind::ReferenceTagSilent, "B");
   EXPECT_EQ(b.raised, 1);
   EXPECT_EQ(b.cleared, 1);
   ASSERT_TRUE(b.raised_at);
   EXPECT_GT(*b.raised_at, 19 + 40);
   EXPECT_EQ(tally(events, AlarmKind::ReferenceTagSilent, "A").raised, 0);
-  EXPECT_EQ(tally(events, AlarmKind::TrackingTagSilent, "B").raised, 0);  // B is a reference tag
 }
 
 TEST(AlarmEngine, TagsOutsideTheSiteAreTrackedOnceHeard) {
@@ -147,9 +155,64 @@ TEST(AlarmEngine, TagsOutsideTheSiteAreTrackedOnceHeard) {
   engine.tag_heard("VISITOR", 0);
   engine.tag_heard("T1", 10);
   const auto events = engine.evaluate(10);
-  EXPECT_EQ(tally(events, AlarmKind::TrackingTagSilent, "VISITOR").raised, 1);
-  EXPECT_EQ(tally(events, AlarmKind::TrackingTagSilent, "T1").raised, 0);
-  EXPECT_EQ(tally(events, AlarmKind::TrackingTagSilent, "NEVER_SEEN").raised, 0);
+  ASSERT_EQ(tally(events, AlarmKind::TrackingTagSilent, std::string(kSilentTrackingSubject)).raised,
+            1);
+  // Only the visitor: T1 was heard, NEVER_SEEN is neither in the site nor the data.
+  EXPECT_EQ(events.at(0).examples, std::vector<std::string>{"VISITOR"});
+  EXPECT_EQ(events.at(0).value, 1);
+}
+
+// Many silent tracking tags are one alarm: the count, the longest silent
+// named (at most kSilentExamples), its figures updated while it is raised,
+// cleared once every tag is heard again.
+TEST(AlarmEngine, SilentTrackingTagsAreOneAlarmWithACountAndExamples) {
+  std::string json = R"({"name": "many", "readers": [{"id": "R1", "position": {"x": 0, "y": 0}}],
+      "reference_tags": [{"id": "A", "position": {"x": 1, "y": 1}}], "tracking_tags": [)";
+  for (int i = 0; i < 50; ++i)
+    json += fmt::format(R"({}{{"id": "T{:02}", "position": {{"x": 2, "y": 2}}}})", i ? "," : "", i);
+  json += "]}";
+  const Site site = parse_site(json, "many.json");
+  AlarmThresholds th;
+  th.tracking_silent_s = 5;
+  AlarmEngine engine(site, th);
+  // T00..T29 last heard at 0, T30..T49 (in reverse) at 1..20: the earliest heard are the longest
+  // silent.
+  for (int i = 0; i < 30; ++i) engine.tag_heard(fmt::format("T{:02}", i), 0);
+  for (int i = 30; i < 50; ++i) engine.tag_heard(fmt::format("T{:02}", i), 50 - i);
+  engine.reader_heard("R1", 20);
+  engine.tag_heard("A", 20);
+  auto events = engine.evaluate(20);
+  // Silent more than 5 s: heard before 15, that is T00..T29 and T36..T49.
+  ASSERT_EQ(events.size(), 1u);
+  const Alarm raised = events[0];
+  EXPECT_EQ(raised.subject, kSilentTrackingSubject);
+  EXPECT_TRUE(raised.active);
+  EXPECT_FALSE(raised.update);
+  EXPECT_EQ(raised.value, 44);
+  ASSERT_EQ(raised.examples.size(), kSilentExamples);
+  EXPECT_EQ(raised.examples.front(), "T00");  // ties (all heard at 0) in site order
+  EXPECT_EQ(raised.examples.back(), fmt::format("T{:02}", kSilentExamples - 1));
+  EXPECT_NE(raised.message.find("44 tracking tags"), std::string::npos) << raised.message;
+  EXPECT_NE(raised.message.find("and 34 more"), std::string::npos) << raised.message;
+  EXPECT_EQ(engine.all().size(), 1u);
+  // Unchanged: nothing to say.
+  EXPECT_TRUE(engine.evaluate(20).empty());
+  // At 21 T35 is silent too, and T00..T09 are heard again: fewer silent, other
+  // examples, the same alarm.
+  for (int i = 0; i < 10; ++i) engine.tag_heard(fmt::format("T{:02}", i), 21);
+  events = engine.evaluate(21);
+  ASSERT_EQ(events.size(), 1u);
+  EXPECT_TRUE(events[0].update);
+  EXPECT_EQ(events[0].value, 35);
+  EXPECT_EQ(events[0].examples.front(), "T10");
+  EXPECT_EQ(events[0].raised_s, raised.raised_s);
+  // Everything heard: cleared once.
+  for (const auto& t : site.tracking_tags) engine.tag_heard(t.id, 22);
+  events = engine.evaluate(22);
+  ASSERT_EQ(events.size(), 1u);
+  EXPECT_FALSE(events[0].active);
+  EXPECT_TRUE(events[0].examples.empty());
+  EXPECT_TRUE(engine.active().empty());
 }
 
 TEST(AlarmEngine, ReferenceJumpAgainstLearntBaseline) {
@@ -313,7 +376,8 @@ TEST(LeaveOneOut, MovedTagStandsOut) {
   const Site site = parse_site(json, "grid.json");
   auto signal_at = [&](const Vec3& p) {
     Eigen::VectorXd v(4);
-    for (int r = 0; r < 4; ++r) v[r] = -40 - 20 * std::log10(1 + (p - *site.readers[r].position).norm());
+    for (int r = 0; r < 4; ++r)
+      v[r] = -40 - 20 * std::log10(1 + (p - *site.readers[r].position).norm());
     return v;
   };
   CalibrationTable table(site);

@@ -7,7 +7,10 @@
 //     broken or blocked: the paper's partition case, 5.4), seen in its
 //     leave-one-out error or in the signal vector the readers report for it;
 //   - overall accuracy (p90 of the error) worse than a configured bound;
-//   - a tracking tag not heard for longer than a threshold.
+//   - tracking tags not heard for longer than a threshold: one alarm for all
+//     of them (subject kSilentTrackingSubject), its value the number of
+//     silent tags and its examples the longest silent, so that a site of
+//     100,000 tags going quiet costs one alarm, not 100,000.
 // Each alarm is raised once when its cause appears and cleared once when the
 // cause has gone, with hysteresis so that a value hovering at the limit does
 // not flap. Time is the site's event time in seconds, supplied by the caller.
@@ -25,6 +28,10 @@
 #include "landmarc/site.hpp"
 
 namespace landmarc {
+
+namespace algorithms {
+class Locator;
+}
 
 enum class AlarmKind {
   ReaderSilent,
@@ -86,15 +93,22 @@ void validate(const AlarmThresholds& thresholds);
 inline constexpr double kSilentIntervals = 3.0;
 AlarmThresholds thresholds_for_interval(double report_interval_s);
 
+// The subject of the one tracking_tag_silent alarm, and how many of the
+// silent tags it names (longest silent first).
+inline constexpr std::string_view kSilentTrackingSubject = "tracking tags";
+inline constexpr std::size_t kSilentExamples = 10;
+
 struct Alarm {
   AlarmKind kind = AlarmKind::ReaderSilent;
   std::string subject;  // reader id, tag id, or accuracy scope
   bool active = false;
-  double raised_s = 0;                 // site time when raised
-  std::optional<double> cleared_s;     // site time when cleared (inactive alarms)
-  double value = 0;                    // seconds silent or metres of error when last assessed
-  double limit = 0;                    // the threshold that was crossed
-  std::string message;                 // one line for operators
+  double raised_s = 0;                // site time when raised
+  std::optional<double> cleared_s;    // site time when cleared (inactive alarms)
+  double value = 0;                   // seconds silent or metres of error when last assessed
+  double limit = 0;                   // the threshold that was crossed
+  std::string message;                // one line for operators
+  std::vector<std::string> examples;  // tracking_tag_silent: the longest silent tags
+  bool update = false;  // in evaluate(): an active alarm whose value changed, not a new raise
 };
 
 class AlarmEngine {
@@ -131,6 +145,11 @@ class AlarmEngine {
   struct Silence {
     std::optional<double> last_heard_s;
   };
+  // A tracking tag's own silence, with its hysteresis state.
+  struct TagSilence {
+    std::optional<double> last_heard_s;
+    bool silent = false;
+  };
   struct Value {
     int bad_run = 0;
     int good_run = 0;
@@ -148,6 +167,7 @@ class AlarmEngine {
   void note_time(double t_s);
   void check_silence(AlarmKind kind, const std::string& subject, const Silence& s, double limit,
                      double now_s);
+  void check_tracking_silence(double now_s);
   // Feeds one sample into a value alarm: bad counts towards raising, good
   // towards clearing, neither resets both runs. Records transitions.
   void assess_value(AlarmKind kind, const std::string& subject, Value& state, bool bad, bool good,
@@ -163,7 +183,8 @@ class AlarmEngine {
   std::optional<double> start_s_;
   std::map<std::string, Silence, std::less<>> readers_;
   std::map<std::string, Silence, std::less<>> reference_silence_;
-  std::map<std::string, Silence, std::less<>> tracking_;
+  std::vector<TagSilence> tracking_;  // by site index: no copy of the site's ids
+  std::map<std::string, TagSilence, std::less<>> visitors_;  // tags the site does not list
   std::map<std::string, Reference, std::less<>> references_;
   std::map<std::string, Value, std::less<>> scopes_;
   std::map<Key, Alarm> alarms_;
@@ -172,7 +193,9 @@ class AlarmEngine {
 
 // Leave-one-out error of every heard reference tag: the tag is located from
 // the other candidates as if it were a tracking tag, and the distance to its
-// known position is its error. The calibration table's latest vectors are used.
+// known position is its error. The calibration table's latest vectors are used,
+// through the algorithm seam (algorithms::leave_one_out_errors): exact
+// LANDMARC with k neighbours, or any algorithm.
 struct ReferenceLooError {
   std::uint32_t reference = 0;  // site index
   double error_m = 0;
@@ -180,5 +203,7 @@ struct ReferenceLooError {
 };
 std::vector<ReferenceLooError> leave_one_out_errors(const CalibrationTable& table, const Site& site,
                                                     int k);
+std::vector<ReferenceLooError> leave_one_out_errors(const CalibrationTable& table,
+                                                    const algorithms::Locator& algorithm);
 
 }  // namespace landmarc

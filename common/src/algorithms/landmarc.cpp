@@ -2,8 +2,44 @@
 // LandmarcLocator, unchanged.
 #include "landmarc/algorithms/locator_algorithm.hpp"
 
+#include <algorithm>
+#include <unordered_map>
+
 namespace landmarc::algorithms {
 namespace {
+
+// `wide` located a reference tag among all references with k + 1
+// neighbours; the same tag located from the others alone has the first k of
+// them that are not itself (neighbours are ranked by E, then by row, and
+// dropping one row keeps the others' order). The position is recomputed
+// exactly as LandmarcLocator does: the plain mean of exact matches, else
+// the 1/E^2-weighted mean, in neighbour order.
+Location without_self(const Location& wide, std::uint32_t self, int k, const ReferenceSet& refs,
+                      const std::unordered_map<std::uint32_t, Eigen::Index>& row_of) {
+  Location out;
+  for (int i = 0; i < wide.count && out.count < k; ++i) {
+    if (wide.neighbors[i] == self) continue;
+    out.neighbors[out.count] = wide.neighbors[i];
+    out.distances[out.count] = wide.distances[i];
+    ++out.count;
+  }
+  int zeros = 0;
+  while (zeros < out.count && out.distances[zeros] == 0.0) ++zeros;
+  Vec3 p = Vec3::Zero();
+  if (zeros > 0) {
+    for (int i = 0; i < zeros; ++i)
+      p += refs.positions.row(row_of.at(out.neighbors[i])).transpose();
+    p /= zeros;
+  } else if (out.count > 0) {
+    double w[kMaxK];
+    double total = 0;
+    for (int i = 0; i < out.count; ++i) total += w[i] = 1.0 / (out.distances[i] * out.distances[i]);
+    for (int i = 0; i < out.count; ++i)
+      p += (w[i] / total) * refs.positions.row(row_of.at(out.neighbors[i])).transpose();
+  }
+  out.position = p;
+  return out;
+}
 
 class LandmarcCalibration final : public Calibration {
  public:
@@ -30,6 +66,26 @@ class LandmarcAlgorithm final : public Locator {
   std::string_view name() const override { return "landmarc"; }
   std::shared_ptr<const Calibration> calibrate(ReferenceSet refs) const override {
     return std::make_shared<LandmarcCalibration>(k_, std::move(refs), pool_);
+  }
+  // One batch over every reference with k + 1 neighbours instead of one
+  // calibration per reference: the same answers, bit for bit.
+  std::vector<Fix> leave_one_out(const ReferenceSet& refs) const override {
+    const int k = std::clamp(k_, 1, kMaxK);
+    if (k == kMaxK || refs.size() < 2) return Locator::leave_one_out(refs);
+    std::unordered_map<std::uint32_t, Eigen::Index> row_of;
+    for (std::size_t i = 0; i < refs.size(); ++i)
+      row_of.emplace(refs.site_index[i], static_cast<Eigen::Index>(i));
+    const LandmarcLocator wide(k + 1, refs);
+    const Eigen::MatrixXd s = refs.signals.transpose();
+    std::vector<Location> located(refs.size());
+    if (pool_)
+      wide.locate_batch(s, located, *pool_);
+    else
+      wide.locate_batch(s, located);
+    std::vector<Fix> out(refs.size());
+    for (std::size_t i = 0; i < refs.size(); ++i)
+      out[i] = {without_self(located[i], refs.site_index[i], k, refs, row_of), NAN};
+    return out;
   }
 
  private:

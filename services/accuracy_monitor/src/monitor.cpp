@@ -34,6 +34,13 @@ void add_monitor_options(CLI::App& app, MonitorOptions& o) {
       ->check(CLI::Range(std::size_t{1}, std::size_t{100'000'000}));
   app.add_option("--k", o.k, "k for leave-one-out (default: the site's k)")
       ->check(CLI::Range(1, kMaxK));
+  app.add_option("--algorithm", o.algorithm,
+                 "Algorithm judged by leave-one-out over the reference tags (default: the "
+                 "site's locator.algorithm, else landmarc): " +
+                     algorithms::algorithm_names())
+      ->check([](const std::string& name) -> std::string {
+        return algorithms::find_algorithm(name) ? "" : "unknown algorithm '" + name + "'";
+      });
   app.add_option("--state", o.state,
                  "State file: the figures so far are restored from it at start and saved to it "
                  "before every report, so a restart continues them (docs/services.md)");
@@ -43,33 +50,6 @@ void add_monitor_options(CLI::App& app, MonitorOptions& o) {
       ->capture_default_str()
       ->check(CLI::Range(0.2, 300.0));
   obs::add_observer_options(app, o.observe);
-}
-
-std::vector<double> leave_one_out_errors(const Site& site, const Eigen::MatrixXd& theta,
-                                         const std::vector<std::uint32_t>& heard, int k) {
-  std::vector<double> errors;
-  if (heard.size() < 2) return errors;
-  const auto readers = theta.rows();
-  const auto m = static_cast<Eigen::Index>(heard.size());
-  for (Eigen::Index left_out = 0; left_out < m; ++left_out) {
-    ReferenceSet refs;
-    refs.signals.resize(m - 1, readers);
-    refs.positions.resize(m - 1, 3);
-    Eigen::Index row = 0;
-    for (Eigen::Index i = 0; i < m; ++i) {
-      if (i == left_out) continue;
-      const auto j = heard[static_cast<std::size_t>(i)];
-      refs.site_index.push_back(j);
-      refs.signals.row(row) = theta.col(i).transpose();
-      refs.positions.row(row) = site.reference_tags[j].position->transpose();
-      ++row;
-    }
-    LandmarcLocator locator(k, std::move(refs));
-    const auto loc = locator.locate(theta.col(left_out));
-    const auto j = heard[static_cast<std::size_t>(left_out)];
-    errors.push_back((loc.position - *site.reference_tags[j].position).norm());
-  }
-  return errors;
 }
 
 void Monitor::Scope::add(double e, std::size_t cap, std::uint64_t stamp) {
@@ -86,8 +66,11 @@ void Monitor::Scope::add(double e, std::size_t cap, std::uint64_t stamp) {
 Monitor::Monitor(const dds::CommonOptions& common, const MonitorOptions& options, Site site)
     : common_(common),
       options_(options),
-      site_(std::move(site)) {
+      shared_site_(std::make_shared<const Site>(std::move(site))),
+      site_(*shared_site_) {
   k_ = options_.k ? options_.k : site_.k;
+  loo_algorithm_ = algorithms::make_locator(
+      options_.algorithm.empty() ? site_.algorithm : options_.algorithm, {k_, &site_, nullptr});
   if (options_.window_s && !(std::isfinite(*options_.window_s) && *options_.window_s > 0))
     throw dds::ConfigError("--window: must be a positive number of seconds");
   if (!options_.truth.empty()) {
@@ -101,15 +84,20 @@ Monitor::Monitor(const dds::CommonOptions& common, const MonitorOptions& options
       common_.id,
       {}});
   auto& node = host_->node();
-  locations_ = node.reader<LocationEstimatePubSubType>(dds::kLocations);
-  snapshots_ = node.reader<bus::CalibrationSnapshotPubSubType>(dds::kCalibration);
+  // The monitor's own reader profiles (deploy/qos/landmarc_qos.xml): sized
+  // for what it keeps, not for a locator's needs.
+  locations_ = node.reader<LocationEstimatePubSubType>(
+      {dds::kLocations.topic, dds::kLocations.writer_profile, "monitor_locations_reader"});
+  snapshots_ = node.reader<bus::CalibrationSnapshotPubSubType>(
+      {dds::kCalibration.topic, dds::kCalibration.writer_profile, "monitor_calibration_reader"});
   truth_reader_ = node.reader<bus::TruthPositionPubSubType>(dds::kTruth);
   accuracy_ = node.writer<AccuracyReportPubSubType>(dds::kAccuracy);
-  readings_ = node.reader<bus::ReadingBatchPubSubType>(dds::kReadings);
+  readings_ = node.reader<bus::ReadingBatchPubSubType>(
+      {dds::kReadings.topic, dds::kReadings.writer_profile, "monitor_readings_reader"});
   alarm_writer_ = node.writer<AlarmReportPubSubType>(dds::kAlarms);
   try {
-    observer_ = std::make_unique<obs::AccuracyObserver>(site_, options_.observe, options_.window_s,
-                                                        [this] { return health(); });
+    observer_ = std::make_unique<obs::AccuracyObserver>(
+        shared_site_, options_.observe, options_.window_s, [this] { return health(); });
     observer_->watch_output("estimates in", [this] { return counters_.estimates_in.load(); });
   } catch (const std::invalid_argument& e) {
     throw dds::ConfigError(fmt::format("alarm thresholds: {}", e.what()));
@@ -271,12 +259,14 @@ void Monitor::publish_reports() {
     Eigen::MatrixXd theta(static_cast<Eigen::Index>(site_.reader_count()),
                           static_cast<Eigen::Index>(s.references().size()));
     bool ok = s.reader_ids().size() == site_.reader_count();
+    std::vector<bool> seen(site_.reference_tags.size());
     for (const auto& ref : s.references()) {
       auto j = site_.reference_index(ref.tag_id().to_string());
-      if (!ok || !j || ref.theta().size() != site_.reader_count()) {
+      if (!ok || !j || seen[*j] || ref.theta().size() != site_.reader_count()) {
         ok = false;
         break;
       }
+      seen[*j] = true;
       const auto col = static_cast<Eigen::Index>(heard.size());
       for (std::size_t r = 0; r < site_.reader_count(); ++r)
         theta(static_cast<Eigen::Index>(r), col) = ref.theta()[r];
@@ -284,11 +274,20 @@ void Monitor::publish_reports() {
     }
     if (ok) {
       auto& loo = scopes_["reference-loo"];
-      loo.errors = leave_one_out_errors(site_, theta, heard, k_);
+      // by_column[i]: the error of heard[i], NaN where the others could not place it.
+      const auto left_out = algorithms::leave_one_out_errors(
+          *loo_algorithm_, algorithms::reference_set(site_, theta, heard));
+      std::vector<double> by_column(heard.size(), NAN);
+      loo.errors.clear();
+      for (std::size_t i = 0, j = 0; i < heard.size() && j < left_out.size(); ++i)
+        if (left_out[j].reference == heard[i]) {
+          by_column[i] = left_out[j++].error_m;
+          loo.errors.push_back(by_column[i]);
+        }
       loo.next = 0;
       loo.stamp_ns = dds::to_stamp_ns(s.time_s());
       loo.changed = true;
-      if (observer_) observer_->on_reference_loo(heard, theta, loo.errors, s.time_s());
+      if (observer_) observer_->on_reference_loo(heard, theta, by_column, s.time_s());
     } else {
       spdlog::warn("calibration epoch {} does not match site '{}'; no leave-one-out", s.epoch(),
                    site_.name);

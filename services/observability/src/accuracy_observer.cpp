@@ -49,16 +49,16 @@ AlarmThresholds observer_thresholds(const ObserverOptions& o, std::optional<doub
   return t;
 }
 
-AccuracyObserver::AccuracyObserver(const Site& site, const ObserverOptions& options,
+AccuracyObserver::AccuracyObserver(std::shared_ptr<const Site> site, const ObserverOptions& options,
                                    std::optional<double> window_s, HealthCheck health)
-    : site_(&site),
+    : site_(site),
       options_(options),
-      engine_(site, observer_thresholds(options, window_s)),
+      engine_(*site_, observer_thresholds(options, window_s)),
       metrics_(std::make_shared<ServiceMetrics>("monitor")),
       state_(std::make_shared<DashboardState>(site)),
       http_(std::make_unique<HttpServer>(metrics_, std::move(health))),
-      estimates_received_(&metrics_->counter("landmarc_estimates_received_total",
-                                             "Location estimates received")) {
+      estimates_received_(
+          &metrics_->counter("landmarc_estimates_received_total", "Location estimates received")) {
   install_dashboard(*http_, state_);
   const auto& t = engine_.thresholds();
   spdlog::info(
@@ -151,12 +151,16 @@ std::vector<Alarm> AccuracyObserver::tick() {
   if (!t) return {};  // no data yet: the dashboard says so
   auto changes = engine_.evaluate(*t);
   for (const auto& a : changes) {
+    if (a.update) {
+      spdlog::debug("alarm updated: {}", a.message);
+      continue;
+    }
     metrics_->set_alarm(std::string(to_string(a.kind)), a.subject, a.active);
     if (a.active)
       spdlog::warn("alarm raised: {}", a.message);
     else
-      spdlog::info("alarm cleared: {} {} (now {:.2f}, limit {:.2f})", to_string(a.kind),
-                   a.subject, a.value, a.limit);
+      spdlog::info("alarm cleared: {} {} (now {:.2f}, limit {:.2f})", to_string(a.kind), a.subject,
+                   a.value, a.limit);
   }
   if (!changes.empty()) state_->set_alarms(engine_.all());
   return changes;

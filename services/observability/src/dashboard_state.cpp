@@ -14,8 +14,11 @@ json point_json(const Vec3& p) { return json{{"x", p.x()}, {"y", p.y()}, {"z", p
 json optional_point(const std::optional<Vec3>& p) { return p ? point_json(*p) : json(nullptr); }
 
 json stats_json(const ErrorStats& s) {
-  return json{{"count", s.count}, {"mean_m", s.mean_m}, {"p50_m", s.p50_m},
-              {"p90_m", s.p90_m}, {"max_m", s.max_m}};
+  return json{{"count", s.count},
+              {"mean_m", s.mean_m},
+              {"p50_m", s.p50_m},
+              {"p90_m", s.p90_m},
+              {"max_m", s.max_m}};
 }
 
 json cdf_json(std::vector<double> errors, std::size_t max_points) {
@@ -47,10 +50,18 @@ std::vector<std::pair<double, double>> cdf_points(std::vector<double> errors,
   return out;
 }
 
-DashboardState::DashboardState(Site site, DashboardLimits limits)
-    : site_(std::move(site)), limits_(limits) {
-  site_.index();
+namespace {
+std::shared_ptr<const Site> indexed(Site site) {
+  site.index();
+  return std::make_shared<const Site>(std::move(site));
 }
+}  // namespace
+
+DashboardState::DashboardState(Site site, DashboardLimits limits)
+    : DashboardState(indexed(std::move(site)), limits) {}
+
+DashboardState::DashboardState(std::shared_ptr<const Site> site, DashboardLimits limits)
+    : site_(std::move(site)), limits_(limits) {}
 
 void DashboardState::changed() {
   ++version_;
@@ -63,8 +74,8 @@ void DashboardState::add_estimate(const std::string& tag_id, double t_s, const V
   if (!position.allFinite()) return;
   if (!truth) {
     // A static tracking tag's site position is its truth; a moving one has none here.
-    if (auto i = site_.tracking_index(tag_id)) {
-      const auto& tag = site_.tracking_tags[*i];
+    if (auto i = site_->tracking_index(tag_id)) {
+      const auto& tag = site_->tracking_tags[*i];
       if (tag.path.empty() && tag.position) truth = tag.position;
     }
   }
@@ -94,8 +105,8 @@ void DashboardState::set_accuracy(const std::string& scope, const ErrorStats& st
   changed();
 }
 
-void DashboardState::set_reference_errors(
-    const std::vector<std::pair<std::string, double>>& errors, double t_s) {
+void DashboardState::set_reference_errors(const std::vector<std::pair<std::string, double>>& errors,
+                                          double t_s) {
   std::lock_guard lock(mutex_);
   for (const auto& [id, e] : errors)
     if (std::isfinite(e)) reference_errors_[id] = e;
@@ -118,15 +129,15 @@ json DashboardState::site_json() const {
     max_x = std::max(max_x, p.x());
     max_y = std::max(max_y, p.y());
   };
-  for (const auto& r : site_.readers) {
+  for (const auto& r : site_->readers) {
     readers.push_back({{"id", r.id}, {"position", optional_point(r.position)}});
     if (r.position) extend(*r.position);
   }
-  for (const auto& t : site_.reference_tags) {
+  for (const auto& t : site_->reference_tags) {
     refs.push_back({{"id", t.id}, {"position", optional_point(t.position)}});
     if (t.position) extend(*t.position);
   }
-  for (const auto& t : site_.tracking_tags) {
+  for (const auto& t : site_->tracking_tags) {
     json path = json::array();
     for (const auto& p : t.path) {
       path.push_back(point_json(p));
@@ -141,12 +152,9 @@ json DashboardState::site_json() const {
   json bounds = nullptr;
   if (std::isfinite(min_x))
     bounds = {{"min_x", min_x}, {"min_y", min_y}, {"max_x", max_x}, {"max_y", max_y}};
-  return json{{"name", site_.name},
-              {"signal", std::string(to_string(site_.signal))},
-              {"k", site_.k},
-              {"readers", readers},
-              {"reference_tags", refs},
-              {"tracking_tags", tracking},
+  return json{{"name", site_->name},    {"signal", std::string(to_string(site_->signal))},
+              {"k", site_->k},          {"readers", readers},
+              {"reference_tags", refs}, {"tracking_tags", tracking},
               {"bounds", bounds}};
 }
 
@@ -156,7 +164,7 @@ json DashboardState::estimates_json() const {
   for (const auto& [id, v] : tags_) {
     json track = json::array();
     for (const auto& p : v.track) track.push_back({p.x(), p.y(), p.z()});
-    const bool is_reference = site_.reference_index(id).has_value();
+    const bool is_reference = site_->reference_index(id).has_value();
     tags.push_back({{"tag_id", id},
                     {"kind", is_reference ? "reference" : "tracking"},
                     {"t_s", v.t_s},
@@ -164,14 +172,14 @@ json DashboardState::estimates_json() const {
                     {"neighbors", v.neighbors},
                     {"truth", optional_point(v.truth)},
                     {"error_m", v.truth ? json((v.position - *v.truth).norm()) : json(nullptr)},
-                    {"estimated_error_m", v.estimated_error_m >= 0 ? json(v.estimated_error_m)
-                                                                   : json(nullptr)},
+                    {"estimated_error_m",
+                     v.estimated_error_m >= 0 ? json(v.estimated_error_m) : json(nullptr)},
                     {"track", track},
                     {"updates", v.updates},
                     {"age_s", seconds_since(v.received)}});
   }
   json missing = json::array();
-  for (const auto& t : site_.tracking_tags)
+  for (const auto& t : site_->tracking_tags)
     if (!tags_.count(t.id)) missing.push_back(t.id);
   return json{{"count", tags.size()},
               {"latest_t_s", latest_t_s_ ? json(*latest_t_s_) : json(nullptr)},
@@ -197,11 +205,12 @@ json DashboardState::accuracy_json() const {
   }
   return json{{"scopes", scopes},
               {"recent", stats_json(summarize(recent))},
-              {"cdf", {{"tracking", cdf_json(recent, limits_.cdf_points)},
-                       {"reference_loo", cdf_json(loo, limits_.cdf_points)}}},
+              {"cdf",
+               {{"tracking", cdf_json(recent, limits_.cdf_points)},
+                {"reference_loo", cdf_json(loo, limits_.cdf_points)}}},
               {"reference_loo", loo_list},
-              {"reference_loo_t_s", reference_errors_.empty() ? json(nullptr)
-                                                              : json(reference_errors_t_s_)}};
+              {"reference_loo_t_s",
+               reference_errors_.empty() ? json(nullptr) : json(reference_errors_t_s_)}};
 }
 
 json DashboardState::alarms_json() const {
@@ -217,7 +226,8 @@ json DashboardState::alarms_json() const {
                     {"cleared_s", a.cleared_s ? json(*a.cleared_s) : json(nullptr)},
                     {"value", a.value},
                     {"limit", a.limit},
-                    {"message", a.message}});
+                    {"message", a.message},
+                    {"examples", a.examples}});
   }
   return json{{"active", active}, {"alarms", list}};
 }

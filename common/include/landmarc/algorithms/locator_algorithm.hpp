@@ -65,7 +65,28 @@ class Locator {
   // window: finish() gets all of them, in the order locate() returned them.
   virtual bool revises_at_end() const { return false; }
   virtual void finish(std::span<const TagTime> /*tags*/, std::span<Fix> /*fixes*/) {}
+  // Leave-one-out over reference tags: fix i locates row i of refs from the
+  // other rows, as if it were a tracking tag (no per-tag state). The rows'
+  // site indices must be distinct. The default calibrates once per left-out
+  // row; an algorithm with a cheaper exact way overrides it.
+  virtual std::vector<Fix> leave_one_out(const ReferenceSet& refs) const;
 };
+
+// ReferenceSet of the columns of theta (readers x heard): column i is the
+// vector of reference tag heard[i], at its site position.
+ReferenceSet reference_set(const Site& site, const Eigen::Ref<const Eigen::MatrixXd>& theta,
+                           std::span<const std::uint32_t> heard);
+
+// Leave-one-out error of every row of refs that the others locate (fewer
+// than two rows: none): where the algorithm places it and how far that is
+// from its known position. What the accuracy monitor publishes as its
+// "reference-loo" scope and what the alarm engine judges jumps by.
+struct LeftOutFix {
+  std::uint32_t reference = 0;  // site index
+  Fix fix;
+  double error_m = 0;
+};
+std::vector<LeftOutFix> leave_one_out_errors(const Locator& algorithm, const ReferenceSet& refs);
 
 // An algorithm built on another one (a fingerprint stage) and sharing its
 // calibration: smoothing before it, filtering after it.

@@ -12,6 +12,7 @@
 #include <unordered_map>
 
 #include "landmarc.h"
+#include "landmarc/algorithms/locator_algorithm.hpp"
 #include "landmarc/csv.hpp"
 #include "landmarc/dds/health.hpp"
 #include "landmarc/dds/node.hpp"
@@ -37,7 +38,8 @@ struct MonitorOptions {
   // the tag's recent errors only (its figures are over them).
   std::size_t max_tag_errors = 32;
   int k = 0;
-  std::string state;  // state file: restored at start, saved before each report
+  std::string algorithm;  // judged by leave-one-out; empty: the site's locator.algorithm
+  std::string state;      // state file: restored at start, saved before each report
   // Participant lease: how long a paused or dead monitor holds up the
   // gateways' reliable detections before they drop it.
   double lease_s = 5;
@@ -45,11 +47,6 @@ struct MonitorOptions {
 };
 
 void add_monitor_options(CLI::App& app, MonitorOptions& options);
-
-// Leave-one-out over a calibration: each heard reference tag located from
-// the others (needs at least two), error against its known position.
-std::vector<double> leave_one_out_errors(const Site& site, const Eigen::MatrixXd& theta,
-                                         const std::vector<std::uint32_t>& heard, int k);
 
 struct MonitorCounters {
   std::atomic<std::uint64_t> estimates_in{0};
@@ -108,9 +105,12 @@ class Monitor {
 
   dds::CommonOptions common_;
   MonitorOptions options_;
-  Site site_;
+  // One copy of the site, shared with the alarm engine and the dashboard.
+  std::shared_ptr<const Site> shared_site_;
+  const Site& site_;
   int k_;
-  TruthFile truth_;  // from --truth or the truth topic
+  std::unique_ptr<algorithms::Locator> loo_algorithm_;  // judged by leave-one-out
+  TruthFile truth_;                                     // from --truth or the truth topic
   bool truth_from_topic_ = false;
   std::map<std::string, Scope> scopes_;  // "all", tag ids, "reference-loo"
   std::optional<bus::CalibrationSnapshot> latest_snapshot_;

@@ -36,12 +36,13 @@ struct ObserverOptions {
 void add_observer_options(CLI::App& app, ObserverOptions& options);
 
 // The thresholds the options give, silence scaled to the window when known.
-AlarmThresholds observer_thresholds(const ObserverOptions& options,
-                                    std::optional<double> window_s);
+AlarmThresholds observer_thresholds(const ObserverOptions& options, std::optional<double> window_s);
 
 class AccuracyObserver {
  public:
-  AccuracyObserver(const Site& site, const ObserverOptions& options,
+  // `site` is shared with the dashboard (and the caller): one copy of a
+  // site of 100,000 tags, not three.
+  AccuracyObserver(std::shared_ptr<const Site> site, const ObserverOptions& options,
                    std::optional<double> window_s, HealthCheck health);
   ~AccuracyObserver();
 
@@ -74,7 +75,7 @@ class AccuracyObserver {
   void note_event(double t_s);
   std::optional<double> now() const;
 
-  const Site* site_;
+  std::shared_ptr<const Site> site_;
   ObserverOptions options_;
   AlarmEngine engine_;
   std::shared_ptr<ServiceMetrics> metrics_;

@@ -43,6 +43,8 @@ struct DashboardLimits {
 class DashboardState {
  public:
   explicit DashboardState(Site site, DashboardLimits limits = {});
+  // Shares the caller's site (indexed) instead of keeping a copy.
+  explicit DashboardState(std::shared_ptr<const Site> site, DashboardLimits limits = {});
 
   // One location estimate at site time t_s. Truth, where given (or known
   // from the site), adds the error to the CDF.
@@ -75,7 +77,7 @@ class DashboardState {
   void stream_opened() { ++open_streams_; }
   void stream_closed() { --open_streams_; }
 
-  const Site& site() const { return site_; }
+  const Site& site() const { return *site_; }
   const DashboardLimits& limits() const { return limits_; }
 
  private:
@@ -95,7 +97,7 @@ class DashboardState {
   };
   void changed();  // mutex_ held
 
-  Site site_;
+  std::shared_ptr<const Site> site_;
   DashboardLimits limits_;
   mutable std::mutex mutex_;
   mutable std::condition_variable cv_;
