@@ -274,9 +274,10 @@
          (each is 10,000 x 64 doubles on the warehouse, 5 MB), so it keeps one,
          not 64. Readings: 32 batches (of up to 4,096 detections) instead of
          512; KEEP_ALL, so a monitor that falls behind slows the gateway rather
-         than losing detections, and it only stamps each one. Locations: a few
-         per tag and at most 16,384 in all (about 8 MB): between two drains a
-         tag gets one estimate per window. Matching QoS of the writers is
+         than losing detections, and it only stamps each one. Locations: 4 per
+         tag instead of 64 (Fast DDS wants the total unbounded when the
+         instances are, and a site may have any number of tags): between two
+         drains a tag gets one estimate per window. Matching QoS of the writers is
          unchanged. -->
     <data_reader profile_name="monitor_calibration_reader">
       <topic>
@@ -315,7 +316,7 @@
       <historyMemoryPolicy>DYNAMIC_REUSABLE</historyMemoryPolicy>
       <topic>
         <historyQos><kind>KEEP_LAST</kind><depth>4</depth></historyQos>
-        <resourceLimitsQos><max_samples>16384</max_samples><max_instances>0</max_instances><max_samples_per_instance>4</max_samples_per_instance><allocated_samples>256</allocated_samples></resourceLimitsQos>
+        <resourceLimitsQos><max_samples>0</max_samples><max_instances>0</max_instances><max_samples_per_instance>4</max_samples_per_instance><allocated_samples>256</allocated_samples></resourceLimitsQos>
       </topic>
       <qos>
         <reliability><kind>RELIABLE</kind></reliability>
