@@ -293,6 +293,19 @@
       </times>
       <historyMemoryPolicy>DYNAMIC_REUSABLE</historyMemoryPolicy>
     </data_reader>
+    <!-- Truth: a simulating gateway sends every tag's position every second
+         (100,000 samples a second on the warehouse); the monitor keeps the
+         newest 2 per tag, not 64, should it fall behind. -->
+    <data_reader profile_name="monitor_truth_reader">
+      <topic>
+        <historyQos><kind>KEEP_LAST</kind><depth>2</depth></historyQos>
+      </topic>
+      <qos>
+        <reliability><kind>RELIABLE</kind></reliability>
+        <durability><kind>TRANSIENT_LOCAL</kind></durability>
+      </qos>
+      <historyMemoryPolicy>DYNAMIC_REUSABLE</historyMemoryPolicy>
+    </data_reader>
     <data_reader profile_name="monitor_readings_reader">
       <topic>
         <historyQos><kind>KEEP_ALL</kind></historyQos>

@@ -90,7 +90,8 @@ Monitor::Monitor(const dds::CommonOptions& common, const MonitorOptions& options
       {dds::kLocations.topic, dds::kLocations.writer_profile, "monitor_locations_reader"});
   snapshots_ = node.reader<bus::CalibrationSnapshotPubSubType>(
       {dds::kCalibration.topic, dds::kCalibration.writer_profile, "monitor_calibration_reader"});
-  truth_reader_ = node.reader<bus::TruthPositionPubSubType>(dds::kTruth);
+  truth_reader_ = node.reader<bus::TruthPositionPubSubType>(
+      {dds::kTruth.topic, dds::kTruth.writer_profile, "monitor_truth_reader"});
   accuracy_ = node.writer<AccuracyReportPubSubType>(dds::kAccuracy);
   readings_ = node.reader<bus::ReadingBatchPubSubType>(
       {dds::kReadings.topic, dds::kReadings.writer_profile, "monitor_readings_reader"});
@@ -121,6 +122,15 @@ void Monitor::on_truth(const bus::TruthPosition& t) {
   const double time_s = static_cast<double>(t.stamp_ns()) / 1e9;
   if (!rows.empty() && rows.back().time_s >= time_s) return;  // redelivered
   rows.push_back({time_s, Vec3(t.x(), t.y(), t.z())});
+  // A simulating gateway sends every tag's truth every second, for ever:
+  // only the rows an estimate can still need are kept (those within the
+  // horizon of the tag's newest, and the last one before it), so memory
+  // stays at a few rows per tag however long the run.
+  const double horizon =
+      std::max(kTruthHorizonWindows * options_.window_s.value_or(0.0), kTruthHorizonMinS);
+  std::size_t stale = 0;
+  while (stale + 1 < rows.size() && rows[stale + 1].time_s < time_s - horizon) ++stale;
+  if (stale > 0) rows.erase(rows.begin(), rows.begin() + static_cast<std::ptrdiff_t>(stale));
 }
 
 void Monitor::on_estimate(const LocationEstimate& e) {
@@ -243,40 +253,46 @@ void Monitor::save_state() {
 
 void Monitor::on_snapshot(const bus::CalibrationSnapshot& s) {
   counters_.snapshots_in.fetch_add(1, std::memory_order_relaxed);
-  latest_snapshot_ = s;
+  // Kept as the matrix leave-one-out reads, not as the sample (one string
+  // and one vector per reference): the newest only.
+  LatestCalibration c;
+  c.time_s = s.time_s();
+  c.epoch = s.epoch();
+  c.theta.resize(static_cast<Eigen::Index>(site_.reader_count()),
+                 static_cast<Eigen::Index>(s.references().size()));
+  c.matches_site = s.reader_ids().size() == site_.reader_count();
+  std::vector<bool> seen(site_.reference_tags.size());
+  for (const auto& ref : s.references()) {
+    auto j = site_.reference_index(ref.tag_id().to_string());
+    if (!c.matches_site || !j || seen[*j] || ref.theta().size() != site_.reader_count()) {
+      c.matches_site = false;
+      break;
+    }
+    seen[*j] = true;
+    const auto col = static_cast<Eigen::Index>(c.heard.size());
+    for (std::size_t r = 0; r < site_.reader_count(); ++r)
+      c.theta(static_cast<Eigen::Index>(r), col) = ref.theta()[r];
+    c.heard.push_back(*j);
+  }
+  if (!c.matches_site) c.theta.resize(0, 0);
+  latest_calibration_ = std::move(c);
   loo_due_ = true;
 }
 
 void Monitor::publish_reports() {
   // Saved first: no report ever shows more than a restart would restore.
   save_state();
-  if (loo_due_ && latest_snapshot_) {
+  if (loo_due_ && latest_calibration_) {
     // Leave-one-out on the newest calibration only: its figures describe the
     // current state of the site, not history.
     loo_due_ = false;
-    const auto& s = *latest_snapshot_;
-    std::vector<std::uint32_t> heard;
-    Eigen::MatrixXd theta(static_cast<Eigen::Index>(site_.reader_count()),
-                          static_cast<Eigen::Index>(s.references().size()));
-    bool ok = s.reader_ids().size() == site_.reader_count();
-    std::vector<bool> seen(site_.reference_tags.size());
-    for (const auto& ref : s.references()) {
-      auto j = site_.reference_index(ref.tag_id().to_string());
-      if (!ok || !j || seen[*j] || ref.theta().size() != site_.reader_count()) {
-        ok = false;
-        break;
-      }
-      seen[*j] = true;
-      const auto col = static_cast<Eigen::Index>(heard.size());
-      for (std::size_t r = 0; r < site_.reader_count(); ++r)
-        theta(static_cast<Eigen::Index>(r), col) = ref.theta()[r];
-      heard.push_back(*j);
-    }
-    if (ok) {
+    const auto& c = *latest_calibration_;
+    const auto& heard = c.heard;
+    if (c.matches_site) {
       auto& loo = scopes_["reference-loo"];
       // by_column[i]: the error of heard[i], NaN where the others could not place it.
       const auto left_out = algorithms::leave_one_out_errors(
-          *loo_algorithm_, algorithms::reference_set(site_, theta, heard));
+          *loo_algorithm_, algorithms::reference_set(site_, c.theta, heard));
       std::vector<double> by_column(heard.size(), NAN);
       loo.errors.clear();
       for (std::size_t i = 0, j = 0; i < heard.size() && j < left_out.size(); ++i)
@@ -285,11 +301,11 @@ void Monitor::publish_reports() {
           loo.errors.push_back(by_column[i]);
         }
       loo.next = 0;
-      loo.stamp_ns = dds::to_stamp_ns(s.time_s());
+      loo.stamp_ns = dds::to_stamp_ns(c.time_s);
       loo.changed = true;
-      if (observer_) observer_->on_reference_loo(heard, theta, by_column, s.time_s());
+      if (observer_) observer_->on_reference_loo(heard, c.theta, by_column, c.time_s);
     } else {
-      spdlog::warn("calibration epoch {} does not match site '{}'; no leave-one-out", s.epoch(),
+      spdlog::warn("calibration epoch {} does not match site '{}'; no leave-one-out", c.epoch,
                    site_.name);
     }
   }

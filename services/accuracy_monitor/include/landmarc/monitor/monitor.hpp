@@ -48,6 +48,11 @@ struct MonitorOptions {
 
 void add_monitor_options(CLI::App& app, MonitorOptions& options);
 
+// Truth from the topic is kept for this long behind each tag's newest row:
+// the later of 4 windows and 60 s, far more than an estimate's lag.
+inline constexpr double kTruthHorizonWindows = 4;
+inline constexpr double kTruthHorizonMinS = 60;
+
 struct MonitorCounters {
   std::atomic<std::uint64_t> estimates_in{0};
   std::atomic<std::uint64_t> duplicates{0};
@@ -113,7 +118,14 @@ class Monitor {
   TruthFile truth_;                                     // from --truth or the truth topic
   bool truth_from_topic_ = false;
   std::map<std::string, Scope> scopes_;  // "all", tag ids, "reference-loo"
-  std::optional<bus::CalibrationSnapshot> latest_snapshot_;
+  struct LatestCalibration {
+    Eigen::MatrixXd theta;             // readers x heard
+    std::vector<std::uint32_t> heard;  // site index of each column
+    double time_s = 0;
+    std::uint64_t epoch = 0;
+    bool matches_site = false;  // readers and reference ids as the site has them
+  };
+  std::optional<LatestCalibration> latest_calibration_;
   bool loo_due_ = false;
   std::unordered_map<std::string, CountedStamps> counted_;  // per tag
   std::map<std::string, std::uint64_t> restored_newest_;    // newest counted, from the state file
