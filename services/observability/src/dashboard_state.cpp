@@ -86,8 +86,12 @@ void DashboardState::add_estimate(const std::string& tag_id, double t_s, const V
   view.neighbors = std::move(neighbors);
   view.truth = truth;
   view.estimated_error_m = estimated_error_m;
-  view.track.push_back(position);
-  while (view.track.size() > limits_.track_points) view.track.pop_front();
+  if (view.track.size() < limits_.track_points) {
+    view.track.push_back(position);
+  } else if (!view.track.empty()) {
+    view.track[view.track_next] = position;
+    view.track_next = (view.track_next + 1) % view.track.size();
+  }
   view.received = std::chrono::steady_clock::now();
   ++view.updates;
   if (truth) {
@@ -163,7 +167,10 @@ json DashboardState::estimates_json() const {
   json tags = json::array();
   for (const auto& [id, v] : tags_) {
     json track = json::array();
-    for (const auto& p : v.track) track.push_back({p.x(), p.y(), p.z()});
+    for (std::size_t i = 0; i < v.track.size(); ++i) {  // oldest first
+      const auto& p = v.track[(v.track_next + i) % v.track.size()];
+      track.push_back({p.x(), p.y(), p.z()});
+    }
     const bool is_reference = site_->reference_index(id).has_value();
     tags.push_back({{"tag_id", id},
                     {"kind", is_reference ? "reference" : "tracking"},

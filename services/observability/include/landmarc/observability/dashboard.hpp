@@ -87,7 +87,11 @@ class DashboardState {
     std::vector<std::string> neighbors;
     std::optional<Vec3> truth;
     double estimated_error_m = -1;  // the algorithm's error radius, negative: unknown
-    std::deque<Vec3> track;
+    // A ring once full, track_next the oldest: a vector grows by the points
+    // a tag has, where a deque takes a 512-byte block for its first one (on a
+    // site of 100,000 tags, 50 MB before any track is drawn).
+    std::vector<Vec3> track;
+    std::size_t track_next = 0;
     std::chrono::steady_clock::time_point received;
     std::uint64_t updates = 0;
   };
