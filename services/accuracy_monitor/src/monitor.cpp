@@ -34,6 +34,13 @@ void add_monitor_options(CLI::App& app, MonitorOptions& o) {
       ->check(CLI::Range(std::size_t{1}, std::size_t{100'000'000}));
   app.add_option("--k", o.k, "k for leave-one-out (default: the site's k)")
       ->check(CLI::Range(1, kMaxK));
+  app.add_option("--algorithm", o.algorithm,
+                 "Algorithm judged by leave-one-out over the reference tags (default: the "
+                 "site's locator.algorithm, else landmarc): " +
+                     algorithms::algorithm_names())
+      ->check([](const std::string& name) -> std::string {
+        return algorithms::find_algorithm(name) ? "" : "unknown algorithm '" + name + "'";
+      });
   app.add_option("--state", o.state,
                  "State file: the figures so far are restored from it at start and saved to it "
                  "before every report, so a restart continues them (docs/services.md)");
@@ -43,33 +50,6 @@ void add_monitor_options(CLI::App& app, MonitorOptions& o) {
       ->capture_default_str()
       ->check(CLI::Range(0.2, 300.0));
   obs::add_observer_options(app, o.observe);
-}
-
-std::vector<double> leave_one_out_errors(const Site& site, const Eigen::MatrixXd& theta,
-                                         const std::vector<std::uint32_t>& heard, int k) {
-  std::vector<double> errors;
-  if (heard.size() < 2) return errors;
-  const auto readers = theta.rows();
-  const auto m = static_cast<Eigen::Index>(heard.size());
-  for (Eigen::Index left_out = 0; left_out < m; ++left_out) {
-    ReferenceSet refs;
-    refs.signals.resize(m - 1, readers);
-    refs.positions.resize(m - 1, 3);
-    Eigen::Index row = 0;
-    for (Eigen::Index i = 0; i < m; ++i) {
-      if (i == left_out) continue;
-      const auto j = heard[static_cast<std::size_t>(i)];
-      refs.site_index.push_back(j);
-      refs.signals.row(row) = theta.col(i).transpose();
-      refs.positions.row(row) = site.reference_tags[j].position->transpose();
-      ++row;
-    }
-    LandmarcLocator locator(k, std::move(refs));
-    const auto loc = locator.locate(theta.col(left_out));
-    const auto j = heard[static_cast<std::size_t>(left_out)];
-    errors.push_back((loc.position - *site.reference_tags[j].position).norm());
-  }
-  return errors;
 }
 
 void Monitor::Scope::add(double e, std::size_t cap, std::uint64_t stamp) {
@@ -86,8 +66,11 @@ void Monitor::Scope::add(double e, std::size_t cap, std::uint64_t stamp) {
 Monitor::Monitor(const dds::CommonOptions& common, const MonitorOptions& options, Site site)
     : common_(common),
       options_(options),
-      site_(std::move(site)) {
+      shared_site_(std::make_shared<const Site>(std::move(site))),
+      site_(*shared_site_) {
   k_ = options_.k ? options_.k : site_.k;
+  loo_algorithm_ = algorithms::make_locator(
+      options_.algorithm.empty() ? site_.algorithm : options_.algorithm, {k_, &site_, nullptr});
   if (options_.window_s && !(std::isfinite(*options_.window_s) && *options_.window_s > 0))
     throw dds::ConfigError("--window: must be a positive number of seconds");
   if (!options_.truth.empty()) {
@@ -101,15 +84,21 @@ Monitor::Monitor(const dds::CommonOptions& common, const MonitorOptions& options
       common_.id,
       {}});
   auto& node = host_->node();
-  locations_ = node.reader<LocationEstimatePubSubType>(dds::kLocations);
-  snapshots_ = node.reader<bus::CalibrationSnapshotPubSubType>(dds::kCalibration);
-  truth_reader_ = node.reader<bus::TruthPositionPubSubType>(dds::kTruth);
+  // The monitor's own reader profiles (deploy/qos/landmarc_qos.xml): sized
+  // for what it keeps, not for a locator's needs.
+  locations_ = node.reader<LocationEstimatePubSubType>(
+      {dds::kLocations.topic, dds::kLocations.writer_profile, "monitor_locations_reader"});
+  snapshots_ = node.reader<bus::CalibrationSnapshotPubSubType>(
+      {dds::kCalibration.topic, dds::kCalibration.writer_profile, "monitor_calibration_reader"});
+  truth_reader_ = node.reader<bus::TruthPositionPubSubType>(
+      {dds::kTruth.topic, dds::kTruth.writer_profile, "monitor_truth_reader"});
   accuracy_ = node.writer<AccuracyReportPubSubType>(dds::kAccuracy);
-  readings_ = node.reader<bus::ReadingBatchPubSubType>(dds::kReadings);
+  readings_ = node.reader<bus::ReadingBatchPubSubType>(
+      {dds::kReadings.topic, dds::kReadings.writer_profile, "monitor_readings_reader"});
   alarm_writer_ = node.writer<AlarmReportPubSubType>(dds::kAlarms);
   try {
-    observer_ = std::make_unique<obs::AccuracyObserver>(site_, options_.observe, options_.window_s,
-                                                        [this] { return health(); });
+    observer_ = std::make_unique<obs::AccuracyObserver>(
+        shared_site_, options_.observe, options_.window_s, [this] { return health(); });
     observer_->watch_output("estimates in", [this] { return counters_.estimates_in.load(); });
   } catch (const std::invalid_argument& e) {
     throw dds::ConfigError(fmt::format("alarm thresholds: {}", e.what()));
@@ -133,6 +122,15 @@ void Monitor::on_truth(const bus::TruthPosition& t) {
   const double time_s = static_cast<double>(t.stamp_ns()) / 1e9;
   if (!rows.empty() && rows.back().time_s >= time_s) return;  // redelivered
   rows.push_back({time_s, Vec3(t.x(), t.y(), t.z())});
+  // A simulating gateway sends every tag's truth every second, for ever:
+  // only the rows an estimate can still need are kept (those within the
+  // horizon of the tag's newest, and the last one before it), so memory
+  // stays at a few rows per tag however long the run.
+  const double horizon =
+      std::max(kTruthHorizonWindows * options_.window_s.value_or(0.0), kTruthHorizonMinS);
+  std::size_t stale = 0;
+  while (stale + 1 < rows.size() && rows[stale + 1].time_s < time_s - horizon) ++stale;
+  if (stale > 0) rows.erase(rows.begin(), rows.begin() + static_cast<std::ptrdiff_t>(stale));
 }
 
 void Monitor::on_estimate(const LocationEstimate& e) {
@@ -255,42 +253,59 @@ void Monitor::save_state() {
 
 void Monitor::on_snapshot(const bus::CalibrationSnapshot& s) {
   counters_.snapshots_in.fetch_add(1, std::memory_order_relaxed);
-  latest_snapshot_ = s;
+  // Kept as the matrix leave-one-out reads, not as the sample (one string
+  // and one vector per reference): the newest only.
+  LatestCalibration c;
+  c.time_s = s.time_s();
+  c.epoch = s.epoch();
+  c.theta.resize(static_cast<Eigen::Index>(site_.reader_count()),
+                 static_cast<Eigen::Index>(s.references().size()));
+  c.matches_site = s.reader_ids().size() == site_.reader_count();
+  std::vector<bool> seen(site_.reference_tags.size());
+  for (const auto& ref : s.references()) {
+    auto j = site_.reference_index(ref.tag_id().to_string());
+    if (!c.matches_site || !j || seen[*j] || ref.theta().size() != site_.reader_count()) {
+      c.matches_site = false;
+      break;
+    }
+    seen[*j] = true;
+    const auto col = static_cast<Eigen::Index>(c.heard.size());
+    for (std::size_t r = 0; r < site_.reader_count(); ++r)
+      c.theta(static_cast<Eigen::Index>(r), col) = ref.theta()[r];
+    c.heard.push_back(*j);
+  }
+  if (!c.matches_site) c.theta.resize(0, 0);
+  latest_calibration_ = std::move(c);
   loo_due_ = true;
 }
 
 void Monitor::publish_reports() {
   // Saved first: no report ever shows more than a restart would restore.
   save_state();
-  if (loo_due_ && latest_snapshot_) {
+  if (loo_due_ && latest_calibration_) {
     // Leave-one-out on the newest calibration only: its figures describe the
     // current state of the site, not history.
     loo_due_ = false;
-    const auto& s = *latest_snapshot_;
-    std::vector<std::uint32_t> heard;
-    Eigen::MatrixXd theta(static_cast<Eigen::Index>(site_.reader_count()),
-                          static_cast<Eigen::Index>(s.references().size()));
-    bool ok = s.reader_ids().size() == site_.reader_count();
-    for (const auto& ref : s.references()) {
-      auto j = site_.reference_index(ref.tag_id().to_string());
-      if (!ok || !j || ref.theta().size() != site_.reader_count()) {
-        ok = false;
-        break;
-      }
-      const auto col = static_cast<Eigen::Index>(heard.size());
-      for (std::size_t r = 0; r < site_.reader_count(); ++r)
-        theta(static_cast<Eigen::Index>(r), col) = ref.theta()[r];
-      heard.push_back(*j);
-    }
-    if (ok) {
+    const auto& c = *latest_calibration_;
+    const auto& heard = c.heard;
+    if (c.matches_site) {
       auto& loo = scopes_["reference-loo"];
-      loo.errors = leave_one_out_errors(site_, theta, heard, k_);
+      // by_column[i]: the error of heard[i], NaN where the others could not place it.
+      const auto left_out = algorithms::leave_one_out_errors(
+          *loo_algorithm_, algorithms::reference_set(site_, c.theta, heard));
+      std::vector<double> by_column(heard.size(), NAN);
+      loo.errors.clear();
+      for (std::size_t i = 0, j = 0; i < heard.size() && j < left_out.size(); ++i)
+        if (left_out[j].reference == heard[i]) {
+          by_column[i] = left_out[j++].error_m;
+          loo.errors.push_back(by_column[i]);
+        }
       loo.next = 0;
-      loo.stamp_ns = dds::to_stamp_ns(s.time_s());
+      loo.stamp_ns = dds::to_stamp_ns(c.time_s);
       loo.changed = true;
-      if (observer_) observer_->on_reference_loo(heard, theta, loo.errors, s.time_s());
+      if (observer_) observer_->on_reference_loo(heard, c.theta, by_column, c.time_s);
     } else {
-      spdlog::warn("calibration epoch {} does not match site '{}'; no leave-one-out", s.epoch(),
+      spdlog::warn("calibration epoch {} does not match site '{}'; no leave-one-out", c.epoch,
                    site_.name);
     }
   }

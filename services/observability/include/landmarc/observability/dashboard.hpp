@@ -43,6 +43,8 @@ struct DashboardLimits {
 class DashboardState {
  public:
   explicit DashboardState(Site site, DashboardLimits limits = {});
+  // Shares the caller's site (indexed) instead of keeping a copy.
+  explicit DashboardState(std::shared_ptr<const Site> site, DashboardLimits limits = {});
 
   // One location estimate at site time t_s. Truth, where given (or known
   // from the site), adds the error to the CDF.
@@ -75,7 +77,7 @@ class DashboardState {
   void stream_opened() { ++open_streams_; }
   void stream_closed() { --open_streams_; }
 
-  const Site& site() const { return site_; }
+  const Site& site() const { return *site_; }
   const DashboardLimits& limits() const { return limits_; }
 
  private:
@@ -85,7 +87,11 @@ class DashboardState {
     std::vector<std::string> neighbors;
     std::optional<Vec3> truth;
     double estimated_error_m = -1;  // the algorithm's error radius, negative: unknown
-    std::deque<Vec3> track;
+    // A ring once full, track_next the oldest: a vector grows by the points
+    // a tag has, where a deque takes a 512-byte block for its first one (on a
+    // site of 100,000 tags, 50 MB before any track is drawn).
+    std::vector<Vec3> track;
+    std::size_t track_next = 0;
     std::chrono::steady_clock::time_point received;
     std::uint64_t updates = 0;
   };
@@ -95,7 +101,7 @@ class DashboardState {
   };
   void changed();  // mutex_ held
 
-  Site site_;
+  std::shared_ptr<const Site> site_;
   DashboardLimits limits_;
   mutable std::mutex mutex_;
   mutable std::condition_variable cv_;
