@@ -325,11 +325,15 @@
       </times>
       <historyMemoryPolicy>DYNAMIC_REUSABLE</historyMemoryPolicy>
     </data_reader>
+    <!-- Estimates: every one is counted, so a tag's queue must hold a burst
+         of windows (a replay at full speed, a standby sending a lost owner's
+         windows): 64 per tag, as any subscriber's, allocated only while the
+         monitor is behind (a depth of 4 lost estimates of full-speed replays). -->
     <data_reader profile_name="monitor_locations_reader">
       <historyMemoryPolicy>DYNAMIC_REUSABLE</historyMemoryPolicy>
       <topic>
-        <historyQos><kind>KEEP_LAST</kind><depth>4</depth></historyQos>
-        <resourceLimitsQos><max_samples>0</max_samples><max_instances>0</max_instances><max_samples_per_instance>4</max_samples_per_instance><allocated_samples>256</allocated_samples></resourceLimitsQos>
+        <historyQos><kind>KEEP_LAST</kind><depth>64</depth></historyQos>
+        <resourceLimitsQos><max_samples>0</max_samples><max_instances>0</max_instances><max_samples_per_instance>64</max_samples_per_instance><allocated_samples>256</allocated_samples></resourceLimitsQos>
       </topic>
       <qos>
         <reliability><kind>RELIABLE</kind></reliability>

@@ -411,11 +411,12 @@ class AccessTest(unittest.TestCase):
         self.assertEqual(removed, 100, hub.text())
 
     def test_retention_by_size(self):
-        bound = 40 * 1024  # 10 pages: the schema and about a quarter of the rows
+        # The schema (seven tables) and about half of the rows' pages.
+        bound = 128 * 1024
         hub = self.hub("retain-size", "--retention-bytes", str(bound), "--retention-interval",
                        "0.5", "--batch-max", "500")
         t0 = time.time() - 3000
-        n = 400
+        n = 2000
         self.publish("size", [("bulk", 0.001 * i, 0.5, t0 + i) for i in range(n)])
         wait_for(lambda: (hub.metric_value("landmarc_detections_out_total") or 0) >= n, 20,
                  "every location stored")

@@ -238,7 +238,8 @@ TEST(LandmarcUp, StandbyAggregatorWindowsAreUsedOnce) {
   const auto logs = dir / "logs";
   Process up(LANDMARC_CLI,
              {"up", "--plain", "--standby-aggregator", "--site", site, "--domain",
-              std::to_string(own_domain()), "--log-dir", logs.string(), "--run-for", "25"},
+              std::to_string(own_domain()), "--log-dir", logs.string(), "--hub-db",
+              (dir / "hub.sqlite").string(), "--run-for", "25"},
              dir / "up.log");
   ASSERT_TRUE(wait_for([&] { return every_tag_shown(up.log(), tags); }, 60s)) << up.log();
   const auto status = up.wait(60s);

@@ -556,10 +556,23 @@ void LocatorService::apply(swap::Step step) {
   if (e.activate) {
     auto held = std::move(held_);
     held_.clear();
-    for (const auto& s : held) locate_when_calibrated(s);
+    for (const auto& s : held) {
+      locate_when_calibrated(s);
+      // landmarc/locations keeps one sample per tag: a burst of held windows
+      // would replace a tag's estimate before subscribers took it.
+      if (&s != &held.back()) wait_for_subscribers_to_take();
+    }
   }
   if (e.exit_code) exit_code_ = *e.exit_code;
   if (e.stop && stop_) stop_->request_stop();
+}
+
+void LocatorService::wait_for_subscribers_to_take() {
+  if (!locations_.get()) return;
+  // Bounded: a subscriber that stopped reading must not stall the locator.
+  if (locations_.get()->wait_for_acknowledgments(eprosima::fastrtps::Duration_t(0, 500'000'000)) !=
+      eprosima::fastrtps::types::ReturnCode_t::RETCODE_OK)
+    spdlog::debug("held windows: subscribers did not acknowledge within 0.5 s");
 }
 
 void LocatorService::on_handover(const bus::LocatorHandover& h) {

@@ -117,6 +117,9 @@ class LocatorService {
   void take_over_lost_owners();
   void check_resumed();
   void drop_locations_writer();
+  // Waits (bounded) until every matched subscriber acknowledged what was
+  // written, so the next write of a tag does not replace it untaken.
+  void wait_for_subscribers_to_take();
 
   dds::CommonOptions common_;
   LocatorOptions options_;
