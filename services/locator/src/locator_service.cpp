@@ -259,12 +259,19 @@ void LocatorService::take_over_lost_owners() {
   if (due.empty()) return;
   std::size_t sent = 0;
   std::set<std::string> tags;
+  std::optional<swap::SampleId> window;  // of the last estimate sent
   for (const auto& k : due) {
     // Only what this instance may publish now (not while joining, not past
     // a swap boundary that is the other side's).
     if (!locations_.get() || swap_.role == swap::Role::Joining ||
         !swap::may_publish(swap_, k.sample))
       continue;
+    // Oldest first, one window at a time: a tag's next estimate must not
+    // replace the one before untaken (one sample per tag).
+    if (window &&
+        (window->incarnation != k.sample.incarnation || window->sequence != k.sample.sequence))
+      wait_for_subscribers_to_take();
+    window = k.sample;
     if (!locations_.write(k.estimate)) {
       counters_.write_failures.fetch_add(1);
       continue;
@@ -349,7 +356,13 @@ void LocatorService::on_snapshot(const bus::CalibrationSnapshot& s) {
   calibrations_.add(s.incarnation(), s.epoch(), algorithm_->calibrate(std::move(*refs)));
   calibrating.reset();
   // Windows that waited for this epoch can go now.
-  while (!pending_.empty() && try_locate(pending_.front().signals, false)) pop_pending();
+  drain_pending(false);
+}
+
+void LocatorService::drain_pending(bool force) {
+  const bool was_paced = std::exchange(paced_, true);
+  while (!pending_.empty() && try_locate(pending_.front().signals, force)) pop_pending();
+  paced_ = was_paced;
 }
 
 void LocatorService::on_signals(const bus::TrackingSignals& s) {
@@ -482,6 +495,9 @@ void LocatorService::locate(const bus::TrackingSignals& s,
     algorithm_->locate(calibration, vectors, ids, out);
   }
   obs::StageTimer publishing(counters_.stage_publish, mine.size());
+  // landmarc/locations keeps one sample per tag: in a burst, this window's
+  // estimates would replace the last window's before subscribers took them.
+  if (paced()) wait_for_subscribers_to_take();
   std::size_t written = 0;
   const auto kept_at = std::chrono::steady_clock::now();
   for (std::size_t i = 0; i < mine.size(); ++i) {
@@ -556,12 +572,9 @@ void LocatorService::apply(swap::Step step) {
   if (e.activate) {
     auto held = std::move(held_);
     held_.clear();
-    for (const auto& s : held) {
-      locate_when_calibrated(s);
-      // landmarc/locations keeps one sample per tag: a burst of held windows
-      // would replace a tag's estimate before subscribers took it.
-      if (&s != &held.back()) wait_for_subscribers_to_take();
-    }
+    const bool was_paced = std::exchange(paced_, true);
+    for (const auto& s : held) locate_when_calibrated(s);
+    paced_ = was_paced;
   }
   if (e.exit_code) exit_code_ = *e.exit_code;
   if (e.stop && stop_) stop_->request_stop();
@@ -624,12 +637,17 @@ void LocatorService::tick() {
   signals_unread_.store(signals_.get()->get_unread_count(), std::memory_order_relaxed);
   const auto now = std::chrono::steady_clock::now();
   const auto limit = std::chrono::duration<double>(options_.wait_calibration_s);
-  while (!pending_.empty() && now - pending_.front().since > limit) {
-    spdlog::warn("window {} waited {} s for calibration epoch {}",
-                 pending_.front().signals.window_index(), options_.wait_calibration_s,
-                 pending_.front().signals.calibration_epoch());
-    try_locate(pending_.front().signals, true);
-    pop_pending();
+  if (!pending_.empty() && now - pending_.front().since > limit) {
+    const bool was_paced = std::exchange(paced_, true);
+    while (!pending_.empty() && now - pending_.front().since > limit) {
+      spdlog::warn("window {} waited {} s for calibration epoch {}",
+                   pending_.front().signals.window_index(), options_.wait_calibration_s,
+                   pending_.front().signals.calibration_epoch());
+      try_locate(pending_.front().signals, true);
+      pop_pending();
+    }
+    paced_ = was_paced;
+    drain_pending(false);  // windows behind it may have their epoch
   }
   host_->health().maybe_publish(
       counters_.estimates_out.load(),
@@ -660,10 +678,7 @@ int LocatorService::run(dds::StopSource& stop) {
   host_->run(stop, std::chrono::milliseconds(50), [this] { tick(); });
   snapshots_.drain([this](const bus::CalibrationSnapshot& s, const auto&) { on_snapshot(s); });
   signals_.drain([this](const bus::TrackingSignals& s, const auto&) { on_signals(s); });
-  while (!pending_.empty()) {
-    try_locate(pending_.front().signals, true);
-    pop_pending();
-  }
+  drain_pending(true);
   if (!held_.empty())
     spdlog::warn("stopped while joining: {} held signals samples not published", held_.size());
   using eprosima::fastrtps::types::ReturnCode_t;

@@ -107,6 +107,9 @@ class LocatorService {
   void handover_tick();
   bool serves(const eprosima::fastrtps::fixed_string<64>& tag_id) const;
   void pop_pending();  // the front of pending_, its wait counted
+  // Locates the waiting windows the calibration allows (all of them when
+  // `force`), oldest first, one window at a time (see paced_).
+  void drain_pending(bool force);
   // Locates now if the calibration is at hand; false to retry later.
   bool try_locate(const bus::TrackingSignals& s, bool force);
   void locate(const bus::TrackingSignals& s, const algorithms::Calibration& calibration);
@@ -120,6 +123,10 @@ class LocatorService {
   // Waits (bounded) until every matched subscriber acknowledged what was
   // written, so the next write of a tag does not replace it untaken.
   void wait_for_subscribers_to_take();
+  // Whether each window must wait for the one before to be taken: during a
+  // burst (held windows, windows that waited for calibration) and while
+  // taking over, when a subscriber may not have matched the new writer yet.
+  bool paced() const { return paced_ || swap_.taking_over; }
 
   dds::CommonOptions common_;
   LocatorOptions options_;
@@ -134,6 +141,7 @@ class LocatorService {
     std::chrono::steady_clock::time_point since;
   };
   std::deque<Pending> pending_;
+  bool paced_ = false;  // a burst is being published (drain_pending, activation)
 
   swap::Config swap_config_;
   swap::State swap_;                       // worker thread only
