@@ -41,10 +41,15 @@ svc() {  # svc IDENTITY: the flags of a secured service
   echo --site "$SITE" --transport udp --qos-profiles "$PKI/profiles/$1.xml"
 }
 
+# Readings are VOLATILE and the secured handshakes are slow on a loaded
+# machine: the gateway waits for every readings subscriber (the aggregator,
+# and the monitor when built), not just the first to match.
+WAIT_READERS=1
+[ -x "$BIN/landmarc-monitor" ] && WAIT_READERS=2
 # shellcheck disable=SC2046
 # 1200 s of site time: five scan cycles, 30 s at 40x; then end of stream.
 start "$NET" 1 gateway "$BIN/landmarc-gateway" $(svc gateway) --id gw1 --source sim \
-  --speed "$SPEED" --duration 1200
+  --speed "$SPEED" --duration 1200 --wait-readers "$WAIT_READERS"
 gateway=$LAST_PID
 # shellcheck disable=SC2046
 start "$NET" 2 aggregator "$BIN/landmarc-aggregator" $(svc aggregator) --id agg1 --window 2
