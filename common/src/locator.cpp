@@ -92,7 +92,11 @@ LandmarcLocator::LandmarcLocator(int k, ReferenceSet refs)
   if (refs_.signals.rows() != static_cast<Eigen::Index>(refs_.size()) ||
       refs_.positions.rows() != static_cast<Eigen::Index>(refs_.size()))
     throw std::invalid_argument("LandmarcLocator: reference set rows disagree");
-  norm2_ = refs_.signals.rowwise().squaredNorm().array();
+  centre_ = refs_.signals.rows() ? Eigen::RowVectorXd(refs_.signals.colwise().mean())
+                                 : Eigen::RowVectorXd::Zero(refs_.signals.cols());
+  const Eigen::MatrixXd centred = refs_.signals.rowwise() - centre_;
+  refs_f_ = centred.cast<float>();
+  norm2_ = centred.rowwise().squaredNorm().array();
   norm_ = norm2_.sqrt();
 }
 
@@ -220,24 +224,31 @@ void LandmarcLocator::locate_batch_screened(const Eigen::Ref<const Eigen::Matrix
                                             std::span<Location> out) const {
   const Eigen::Index m = refs_.signals.rows(), n = refs_.signals.cols();
   constexpr Eigen::Index kTagGroup = 64, kRefBlock = 1024;
-  // |fl(a + b - 2c) - (a + b - 2c)| <= gamma * (|θ| + |s|)^2 for dot products
-  // of length n in any summation order (gamma_n ~ n·u, Higham ch. 3), with
-  // a generous safety factor; u = 2^-53.
+  // With θ' = θ - c and s' = s - c (c = centre_), d² = |θ'|² + |s'|² - 2θ'·s'.
+  // The dot product comes from float32 copies of θ' and s': rounding each
+  // to float and summing n products in any order errs by at most
+  // (2 + n)·u_f·|θ'|·|s'| (u_f = 2^-24; Higham ch. 3). The double parts
+  // (centring, norms, the direct sum the survivors get below) err by at
+  // most n·u·(|θ'| + |s'|)², u = 2^-53. Both with a safety factor of 4.
+  const double gamma_f = 4.0 * static_cast<double>(n + 8) * 0x1.0p-24;
   const double gamma = 4.0 * static_cast<double>(n + 8) * 0x1.0p-53;
-  Eigen::MatrixXd dots;
-  Eigen::ArrayXd lower(kRefBlock);
+  Eigen::MatrixXf dots;
+  Eigen::MatrixXf group_f;
+  Eigen::ArrayXd lower(kRefBlock), margin(kRefBlock);
   std::vector<UpperBoundK> bounds;
   std::vector<std::vector<Candidate>> candidates(static_cast<std::size_t>(kTagGroup));
   for (Eigen::Index t0 = 0; t0 < s.cols(); t0 += kTagGroup) {
     const Eigen::Index tags = std::min(kTagGroup, s.cols() - t0);
     const auto group = s.middleCols(t0, tags);
-    const Eigen::ArrayXd s_norm2 = group.colwise().squaredNorm().transpose().array();
+    const Eigen::MatrixXd centred = group.colwise() - centre_.transpose();
+    group_f = centred.cast<float>();
+    const Eigen::ArrayXd s_norm2 = centred.colwise().squaredNorm().transpose().array();
     const Eigen::ArrayXd s_norm = s_norm2.sqrt();
     bounds.assign(static_cast<std::size_t>(tags), UpperBoundK(k_));
     for (auto& c : candidates) c.clear();
     for (Eigen::Index begin = 0; begin < m; begin += kRefBlock) {
       const Eigen::Index len = std::min(kRefBlock, m - begin);
-      dots.noalias() = refs_.signals.middleRows(begin, len) * group;  // len x tags
+      dots.noalias() = refs_f_.middleRows(begin, len) * group_f;  // len x tags
       const auto a = norm2_.segment(begin, len);
       const auto ra = norm_.segment(begin, len);
       for (Eigen::Index t = 0; t < tags; ++t) {
@@ -245,12 +256,13 @@ void LandmarcLocator::locate_batch_screened(const Eigen::Ref<const Eigen::Matrix
         auto& cand = candidates[static_cast<std::size_t>(t)];
         const double b = s_norm2[t], rb = s_norm[t];
         // Vectorised bounds for the whole block, then a cheap scalar scan.
-        lower.head(len) = (a + b - 2.0 * dots.col(t).array()) - gamma * (ra + rb).square();
+        margin.head(len) = 2.0 * gamma_f * ra * rb + gamma * (ra + rb).square();
+        lower.head(len) = (a + b - 2.0 * dots.col(t).array().cast<double>()) - margin.head(len);
         double threshold = bound.threshold();
         for (Eigen::Index r = 0; r < len; ++r) {
           if (lower[r] > threshold) continue;  // k others are surely nearer
           cand.push_back({lower[r], static_cast<std::uint32_t>(begin + r)});
-          bound.offer(lower[r] + 2.0 * gamma * (ra[r] + rb) * (ra[r] + rb));
+          bound.offer(lower[r] + 2.0 * margin[r]);
           threshold = bound.threshold();
         }
       }

@@ -288,6 +288,50 @@ TEST(Locator, AgreesWithNaiveImplementationOnTieHeavyData) {
   }
 }
 
+// The screened batch path (many readers and references: a float32 pass under
+// an error bound, then exact distances) against one tag at a time on the
+// direct double path, bit for bit, on data full of ties: integer dBm, one
+// reader in five unheard (a far-away missing value), tags that copy a
+// reference or sit half a dB from one.
+TEST(Locator, ScreenedBatchEqualsDirectOnTiesAndMissingReaders) {
+  std::mt19937_64 rng(17);
+  std::uniform_int_distribution<int> dbm(-95, -40);
+  std::bernoulli_distribution unheard(0.2);
+  for (int readers : {8, 36}) {
+    ReferenceSet refs;
+    const int m = 3000;
+    refs.signals.resize(m, readers);
+    refs.positions.resize(m, 3);
+    for (int j = 0; j < m; ++j) {
+      for (int i = 0; i < readers; ++i) refs.signals(j, i) = unheard(rng) ? -150.0 : dbm(rng);
+      refs.positions.row(j) << j % 60, j / 60, 0;
+      refs.site_index.push_back(static_cast<std::uint32_t>(j));
+    }
+    for (int k : {1, 4, 9}) {
+      LandmarcLocator locator(k, refs);
+      Eigen::MatrixXd batch(readers, 400);
+      for (int t = 0; t < batch.cols(); ++t) {
+        const int copy = static_cast<int>(rng() % m);
+        for (int i = 0; i < readers; ++i)
+          batch(i, t) = t % 4 == 0     ? refs.signals(copy, i)
+                        : t % 4 == 1   ? refs.signals(copy, i) + (i == 0 ? 0.5 : 0.0)
+                        : unheard(rng) ? -150.0
+                                       : dbm(rng);
+      }
+      std::vector<Location> got(static_cast<std::size_t>(batch.cols()));
+      locator.locate_batch(batch, got);
+      for (int t = 0; t < batch.cols(); ++t) {
+        const auto one = locator.locate(batch.col(t));
+        ASSERT_EQ(got[t].count, one.count);
+        ASSERT_EQ(got[t].neighbors, one.neighbors)
+            << "readers " << readers << " k " << k << " tag " << t;
+        ASSERT_EQ(got[t].distances, one.distances);
+        ASSERT_EQ(got[t].position, one.position);
+      }
+    }
+  }
+}
+
 // The threaded batch gives the single-threaded batch's answers bit for bit,
 // on both internal paths (direct for few readers, screened for many), with
 // batch sizes that do not divide into the pool's groups.

@@ -55,8 +55,13 @@ class LandmarcLocator {
 
   int k_;
   ReferenceSet refs_;
-  Eigen::ArrayXd norm2_;  // |θ_j|² per reference
-  Eigen::ArrayXd norm_;   // |θ_j|
+  // The screening pass works in float32 on signals centred on the
+  // references' per-reader mean: distances do not change, the norms in
+  // the error bound shrink, and a float GEMM has twice the lanes.
+  Eigen::RowVectorXd centre_;                                    // mean θ per reader
+  Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic> refs_f_;  // θ_j - centre
+  Eigen::ArrayXd norm2_;                                         // |θ_j - centre|² per reference
+  Eigen::ArrayXd norm_;                                          // |θ_j - centre|
 };
 
 }  // namespace landmarc
