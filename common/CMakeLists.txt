@@ -24,6 +24,7 @@ add_library(landmarc_core STATIC
   src/algorithms/tracking_filter.cpp
   src/algorithms/signal_smoothing.cpp
   src/algorithms/offline_smoother.cpp
+  src/algorithms/transmit_offset.cpp
 )
 target_include_directories(landmarc_core PUBLIC include)
 find_package(nlohmann_json 3 REQUIRED)

@@ -4,11 +4,16 @@
 // a sample of its tracking tags in the same window are the queries. Prints
 // one line per algorithm; calibration time (leave-one-out, lattice) apart.
 //
-//   bench_algorithms [--tags N] [--window S] [algorithm ...]
+//   bench_algorithms [--tags N] [--window S] [--repeats R] [--share S] [algorithm ...]
+//
+// The first algorithm named is the one the others are compared with.
+#include <algorithm>
 #include <chrono>
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
+#include <ctime>
+#include <memory>
 #include <string>
 #include <vector>
 
@@ -21,10 +26,16 @@ int main(int argc, char** argv) {
   using namespace landmarc;
   std::size_t tags_wanted = 4096;
   double window = 15;
+  int repeats = 5;
+  double share_s = 1.0;
   std::vector<std::string> names;
   for (int i = 1; i < argc; ++i) {
     if (!std::strcmp(argv[i], "--tags") && i + 1 < argc)
       tags_wanted = std::strtoul(argv[++i], nullptr, 10);
+    else if (!std::strcmp(argv[i], "--repeats") && i + 1 < argc)
+      repeats = std::max(1, std::atoi(argv[++i]));
+    else if (!std::strcmp(argv[i], "--share") && i + 1 < argc)
+      share_s = std::strtod(argv[++i], nullptr);
     else if (!std::strcmp(argv[i], "--window") && i + 1 < argc)
       window = std::strtod(argv[++i], nullptr);
     else
@@ -50,24 +61,65 @@ int main(int argc, char** argv) {
   for (std::size_t c = first; c < w.tags.size(); ++c) ids.push_back({tags.id(w.tags[c]), 0.0});
   std::printf("warehouse: %zu reference tags heard, %td tracking tags, %zu readers\n",
               calibration.heard_count(), n, site.reader_count());
+  // Every algorithm calibrates once; then `repeats` rounds, each giving every
+  // algorithm its share in turn (so a change of the machine's load hits all
+  // of them alike), each share at least `share_s` seconds of locating,
+  // windows 1 s apart for the filters. Rates per second of this thread's
+  // CPU time (what the others on a shared machine do not take away) and of
+  // wall time; the median over the rounds.
+  struct Entry {
+    std::string name;
+    std::unique_ptr<algorithms::Locator> locator;
+    std::shared_ptr<const algorithms::Calibration> cal;
+    double calibration_s = 0;
+    int windows = 0;
+    std::vector<double> cpu_rate, wall_rate;
+  };
+  auto thread_cpu_s = [] {
+    timespec t{};
+    clock_gettime(CLOCK_THREAD_CPUTIME_ID, &t);
+    return static_cast<double>(t.tv_sec) + 1e-9 * static_cast<double>(t.tv_nsec);
+  };
+  std::vector<Entry> entries;
   for (const auto& name : names) {
-    auto locator = algorithms::make_locator(name, {site.k, &site});
+    Entry e{name, algorithms::make_locator(name, {site.k, &site}), nullptr, 0, 0, {}, {}};
     const auto t0 = std::chrono::steady_clock::now();
-    auto cal = locator->calibrate(calibration.candidates());
-    const auto t1 = std::chrono::steady_clock::now();
-    std::vector<algorithms::Fix> out(static_cast<std::size_t>(n));
-    int rounds = 0;
-    auto t2 = std::chrono::steady_clock::now(), t3 = t2;
-    do {  // at least 2 s of locating, windows 1 s apart for the filter
-      for (auto& id : ids) id.time_s = rounds;
-      locator->locate(*cal, queries, ids, out);
-      ++rounds;
-      t3 = std::chrono::steady_clock::now();
-    } while (std::chrono::duration<double>(t3 - t2).count() < 2.0);
-    const double secs = std::chrono::duration<double>(t3 - t2).count();
-    std::printf("%-14s calibration %7.3f s   %10.0f estimates/s\n", name.c_str(),
-                std::chrono::duration<double>(t1 - t0).count(),
-                static_cast<double>(n) * rounds / secs);
+    e.cal = e.locator->calibrate(calibration.candidates());
+    e.calibration_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    entries.push_back(std::move(e));
   }
+  std::vector<algorithms::Fix> out(static_cast<std::size_t>(n));
+  for (int round = 0; round < repeats; ++round) {
+    for (auto& e : entries) {
+      int windows = 0;
+      const double c0 = thread_cpu_s();
+      const auto t0 = std::chrono::steady_clock::now();
+      double wall = 0;
+      do {
+        for (auto& id : ids) id.time_s = e.windows;
+        e.locator->locate(*e.cal, queries, ids, out);
+        ++windows;
+        ++e.windows;
+        wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+      } while (wall < share_s);
+      const double cpu = thread_cpu_s() - c0;
+      e.cpu_rate.push_back(static_cast<double>(n) * windows / cpu);
+      e.wall_rate.push_back(static_cast<double>(n) * windows / wall);
+    }
+  }
+  auto median = [](std::vector<double> v) {
+    std::sort(v.begin(), v.end());
+    return v.size() % 2 ? v[v.size() / 2] : (v[v.size() / 2 - 1] + v[v.size() / 2]) / 2;
+  };
+  std::printf("%-20s %12s %14s %14s %14s %14s\n", "algorithm", "calibration", "est/s CPU",
+              "min CPU", "max CPU", "est/s wall");
+  for (const auto& e : entries)
+    std::printf("%-20s %10.3f s %14.0f %14.0f %14.0f %14.0f\n", e.name.c_str(), e.calibration_s,
+                median(e.cpu_rate), *std::min_element(e.cpu_rate.begin(), e.cpu_rate.end()),
+                *std::max_element(e.cpu_rate.begin(), e.cpu_rate.end()), median(e.wall_rate));
+  if (entries.size() > 1)
+    for (std::size_t i = 1; i < entries.size(); ++i)
+      std::printf("%s / %s, CPU time: %.2fx\n", entries[i].name.c_str(), entries[0].name.c_str(),
+                  median(entries[i].cpu_rate) / median(entries[0].cpu_rate));
   return 0;
 }

@@ -9,6 +9,7 @@
 
 #include "landmarc/algorithms/offline_locate.hpp"
 #include "landmarc/algorithms/tracking_filter.hpp"
+#include "landmarc/algorithms/transmit_offset.hpp"
 #include "landmarc/algorithms/virtual_references.hpp"
 #include "landmarc/offline.hpp"
 #include "landmarc/simulator.hpp"
@@ -56,7 +57,7 @@ ReferenceSet references_of(const Site& site) {
 TEST(AlgorithmRegistry, KnowsLandmarcAndResolvesTheRecommendedAlias) {
   Site site = linear_grid_site();
   EXPECT_EQ(make_locator("landmarc", {4, &site})->name(), "landmarc");
-  EXPECT_EQ(make_locator("recommended", {4, &site})->name(), "vire-kalman");
+  EXPECT_EQ(make_locator("recommended", {4, &site})->name(), "vire-offset-kalman");
   EXPECT_NE(algorithm_names().find("vire"), std::string::npos);
   EXPECT_EQ(find_algorithm("no-such"), nullptr);
   try {
@@ -255,6 +256,74 @@ TEST(TrackingFilter, AnOutlierFixIsGatedAndAJumpRestartsTheTrack) {
   track.update(31, f, params);
   const Fix restarted = track.update(32, f, params);
   EXPECT_LT((restarted.location.position - Vec3(9, 9, 0)).norm(), 1e-9);
+}
+
+// Fixes scattered around one spot are not taken for motion; a walk is, once
+// the test has its fixes.
+TEST(TrackingFilter, MotionTestTellsAWalkerFromAStillTag) {
+  std::mt19937 rng(5);
+  std::normal_distribution<double> noise(0, 0.7);
+  TrackingParameters params;
+  TagTrack still, walker;
+  int still_moving = 0, walker_moving = 0, judged = 0;
+  for (int i = 0; i < 300; ++i) {
+    const double t = 2.0 * i;
+    Fix f;
+    f.location.count = 4;
+    f.error_m = 0.7 * 1.5518;
+    f.location.position = Vec3(2 + noise(rng), 2 + noise(rng), 0);
+    still.update(t, f, params);
+    // Back and forth along 12 m at 0.5 m/s.
+    const double along = std::fmod(0.5 * t, 24.0);
+    f.location.position =
+        Vec3(along < 12 ? along : 24 - along, 1, 0) + Vec3(noise(rng), noise(rng), 0);
+    walker.update(t, f, params);
+    if (i < TagTrack::kMotionFixes) continue;
+    ++judged;
+    still_moving += still.moving();
+    walker_moving += walker.moving();
+  }
+  EXPECT_LT(still_moving, judged / 50);
+  EXPECT_GT(walker_moving, judged * 8 / 10);  // the turns look like a pause
+}
+
+// A tag that transmits 8 dB stronger than the references reads as nearer to
+// every reader: its offset is learned over its windows and taken off, while
+// its first window is the inner algorithm's answer bit for bit.
+TEST(TransmitOffset, ALearnedOffsetIsTakenOffAndTheFirstWindowIsUnchanged) {
+  Site site = linear_grid_site();
+  auto refs = references_of(site);
+  auto plain = make_locator("vire", {4, &site});
+  auto offset = make_locator("vire-offset", {4, &site});
+  EXPECT_EQ(offset->name(), "vire-offset");
+  const auto plain_cal = plain->calibrate(refs);
+  const auto offset_cal = offset->calibrate(refs);
+  std::mt19937 rng(9);
+  std::normal_distribution<double> noise(0, 0.5);
+  double plain_error = 0, offset_error = 0;
+  const int windows = 60;
+  for (int w = 0; w < windows; ++w) {
+    // A walk around the grid's middle, so the map's bias averages out.
+    const double a = 0.3 * w;
+    const Vec3 truth(2 + 1.2 * std::cos(a), 2 + 1.2 * std::sin(a), 0);
+    Eigen::MatrixXd s(3, 1);
+    s.col(0) = linear_signal(truth);
+    for (Eigen::Index i = 0; i < 3; ++i) s(i, 0) += 8 + noise(rng);
+    const TagTime tag{"T", 2.0 * w};
+    std::vector<Fix> p(1), o(1);
+    plain->locate(*plain_cal, s, std::span(&tag, 1), p);
+    offset->locate(*offset_cal, s, std::span(&tag, 1), o);
+    if (w == 0) {
+      EXPECT_EQ(p[0].location.position, o[0].location.position);
+      EXPECT_TRUE(std::isfinite(o[0].signal_residual));
+      EXPECT_GT(o[0].signal_residual, 0);  // stronger than the map says
+    }
+    if (w >= windows / 2) {
+      plain_error += (p[0].location.position - truth).norm();
+      offset_error += (o[0].location.position - truth).norm();
+    }
+  }
+  EXPECT_LT(offset_error, 0.5 * plain_error);
 }
 
 // Cutting the readings leaves every earlier window's estimate unchanged, bit

@@ -8,6 +8,7 @@
 #include "landmarc/algorithms/offline_smoother.hpp"
 #include "landmarc/algorithms/signal_smoothing.hpp"
 #include "landmarc/algorithms/tracking_filter.hpp"
+#include "landmarc/algorithms/transmit_offset.hpp"
 #include "landmarc/algorithms/virtual_references.hpp"
 
 namespace landmarc::algorithms {
@@ -19,6 +20,8 @@ std::span<const AlgorithmInfo> registered_algorithms() {
       vire_algorithm(),
       vire_kalman_algorithm(),
       vire_smooth_algorithm(),
+      vire_offset_algorithm(),
+      vire_offset_kalman_algorithm(),
       offline_smoother_algorithm(),
       recommended_algorithm(),
   };

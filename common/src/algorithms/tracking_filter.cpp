@@ -17,6 +17,10 @@ constexpr double kRadiusPerSigma = 1.5518;
 
 }  // namespace
 
+// Models at or below this fraction of a walker's acceleration are a tag at
+// rest or drifting, which a moving tag is not.
+constexpr double kStillAcceleration = 0.02;
+
 // Accelerations of the model bank, as fractions of a walking person's: from
 // a tag at rest (no acceleration at all: the filter fits its position over
 // all its fixes) to one carried briskly.
@@ -27,6 +31,8 @@ void TagTrack::restart(double t_s, const Vec3& at, double sigma, const TrackingP
   started_ = true;
   t_s_ = t_s;
   rejects_ = 0;
+  recent_count_ = 0;
+  moving_ = false;
   score_.fill(0.0);
   for (int j = 0; j < kModels; ++j)
     for (int a = 0; a < 3; ++a) {
@@ -80,6 +86,7 @@ Fix TagTrack::update(double t_s, const Fix& fix, const TrackingParameters& p) {
     log_like[j] = -0.5 * (d2[j] + log_det);
   }
   t_s_ = t_s;
+  moving_ = moving_by_fixes(z);
   const int current = best_model();
   if (d2[current] > p.gate_chi2) {
     // An outlier for the model that explains the tag: predict only; a run
@@ -106,7 +113,35 @@ Fix TagTrack::update(double t_s, const Fix& fix, const TrackingParameters& p) {
 }
 
 int TagTrack::best_model() const {
-  return static_cast<int>(std::max_element(score_.begin(), score_.end()) - score_.begin());
+  // A moving tag is not explained by the models of a tag at rest or drifting.
+  int best = -1;
+  for (int j = 0; j < kModels; ++j) {
+    if (moving_ && kAccelerations[j] <= kStillAcceleration) continue;
+    if (best < 0 || score_[j] > score_[best]) best = j;
+  }
+  return best;
+}
+
+bool TagTrack::moving_by_fixes(const Vec3& z) {
+  recent_[static_cast<std::size_t>(recent_count_ % kMotionFixes)] = z.head<2>();
+  ++recent_count_;
+  if (recent_count_ < kMotionFixes) return false;
+  Eigen::Vector2d mean = Eigen::Vector2d::Zero();
+  for (const auto& r : recent_) mean += r;
+  mean /= kMotionFixes;
+  double spread = 0, steps = 0;
+  for (int i = 0; i < kMotionFixes; ++i) {
+    // Oldest first: the ring's next slot holds the oldest fix.
+    const auto& a = recent_[static_cast<std::size_t>((recent_count_ + i) % kMotionFixes)];
+    spread += (a - mean).squaredNorm();
+    if (i > 0)
+      steps += (a - recent_[static_cast<std::size_t>((recent_count_ + i - 1) % kMotionFixes)])
+                   .squaredNorm();
+  }
+  if (spread <= 0) return false;
+  const double ratio = (steps / (kMotionFixes - 1)) / (2 * spread / kMotionFixes);
+  const double sd = 1 / std::sqrt(2.0 * kMotionFixes);
+  return ratio < 1 - 3.09 * sd;
 }
 
 TrackedLocator::TrackedLocator(std::string name, std::unique_ptr<Locator> fingerprint,
@@ -131,8 +166,10 @@ AlgorithmInfo vire_kalman_algorithm() {
 }
 
 AlgorithmInfo recommended_algorithm() {
-  return {
-      "recommended", "the combination recommended for live use: vire-kalman", "vire-kalman", {}};
+  return {"recommended",
+          "the combination recommended for live use: vire-offset-kalman",
+          "vire-offset-kalman",
+          {}};
 }
 
 }  // namespace landmarc::algorithms

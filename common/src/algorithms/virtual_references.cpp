@@ -4,6 +4,7 @@
 
 #include <Eigen/Dense>
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <optional>
 
@@ -606,6 +607,7 @@ Fix VirtualReferenceCalibration::locate_one(const Eigen::Ref<const Eigen::Vector
     return Vec3(dense_pos_.row(r).transpose());
   });
   fix.location.count = std::min(coarse.count, kMaxK);
+  fix.signal_residual = signal_residual(q, coarse);
   if (!held_.empty())
     // A tag whose vector is farther from the map than the held-out
     // references were is noisier than they were: the estimate grows with it.
@@ -614,6 +616,39 @@ Fix VirtualReferenceCalibration::locate_one(const Eigen::Ref<const Eigen::Vector
         predicted_error(fix.location.position.head<2>().transpose(), std::nullopt) *
         std::max(1.0, choice_.typical_residual > 0 ? residual / choice_.typical_residual : 1.0);
   return fix;
+}
+
+double VirtualReferenceCalibration::signal_residual(const Eigen::Ref<const Eigen::VectorXd>& q,
+                                                    const Location& coarse) const {
+  // Against the real neighbours (a virtual row blends heard and unheard
+  // values where a reader fades out), with LANDMARC's 1/E^2 weights, over
+  // the readers that heard the tag and every neighbour.
+  std::array<std::uint32_t, kMaxK> rows{};
+  std::array<double, kMaxK> w{};
+  double total = 0;
+  for (int j = 0; j < coarse.count; ++j) {
+    const auto u = static_cast<std::size_t>(j);
+    rows[u] = row_of(coarse.neighbors[u]);
+    const double e = coarse.distances[u];
+    w[u] = e > 0 ? 1.0 / (e * e) : 1e12;
+    total += w[u];
+  }
+  double sum = 0;
+  int readers = 0;
+  for (Eigen::Index i = 0; i < q.size(); ++i) {
+    if (q[i] == missing_) continue;
+    double map = 0;
+    bool heard = true;
+    for (int j = 0; j < coarse.count && heard; ++j) {
+      const double v = refs_.signals(rows[static_cast<std::size_t>(j)], i);
+      heard = v != missing_;
+      map += w[static_cast<std::size_t>(j)] * v;
+    }
+    if (!heard) continue;
+    sum += q[i] - map / total;
+    ++readers;
+  }
+  return readers > 0 ? sum / readers : NAN;
 }
 
 std::uint32_t VirtualReferenceCalibration::row_of(std::uint32_t site_index) const {

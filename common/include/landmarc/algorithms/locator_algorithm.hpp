@@ -29,6 +29,10 @@ namespace landmarc::algorithms {
 struct Fix {
   Location location;
   double error_m = NAN;
+  // Mean over the readers that heard the tag of its value minus the
+  // algorithm's signal map at the fix (NaN when the algorithm has no map):
+  // what a transmit-offset stage learns the tag's offset from.
+  double signal_residual = NAN;
 };
 
 // Which tag a signal vector belongs to, and its time: the window start

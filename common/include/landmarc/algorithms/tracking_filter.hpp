@@ -7,7 +7,11 @@
 // noise of a fix comes from the fingerprint's own error estimate
 // (leave-one-out over the reference tags); a fix whose innovation is beyond
 // the 99.9 % gate is not used, and after three in a row the track restarts
-// at the new fix. Nothing here looks at ground truth.
+// at the new fix. Fix errors are correlated along a walk (the map's bias
+// changes only as the tag moves), which makes a walker's fixes look like a
+// tag at rest to the innovations; a test of the last fixes' serial
+// correlation tells a moving tag, and while it says so the models of a tag
+// at rest are not chosen. Nothing here looks at ground truth.
 
 #include <array>
 #include <string>
@@ -34,6 +38,14 @@ class TagTrack {
  public:
   // Filters one fix at time t_s (causal); returns the filtered fix.
   Fix update(double t_s, const Fix& fix, const TrackingParameters& p);
+  // Whether the last update's motion test found the tag moving.
+  bool moving() const { return moving_; }
+
+  // Fixes the motion test looks at, and its threshold: the ratio of the
+  // mean squared step between consecutive fixes to twice their variance is
+  // about 1 with sd 1/sqrt(2 n) for independent fixes around one spot
+  // (x and y pooled); below 1 - 3.09 sd (99.9 %, one-sided) the tag moves.
+  static constexpr int kMotionFixes = 20;
 
  private:
   static constexpr int kModels = 12;  // six accelerations x two fix-noise levels
@@ -45,12 +57,18 @@ class TagTrack {
   };
   void restart(double t_s, const Vec3& at, double sigma, const TrackingParameters& p);
   int best_model() const;
+  // Whether the tag's recent fixes are serially correlated beyond what fix
+  // noise around a fixed spot gives (von Neumann's ratio test): the tag moves.
+  bool moving_by_fixes(const Vec3& z);
 
   bool started_ = false;
   double t_s_ = 0;
   std::array<Model, kModels> models_;
   std::array<double, kModels> score_{};  // forgetful sum of innovation log-likelihoods
   int rejects_ = 0;
+  std::array<Eigen::Vector2d, kMotionFixes> recent_{};  // ring of the last fixes
+  int recent_count_ = 0;
+  bool moving_ = false;
 };
 
 // Any fingerprint algorithm followed by the tracking filter.

@@ -51,6 +51,8 @@ class VirtualReferenceCalibration final : public Calibration {
   // Mean leave-one-out error of the held-out references nearest to `at`.
   double predicted_error(const Eigen::RowVector2d& at, std::optional<std::uint32_t> skip) const;
   std::uint32_t row_of(std::uint32_t site_index) const;
+  // Fix::signal_residual of query q (out-of-range values already missing).
+  double signal_residual(const Eigen::Ref<const Eigen::VectorXd>& q, const Location& coarse) const;
   // Large sites: the coarse search looks only at the references whose
   // strongest reader is one of the tag's `prune_readers_` strongest.
   void choose_pruning();
