@@ -240,7 +240,9 @@ TEST(TrackingFilter, StillTagSpreadShrinksAndAWalkIsFollowed) {
   EXPECT_LT(walk_filtered, walk_raw);
 }
 
-TEST(TrackingFilter, AnOutlierFixIsGatedAndAJumpRestartsTheTrack) {
+// A fix no model explains is not used; a jump (the same far fix again) is
+// followed within three fixes, by the bank's fastest model or a restart.
+TEST(TrackingFilter, AnOutlierFixIsGatedAndAJumpIsFollowed) {
   TrackingParameters params;
   TagTrack track;
   Fix f;
@@ -254,8 +256,17 @@ TEST(TrackingFilter, AnOutlierFixIsGatedAndAJumpRestartsTheTrack) {
   const Fix gated = track.update(30, f, params);
   EXPECT_LT((gated.location.position - Vec3(1, 1, 0)).norm(), 0.1);
   track.update(31, f, params);
-  const Fix restarted = track.update(32, f, params);
-  EXPECT_LT((restarted.location.position - Vec3(9, 9, 0)).norm(), 1e-9);
+  const Fix followed = track.update(32, f, params);
+  EXPECT_LT((followed.location.position - Vec3(9, 9, 0)).norm(), 0.2);
+  // A far jump, beyond what any model's acceleration reaches in a second:
+  // gated three times, then the track restarts exactly there.
+  f.location.position = Vec3(90, 90, 0);
+  for (int i = 33; i < 35; ++i) {
+    const Fix held = track.update(i, f, params);
+    EXPECT_GT((held.location.position - Vec3(90, 90, 0)).norm(), 50.0) << i;
+  }
+  const Fix restarted = track.update(35, f, params);
+  EXPECT_LT((restarted.location.position - Vec3(90, 90, 0)).norm(), 1e-9);
 }
 
 // Fixes scattered around one spot are not taken for motion; a walk is, once

@@ -31,8 +31,6 @@ void TagTrack::restart(double t_s, const Vec3& at, double sigma, const TrackingP
   started_ = true;
   t_s_ = t_s;
   rejects_ = 0;
-  recent_count_ = 0;
-  moving_ = false;
   score_.fill(0.0);
   for (int j = 0; j < kModels; ++j)
     for (int a = 0; a < 3; ++a) {
@@ -51,6 +49,10 @@ Fix TagTrack::update(double t_s, const Fix& fix, const TrackingParameters& p) {
                                                                      : p.default_fix_sigma_m;
   const double dt = t_s - t_s_;
   if (!started_ || dt < 0 || dt > p.restart_after_s) {
+    // A new track; a jump's restart (below) keeps the motion test's fixes,
+    // which say whether the tag moves better than none.
+    recent_count_ = 0;
+    moving_ = false;
     restart(t_s, z, sigma, p);
     out.error_m = kRadiusPerSigma * sigma;
     return out;
@@ -87,10 +89,13 @@ Fix TagTrack::update(double t_s, const Fix& fix, const TrackingParameters& p) {
   }
   t_s_ = t_s;
   moving_ = moving_by_fixes(z);
-  const int current = best_model();
-  if (d2[current] > p.gate_chi2) {
-    // An outlier for the model that explains the tag: predict only; a run
-    // of them is a jump, and the track restarts there.
+  // An outlier is a fix that no model of the bank explains (correlated fix
+  // errors put many a walker's fix beyond the gate of the model chosen, and
+  // gating those left the track behind): predict only; a run of them is a
+  // jump, and the track restarts there.
+  double least_d2 = d2[0];
+  for (int j = 1; j < kModels; ++j) least_d2 = std::min(least_d2, d2[j]);
+  if (least_d2 > p.gate_chi2) {
     if (++rejects_ >= p.rejects_before_restart) {
       restart(t_s, z, sigma, p);
       out.error_m = kRadiusPerSigma * sigma;
