@@ -17,6 +17,10 @@ constexpr double kRadiusPerSigma = 1.5518;
 
 }  // namespace
 
+// Models at or below this fraction of a walker's acceleration are a tag at
+// rest or drifting, which a moving tag is not.
+constexpr double kStillAcceleration = 0.02;
+
 // Accelerations of the model bank, as fractions of a walking person's: from
 // a tag at rest (no acceleration at all: the filter fits its position over
 // all its fixes) to one carried briskly.
@@ -45,6 +49,10 @@ Fix TagTrack::update(double t_s, const Fix& fix, const TrackingParameters& p) {
                                                                      : p.default_fix_sigma_m;
   const double dt = t_s - t_s_;
   if (!started_ || dt < 0 || dt > p.restart_after_s) {
+    // A new track; a jump's restart (below) keeps the motion test's fixes,
+    // which say whether the tag moves better than none.
+    recent_count_ = 0;
+    moving_ = false;
     restart(t_s, z, sigma, p);
     out.error_m = kRadiusPerSigma * sigma;
     return out;
@@ -80,10 +88,14 @@ Fix TagTrack::update(double t_s, const Fix& fix, const TrackingParameters& p) {
     log_like[j] = -0.5 * (d2[j] + log_det);
   }
   t_s_ = t_s;
-  const int current = best_model();
-  if (d2[current] > p.gate_chi2) {
-    // An outlier for the model that explains the tag: predict only; a run
-    // of them is a jump, and the track restarts there.
+  moving_ = moving_by_fixes(z);
+  // An outlier is a fix that no model of the bank explains (correlated fix
+  // errors put many a walker's fix beyond the gate of the model chosen, and
+  // gating those left the track behind): predict only; a run of them is a
+  // jump, and the track restarts there.
+  double least_d2 = d2[0];
+  for (int j = 1; j < kModels; ++j) least_d2 = std::min(least_d2, d2[j]);
+  if (least_d2 > p.gate_chi2) {
     if (++rejects_ >= p.rejects_before_restart) {
       restart(t_s, z, sigma, p);
       out.error_m = kRadiusPerSigma * sigma;
@@ -106,7 +118,35 @@ Fix TagTrack::update(double t_s, const Fix& fix, const TrackingParameters& p) {
 }
 
 int TagTrack::best_model() const {
-  return static_cast<int>(std::max_element(score_.begin(), score_.end()) - score_.begin());
+  // A moving tag is not explained by the models of a tag at rest or drifting.
+  int best = -1;
+  for (int j = 0; j < kModels; ++j) {
+    if (moving_ && kAccelerations[j] <= kStillAcceleration) continue;
+    if (best < 0 || score_[j] > score_[best]) best = j;
+  }
+  return best;
+}
+
+bool TagTrack::moving_by_fixes(const Vec3& z) {
+  recent_[static_cast<std::size_t>(recent_count_ % kMotionFixes)] = z.head<2>();
+  ++recent_count_;
+  if (recent_count_ < kMotionFixes) return false;
+  Eigen::Vector2d mean = Eigen::Vector2d::Zero();
+  for (const auto& r : recent_) mean += r;
+  mean /= kMotionFixes;
+  double spread = 0, steps = 0;
+  for (int i = 0; i < kMotionFixes; ++i) {
+    // Oldest first: the ring's next slot holds the oldest fix.
+    const auto& a = recent_[static_cast<std::size_t>((recent_count_ + i) % kMotionFixes)];
+    spread += (a - mean).squaredNorm();
+    if (i > 0)
+      steps += (a - recent_[static_cast<std::size_t>((recent_count_ + i - 1) % kMotionFixes)])
+                   .squaredNorm();
+  }
+  if (spread <= 0) return false;
+  const double ratio = (steps / (kMotionFixes - 1)) / (2 * spread / kMotionFixes);
+  const double sd = 1 / std::sqrt(2.0 * kMotionFixes);
+  return ratio < 1 - 3.09 * sd;
 }
 
 TrackedLocator::TrackedLocator(std::string name, std::unique_ptr<Locator> fingerprint,
@@ -131,8 +171,10 @@ AlgorithmInfo vire_kalman_algorithm() {
 }
 
 AlgorithmInfo recommended_algorithm() {
-  return {
-      "recommended", "the combination recommended for live use: vire-kalman", "vire-kalman", {}};
+  return {"recommended",
+          "the combination recommended for live use: vire-offset-kalman",
+          "vire-offset-kalman",
+          {}};
 }
 
 }  // namespace landmarc::algorithms
