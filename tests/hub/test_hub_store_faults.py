@@ -59,8 +59,10 @@ def stored_rows(path):
     db = sqlite3.connect(f"file:{path}?mode=ro", uri=True)
     try:
         check = db.execute("PRAGMA integrity_check").fetchone()[0]
-        rows = sum(db.execute(f"SELECT count(*) FROM {t}").fetchone()[0]
-                   for t in ("locations", "recent_locations"))
+        # The newest slot's rows wait in recent_batches, 64 bytes each.
+        rows = (db.execute("SELECT count(*) FROM locations").fetchone()[0] +
+                db.execute("SELECT coalesce(sum(length(rows)), 0) / 64 FROM recent_batches")
+                .fetchone()[0])
         return check, rows
     finally:
         db.close()

@@ -487,5 +487,43 @@ TEST(SqliteHistoryStore, OpenErrorsNameTheDatabase) {
   }
 }
 
+// A history in an earlier layout (2: one SQL row per waiting update in
+// recent_locations) is refused, naming the file and both layouts, and left
+// as it was; a store the current hub wrote opens again.
+TEST(SqliteHistoryStore, EarlierLayoutIsRefusedClearlyAndLeftAlone) {
+  TempDir dir;
+  const std::string old = dir.file("old.db");
+  {
+    sqlite3* db = nullptr;
+    ASSERT_EQ(sqlite3_open(old.c_str(), &db), SQLITE_OK);
+    ASSERT_EQ(sqlite3_exec(db,
+                           "CREATE TABLE locations (slot INTEGER, tag INTEGER, event_ns INTEGER);"
+                           "CREATE TABLE recent_locations (slot INTEGER);"
+                           "INSERT INTO locations VALUES (1, 1, 2000000000);"
+                           "PRAGMA user_version = 2;",
+                           nullptr, nullptr, nullptr),
+              SQLITE_OK);
+    sqlite3_close(db);
+  }
+  try {
+    open_history_store(old);
+    FAIL() << "opened a history of layout 2";
+  } catch (const StoreError& e) {
+    const std::string msg = e.what();
+    EXPECT_NE(msg.find(old), std::string::npos) << msg;
+    EXPECT_NE(msg.find("layout 2"), std::string::npos) << msg;
+    EXPECT_NE(msg.find("layout 3"), std::string::npos) << msg;
+  }
+  EXPECT_EQ(pragma_text(old, "PRAGMA user_version"), "2");
+  EXPECT_EQ(pragma_text(old, "SELECT count(*) FROM locations"), "1");
+  EXPECT_EQ(pragma_text(old, "SELECT count(*) FROM sqlite_schema WHERE name = 'recent_batches'"),
+            "0");
+  const std::string current = dir.file("current.db");
+  open_history_store(current)->append_locations(make_stream(10, 1.0, 3.0));
+  EXPECT_EQ(
+      open_history_store(current)->track(testing::tag_name(0), INT64_MIN, INT64_MAX, 100).size(),
+      3u);
+}
+
 }  // namespace
 }  // namespace landmarc::hub

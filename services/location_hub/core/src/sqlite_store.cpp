@@ -13,13 +13,13 @@
 #include <sqlite3.h>
 
 #include <algorithm>
+#include <bit>
 #include <charconv>
 #include <cmath>
 #include <cstring>
 #include <map>
 #include <tuple>
 #include <unordered_map>
-#include <unordered_set>
 
 #include "store_common.hpp"
 
@@ -30,11 +30,13 @@ constexpr const char* kSchema = R"sql(
 -- Locations are clustered on (2-second slot of event time, tag, time) in one
 -- B-tree (WITHOUT ROWID): a tag's track seeks once per slot, time ranges
 -- (at_instant, retention) are ranges of slots, and the key rejects a repeat
--- of (tag, event_ns). The newest slot's rows wait in recent_locations, in
--- arrival order (a plain append, as cheap as SQLite's raw insert); when a
--- newer slot begins they move to locations in key order, which appends whole
--- pages there. (Inserted straight into locations, every batch rewrote most of
--- its slot's pages, about a page of log per 2.5 updates.) Tag ids and
+-- of (tag, event_ns). The newest slot's rows wait in recent_batches, one
+-- row per stored batch holding its rows packed (fixed-width little-endian
+-- numbers: far cheaper than one SQL row per update, and the store keeps them
+-- in memory too); when a newer slot begins they move to locations in key
+-- order, which appends whole pages there. (Inserted straight into locations,
+-- every batch rewrote most of its slot's pages, about a page of log per 2.5
+-- updates.) Tag ids and
 -- (provider, algorithm) pairs are numbered once in their own tables, so a row
 -- is numbers only; received_ns is kept as its offset from event_ns.
 -- Every tag once (no index on the name: the store reads the whole table into
@@ -59,10 +61,11 @@ CREATE TABLE IF NOT EXISTS locations (
   source      INTEGER NOT NULL,  -- sources.id
   PRIMARY KEY (slot, tag, event_ns)
 ) WITHOUT ROWID;
-CREATE TABLE IF NOT EXISTS recent_locations (
-  slot INTEGER NOT NULL, tag INTEGER NOT NULL, event_ns INTEGER NOT NULL,
-  received_dt INTEGER NOT NULL, x REAL NOT NULL, y REAL NOT NULL, z REAL NOT NULL,
-  accuracy_m REAL NOT NULL, source INTEGER NOT NULL
+-- rows: 64 bytes per location, tag, event_ns, received_dt (int64), x, y, z,
+-- accuracy_m (IEEE double), source (int64), each little-endian.
+CREATE TABLE IF NOT EXISTS recent_batches (
+  id   INTEGER PRIMARY KEY,
+  rows BLOB    NOT NULL
 );
 CREATE TABLE IF NOT EXISTS fence_events (
   id       INTEGER PRIMARY KEY,
@@ -79,11 +82,13 @@ CREATE TABLE IF NOT EXISTS zones (
   revision INTEGER NOT NULL,
   body     TEXT    NOT NULL
 );
-PRAGMA user_version = 2;
+PRAGMA user_version = 3;
 )sql";
 
-// The layout above; files of the earlier text-keyed layout are refused.
-constexpr int kSchemaVersion = 2;
+// The layout above; files of other layouts (1: text-keyed rows, 2: one SQL
+// row per waiting update) are refused.
+constexpr int kSchemaVersion = 3;
+constexpr std::size_t kPackedRowBytes = 64;  // a row of recent_batches.rows
 
 constexpr std::int64_t kSlotNs = 2'000'000'000;  // the index's slot width (schema)
 
@@ -140,6 +145,126 @@ LocationRecord read_location(sqlite3_stmt* s, int first) {
 }
 
 std::int64_t slot_of(std::int64_t event_ns) { return event_ns / 2'000'000'000; }
+
+// A location as stored: numbers only (the slot is derived from event_ns).
+struct StoredRow {
+  std::int64_t slot, tag, event_ns, received_dt;
+  double x, y, z, accuracy_m;
+  std::int64_t source;
+  auto key() const { return std::tie(slot, tag, event_ns); }
+};
+
+void put_u64(unsigned char* p, std::uint64_t v) {
+  if constexpr (std::endian::native == std::endian::little) {
+    std::memcpy(p, &v, 8);
+  } else {
+    for (int i = 0; i < 8; ++i) p[i] = static_cast<unsigned char>(v >> (8 * i));
+  }
+}
+
+std::uint64_t get_u64(const unsigned char* p) {
+  std::uint64_t v = 0;
+  if constexpr (std::endian::native == std::endian::little) {
+    std::memcpy(&v, p, 8);
+  } else {
+    for (int i = 0; i < 8; ++i) v |= static_cast<std::uint64_t>(p[i]) << (8 * i);
+  }
+  return v;
+}
+
+// Rows packed as recent_batches.rows holds them.
+void pack_rows(std::span<const StoredRow> rows, std::vector<unsigned char>& out) {
+  out.resize(rows.size() * kPackedRowBytes);
+  unsigned char* p = out.data();
+  for (const StoredRow& r : rows) {
+    put_u64(p, static_cast<std::uint64_t>(r.tag));
+    put_u64(p + 8, static_cast<std::uint64_t>(r.event_ns));
+    put_u64(p + 16, static_cast<std::uint64_t>(r.received_dt));
+    put_u64(p + 24, std::bit_cast<std::uint64_t>(r.x));
+    put_u64(p + 32, std::bit_cast<std::uint64_t>(r.y));
+    put_u64(p + 40, std::bit_cast<std::uint64_t>(r.z));
+    put_u64(p + 48, std::bit_cast<std::uint64_t>(r.accuracy_m));
+    put_u64(p + 56, static_cast<std::uint64_t>(r.source));
+    p += kPackedRowBytes;
+  }
+}
+
+StoredRow unpack_row(const unsigned char* p) {
+  StoredRow r{};
+  r.tag = static_cast<std::int64_t>(get_u64(p));
+  r.event_ns = static_cast<std::int64_t>(get_u64(p + 8));
+  r.slot = slot_of(r.event_ns);
+  r.received_dt = static_cast<std::int64_t>(get_u64(p + 16));
+  r.x = std::bit_cast<double>(get_u64(p + 24));
+  r.y = std::bit_cast<double>(get_u64(p + 32));
+  r.z = std::bit_cast<double>(get_u64(p + 40));
+  r.accuracy_m = std::bit_cast<double>(get_u64(p + 48));
+  r.source = static_cast<std::int64_t>(get_u64(p + 56));
+  return r;
+}
+
+// The (tag, event_ns) keys of the waiting rows: open addressing without
+// per-key allocation. Keys are only added; when rows leave, the set is
+// built again from the rows that stay (few: at most the newest slot's).
+class KeySet {
+ public:
+  // False when the key is already there.
+  bool insert(std::int64_t tag, std::int64_t event_ns) {
+    if ((size_ + 1) * 2 > slots_.size()) grow();
+    return place(tag, event_ns);
+  }
+  void clear() {
+    std::fill(slots_.begin(), slots_.end(), Slot{});
+    size_ = 0;
+  }
+
+ private:
+  struct Slot {
+    std::int64_t tag = 0, event_ns = 0;
+    bool used = false;
+  };
+  static std::uint64_t mix(std::int64_t tag, std::int64_t event_ns) {
+    std::uint64_t h = static_cast<std::uint64_t>(event_ns) ^
+                      (static_cast<std::uint64_t>(tag) * 0x9e3779b97f4a7c15ull);
+    h ^= h >> 31;
+    h *= 0xbf58476d1ce4e5b9ull;
+    h ^= h >> 29;
+    return h;
+  }
+  bool place(std::int64_t tag, std::int64_t event_ns) {
+    const std::size_t mask = slots_.size() - 1;
+    for (std::size_t i = mix(tag, event_ns) & mask;; i = (i + 1) & mask) {
+      Slot& s = slots_[i];
+      if (!s.used) {
+        s = {tag, event_ns, true};
+        ++size_;
+        return true;
+      }
+      if (s.tag == tag && s.event_ns == event_ns) return false;
+    }
+  }
+  void grow() {
+    std::vector<Slot> old(std::max<std::size_t>(slots_.size() * 2, 1024));
+    old.swap(slots_);
+    size_ = 0;
+    for (const Slot& s : old)
+      if (s.used) place(s.tag, s.event_ns);
+  }
+  std::vector<Slot> slots_;
+  std::size_t size_ = 0;
+};
+
+LocationRecord record_of(const StoredRow& row) {
+  LocationRecord r;
+  r.event_ns = row.event_ns;
+  r.received_ns = static_cast<std::int64_t>(static_cast<std::uint64_t>(row.event_ns) +
+                                            static_cast<std::uint64_t>(row.received_dt));
+  r.x = row.x;
+  r.y = row.y;
+  r.z = row.z;
+  r.accuracy_m = row.accuracy_m;
+  return r;
+}
 
 FenceEventRecord read_event(sqlite3_stmt* s) {
   FenceEventRecord e;
@@ -201,17 +326,9 @@ class SqliteStore final : public HistoryStore {
       exec(kSchema, "create the schema");
       prepare(insert_location_, insert_sql("INSERT OR IGNORE INTO locations", 1));
       prepare(insert_locations_, insert_sql("INSERT OR IGNORE INTO locations", kRowsPerInsert));
-      prepare(insert_recent_, insert_sql("INSERT INTO recent_locations", 1));
-      prepare(insert_recents_, insert_sql("INSERT INTO recent_locations", kRowsPerInsert));
-      prepare(settle_,
-              "INSERT OR IGNORE INTO locations SELECT slot, tag, event_ns, received_dt, x, y, z, "
-              "accuracy_m, source FROM recent_locations WHERE slot < ?1 "
-              "ORDER BY slot, tag, event_ns");
-      prepare(settled_rows_, "DELETE FROM recent_locations WHERE slot < ?1");
-      prepare(recent_keys_query_, "SELECT tag, event_ns FROM recent_locations");
-      prepare(recent_track_,
-              "SELECT event_ns, received_dt, x, y, z, accuracy_m, source FROM recent_locations "
-              "WHERE tag = ?1 AND event_ns BETWEEN ?2 AND ?3 ORDER BY event_ns LIMIT ?4");
+      prepare(insert_recent_batch_, "INSERT INTO recent_batches (rows) VALUES (?1)");
+      prepare(recent_batches_, "SELECT rows FROM recent_batches");
+      prepare(clear_recent_, "DELETE FROM recent_batches");
       prepare(data_version_, "PRAGMA data_version");
       prepare(insert_tag_, "INSERT INTO tags (name) VALUES (?1)");
       prepare(all_tags_, "SELECT id, name FROM tags");
@@ -230,14 +347,10 @@ class SqliteStore final : public HistoryStore {
               "SELECT (SELECT slot FROM locations ORDER BY slot LIMIT 1), "
               "(SELECT slot FROM locations ORDER BY slot DESC LIMIT 1)");
       // The bare columns come from the row holding max(event_ns) (SQLite).
-      for (const char* table : {"locations", "recent_locations"}) {
-        prepare(table[0] == 'l' ? at_instant_ : recent_at_instant_,
-                std::string("SELECT max(event_ns), received_dt, x, y, z, accuracy_m, source, tag "
-                            "FROM ") +
-                    table +
-                    " WHERE slot BETWEEN ?1 / 2000000000 AND ?2 / 2000000000 "
-                    "AND event_ns BETWEEN ?1 AND ?2 GROUP BY tag");
-      }
+      prepare(at_instant_,
+              "SELECT max(event_ns), received_dt, x, y, z, accuracy_m, source, tag FROM locations "
+              "WHERE slot BETWEEN ?1 / 2000000000 AND ?2 / 2000000000 "
+              "AND event_ns BETWEEN ?1 AND ?2 GROUP BY tag");
       prepare(zone_events_,
               "SELECT zone_id, tag_id, kind, event_ns, x, y, z FROM fence_events "
               "WHERE zone_id = ?1 AND event_ns BETWEEN ?2 AND ?3 ORDER BY event_ns, id LIMIT ?4");
@@ -259,82 +372,50 @@ class SqliteStore final : public HistoryStore {
   ~SqliteStore() override { close(); }
 
   std::size_t append_locations(std::span<const LocationRecord> batch) override {
-    struct Row {
-      std::int64_t slot, tag, event_ns;
-      std::size_t index;
-      auto key() const { return std::tie(slot, tag, event_ns); }
-    };
-    std::vector<Row> rows;
-    rows.reserve(batch.size());
     std::size_t stored = 0;
     transaction("append_locations", [&] {
-      rows.clear();
       stored = 0;
       load_recent();
-      for (std::size_t i = 0; i < batch.size(); ++i) {
-        const LocationRecord& r = batch[i];
+      recent_valid_ = false;  // until this transaction commits
+      // Late rows (of a slot already settled) go straight to locations; the
+      // others wait in recent_batches unless already there. Of a repeated
+      // key the first in the batch is kept.
+      std::vector<StoredRow> late, fresh;
+      fresh.reserve(batch.size());
+      for (const LocationRecord& r : batch) {
         if (r.tag_id.empty() || !std::isfinite(r.x) || !std::isfinite(r.y) || !std::isfinite(r.z)) {
           continue;
         }
-        rows.push_back({slot_of(r.event_ns), tag_id_for(r.tag_id), r.event_ns, i});
-      }
-      // In key order the batch sweeps the current slot's pages once; of a
-      // repeated key the first in the batch is kept.
-      std::sort(rows.begin(), rows.end(), [](const Row& a, const Row& b) {
-        return a.key() < b.key() || (a.key() == b.key() && a.index < b.index);
-      });
-      rows.erase(std::unique(rows.begin(), rows.end(),
-                             [](const Row& a, const Row& b) { return a.key() == b.key(); }),
-                 rows.end());
-      auto bind_row = [&](sqlite3_stmt* s, int first, const Row& row) {
-        const LocationRecord& r = batch[row.index];
-        sqlite3_bind_int64(s, first, row.slot);
-        sqlite3_bind_int64(s, first + 1, row.tag);
-        sqlite3_bind_int64(s, first + 2, r.event_ns);
-        sqlite3_bind_int64(s, first + 3,
-                           static_cast<std::int64_t>(static_cast<std::uint64_t>(r.received_ns) -
-                                                     static_cast<std::uint64_t>(r.event_ns)));
-        sqlite3_bind_double(s, first + 4, r.x);
-        sqlite3_bind_double(s, first + 5, r.y);
-        sqlite3_bind_double(s, first + 6, r.z);
-        sqlite3_bind_double(s, first + 7, stored_accuracy(r.accuracy_m));
-        sqlite3_bind_int64(s, first + 8, source_id_for(r.provider_id, r.algorithm));
-      };
-      auto insert = [&](sqlite3_stmt* many, sqlite3_stmt* one, std::span<const Row> part) {
-        std::size_t next = 0;
-        for (; part.size() - next >= kRowsPerInsert;) {
-          Use use(many);
-          for (std::size_t k = 0; k < kRowsPerInsert; ++k)
-            bind_row(many, 1 + static_cast<int>(k) * kLocationParams, part[next++]);
-          step_done(many, "append_locations");
-          stored += static_cast<std::size_t>(sqlite3_changes(db_));
-        }
-        for (; next < part.size();) {
-          Use use(one);
-          bind_row(one, 1, part[next++]);
-          step_done(one, "append_locations");
-          stored += static_cast<std::size_t>(sqlite3_changes(db_));
-        }
-      };
-      // Late rows (of a slot already settled) go straight to locations; the
-      // others wait in recent_locations unless already there.
-      std::vector<Row> late, recent;
-      std::int64_t newest = recent_newest_slot_, oldest = recent_oldest_slot_;
-      for (const Row& row : rows) {
+        const StoredRow row{slot_of(r.event_ns),
+                            tag_id_for(r.tag_id),
+                            r.event_ns,
+                            static_cast<std::int64_t>(static_cast<std::uint64_t>(r.received_ns) -
+                                                      static_cast<std::uint64_t>(r.event_ns)),
+                            r.x,
+                            r.y,
+                            r.z,
+                            stored_accuracy(r.accuracy_m),
+                            source_id_for(r.provider_id, r.algorithm)};
         if (row.slot <= settled_slot_) {
           late.push_back(row);
-        } else if (recent_keys_.insert(RecentKey{row.tag, row.event_ns}).second) {
-          recent.push_back(row);
-          newest = std::max(newest, row.slot);
-          oldest = std::min(oldest, row.slot);
+        } else if (recent_keys_.insert(row.tag, row.event_ns)) {
+          fresh.push_back(row);
         }
       }
-      recent_valid_ = false;  // until this transaction commits
-      insert(insert_locations_.get(), insert_location_.get(), late);
-      insert(insert_recents_.get(), insert_recent_.get(), recent);
-      recent_newest_slot_ = newest;
-      recent_oldest_slot_ = oldest;
-      if (oldest < newest) settle_before(newest);
+      // In key order the late rows sweep their slots' pages once.
+      std::stable_sort(late.begin(), late.end(),
+                       [](const StoredRow& a, const StoredRow& b) { return a.key() < b.key(); });
+      stored += insert_settled(late);
+      if (!fresh.empty()) {
+        write_recent_batch(fresh);
+        stored += fresh.size();
+        for (const StoredRow& row : fresh) {
+          recent_newest_slot_ = std::max(recent_newest_slot_, row.slot);
+          recent_oldest_slot_ = std::min(recent_oldest_slot_, row.slot);
+        }
+        recent_rows_.insert(recent_rows_.end(), fresh.begin(), fresh.end());
+      }
+      if (recent_oldest_slot_ < recent_newest_slot_) settle_before(recent_newest_slot_);
     });
     recent_valid_ = true;
     return stored;
@@ -368,15 +449,17 @@ class SqliteStore final : public HistoryStore {
       settled_track(out, tag, tag_id, from_ns, to_ns, limit);
       // The newest rows (all later than those above).
       if (out.size() >= limit) return;
-      sqlite3_stmt* r = recent_track_.get();
-      Use use(r);
-      sqlite3_bind_int64(r, 1, tag);
-      sqlite3_bind_int64(r, 2, from_ns);
-      sqlite3_bind_int64(r, 3, to_ns);
-      sqlite3_bind_int64(r, 4, clamp_limit(limit - out.size()));
-      while (step_row(r, "track")) {
-        out.push_back(read_location(r, 0));
-        name_record(out.back(), tag_id, sqlite3_column_int64(r, 6));
+      std::vector<const StoredRow*> hits;
+      for (const StoredRow& row : recent_rows_) {
+        if (row.tag == tag && row.event_ns >= from_ns && row.event_ns <= to_ns)
+          hits.push_back(&row);
+      }
+      std::sort(hits.begin(), hits.end(),
+                [](const StoredRow* a, const StoredRow* b) { return a->event_ns < b->event_ns; });
+      for (const StoredRow* row : hits) {
+        if (out.size() >= limit) break;
+        out.push_back(record_of(*row));
+        name_record(out.back(), tag_id, row->source);
       }
     });
     return out;
@@ -388,20 +471,28 @@ class SqliteStore final : public HistoryStore {
       out.clear();
       std::unordered_map<std::int64_t, std::size_t> row_of_tag;
       std::vector<std::int64_t> sources;
-      // Settled rows first; a tag's recent row is newer and replaces it.
-      for (sqlite3_stmt* s : {at_instant_.get(), recent_at_instant_.get()}) {
+      const std::int64_t from_ns = instant_from(at_ns, max_age_ns);
+      {
+        sqlite3_stmt* s = at_instant_.get();
         Use use(s);
-        sqlite3_bind_int64(s, 1, instant_from(at_ns, max_age_ns));
+        sqlite3_bind_int64(s, 1, from_ns);
         sqlite3_bind_int64(s, 2, at_ns);
         while (step_row(s, "at_instant")) {
-          const auto [it, fresh] = row_of_tag.emplace(sqlite3_column_int64(s, 7), out.size());
-          if (fresh) {
-            out.push_back(read_location(s, 0));
-            sources.push_back(sqlite3_column_int64(s, 6));
-          } else if (sqlite3_column_int64(s, 0) > out[it->second].event_ns) {
-            out[it->second] = read_location(s, 0);
-            sources[it->second] = sqlite3_column_int64(s, 6);
-          }
+          row_of_tag.emplace(sqlite3_column_int64(s, 7), out.size());
+          out.push_back(read_location(s, 0));
+          sources.push_back(sqlite3_column_int64(s, 6));
+        }
+      }
+      // A tag's waiting row is newer than its settled one and replaces it.
+      for (const StoredRow& row : recent_rows_) {
+        if (row.event_ns < from_ns || row.event_ns > at_ns) continue;
+        const auto [it, fresh] = row_of_tag.emplace(row.tag, out.size());
+        if (fresh) {
+          out.push_back(record_of(row));
+          sources.push_back(row.source);
+        } else if (row.event_ns > out[it->second].event_ns) {
+          out[it->second] = record_of(row);
+          sources[it->second] = row.source;
         }
       }
       for (const auto& [tag, i] : row_of_tag) name_record(out[i], tag_name(tag), sources[i]);
@@ -465,8 +556,7 @@ class SqliteStore final : public HistoryStore {
         removed +=
             exec_count("DELETE FROM locations WHERE slot <= " + std::to_string(slot_of(cutoff)) +
                        " AND event_ns < " + std::to_string(cutoff));
-        removed +=
-            exec_count("DELETE FROM recent_locations WHERE event_ns < " + std::to_string(cutoff));
+        removed += drop_recent_if([&](const StoredRow& row) { return row.event_ns < cutoff; });
         removed +=
             exec_count("DELETE FROM fence_events WHERE event_ns < " + std::to_string(cutoff));
       });
@@ -478,8 +568,8 @@ class SqliteStore final : public HistoryStore {
         const std::uint64_t used = used_bytes();
         if (used <= rule.max_bytes) break;
         const auto rows = static_cast<std::uint64_t>(query_int("SELECT count(*) FROM locations"));
-        const auto recent =
-            static_cast<std::uint64_t>(query_int("SELECT count(*) FROM recent_locations"));
+        std::uint64_t recent = 0;
+        read_transaction("apply_retention", [&] { recent = recent_rows_.size(); });
         if (rows + recent == 0) break;
         const double per_row = static_cast<double>(used) / static_cast<double>(rows + recent);
         auto n = static_cast<std::uint64_t>(
@@ -492,15 +582,17 @@ class SqliteStore final : public HistoryStore {
           const std::string slot_of_nth =
               "(SELECT slot FROM locations ORDER BY slot LIMIT 1 OFFSET " + std::to_string(n) + ")";
           const std::string oldest_slot = "(SELECT slot FROM locations ORDER BY slot LIMIT 1)";
-          // The newest slot's rows (recent_locations) go only after all others.
-          if (n > rows) removed += exec_count("DELETE FROM recent_locations");
+          // The newest slot's rows (recent_batches) go only after all others.
+          if (n > rows) removed += drop_recent_if([](const StoredRow&) { return true; });
+          load_recent();
+          const std::string recent_oldest =
+              recent_rows_.empty() ? "NULL" : std::to_string(recent_oldest_slot_);
           removed += exec_count(n >= rows ? std::string("DELETE FROM locations")
                                           : "DELETE FROM locations WHERE slot < max(" +
                                                 slot_of_nth + ", " + oldest_slot + " + 1)");
           removed += exec_count("DELETE FROM fence_events WHERE event_ns < coalesce(coalesce(" +
-                                oldest_slot +
-                                ", (SELECT min(slot) FROM recent_locations)) * 2000000000, "
-                                "9223372036854775807)");
+                                oldest_slot + ", " + recent_oldest +
+                                ") * 2000000000, 9223372036854775807)");
         });
         exec("PRAGMA incremental_vacuum", "incremental vacuum");
       }
@@ -539,14 +631,10 @@ class SqliteStore final : public HistoryStore {
 
   void close() {
     if (!db_) return;
-    for (Statement* s : {&insert_recent_,
-                         &insert_recents_,
-                         &settle_,
-                         &settled_rows_,
-                         &recent_keys_query_,
-                         &recent_track_,
+    for (Statement* s : {&insert_recent_batch_,
+                         &recent_batches_,
+                         &clear_recent_,
                          &data_version_,
-                         &recent_at_instant_,
                          &begin_read_,
                          &insert_location_,
                          &insert_locations_,
@@ -692,23 +780,35 @@ class SqliteStore final : public HistoryStore {
     }
   }
 
-  // Inside a write transaction: what this connection knows of
-  // recent_locations, read again when another connection has written the
-  // file or a transaction of ours rolled back.
+  // Inside a transaction: what this connection knows of recent_batches
+  // (its rows, their keys and slot span) and the newest settled slot, read
+  // again when another connection has written the file or a write of ours
+  // rolled back.
   void load_recent() {
     refresh_names();
     if (recent_valid_) return;
+    recent_rows_.clear();
     recent_keys_.clear();
     recent_newest_slot_ = INT64_MIN;
     recent_oldest_slot_ = INT64_MAX;
     {
-      sqlite3_stmt* s = recent_keys_query_.get();
+      sqlite3_stmt* s = recent_batches_.get();
       Use use(s);
-      while (step_row(s, "read recent_locations")) {
-        const RecentKey key{sqlite3_column_int64(s, 0), sqlite3_column_int64(s, 1)};
-        recent_keys_.insert(key);
-        recent_newest_slot_ = std::max(recent_newest_slot_, slot_of(key.event_ns));
-        recent_oldest_slot_ = std::min(recent_oldest_slot_, slot_of(key.event_ns));
+      while (step_row(s, "read recent_batches")) {
+        const auto* p = static_cast<const unsigned char*>(sqlite3_column_blob(s, 0));
+        const auto bytes = static_cast<std::size_t>(sqlite3_column_bytes(s, 0));
+        if (bytes % kPackedRowBytes != 0) {
+          throw StoreError("sqlite " + path_ + ": a row of recent_batches holds " +
+                           std::to_string(bytes) + " bytes, not a multiple of " +
+                           std::to_string(kPackedRowBytes) + " (damaged file)");
+        }
+        for (std::size_t at = 0; at < bytes; at += kPackedRowBytes) {
+          const StoredRow row = unpack_row(p + at);
+          if (!recent_keys_.insert(row.tag, row.event_ns)) continue;
+          recent_rows_.push_back(row);
+          recent_newest_slot_ = std::max(recent_newest_slot_, row.slot);
+          recent_oldest_slot_ = std::min(recent_oldest_slot_, row.slot);
+        }
       }
     }
     sqlite3_stmt* span = time_span_.get();
@@ -716,10 +816,98 @@ class SqliteStore final : public HistoryStore {
     settled_slot_ = step_row(span, "read locations") && sqlite3_column_type(span, 1) != SQLITE_NULL
                         ? sqlite3_column_int64(span, 1)
                         : INT64_MIN;
+    recent_valid_ = true;
+  }
+
+  // Inside a write transaction: rows as one new row of recent_batches.
+  void write_recent_batch(std::span<const StoredRow> rows) {
+    pack_rows(rows, packed_);
+    sqlite3_stmt* s = insert_recent_batch_.get();
+    Use use(s);
+    sqlite3_bind_blob(s, 1, packed_.data(), static_cast<int>(packed_.size()), SQLITE_STATIC);
+    step_done(s, "append_locations");
+  }
+
+  // Inside a write transaction: rows (in key order) into locations, with
+  // prepared 64-row statements; returns the rows new there.
+  std::size_t insert_settled(std::span<const StoredRow> rows) {
+    auto bind_row = [](sqlite3_stmt* s, int first, const StoredRow& row) {
+      sqlite3_bind_int64(s, first, row.slot);
+      sqlite3_bind_int64(s, first + 1, row.tag);
+      sqlite3_bind_int64(s, first + 2, row.event_ns);
+      sqlite3_bind_int64(s, first + 3, row.received_dt);
+      sqlite3_bind_double(s, first + 4, row.x);
+      sqlite3_bind_double(s, first + 5, row.y);
+      sqlite3_bind_double(s, first + 6, row.z);
+      sqlite3_bind_double(s, first + 7, row.accuracy_m);
+      sqlite3_bind_int64(s, first + 8, row.source);
+    };
+    std::size_t stored = 0, next = 0;
+    sqlite3_stmt* many = insert_locations_.get();
+    for (; rows.size() - next >= kRowsPerInsert;) {
+      Use use(many);
+      for (std::size_t k = 0; k < kRowsPerInsert; ++k)
+        bind_row(many, 1 + static_cast<int>(k) * kLocationParams, rows[next++]);
+      step_done(many, "append_locations");
+      stored += static_cast<std::size_t>(sqlite3_changes(db_));
+    }
+    sqlite3_stmt* one = insert_location_.get();
+    for (; next < rows.size();) {
+      Use use(one);
+      bind_row(one, 1, rows[next++]);
+      step_done(one, "append_locations");
+      stored += static_cast<std::size_t>(sqlite3_changes(db_));
+    }
+    return stored;
+  }
+
+  // Inside a write transaction: drops the waiting rows `drop` picks and
+  // writes the rest back as one row; returns the rows dropped.
+  template <typename Pick>
+  std::uint64_t drop_recent_if(Pick drop) {
+    load_recent();
+    recent_valid_ = false;  // until the transaction commits
+    const auto kept = std::stable_partition(recent_rows_.begin(), recent_rows_.end(),
+                                            [&](const StoredRow& row) { return !drop(row); });
+    const auto dropped = static_cast<std::uint64_t>(recent_rows_.end() - kept);
+    if (dropped == 0) return 0;
+    recent_rows_.erase(kept, recent_rows_.end());
+    rewrite_recent();
+    return dropped;
+  }
+
+  // Inside a write transaction: recent_batches as one row of recent_rows_.
+  void rewrite_recent() {
+    {
+      Use use(clear_recent_.get());
+      step_done(clear_recent_.get(), "append_locations (settling a slot)");
+    }
+    recent_newest_slot_ = INT64_MIN;
+    recent_oldest_slot_ = INT64_MAX;
+    recent_keys_.clear();
+    for (const StoredRow& row : recent_rows_) {
+      recent_keys_.insert(row.tag, row.event_ns);
+      recent_newest_slot_ = std::max(recent_newest_slot_, row.slot);
+      recent_oldest_slot_ = std::min(recent_oldest_slot_, row.slot);
+    }
+    if (!recent_rows_.empty()) write_recent_batch(recent_rows_);
+  }
+
+  // Moves the waiting rows of slots before `slot` to locations, in key order.
+  void settle_before(std::int64_t slot) {
+    // (The order of the waiting rows does not matter: readers sort.)
+    const auto moving = std::partition(recent_rows_.begin(), recent_rows_.end(),
+                                       [&](const StoredRow& row) { return row.slot >= slot; });
+    std::sort(moving, recent_rows_.end(),
+              [](const StoredRow& a, const StoredRow& b) { return a.key() < b.key(); });
+    insert_settled(std::span<const StoredRow>(moving, recent_rows_.end()));
+    recent_rows_.erase(moving, recent_rows_.end());
+    settled_slot_ = std::max(settled_slot_, slot - 1);
+    rewrite_recent();
   }
 
   // Inside a transaction: after another connection wrote the file, the
-  // numbered names are read again and recent_locations at the next write.
+  // numbered names are read again, and recent_batches at the next use.
   void refresh_names() {
     std::int64_t version = 0;
     {
@@ -742,19 +930,6 @@ class SqliteStore final : public HistoryStore {
     names_valid_ = true;
   }
 
-  // Moves the rows of slots before `slot` from recent_locations to
-  // locations, in key order.
-  void settle_before(std::int64_t slot) {
-    for (sqlite3_stmt* s : {settle_.get(), settled_rows_.get()}) {
-      Use use(s);
-      sqlite3_bind_int64(s, 1, slot);
-      step_done(s, "append_locations (settling a slot)");
-    }
-    settled_slot_ = std::max(settled_slot_, slot - 1);
-    std::erase_if(recent_keys_, [&](const RecentKey& k) { return slot_of(k.event_ns) < slot; });
-    recent_oldest_slot_ = recent_keys_.empty() ? INT64_MAX : slot;
-  }
-
   // Reads of one consistent snapshot (rows move between the two tables).
   template <typename Body>
   void read_transaction(const char* what, Body&& body) {
@@ -764,7 +939,7 @@ class SqliteStore final : public HistoryStore {
       step_done(begin_read_.get(), what);
     }
     try {
-      refresh_names();
+      load_recent();
       body();
       Use use(commit_.get());
       step_done(commit_.get(), what);
@@ -775,16 +950,17 @@ class SqliteStore final : public HistoryStore {
     }
   }
 
-  // A file written by the earlier layout (text tag ids in every row) is not
-  // read as this one.
+  // A file written in another layout (1: text tag ids in every row; 2: the
+  // waiting rows one SQL row each) is not read as this one.
   void check_layout() {
     const std::int64_t version = query_int("PRAGMA user_version");
     const std::int64_t tables =
         query_int("SELECT count(*) FROM sqlite_schema WHERE name = 'locations'");
     if (tables > 0 && version != kSchemaVersion) {
       throw StoreError("sqlite " + path_ + ": the history was written in layout " +
-                       std::to_string(version) + " by an older hub; this hub reads layout " +
-                       std::to_string(kSchemaVersion) +
+                       std::to_string(version) +
+                       (version < kSchemaVersion ? " by an older hub" : " by a newer hub") +
+                       "; this hub reads layout " + std::to_string(kSchemaVersion) +
                        " (move the file aside to start a new history)");
     }
   }
@@ -893,24 +1069,17 @@ class SqliteStore final : public HistoryStore {
 
   std::string path_;
   sqlite3* db_ = nullptr;
-  struct RecentKey {
-    std::int64_t tag, event_ns;
-    bool operator==(const RecentKey&) const = default;
-  };
-  struct RecentKeyHash {
-    std::size_t operator()(const RecentKey& k) const {
-      return std::hash<std::int64_t>{}(k.event_ns ^ (k.tag * 0x9e3779b97f4a7c15ll));
-    }
-  };
-  // The keys in recent_locations, its slot span, and the newest slot in
-  // locations (rows of a slot up to it are late and go there directly).
-  std::unordered_set<RecentKey, RecentKeyHash> recent_keys_;
+  // The rows in recent_batches, their keys and slot span, and the newest
+  // slot in locations (rows of a slot up to it are late and go there
+  // directly).
+  std::vector<StoredRow> recent_rows_;
+  KeySet recent_keys_;
+  std::vector<unsigned char> packed_;  // a batch being written, packed
   std::int64_t recent_newest_slot_ = INT64_MIN, recent_oldest_slot_ = INT64_MAX;
   std::int64_t settled_slot_ = INT64_MIN;
   std::int64_t data_version_seen_ = 0;
   bool recent_valid_ = false, names_valid_ = false;
-  Statement insert_recent_, insert_recents_, settle_, settled_rows_, recent_keys_query_,
-      recent_track_, data_version_, recent_at_instant_, begin_read_;
+  Statement insert_recent_batch_, recent_batches_, clear_recent_, data_version_, begin_read_;
   Statement insert_location_, insert_locations_, insert_tag_, all_tags_, tag_name_, insert_source_,
       find_source_, source_name_, insert_event_, track_, time_span_, at_instant_, zone_events_,
       all_events_, put_zone_, delete_zone_, zones_, begin_, commit_;
