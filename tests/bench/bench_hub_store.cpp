@@ -23,11 +23,13 @@
 #include <cmath>
 #include <cstdlib>
 #include <filesystem>
+#include <fstream>
 #include <iostream>
 #include <memory>
 #include <numeric>
 #include <queue>
 #include <random>
+#include <sstream>
 #include <vector>
 
 #include "landmarc/hub/fences.hpp"
@@ -67,6 +69,35 @@ class Stopwatch {
 struct Rate {
   double wall = 0, cpu = 0;  // per second of wall time, of this thread's CPU time
 };
+
+// CPU seconds used so far by a process and its live children (a
+// PostgreSQL server: the postmaster, its backends and helpers), from /proc.
+double process_tree_cpu_s(int root) {
+  if (root <= 0) return 0;
+  const double tick = static_cast<double>(sysconf(_SC_CLK_TCK));
+  double total = 0;
+  std::error_code ec;
+  for (const auto& e : fs::directory_iterator("/proc", ec)) {
+    const std::string name = e.path().filename().string();
+    if (name.empty() || name.find_first_not_of("0123456789") != std::string::npos) continue;
+    std::ifstream in(e.path() / "stat");
+    std::string line;
+    if (!std::getline(in, line)) continue;
+    const auto close = line.rfind(')');
+    if (close == std::string::npos) continue;
+    // After "pid (comm)": state ppid ... utime (14th field) stime (15th).
+    std::istringstream rest(line.substr(close + 2));
+    std::string state;
+    long ppid = 0;
+    rest >> state >> ppid;
+    std::string skip;
+    for (int i = 0; i < 9; ++i) rest >> skip;
+    double utime = 0, stime = 0;
+    rest >> utime >> stime;
+    if (std::stol(name) == root || ppid == root) total += (utime + stime) / tick;
+  }
+  return total;
+}
 
 // The warehouse stream, generated batch by batch (10 M records would not
 // fit in memory comfortably). Each interval between a tag's reports is the
@@ -185,18 +216,22 @@ Rate raw_sqlite_rate(const fs::path& path, int tags, double batch_ms, std::uint6
 }
 
 struct StoreFigures {
-  Rate rate;               // updates stored per second, first --updates
-  double mean_batch = 0;   // updates per batch
-  std::uint64_t rows = 0;  // rows when queried
+  Rate rate;                   // updates stored per second, first --updates
+  double with_server_cpu = 0;  // the same per CPU second of this thread and the server
+  double mean_batch = 0;       // updates per batch
+  std::uint64_t rows = 0;      // rows when queried
   double p50_ms = 0, p99_ms = 0, max_ms = 0;
   std::size_t rows_per_query = 0;
   double bytes_per_million = 0;
 };
 
-StoreFigures measure(HistoryStore& store, int tags, double batch_ms, std::uint64_t updates,
-                     std::uint64_t rows, int queries, const std::function<std::uint64_t()>& bytes) {
+StoreFigures measure(
+    HistoryStore& store, int tags, double batch_ms, std::uint64_t updates, std::uint64_t rows,
+    int queries, const std::function<std::uint64_t()>& bytes,
+    const std::function<double()>& server_cpu = [] { return 0.0; }) {
   StoreFigures f;
   Stream stream(tags, batch_ms);
+  const double server_cpu0 = server_cpu();
   std::uint64_t stored = 0, batches = 0;
   double busy = 0, busy_cpu = 0;
   const auto report_every = std::max<std::uint64_t>(rows / 10, 1);
@@ -212,6 +247,7 @@ StoreFigures measure(HistoryStore& store, int tags, double batch_ms, std::uint64
       ++batches;
       f.rate = {static_cast<double>(stored) / busy, static_cast<double>(stored) / busy_cpu};
       f.mean_batch = static_cast<double>(stored) / static_cast<double>(batches);
+      f.with_server_cpu = static_cast<double>(stored) / (busy_cpu + server_cpu() - server_cpu0);
     }
     if (stored >= next_report) {
       std::cerr << fmt::format("  {}: {} rows stored\n", store.kind(), stored);
@@ -244,13 +280,18 @@ StoreFigures measure(HistoryStore& store, int tags, double batch_ms, std::uint64
   return f;
 }
 
-void print(const std::string& name, const StoreFigures& f, const Rate& raw, bool cpu) {
+void print(const std::string& name, const StoreFigures& f, const Rate& raw, bool cpu,
+           bool server_cpu = false) {
   std::cout << fmt::format(
       "{:<11} {:>10.0f} updates/s stored (batches of {:.0f}), {:.2f}x raw SQLite", name,
       f.rate.wall, f.mean_batch, f.rate.wall / raw.wall);
   if (cpu) {
     std::cout << fmt::format("; per CPU second {:.0f}/s, {:.2f}x raw", f.rate.cpu,
                              f.rate.cpu / raw.cpu);
+  }
+  if (server_cpu) {
+    std::cout << fmt::format("; per CPU second of this thread and the server {:.0f}/s",
+                             f.with_server_cpu);
   }
   std::cout
       << "\n"
@@ -387,9 +428,11 @@ int main(int argc, char** argv) {
     }
     if (!postgres_url.empty()) {
       auto store = landmarc::hub::open_history_store(postgres_url);
-      const auto f = measure(*store, tags, batch_ms, updates, rows, queries,
-                             [&] { return store->size_bytes(); });
-      print("PostgreSQL", f, raw, false);
+      const int server_pid = server ? server->postmaster_pid() : 0;
+      const auto f = measure(
+          *store, tags, batch_ms, updates, rows, queries, [&] { return store->size_bytes(); },
+          [&] { return process_tree_cpu_s(server_pid); });
+      print("PostgreSQL", f, raw, false, server_pid > 0);
     }
     if (dir.empty()) fs::remove_all(work);
   } catch (const std::exception& e) {

@@ -68,9 +68,13 @@ void expect_same(const std::vector<LocationRecord>& a, const std::vector<Locatio
 TEST_F(HubPostgres, GivesTheSameAnswersAsSqliteOnTheSameStream) {
   EXPECT_EQ(pg_->kind(), "postgresql");
   auto stream = make_stream(60, 0.5, 90.0, 3);
-  // Awkward text survives COPY; a repeat within and across batches is dropped alike.
+  // Awkward text survives the array literals; a repeat within and across
+  // batches is dropped alike.
   stream[5].tag_id = "tab\there\\back\nslash";
   stream[9].provider_id = "locator \"b\"";
+  stream[11].tag_id = "{brace,\"comma\"} NULL";
+  stream[13].algorithm = "NULL";
+  stream[14].provider_id = "end\\";
   stream.insert(stream.begin() + 20, stream[19]);
   for (std::size_t i = 0; i < stream.size(); i += 700) {
     append(std::span(stream).subspan(i, std::min<std::size_t>(700, stream.size() - i)));
@@ -90,14 +94,14 @@ TEST_F(HubPostgres, GivesTheSameAnswersAsSqliteOnTheSameStream) {
 
   const std::int64_t t0 = stream.front().event_ns;
   const std::int64_t s = 1'000'000'000;
-  for (const std::string tag :
-       {"tag-000000", "tag-000031", "tag-000059", stream[5].tag_id.c_str(), "none"}) {
+  for (const std::string tag : {"tag-000000", "tag-000031", "tag-000059", stream[5].tag_id.c_str(),
+                                stream[11].tag_id.c_str(), stream[14].tag_id.c_str(), "none"}) {
     for (auto [from, to, limit] : {std::tuple{INT64_MIN, INT64_MAX, std::size_t{100000}},
                                    std::tuple{t0 + 10 * s, t0 + 40 * s, std::size_t{100000}},
                                    std::tuple{t0 + 10 * s, t0 + 40 * s, std::size_t{7}}}) {
       const auto got = pg_->track(tag, from, to, limit);
       expect_same(got, sqlite_->track(tag, from, to, limit));
-      if (tag != "none" && tag != stream[5].tag_id) {
+      if (tag != "none" && tag != stream[5].tag_id && tag != stream[11].tag_id) {
         expect_same(got, testing::expected_track(stream, tag, from, to, limit));
       }
     }

@@ -61,6 +61,14 @@ class PgServer {
     return "postgresql:///postgres?host=" + dir_.string() + "&port=5432&user=landmarc";
   }
 
+  // The server's main process (its first line of postmaster.pid), 0 if not running.
+  int postmaster_pid() const {
+    std::ifstream in(data() + "/postmaster.pid");
+    int pid = 0;
+    in >> pid;
+    return pid;
+  }
+
   void start() {
     run(bin_ + "/pg_ctl -w -t 60 -D " + data() + " -l " + log() + " start", "pg_ctl start");
   }

@@ -1,12 +1,14 @@
 // The shared history store on PostgreSQL (libpq): the same tables and
-// answers as the SQLite store. A batch is one transaction: COPY into a
-// session-local staging table, then one INSERT ... ON CONFLICT DO NOTHING,
-// so several hubs may write the same history and a re-sent batch is
-// harmless. Durability is the server's: with its default
+// answers as the SQLite store. A batch is one statement, so one round trip
+// and one transaction: a prepared INSERT ... SELECT FROM unnest() of one
+// array per column, ON CONFLICT DO NOTHING, so several hubs may write the
+// same history and a re-sent batch is harmless. Durability is the server's: with its default
 // synchronous_commit=on a batch is on the server's disk when append returns.
 
 #include <libpq-fe.h>
 
+#include <algorithm>
+#include <bit>
 #include <charconv>
 #include <cmath>
 #include <cstring>
@@ -27,7 +29,14 @@ CREATE TABLE IF NOT EXISTS locations (
   algorithm   text COLLATE "C" NOT NULL
 );
 CREATE UNIQUE INDEX IF NOT EXISTS locations_tag_time ON locations (tag_id, event_ns);
-CREATE INDEX IF NOT EXISTS locations_time ON locations (event_ns);
+-- Time ranges (at_instant, retention) use a BRIN index: rows arrive in
+-- about event-time order, so block ranges of the heap cover narrow time
+-- ranges, and it costs next to nothing to keep (a B-tree on event_ns, the
+-- earlier layout, is dropped: the same answers, a second tree to update
+-- per row).
+CREATE INDEX IF NOT EXISTS locations_time_brin ON locations USING brin (event_ns)
+  WITH (pages_per_range = 16);
+DROP INDEX IF EXISTS locations_time;
 CREATE TABLE IF NOT EXISTS fence_events (
   id       bigserial PRIMARY KEY,
   zone_id  text COLLATE "C" NOT NULL,
@@ -78,6 +87,46 @@ void append_copy_text(std::string& out, const std::string& v) {
   }
 }
 
+// Element types of the arrays sent (pg_type OIDs, fixed since PostgreSQL 7).
+constexpr std::uint32_t kInt8Oid = 20, kTextOid = 25, kFloat8Oid = 701;
+
+// A one-dimensional array in PostgreSQL's binary format: dimensions, no
+// nulls, the element type, then each element as its length and its bytes,
+// numbers big-endian.
+class BinaryArray {
+ public:
+  BinaryArray(std::uint32_t element_oid, std::size_t n) {
+    data_.reserve(20 + n * 16);
+    put32(1);  // dimensions
+    put32(0);  // no nulls
+    put32(element_oid);
+    put32(static_cast<std::uint32_t>(n));
+    put32(1);  // lower bound
+  }
+  void add(const std::string& v) {
+    put32(static_cast<std::uint32_t>(v.size()));
+    data_.append(v);
+  }
+  void add(std::int64_t v) {
+    put32(8);
+    put64(static_cast<std::uint64_t>(v));
+  }
+  void add(double v) {
+    put32(8);
+    put64(std::bit_cast<std::uint64_t>(v));
+  }
+  std::string bytes() && { return std::move(data_); }
+
+ private:
+  void put32(std::uint32_t v) {
+    for (int shift = 24; shift >= 0; shift -= 8) data_ += static_cast<char>((v >> shift) & 0xff);
+  }
+  void put64(std::uint64_t v) {
+    for (int shift = 56; shift >= 0; shift -= 8) data_ += static_cast<char>((v >> shift) & 0xff);
+  }
+  std::string data_;
+};
+
 template <typename T>
 void append_number(std::string& out, T v) {
   char buf[32];
@@ -126,7 +175,8 @@ class PostgresStore final : public HistoryStore {
     }
     // Server notices ("already exists, skipping") are not errors; errors
     // come back in results and are thrown.
-    PQsetNoticeProcessor(conn_, [](void*, const char*) {}, nullptr);
+    PQsetNoticeProcessor(
+        conn_, [](void*, const char*) {}, nullptr);
     try {
       exec("SELECT pg_advisory_lock(" + std::string(kSchemaLock) + ")", PGRES_TUPLES_OK, "lock");
       try {
@@ -148,37 +198,55 @@ class PostgresStore final : public HistoryStore {
   ~PostgresStore() override { PQfinish(conn_); }
 
   std::size_t append_locations(std::span<const LocationRecord> batch) override {
-    const std::vector<std::size_t> rows = storable_locations(batch);
+    std::vector<std::size_t> rows = storable_locations(batch);
     if (rows.empty()) return 0;
-    std::string data;
-    data.reserve(rows.size() * 96);
+    // In key order the rows walk the unique index's leaves in one direction.
+    std::sort(rows.begin(), rows.end(), [&](std::size_t a, std::size_t b) {
+      const int c = batch[a].tag_id.compare(batch[b].tag_id);
+      return c < 0 || (c == 0 && batch[a].event_ns < batch[b].event_ns);
+    });
+    // One array per column in the binary format (nothing for the server to
+    // parse), sent as the parameters of one prepared INSERT: one round trip
+    // and one commit per batch.
+    std::vector<BinaryArray> arrays;
+    for (std::uint32_t oid : {kTextOid, kInt8Oid, kInt8Oid, kFloat8Oid, kFloat8Oid, kFloat8Oid,
+                              kFloat8Oid, kTextOid, kTextOid})
+      arrays.emplace_back(oid, rows.size());
     for (std::size_t i : rows) {
       const LocationRecord& r = batch[i];
-      append_copy_text(data, r.tag_id);
-      data += '\t';
-      append_number(data, r.event_ns);
-      data += '\t';
-      append_number(data, r.received_ns);
-      for (double v : {r.x, r.y, r.z, stored_accuracy(r.accuracy_m)}) {
-        data += '\t';
-        append_number(data, v);
-      }
-      data += '\t';
-      append_copy_text(data, r.provider_id);
-      data += '\t';
-      append_copy_text(data, r.algorithm);
-      data += '\n';
+      arrays[0].add(r.tag_id);
+      arrays[1].add(r.event_ns);
+      arrays[2].add(r.received_ns);
+      arrays[3].add(r.x);
+      arrays[4].add(r.y);
+      arrays[5].add(r.z);
+      arrays[6].add(stored_accuracy(r.accuracy_m));
+      arrays[7].add(r.provider_id);
+      arrays[8].add(r.algorithm);
     }
-    std::size_t stored = 0;
-    transaction("append_locations", [&] {
-      copy_in(std::string("COPY locations_stage (") + kLocationColumns + ") FROM STDIN", data,
-              "append_locations");
-      Result r = exec(std::string("INSERT INTO locations (") + kLocationColumns + ") SELECT " +
-                          kLocationColumns + " FROM locations_stage ON CONFLICT DO NOTHING",
-                      PGRES_COMMAND_OK, "append_locations");
-      stored = static_cast<std::size_t>(std::strtoull(PQcmdTuples(r.get()), nullptr, 10));
-    });
-    return stored;
+    std::vector<std::string> columns;
+    for (auto& a : arrays) columns.push_back(std::move(a).bytes());
+    // A plain INSERT searches the unique index once per row, ON CONFLICT
+    // twice (the check, then the insert). So batches go in plainly while
+    // they hold no stored key; a batch that does is refused whole by the
+    // index (nothing stored) and sent again with ON CONFLICT DO NOTHING,
+    // which the next kConflictBatches batches use too (repeats come in runs:
+    // a re-sent batch, a second locator's copies).
+    if (conflict_batches_left_ == 0) {
+      ensure_connected();
+      Result r = run_params("append_locations_plain", columns, /*binary=*/true);
+      const ExecStatusType status = r ? PQresultStatus(r.get()) : PGRES_FATAL_ERROR;
+      if (status == PGRES_COMMAND_OK)
+        return static_cast<std::size_t>(std::strtoull(PQcmdTuples(r.get()), nullptr, 10));
+      const char* state = r ? PQresultErrorField(r.get(), PG_DIAG_SQLSTATE) : nullptr;
+      if (!state || std::strcmp(state, "23505") != 0) fail("append_locations", r.get());
+      conflict_batches_left_ = kConflictBatches;
+    } else {
+      --conflict_batches_left_;
+    }
+    Result r = run_params("append_locations", columns, /*binary=*/true);
+    if (!r || PQresultStatus(r.get()) != PGRES_COMMAND_OK) fail("append_locations", r.get());
+    return static_cast<std::size_t>(std::strtoull(PQcmdTuples(r.get()), nullptr, 10));
   }
 
   void append_events(std::span<const FenceEventRecord> batch) override {
@@ -331,9 +399,16 @@ class PostgresStore final : public HistoryStore {
   }
 
   void prepare_session() {
-    exec("CREATE TEMP TABLE IF NOT EXISTS locations_stage (LIKE locations) ON COMMIT DELETE ROWS",
-         PGRES_COMMAND_OK, "create the staging table");
     const std::string loc = kLocationColumns;
+    // A statement on its own is a transaction: the batch is stored whole or
+    // not at all. unnest() keeps the arrays' order, so of a repeated
+    // (tag_id, event_ns) the first is kept, as in SQLite.
+    const std::string insert =
+        "INSERT INTO locations (" + loc +
+        ") SELECT * FROM unnest($1::text[], $2::int8[], $3::int8[], $4::float8[], "
+        "$5::float8[], $6::float8[], $7::float8[], $8::text[], $9::text[])";
+    prepare("append_locations_plain", insert);
+    prepare("append_locations", insert + " ON CONFLICT DO NOTHING");
     prepare("track", "SELECT " + loc +
                          " FROM locations WHERE tag_id = $1 AND event_ns BETWEEN $2 AND $3 "
                          "ORDER BY event_ns LIMIT $4");
@@ -374,12 +449,23 @@ class PostgresStore final : public HistoryStore {
   Result run(const char* name, const std::vector<std::string>& params,
              ExecStatusType want = PGRES_TUPLES_OK) {
     ensure_connected();
-    std::vector<const char*> values;
-    for (const auto& p : params) values.push_back(p.c_str());
-    Result r(PQexecPrepared(conn_, name, static_cast<int>(values.size()), values.data(), nullptr,
-                            nullptr, 0));
+    Result r = run_params(name, params);
     if (!r || PQresultStatus(r.get()) != want) fail(name, r.get());
     return r;
+  }
+
+  // The prepared statement's result, unchecked; binary: every parameter
+  // in the binary format (answers come as text either way).
+  Result run_params(const char* name, const std::vector<std::string>& params, bool binary = false) {
+    std::vector<const char*> values;
+    std::vector<int> lengths, formats;
+    for (const auto& p : params) {
+      values.push_back(p.data());
+      lengths.push_back(static_cast<int>(p.size()));
+      formats.push_back(binary ? 1 : 0);
+    }
+    return Result(PQexecPrepared(conn_, name, static_cast<int>(values.size()), values.data(),
+                                 lengths.data(), formats.data(), 0));
   }
 
   void copy_in(const std::string& sql, const std::string& data, const char* what) {
@@ -428,9 +514,11 @@ class PostgresStore final : public HistoryStore {
     return out;
   }
 
+  static constexpr int kConflictBatches = 100;
   std::string url_;
   std::string name_;
   PGconn* conn_ = nullptr;
+  int conflict_batches_left_ = 0;  // batches still sent with ON CONFLICT
 };
 
 }  // namespace
