@@ -322,6 +322,11 @@ class SqliteStore final : public HistoryStore {
       }
       exec("PRAGMA cache_size = -65536", "set cache_size");
       exec("PRAGMA journal_size_limit = 67108864", "set journal_size_limit");
+      // A checkpoint every 16 MiB of log rather than SQLite's 4 MiB: pages
+      // written again and again (the waiting rows, the tree's last pages)
+      // are copied into the file once per checkpoint, and each checkpoint
+      // syncs the file. (Commits are in the log either way.)
+      exec("PRAGMA wal_autocheckpoint = 4096", "set wal_autocheckpoint");
       check_layout();
       exec(kSchema, "create the schema");
       prepare(insert_location_, insert_sql("INSERT OR IGNORE INTO locations", 1));
