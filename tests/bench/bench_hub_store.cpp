@@ -167,8 +167,11 @@ void check(int rc, sqlite3* db, const char* what) {
   }
 }
 
-// SQLite's own rate: one prepared INSERT loop into a plain table, one transaction.
-Rate raw_sqlite_rate(const fs::path& path, int tags, double batch_ms, std::uint64_t updates) {
+// SQLite's own rate: a prepared INSERT of `per_statement` rows stepped in
+// a loop into a plain table, one transaction, with the store's page size,
+// log and sync settings.
+Rate raw_sqlite_rate(const fs::path& path, int tags, double batch_ms, std::uint64_t updates,
+                     int per_statement) {
   Stream stream(tags, batch_ms);
   std::vector<LocationRecord> all;
   all.reserve(updates);
@@ -179,36 +182,44 @@ Rate raw_sqlite_rate(const fs::path& path, int tags, double batch_ms, std::uint6
   }
   sqlite3* db = nullptr;
   check(sqlite3_open(path.c_str(), &db), db, "open");
-  check(
-      sqlite3_exec(db,
-                   "PRAGMA journal_mode=WAL; PRAGMA synchronous=NORMAL; PRAGMA cache_size=-65536; "
-                   "CREATE TABLE plain (tag_id "
-                   "TEXT, event_ns INTEGER, received_ns INTEGER, x REAL, y REAL, z REAL, "
-                   "accuracy_m REAL, provider_id TEXT, algorithm TEXT)",
-                   nullptr, nullptr, nullptr),
-      db, "schema");
+  check(sqlite3_exec(db,
+                     "PRAGMA page_size=4096; PRAGMA journal_mode=WAL; PRAGMA synchronous=NORMAL; "
+                     "PRAGMA cache_size=-65536; PRAGMA journal_size_limit=67108864; "
+                     "PRAGMA wal_autocheckpoint=4096; "
+                     "CREATE TABLE plain (tag_id TEXT, event_ns INTEGER, received_ns INTEGER, "
+                     "x REAL, y REAL, z REAL, accuracy_m REAL, provider_id TEXT, algorithm TEXT)",
+                     nullptr, nullptr, nullptr),
+        db, "schema");
+  std::string sql = "INSERT INTO plain VALUES ";
+  for (int i = 0; i < per_statement; ++i) sql += i ? ",(?,?,?,?,?,?,?,?,?)" : "(?,?,?,?,?,?,?,?,?)";
   sqlite3_stmt* s = nullptr;
-  check(sqlite3_prepare_v2(db, "INSERT INTO plain VALUES (?,?,?,?,?,?,?,?,?)", -1, &s, nullptr), db,
-        "prepare");
+  check(sqlite3_prepare_v2(db, sql.c_str(), -1, &s, nullptr), db, "prepare");
+  const std::size_t whole = all.size() / static_cast<std::size_t>(per_statement) *
+                            static_cast<std::size_t>(per_statement);
   const Stopwatch watch;
   check(sqlite3_exec(db, "BEGIN", nullptr, nullptr, nullptr), db, "begin");
-  for (const auto& r : all) {
-    sqlite3_bind_text(s, 1, r.tag_id.data(), static_cast<int>(r.tag_id.size()), SQLITE_STATIC);
-    sqlite3_bind_int64(s, 2, r.event_ns);
-    sqlite3_bind_int64(s, 3, r.received_ns);
-    sqlite3_bind_double(s, 4, r.x);
-    sqlite3_bind_double(s, 5, r.y);
-    sqlite3_bind_double(s, 6, r.z);
-    sqlite3_bind_double(s, 7, r.accuracy_m);
-    sqlite3_bind_text(s, 8, r.provider_id.data(), static_cast<int>(r.provider_id.size()),
-                      SQLITE_STATIC);
-    sqlite3_bind_text(s, 9, r.algorithm.data(), static_cast<int>(r.algorithm.size()),
-                      SQLITE_STATIC);
+  for (std::size_t i = 0; i < whole;) {
+    for (int k = 0; k < per_statement; ++k, ++i) {
+      const LocationRecord& r = all[i];
+      const int p = 9 * k;
+      sqlite3_bind_text(s, p + 1, r.tag_id.data(), static_cast<int>(r.tag_id.size()),
+                        SQLITE_STATIC);
+      sqlite3_bind_int64(s, p + 2, r.event_ns);
+      sqlite3_bind_int64(s, p + 3, r.received_ns);
+      sqlite3_bind_double(s, p + 4, r.x);
+      sqlite3_bind_double(s, p + 5, r.y);
+      sqlite3_bind_double(s, p + 6, r.z);
+      sqlite3_bind_double(s, p + 7, r.accuracy_m);
+      sqlite3_bind_text(s, p + 8, r.provider_id.data(), static_cast<int>(r.provider_id.size()),
+                        SQLITE_STATIC);
+      sqlite3_bind_text(s, p + 9, r.algorithm.data(), static_cast<int>(r.algorithm.size()),
+                        SQLITE_STATIC);
+    }
     check(sqlite3_step(s), db, "insert");
     sqlite3_reset(s);
   }
   check(sqlite3_exec(db, "COMMIT", nullptr, nullptr, nullptr), db, "commit");
-  const auto n = static_cast<double>(all.size());
+  const auto n = static_cast<double>(whole);
   const Rate rate{n / watch.wall_s(), n / watch.cpu_s()};
   sqlite3_finalize(s);
   sqlite3_close(db);
@@ -347,6 +358,21 @@ void fence_figures(int tags, double batch_ms, std::uint64_t updates) {
   }
 }
 
+// A file's page size, to show the raw runs used the store's.
+std::int64_t sqlite_page_size(const fs::path& path) {
+  sqlite3* db = nullptr;
+  std::int64_t size = 0;
+  sqlite3_stmt* s = nullptr;
+  if (sqlite3_open_v2(path.c_str(), &db, SQLITE_OPEN_READONLY, nullptr) == SQLITE_OK &&
+      sqlite3_prepare_v2(db, "PRAGMA page_size", -1, &s, nullptr) == SQLITE_OK &&
+      sqlite3_step(s) == SQLITE_ROW) {
+    size = sqlite3_column_int64(s, 0);
+  }
+  sqlite3_finalize(s);
+  sqlite3_close(db);
+  return size;
+}
+
 std::uint64_t sqlite_file_bytes(const fs::path& path) {
   std::uint64_t total = 0;
   for (const char* suffix : {"", "-wal"}) {
@@ -395,18 +421,24 @@ int main(int argc, char** argv) {
         "warehouse stream: {} tags, one update each per {} s ({:.0f} updates/s)\n", tags, kPeriodS,
         tags / kPeriodS);
     if (!no_fences) fence_figures(tags, batch_ms, std::min<std::uint64_t>(updates, 1'000'000));
-    // Raw SQLite before and after the store (the machine's load varies);
-    // the ratios use the faster of the two, the harder anchor.
+    // Raw SQLite before and after the store (the machine's load varies),
+    // one row and 64 rows per INSERT; the ratios use the fastest of these,
+    // the hardest anchor.
     auto raw_run = [&](const char* when) {
-      for (const char* suffix : {"", "-wal", "-shm"})
-        fs::remove(work / (std::string("raw.db") + suffix));
-      const Rate r = raw_sqlite_rate(work / "raw.db", tags, batch_ms, updates);
-      std::cout << fmt::format(
-          "{:<11} {:>10.0f} rows/s {}; per CPU second {:.0f}/s (the same records with text tag "
-          "ids, one prepared INSERT per row into a table without index or key, all in one "
-          "transaction, WAL, synchronous=NORMAL, 64 MiB cache as the store)\n",
-          "raw SQLite", r.wall, when, r.cpu);
-      return r;
+      Rate best;
+      for (int per_statement : {1, 64}) {
+        for (const char* suffix : {"", "-wal", "-shm"})
+          fs::remove(work / (std::string("raw.db") + suffix));
+        const Rate r = raw_sqlite_rate(work / "raw.db", tags, batch_ms, updates, per_statement);
+        std::cout << fmt::format(
+            "{:<11} {:>10.0f} rows/s {}, {} row(s) per INSERT; per CPU second {:.0f}/s (the same "
+            "records with text tag ids, a prepared INSERT stepped in a loop into a table without "
+            "index or key, all in one transaction; 4 KiB pages, WAL, synchronous=NORMAL, 64 MiB "
+            "cache, checkpoints as the store)\n",
+            "raw SQLite", r.wall, when, per_statement, r.cpu);
+        best = {std::max(best.wall, r.wall), std::max(best.cpu, r.cpu)};
+      }
+      return best;
     };
     Rate raw = raw_run("(before the store)");
 
@@ -421,6 +453,8 @@ int main(int argc, char** argv) {
       raw = {std::max(raw.wall, again.wall), std::max(raw.cpu, again.cpu)};
       print("SQLite", f, raw, true);
     }
+    std::cout << fmt::format("SQLite      page size {} B (raw runs: 4096 B)\n",
+                             sqlite_page_size(store_path));
     std::unique_ptr<landmarc::testing::PgServer> server;
     if (start_postgres) {
       server = std::make_unique<landmarc::testing::PgServer>(/*fsync=*/true);

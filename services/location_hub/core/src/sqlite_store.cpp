@@ -254,6 +254,57 @@ class KeySet {
   std::size_t size_ = 0;
 };
 
+// Tag numbers by name, looked up for every update: open addressing over
+// (hash, number, name index), the names in one vector, so a look-up is
+// about two cache misses (std::unordered_map: a bucket, a node before, the
+// node). Names are only added; the store reads them all again when it must
+// forget some.
+class NameNumbers {
+ public:
+  // 0 when the name has no number (numbers start at 1).
+  std::int64_t find(const std::string& name) const {
+    if (slots_.empty()) return 0;
+    const std::uint64_t h = std::hash<std::string>{}(name);
+    const std::size_t mask = slots_.size() - 1;
+    for (std::size_t i = h & mask;; i = (i + 1) & mask) {
+      const Slot& s = slots_[i];
+      if (s.name == kEmpty) return 0;
+      if (s.hash == h && names_[s.name] == name) return s.id;
+    }
+  }
+  void add(std::string name, std::int64_t id) {
+    if ((names_.size() + 1) * 2 > slots_.size()) grow();
+    place(std::hash<std::string>{}(name), id, static_cast<std::uint32_t>(names_.size()));
+    names_.push_back(std::move(name));
+  }
+  void clear() {
+    slots_.clear();
+    names_.clear();
+  }
+
+ private:
+  static constexpr std::uint32_t kEmpty = UINT32_MAX;
+  struct Slot {
+    std::uint64_t hash = 0;
+    std::int64_t id = 0;
+    std::uint32_t name = kEmpty;
+  };
+  void place(std::uint64_t h, std::int64_t id, std::uint32_t name) {
+    const std::size_t mask = slots_.size() - 1;
+    std::size_t i = h & mask;
+    while (slots_[i].name != kEmpty) i = (i + 1) & mask;
+    slots_[i] = {h, id, name};
+  }
+  void grow() {
+    std::vector<Slot> old(std::max<std::size_t>(slots_.size() * 2, 1024));
+    old.swap(slots_);
+    for (const Slot& s : old)
+      if (s.name != kEmpty) place(s.hash, s.id, s.name);
+  }
+  std::vector<Slot> slots_;
+  std::vector<std::string> names_;
+};
+
 LocationRecord record_of(const StoredRow& row) {
   LocationRecord r;
   r.event_ns = row.event_ns;
@@ -733,7 +784,7 @@ class SqliteStore final : public HistoryStore {
       Use use(begin_.get());
       step_done(begin_.get(), what);
     }
-    new_tags_.clear();
+    new_tags_ = false;
     new_sources_.clear();
     try {
       body();
@@ -930,7 +981,7 @@ class SqliteStore final : public HistoryStore {
     while (step_row(s, "read tags")) {
       std::string name = column_text(s, 1);
       tag_names_.emplace(sqlite3_column_int64(s, 0), name);
-      tag_ids_.emplace(std::move(name), sqlite3_column_int64(s, 0));
+      tag_ids_.add(std::move(name), sqlite3_column_int64(s, 0));
     }
     names_valid_ = true;
   }
@@ -980,15 +1031,15 @@ class SqliteStore final : public HistoryStore {
 
   // Inside a write transaction: the tag's number, numbering it if new.
   std::int64_t tag_id_for(const std::string& name) {
-    if (const auto it = tag_ids_.find(name); it != tag_ids_.end()) return it->second;
+    if (const std::int64_t known = tag_ids_.find(name); known != 0) return known;
     {
       Use use(insert_tag_.get());
       bind_text(insert_tag_.get(), 1, name);
       step_done(insert_tag_.get(), "number a new tag");
     }
     const std::int64_t id = sqlite3_last_insert_rowid(db_);
-    new_tags_.push_back(name);
-    tag_ids_.emplace(name, id);
+    new_tags_ = true;
+    tag_ids_.add(name, id);
     tag_names_.emplace(id, name);
     return id;
   }
@@ -1019,10 +1070,7 @@ class SqliteStore final : public HistoryStore {
   }
 
   // Reading: a tag's number, 0 if it was never stored.
-  std::int64_t find_tag(const std::string& name) {
-    const auto it = tag_ids_.find(name);
-    return it == tag_ids_.end() ? 0 : it->second;
-  }
+  std::int64_t find_tag(const std::string& name) { return tag_ids_.find(name); }
 
   const std::string& tag_name(std::int64_t id) {
     auto it = tag_names_.find(id);
@@ -1057,12 +1105,7 @@ class SqliteStore final : public HistoryStore {
 
   // After a rollback, the numbers given in it are forgotten.
   void forget_new_names() {
-    for (const auto& name : new_tags_) {
-      if (auto it = tag_ids_.find(name); it != tag_ids_.end()) {
-        tag_names_.erase(it->second);
-        tag_ids_.erase(it);
-      }
-    }
+    if (new_tags_) names_valid_ = false;  // all read again from the file
     for (const auto& key : new_sources_) {
       if (auto it = source_ids_.find(key); it != source_ids_.end()) {
         source_names_.erase(it->second);
@@ -1090,13 +1133,13 @@ class SqliteStore final : public HistoryStore {
       all_events_, put_zone_, delete_zone_, zones_, begin_, commit_;
   // Numbers of tags and sources already in the file (they are never
   // renumbered, so a cached number stays right; a miss asks the file).
-  std::unordered_map<std::string, std::int64_t> tag_ids_;
+  NameNumbers tag_ids_;
   std::unordered_map<std::int64_t, std::string> tag_names_;
   std::map<std::pair<std::string, std::string>, std::int64_t> source_ids_;
   std::unordered_map<std::int64_t, std::pair<std::string, std::string>> source_names_;
   const std::pair<const std::pair<std::string, std::string>, std::int64_t>* last_source_ = nullptr;
   // Numbers given in the open transaction, forgotten if it rolls back.
-  std::vector<std::string> new_tags_;
+  bool new_tags_ = false;
   std::vector<std::pair<std::string, std::string>> new_sources_;
 };
 
