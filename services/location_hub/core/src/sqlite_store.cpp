@@ -92,8 +92,9 @@ constexpr std::size_t kPackedRowBytes = 64;  // a row of recent_batches.rows
 
 constexpr std::int64_t kSlotNs = 2'000'000'000;  // the index's slot width (schema)
 
-// Rows of one multi-row INSERT: fewer statement steps per update.
-constexpr std::size_t kRowsPerInsert = 64;
+// Rows of one multi-row INSERT: fewer statement steps per update (1,152
+// parameters, under SQLite's limit of 32,766).
+constexpr std::size_t kRowsPerInsert = 128;
 constexpr int kLocationParams = 9;
 
 class Statement {
@@ -112,16 +113,17 @@ class Statement {
 // Resets a statement however the scope is left, so it holds no read lock.
 class Use {
  public:
-  explicit Use(sqlite3_stmt* s) : s_(s) {}
+  explicit Use(sqlite3_stmt* s, bool clear = true) : s_(s), clear_(clear) {}
   Use(const Use&) = delete;
   Use& operator=(const Use&) = delete;
   ~Use() {
     sqlite3_reset(s_);
-    sqlite3_clear_bindings(s_);
+    if (clear_) sqlite3_clear_bindings(s_);
   }
 
  private:
   sqlite3_stmt* s_;
+  bool clear_;
 };
 
 std::string column_text(sqlite3_stmt* s, int i) {
@@ -901,7 +903,7 @@ class SqliteStore final : public HistoryStore {
     std::size_t stored = 0, next = 0;
     sqlite3_stmt* many = insert_locations_.get();
     for (; rows.size() - next >= kRowsPerInsert;) {
-      Use use(many);
+      Use use(many, /*clear=*/false);  // every parameter is bound again
       for (std::size_t k = 0; k < kRowsPerInsert; ++k)
         bind_row(many, 1 + static_cast<int>(k) * kLocationParams, rows[next++]);
       step_done(many, "append_locations");
@@ -909,7 +911,7 @@ class SqliteStore final : public HistoryStore {
     }
     sqlite3_stmt* one = insert_location_.get();
     for (; next < rows.size();) {
-      Use use(one);
+      Use use(one, /*clear=*/false);
       bind_row(one, 1, rows[next++]);
       step_done(one, "append_locations");
       stored += static_cast<std::size_t>(sqlite3_changes(db_));
