@@ -68,6 +68,7 @@ class HubService {
 
  private:
   void on_location(const LocationEstimate& e);
+  void drain_locations();
   void flush();
   void publish_events(const std::vector<FenceEventRecord>& events);
   void tick();
