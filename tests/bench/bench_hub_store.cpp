@@ -291,14 +291,21 @@ StoreFigures measure(
   return f;
 }
 
-void print(const std::string& name, const StoreFigures& f, const Rate& raw, bool cpu,
+// The raw anchors: the plain loop (one row per INSERT) and the fastest form.
+struct RawRates {
+  Rate plain, fastest;
+};
+
+void print(const std::string& name, const StoreFigures& f, const RawRates& raw, bool cpu,
            bool server_cpu = false) {
   std::cout << fmt::format(
-      "{:<11} {:>10.0f} updates/s stored (batches of {:.0f}), {:.2f}x raw SQLite", name,
-      f.rate.wall, f.mean_batch, f.rate.wall / raw.wall);
+      "{:<11} {:>10.0f} updates/s stored (batches of {:.0f}), {:.2f}x raw SQLite's fastest form, "
+      "{:.2f}x its plain loop",
+      name, f.rate.wall, f.mean_batch, f.rate.wall / raw.fastest.wall,
+      f.rate.wall / raw.plain.wall);
   if (cpu) {
-    std::cout << fmt::format("; per CPU second {:.0f}/s, {:.2f}x raw", f.rate.cpu,
-                             f.rate.cpu / raw.cpu);
+    std::cout << fmt::format("; per CPU second {:.0f}/s, {:.2f}x and {:.2f}x", f.rate.cpu,
+                             f.rate.cpu / raw.fastest.cpu, f.rate.cpu / raw.plain.cpu);
   }
   if (server_cpu) {
     std::cout << fmt::format("; per CPU second of this thread and the server {:.0f}/s",
@@ -422,10 +429,10 @@ int main(int argc, char** argv) {
         tags / kPeriodS);
     if (!no_fences) fence_figures(tags, batch_ms, std::min<std::uint64_t>(updates, 1'000'000));
     // Raw SQLite before and after the store (the machine's load varies),
-    // one row and 64 rows per INSERT; the ratios use the fastest of these,
-    // the hardest anchor.
+    // one row and 64 rows per INSERT; the ratios use the best of each form
+    // (the plain loop) and of all four (the fastest form, the hardest anchor).
+    RawRates raw;
     auto raw_run = [&](const char* when) {
-      Rate best;
       for (int per_statement : {1, 64}) {
         for (const char* suffix : {"", "-wal", "-shm"})
           fs::remove(work / (std::string("raw.db") + suffix));
@@ -436,11 +443,11 @@ int main(int argc, char** argv) {
             "index or key, all in one transaction; 4 KiB pages, WAL, synchronous=NORMAL, 64 MiB "
             "cache, checkpoints as the store)\n",
             "raw SQLite", r.wall, when, per_statement, r.cpu);
-        best = {std::max(best.wall, r.wall), std::max(best.cpu, r.cpu)};
+        for (Rate* best : {per_statement == 1 ? &raw.plain : &raw.fastest, &raw.fastest})
+          *best = {std::max(best->wall, r.wall), std::max(best->cpu, r.cpu)};
       }
-      return best;
     };
-    Rate raw = raw_run("(before the store)");
+    raw_run("(before the store)");
 
     const fs::path store_path = work / "store.db";
     {
@@ -449,8 +456,7 @@ int main(int argc, char** argv) {
         store->apply_retention({}, 0);  // checkpoints the log into the file
         return sqlite_file_bytes(store_path);
       });
-      const Rate again = raw_run("(after the store)");
-      raw = {std::max(raw.wall, again.wall), std::max(raw.cpu, again.cpu)};
+      raw_run("(after the store)");
       print("SQLite", f, raw, true);
     }
     std::cout << fmt::format("SQLite      page size {} B (raw runs: 4096 B)\n",
