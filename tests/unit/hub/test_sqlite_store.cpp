@@ -159,6 +159,38 @@ TEST(SqliteHistoryStore, RepeatsAreStoredOnceAndUnstorableRecordsSkipped) {
   EXPECT_EQ(fresh[0].accuracy_m, -1.0);
 }
 
+// Two stores on one file take turns (rows waiting in recent_batches, new
+// tags numbered by either): each sees every row the other stored, once, and
+// a repeat stored by the other is not stored again.
+TEST(SqliteHistoryStore, TwoConnectionsOnOneFileSeeEachOthersRows) {
+  TempDir dir;
+  const std::string path = dir.file("h.db");
+  auto a = open_history_store(path);
+  auto b = open_history_store(path);
+  const auto stream = make_stream(40, 0.5, 30.0, 5);  // 2,400 rows, 15 slots
+  std::size_t stored = 0;
+  for (std::size_t i = 0, turn = 0; i < stream.size(); i += 150, ++turn) {
+    const auto part = std::span(stream).subspan(i, std::min<std::size_t>(150, stream.size() - i));
+    stored += (turn % 2 ? *b : *a).append_locations(part);
+    // The other one repeats part of it: nothing new.
+    EXPECT_EQ((turn % 2 ? *a : *b).append_locations(part.subspan(0, 20)), 0u) << turn;
+  }
+  EXPECT_EQ(stored, stream.size());
+  for (HistoryStore* store : {a.get(), b.get()}) {
+    for (int t : {0, 17, 39}) {
+      const auto got = store->track(testing::tag_name(t), INT64_MIN, INT64_MAX, 100000);
+      const auto want =
+          testing::expected_track(stream, testing::tag_name(t), INT64_MIN, INT64_MAX, 100000);
+      ASSERT_EQ(got.size(), want.size()) << t;
+      for (std::size_t k = 0; k < got.size(); ++k)
+        EXPECT_TRUE(testing::same_location(got[k], want[k])) << t << " " << k;
+    }
+    const std::int64_t at = stream[stream.size() / 2].event_ns;
+    EXPECT_EQ(store->at_instant(at, INT64_MAX).size(),
+              testing::expected_at_instant(stream, at, INT64_MAX).size());
+  }
+}
+
 TEST(SqliteHistoryStore, SurvivesReopeningInWalModeWithZones) {
   TempDir dir;
   const std::string path = dir.file("h.db");
