@@ -16,8 +16,10 @@ gtest_discover_tests(hub_service_unit_tests PROPERTIES LABELS unit TIMEOUT 60 DI
 
 # The running hub with its history on a full tmpfs and on a read-only mount
 # (needs root, as CI runs; fails without it rather than skipping). Its
-# publisher is a bench program, absent from the sanitizer builds.
-if(TARGET hub_stream_publisher)
+# publisher is a bench program, absent from the sanitizer and fuzzing builds
+# (tests/bench comes after this folder, so the target cannot be tested for
+# here; the generator expression below resolves it at generation time).
+if(LANDMARC_SANITIZE STREQUAL "" AND NOT LANDMARC_FUZZ)
 add_test(NAME hub.store_faults
          COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/test_hub_store_faults.py
                  $<TARGET_FILE:landmarc-hub> $<TARGET_FILE:hub_stream_publisher>
