@@ -23,11 +23,13 @@
 #include <cmath>
 #include <cstdlib>
 #include <filesystem>
+#include <fstream>
 #include <iostream>
 #include <memory>
 #include <numeric>
 #include <queue>
 #include <random>
+#include <sstream>
 #include <vector>
 
 #include "landmarc/hub/fences.hpp"
@@ -67,6 +69,35 @@ class Stopwatch {
 struct Rate {
   double wall = 0, cpu = 0;  // per second of wall time, of this thread's CPU time
 };
+
+// CPU seconds used so far by a process and its live children (a
+// PostgreSQL server: the postmaster, its backends and helpers), from /proc.
+double process_tree_cpu_s(int root) {
+  if (root <= 0) return 0;
+  const double tick = static_cast<double>(sysconf(_SC_CLK_TCK));
+  double total = 0;
+  std::error_code ec;
+  for (const auto& e : fs::directory_iterator("/proc", ec)) {
+    const std::string name = e.path().filename().string();
+    if (name.empty() || name.find_first_not_of("0123456789") != std::string::npos) continue;
+    std::ifstream in(e.path() / "stat");
+    std::string line;
+    if (!std::getline(in, line)) continue;
+    const auto close = line.rfind(')');
+    if (close == std::string::npos) continue;
+    // After "pid (comm)": state ppid ... utime (14th field) stime (15th).
+    std::istringstream rest(line.substr(close + 2));
+    std::string state;
+    long ppid = 0;
+    rest >> state >> ppid;
+    std::string skip;
+    for (int i = 0; i < 9; ++i) rest >> skip;
+    double utime = 0, stime = 0;
+    rest >> utime >> stime;
+    if (std::stol(name) == root || ppid == root) total += (utime + stime) / tick;
+  }
+  return total;
+}
 
 // The warehouse stream, generated batch by batch (10 M records would not
 // fit in memory comfortably). Each interval between a tag's reports is the
@@ -136,8 +167,11 @@ void check(int rc, sqlite3* db, const char* what) {
   }
 }
 
-// SQLite's own rate: one prepared INSERT loop into a plain table, one transaction.
-Rate raw_sqlite_rate(const fs::path& path, int tags, double batch_ms, std::uint64_t updates) {
+// SQLite's own rate: a prepared INSERT of `per_statement` rows stepped in
+// a loop into a plain table, one transaction, with the store's page size,
+// log and sync settings.
+Rate raw_sqlite_rate(const fs::path& path, int tags, double batch_ms, std::uint64_t updates,
+                     int per_statement) {
   Stream stream(tags, batch_ms);
   std::vector<LocationRecord> all;
   all.reserve(updates);
@@ -148,36 +182,44 @@ Rate raw_sqlite_rate(const fs::path& path, int tags, double batch_ms, std::uint6
   }
   sqlite3* db = nullptr;
   check(sqlite3_open(path.c_str(), &db), db, "open");
-  check(
-      sqlite3_exec(db,
-                   "PRAGMA journal_mode=WAL; PRAGMA synchronous=NORMAL; PRAGMA cache_size=-65536; "
-                   "CREATE TABLE plain (tag_id "
-                   "TEXT, event_ns INTEGER, received_ns INTEGER, x REAL, y REAL, z REAL, "
-                   "accuracy_m REAL, provider_id TEXT, algorithm TEXT)",
-                   nullptr, nullptr, nullptr),
-      db, "schema");
+  check(sqlite3_exec(db,
+                     "PRAGMA page_size=4096; PRAGMA journal_mode=WAL; PRAGMA synchronous=NORMAL; "
+                     "PRAGMA cache_size=-65536; PRAGMA journal_size_limit=67108864; "
+                     "PRAGMA wal_autocheckpoint=4096; "
+                     "CREATE TABLE plain (tag_id TEXT, event_ns INTEGER, received_ns INTEGER, "
+                     "x REAL, y REAL, z REAL, accuracy_m REAL, provider_id TEXT, algorithm TEXT)",
+                     nullptr, nullptr, nullptr),
+        db, "schema");
+  std::string sql = "INSERT INTO plain VALUES ";
+  for (int i = 0; i < per_statement; ++i) sql += i ? ",(?,?,?,?,?,?,?,?,?)" : "(?,?,?,?,?,?,?,?,?)";
   sqlite3_stmt* s = nullptr;
-  check(sqlite3_prepare_v2(db, "INSERT INTO plain VALUES (?,?,?,?,?,?,?,?,?)", -1, &s, nullptr), db,
-        "prepare");
+  check(sqlite3_prepare_v2(db, sql.c_str(), -1, &s, nullptr), db, "prepare");
+  const std::size_t whole = all.size() / static_cast<std::size_t>(per_statement) *
+                            static_cast<std::size_t>(per_statement);
   const Stopwatch watch;
   check(sqlite3_exec(db, "BEGIN", nullptr, nullptr, nullptr), db, "begin");
-  for (const auto& r : all) {
-    sqlite3_bind_text(s, 1, r.tag_id.data(), static_cast<int>(r.tag_id.size()), SQLITE_STATIC);
-    sqlite3_bind_int64(s, 2, r.event_ns);
-    sqlite3_bind_int64(s, 3, r.received_ns);
-    sqlite3_bind_double(s, 4, r.x);
-    sqlite3_bind_double(s, 5, r.y);
-    sqlite3_bind_double(s, 6, r.z);
-    sqlite3_bind_double(s, 7, r.accuracy_m);
-    sqlite3_bind_text(s, 8, r.provider_id.data(), static_cast<int>(r.provider_id.size()),
-                      SQLITE_STATIC);
-    sqlite3_bind_text(s, 9, r.algorithm.data(), static_cast<int>(r.algorithm.size()),
-                      SQLITE_STATIC);
+  for (std::size_t i = 0; i < whole;) {
+    for (int k = 0; k < per_statement; ++k, ++i) {
+      const LocationRecord& r = all[i];
+      const int p = 9 * k;
+      sqlite3_bind_text(s, p + 1, r.tag_id.data(), static_cast<int>(r.tag_id.size()),
+                        SQLITE_STATIC);
+      sqlite3_bind_int64(s, p + 2, r.event_ns);
+      sqlite3_bind_int64(s, p + 3, r.received_ns);
+      sqlite3_bind_double(s, p + 4, r.x);
+      sqlite3_bind_double(s, p + 5, r.y);
+      sqlite3_bind_double(s, p + 6, r.z);
+      sqlite3_bind_double(s, p + 7, r.accuracy_m);
+      sqlite3_bind_text(s, p + 8, r.provider_id.data(), static_cast<int>(r.provider_id.size()),
+                        SQLITE_STATIC);
+      sqlite3_bind_text(s, p + 9, r.algorithm.data(), static_cast<int>(r.algorithm.size()),
+                        SQLITE_STATIC);
+    }
     check(sqlite3_step(s), db, "insert");
     sqlite3_reset(s);
   }
   check(sqlite3_exec(db, "COMMIT", nullptr, nullptr, nullptr), db, "commit");
-  const auto n = static_cast<double>(all.size());
+  const auto n = static_cast<double>(whole);
   const Rate rate{n / watch.wall_s(), n / watch.cpu_s()};
   sqlite3_finalize(s);
   sqlite3_close(db);
@@ -185,18 +227,22 @@ Rate raw_sqlite_rate(const fs::path& path, int tags, double batch_ms, std::uint6
 }
 
 struct StoreFigures {
-  Rate rate;               // updates stored per second, first --updates
-  double mean_batch = 0;   // updates per batch
-  std::uint64_t rows = 0;  // rows when queried
+  Rate rate;                   // updates stored per second, first --updates
+  double with_server_cpu = 0;  // the same per CPU second of this thread and the server
+  double mean_batch = 0;       // updates per batch
+  std::uint64_t rows = 0;      // rows when queried
   double p50_ms = 0, p99_ms = 0, max_ms = 0;
   std::size_t rows_per_query = 0;
   double bytes_per_million = 0;
 };
 
-StoreFigures measure(HistoryStore& store, int tags, double batch_ms, std::uint64_t updates,
-                     std::uint64_t rows, int queries, const std::function<std::uint64_t()>& bytes) {
+StoreFigures measure(
+    HistoryStore& store, int tags, double batch_ms, std::uint64_t updates, std::uint64_t rows,
+    int queries, const std::function<std::uint64_t()>& bytes,
+    const std::function<double()>& server_cpu = [] { return 0.0; }) {
   StoreFigures f;
   Stream stream(tags, batch_ms);
+  const double server_cpu0 = server_cpu();
   std::uint64_t stored = 0, batches = 0;
   double busy = 0, busy_cpu = 0;
   const auto report_every = std::max<std::uint64_t>(rows / 10, 1);
@@ -212,6 +258,7 @@ StoreFigures measure(HistoryStore& store, int tags, double batch_ms, std::uint64
       ++batches;
       f.rate = {static_cast<double>(stored) / busy, static_cast<double>(stored) / busy_cpu};
       f.mean_batch = static_cast<double>(stored) / static_cast<double>(batches);
+      f.with_server_cpu = static_cast<double>(stored) / (busy_cpu + server_cpu() - server_cpu0);
     }
     if (stored >= next_report) {
       std::cerr << fmt::format("  {}: {} rows stored\n", store.kind(), stored);
@@ -244,13 +291,25 @@ StoreFigures measure(HistoryStore& store, int tags, double batch_ms, std::uint64
   return f;
 }
 
-void print(const std::string& name, const StoreFigures& f, const Rate& raw, bool cpu) {
+// The raw anchors: the plain loop (one row per INSERT) and the fastest form.
+struct RawRates {
+  Rate plain, fastest;
+};
+
+void print(const std::string& name, const StoreFigures& f, const RawRates& raw, bool cpu,
+           bool server_cpu = false) {
   std::cout << fmt::format(
-      "{:<11} {:>10.0f} updates/s stored (batches of {:.0f}), {:.2f}x raw SQLite", name,
-      f.rate.wall, f.mean_batch, f.rate.wall / raw.wall);
+      "{:<11} {:>10.0f} updates/s stored (batches of {:.0f}), {:.2f}x raw SQLite's fastest form, "
+      "{:.2f}x its plain loop",
+      name, f.rate.wall, f.mean_batch, f.rate.wall / raw.fastest.wall,
+      f.rate.wall / raw.plain.wall);
   if (cpu) {
-    std::cout << fmt::format("; per CPU second {:.0f}/s, {:.2f}x raw", f.rate.cpu,
-                             f.rate.cpu / raw.cpu);
+    std::cout << fmt::format("; per CPU second {:.0f}/s, {:.2f}x and {:.2f}x", f.rate.cpu,
+                             f.rate.cpu / raw.fastest.cpu, f.rate.cpu / raw.plain.cpu);
+  }
+  if (server_cpu) {
+    std::cout << fmt::format("; per CPU second of this thread and the server {:.0f}/s",
+                             f.with_server_cpu);
   }
   std::cout
       << "\n"
@@ -306,6 +365,21 @@ void fence_figures(int tags, double batch_ms, std::uint64_t updates) {
   }
 }
 
+// A file's page size, to show the raw runs used the store's.
+std::int64_t sqlite_page_size(const fs::path& path) {
+  sqlite3* db = nullptr;
+  std::int64_t size = 0;
+  sqlite3_stmt* s = nullptr;
+  if (sqlite3_open_v2(path.c_str(), &db, SQLITE_OPEN_READONLY, nullptr) == SQLITE_OK &&
+      sqlite3_prepare_v2(db, "PRAGMA page_size", -1, &s, nullptr) == SQLITE_OK &&
+      sqlite3_step(s) == SQLITE_ROW) {
+    size = sqlite3_column_int64(s, 0);
+  }
+  sqlite3_finalize(s);
+  sqlite3_close(db);
+  return size;
+}
+
 std::uint64_t sqlite_file_bytes(const fs::path& path) {
   std::uint64_t total = 0;
   for (const char* suffix : {"", "-wal"}) {
@@ -354,20 +428,26 @@ int main(int argc, char** argv) {
         "warehouse stream: {} tags, one update each per {} s ({:.0f} updates/s)\n", tags, kPeriodS,
         tags / kPeriodS);
     if (!no_fences) fence_figures(tags, batch_ms, std::min<std::uint64_t>(updates, 1'000'000));
-    // Raw SQLite before and after the store (the machine's load varies);
-    // the ratios use the faster of the two, the harder anchor.
+    // Raw SQLite before and after the store (the machine's load varies),
+    // one row and 64 rows per INSERT; the ratios use the best of each form
+    // (the plain loop) and of all four (the fastest form, the hardest anchor).
+    RawRates raw;
     auto raw_run = [&](const char* when) {
-      for (const char* suffix : {"", "-wal", "-shm"})
-        fs::remove(work / (std::string("raw.db") + suffix));
-      const Rate r = raw_sqlite_rate(work / "raw.db", tags, batch_ms, updates);
-      std::cout << fmt::format(
-          "{:<11} {:>10.0f} rows/s {}; per CPU second {:.0f}/s (the same records with text tag "
-          "ids, one prepared INSERT per row into a table without index or key, all in one "
-          "transaction, WAL, synchronous=NORMAL, 64 MiB cache as the store)\n",
-          "raw SQLite", r.wall, when, r.cpu);
-      return r;
+      for (int per_statement : {1, 64}) {
+        for (const char* suffix : {"", "-wal", "-shm"})
+          fs::remove(work / (std::string("raw.db") + suffix));
+        const Rate r = raw_sqlite_rate(work / "raw.db", tags, batch_ms, updates, per_statement);
+        std::cout << fmt::format(
+            "{:<11} {:>10.0f} rows/s {}, {} row(s) per INSERT; per CPU second {:.0f}/s (the same "
+            "records with text tag ids, a prepared INSERT stepped in a loop into a table without "
+            "index or key, all in one transaction; 4 KiB pages, WAL, synchronous=NORMAL, 64 MiB "
+            "cache, checkpoints as the store)\n",
+            "raw SQLite", r.wall, when, per_statement, r.cpu);
+        for (Rate* best : {per_statement == 1 ? &raw.plain : &raw.fastest, &raw.fastest})
+          *best = {std::max(best->wall, r.wall), std::max(best->cpu, r.cpu)};
+      }
     };
-    Rate raw = raw_run("(before the store)");
+    raw_run("(before the store)");
 
     const fs::path store_path = work / "store.db";
     {
@@ -376,10 +456,11 @@ int main(int argc, char** argv) {
         store->apply_retention({}, 0);  // checkpoints the log into the file
         return sqlite_file_bytes(store_path);
       });
-      const Rate again = raw_run("(after the store)");
-      raw = {std::max(raw.wall, again.wall), std::max(raw.cpu, again.cpu)};
+      raw_run("(after the store)");
       print("SQLite", f, raw, true);
     }
+    std::cout << fmt::format("SQLite      page size {} B (raw runs: 4096 B)\n",
+                             sqlite_page_size(store_path));
     std::unique_ptr<landmarc::testing::PgServer> server;
     if (start_postgres) {
       server = std::make_unique<landmarc::testing::PgServer>(/*fsync=*/true);
@@ -387,9 +468,11 @@ int main(int argc, char** argv) {
     }
     if (!postgres_url.empty()) {
       auto store = landmarc::hub::open_history_store(postgres_url);
-      const auto f = measure(*store, tags, batch_ms, updates, rows, queries,
-                             [&] { return store->size_bytes(); });
-      print("PostgreSQL", f, raw, false);
+      const int server_pid = server ? server->postmaster_pid() : 0;
+      const auto f = measure(
+          *store, tags, batch_ms, updates, rows, queries, [&] { return store->size_bytes(); },
+          [&] { return process_tree_cpu_s(server_pid); });
+      print("PostgreSQL", f, raw, false, server_pid > 0);
     }
     if (dir.empty()) fs::remove_all(work);
   } catch (const std::exception& e) {

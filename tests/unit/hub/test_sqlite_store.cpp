@@ -159,6 +159,38 @@ TEST(SqliteHistoryStore, RepeatsAreStoredOnceAndUnstorableRecordsSkipped) {
   EXPECT_EQ(fresh[0].accuracy_m, -1.0);
 }
 
+// Two stores on one file take turns (rows waiting in recent_batches, new
+// tags numbered by either): each sees every row the other stored, once, and
+// a repeat stored by the other is not stored again.
+TEST(SqliteHistoryStore, TwoConnectionsOnOneFileSeeEachOthersRows) {
+  TempDir dir;
+  const std::string path = dir.file("h.db");
+  auto a = open_history_store(path);
+  auto b = open_history_store(path);
+  const auto stream = make_stream(40, 0.5, 30.0, 5);  // 2,400 rows, 15 slots
+  std::size_t stored = 0;
+  for (std::size_t i = 0, turn = 0; i < stream.size(); i += 150, ++turn) {
+    const auto part = std::span(stream).subspan(i, std::min<std::size_t>(150, stream.size() - i));
+    stored += (turn % 2 ? *b : *a).append_locations(part);
+    // The other one repeats part of it: nothing new.
+    EXPECT_EQ((turn % 2 ? *a : *b).append_locations(part.subspan(0, 20)), 0u) << turn;
+  }
+  EXPECT_EQ(stored, stream.size());
+  for (HistoryStore* store : {a.get(), b.get()}) {
+    for (int t : {0, 17, 39}) {
+      const auto got = store->track(testing::tag_name(t), INT64_MIN, INT64_MAX, 100000);
+      const auto want =
+          testing::expected_track(stream, testing::tag_name(t), INT64_MIN, INT64_MAX, 100000);
+      ASSERT_EQ(got.size(), want.size()) << t;
+      for (std::size_t k = 0; k < got.size(); ++k)
+        EXPECT_TRUE(testing::same_location(got[k], want[k])) << t << " " << k;
+    }
+    const std::int64_t at = stream[stream.size() / 2].event_ns;
+    EXPECT_EQ(store->at_instant(at, INT64_MAX).size(),
+              testing::expected_at_instant(stream, at, INT64_MAX).size());
+  }
+}
+
 TEST(SqliteHistoryStore, SurvivesReopeningInWalModeWithZones) {
   TempDir dir;
   const std::string path = dir.file("h.db");
@@ -485,6 +517,44 @@ TEST(SqliteHistoryStore, OpenErrorsNameTheDatabase) {
   } catch (const StoreError& e) {
     EXPECT_NE(std::string(e.what()).find(junk), std::string::npos) << e.what();
   }
+}
+
+// A history in an earlier layout (2: one SQL row per waiting update in
+// recent_locations) is refused, naming the file and both layouts, and left
+// as it was; a store the current hub wrote opens again.
+TEST(SqliteHistoryStore, EarlierLayoutIsRefusedClearlyAndLeftAlone) {
+  TempDir dir;
+  const std::string old = dir.file("old.db");
+  {
+    sqlite3* db = nullptr;
+    ASSERT_EQ(sqlite3_open(old.c_str(), &db), SQLITE_OK);
+    ASSERT_EQ(sqlite3_exec(db,
+                           "CREATE TABLE locations (slot INTEGER, tag INTEGER, event_ns INTEGER);"
+                           "CREATE TABLE recent_locations (slot INTEGER);"
+                           "INSERT INTO locations VALUES (1, 1, 2000000000);"
+                           "PRAGMA user_version = 2;",
+                           nullptr, nullptr, nullptr),
+              SQLITE_OK);
+    sqlite3_close(db);
+  }
+  try {
+    open_history_store(old);
+    FAIL() << "opened a history of layout 2";
+  } catch (const StoreError& e) {
+    const std::string msg = e.what();
+    EXPECT_NE(msg.find(old), std::string::npos) << msg;
+    EXPECT_NE(msg.find("layout 2"), std::string::npos) << msg;
+    EXPECT_NE(msg.find("layout 3"), std::string::npos) << msg;
+  }
+  EXPECT_EQ(pragma_text(old, "PRAGMA user_version"), "2");
+  EXPECT_EQ(pragma_text(old, "SELECT count(*) FROM locations"), "1");
+  EXPECT_EQ(pragma_text(old, "SELECT count(*) FROM sqlite_schema WHERE name = 'recent_batches'"),
+            "0");
+  const std::string current = dir.file("current.db");
+  open_history_store(current)->append_locations(make_stream(10, 1.0, 3.0));
+  EXPECT_EQ(
+      open_history_store(current)->track(testing::tag_name(0), INT64_MIN, INT64_MAX, 100).size(),
+      3u);
 }
 
 }  // namespace
