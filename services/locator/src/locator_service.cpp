@@ -36,16 +36,37 @@ failover::WriterKey key_of(const fdds::InstanceHandle_t& handle) {
 
 }  // namespace
 
-void LocatorService::LostWriters::on_subscription_matched(
+void LocatorService::ObservedListener::on_subscription_matched(
     fdds::DataReader*, const fdds::SubscriptionMatchedStatus& s) {
   if (s.current_count_change >= 0) return;
   std::lock_guard lock(mutex_);
   lost_.push_back(key_of(s.last_publication_handle));
 }
 
-std::vector<failover::WriterKey> LocatorService::LostWriters::take() {
+void LocatorService::ObservedListener::on_data_available(fdds::DataReader* reader) {
+  // Taken without mutex_ held: two DDS threads may deliver at once, each
+  // holding the reader's own lock.
+  LocationEstimate e;
+  fdds::SampleInfo info;
+  std::vector<Observed> taken;
+  while (reader->take_next_sample(&e, &info) == eprosima::fastrtps::types::ReturnCode_t::RETCODE_OK)
+    if (info.valid_data)
+      taken.push_back({e.tag_id().to_string(), e.locator_id().to_string(), e.tag_id(), e.stamp_ns(),
+                       key_of(info.publication_handle)});
+  if (taken.empty()) return;
+  std::lock_guard lock(mutex_);
+  observed_.insert(observed_.end(), std::make_move_iterator(taken.begin()),
+                   std::make_move_iterator(taken.end()));
+}
+
+std::vector<failover::WriterKey> LocatorService::ObservedListener::take_lost() {
   std::lock_guard lock(mutex_);
   return std::exchange(lost_, {});
+}
+
+std::vector<LocatorService::Observed> LocatorService::ObservedListener::take_observed() {
+  std::lock_guard lock(mutex_);
+  return std::exchange(observed_, {});
 }
 
 namespace {
@@ -177,7 +198,9 @@ LocatorService::LocatorService(const dds::CommonOptions& common, const LocatorOp
       {std::chrono::duration_cast<failover::Clock::duration>(6 * lease + std::chrono::seconds(1)),
        std::chrono::duration_cast<failover::Clock::duration>(lease / 2), std::size_t{1} << 18});
   observed_ = node.reader<LocationEstimatePubSubType>(dds::kLocations);
-  if (observed_.get()->set_listener(&lost_writers_, fdds::StatusMask::subscription_matched()) !=
+  if (observed_.get()->set_listener(&observed_listener_,
+                                    fdds::StatusMask::subscription_matched()
+                                        << fdds::StatusMask::data_available()) !=
       eprosima::fastrtps::types::ReturnCode_t::RETCODE_OK)
     throw dds::ConfigError("landmarc/locations: cannot watch its writers");
   struct sigaction action {};
@@ -242,17 +265,16 @@ void LocatorService::drop_locations_writer() {
     spdlog::error("landmarc/locations: the old writer could not be deleted");
 }
 
-void LocatorService::on_observed(const LocationEstimate& e, const fdds::SampleInfo& info) {
-  const auto tag = e.tag_id().to_string();
-  ledger_.observed(tag, e.stamp_ns(), key_of(info.publication_handle),
-                   std::chrono::steady_clock::now());
-  if (swap_.discovering && e.locator_id().to_string() != common_.id && serves(e.tag_id()))
-    publisher_seen_ = e.locator_id().to_string();
+void LocatorService::on_observed(const Observed& o) {
+  ledger_.observed(o.tag, o.stamp_ns, o.writer, std::chrono::steady_clock::now());
+  if (swap_.discovering && o.locator_id != common_.id && serves(o.tag_id))
+    publisher_seen_ = o.locator_id;
 }
 
 void LocatorService::take_over_lost_owners() {
   const auto now = std::chrono::steady_clock::now();
-  for (const auto& key : lost_writers_.take())
+  for (const auto& o : observed_listener_.take_observed()) on_observed(o);
+  for (const auto& key : observed_listener_.take_lost())
     if (!own_writers_.count(key)) ledger_.writer_lost(key, now);
   if (!ledger_.has_gaps()) return;
   const auto due = ledger_.due(now);
@@ -645,7 +667,7 @@ int LocatorService::run(dds::StopSource& stop) {
   stop_ = &stop;
   auto drain_all = [this] {
     check_resumed();
-    observed_.drain([this](const LocationEstimate& e, const auto& info) { on_observed(e, info); });
+    for (const auto& o : observed_listener_.take_observed()) on_observed(o);
     snapshots_.drain([this](const bus::CalibrationSnapshot& s, const auto&) { on_snapshot(s); });
     signals_.drain([this](const bus::TrackingSignals& s, const auto&) { on_signals(s); });
     handover_in_.drain([this](const bus::LocatorHandover& h, const auto&) { on_handover(h); });
@@ -653,7 +675,6 @@ int LocatorService::run(dds::StopSource& stop) {
   host_->on_data(snapshots_.get(), drain_all);
   host_->on_data(signals_.get(), drain_all);
   host_->on_data(handover_in_.get(), drain_all);
-  host_->on_data(observed_.get(), drain_all);
   spdlog::info("locating site '{}' with {} k={} as '{}' (shard {}, strength {}) on domain {}",
                site_.name, algorithm_->name(), k_, common_.id, options_.shard, options_.strength,
                common_.domain);

@@ -113,7 +113,8 @@ class LocatorService {
   void tick();
   // Failover (failover_ledger.hpp): what subscribers took, the writers
   // they lost, and a resumed pause.
-  void on_observed(const LocationEstimate& e, const eprosima::fastdds::dds::SampleInfo& info);
+  struct Observed;
+  void on_observed(const Observed& o);
   void take_over_lost_owners();
   void check_resumed();
   void drop_locations_writer();
@@ -155,19 +156,34 @@ class LocatorService {
   std::atomic<int> locations_matched_{0};    // its subscribers, for the HTTP thread
   // landmarc/locations as a subscriber sees it (EXCLUSIVE ownership).
   dds::Reader<LocationEstimate> observed_;
-  // Writers that observed_ lost, handed from the DDS thread to the worker.
-  class LostWriters : public eprosima::fastdds::dds::DataReaderListener {
+  // What the ledger needs of one estimate observed_ took.
+  struct Observed {
+    std::string tag, locator_id;
+    eprosima::fastrtps::fixed_string<64> tag_id;
+    std::uint64_t stamp_ns = 0;
+    failover::WriterKey writer{};
+  };
+  // Takes observed_'s samples as they arrive (on the DDS thread, or inside
+  // this locator's own write) and hands them, with the writers observed_
+  // lost, to the worker. Taken at once, never left to pile up: Fast DDS 2.9
+  // finds each taken sample by a linear search of the reader's history, so
+  // a worker busy for a window (100,000 of its own estimates arriving
+  // meanwhile) would spend minutes taking them, deaf to a stop.
+  class ObservedListener : public eprosima::fastdds::dds::DataReaderListener {
    public:
     void on_subscription_matched(
         eprosima::fastdds::dds::DataReader*,
         const eprosima::fastdds::dds::SubscriptionMatchedStatus& s) override;
-    std::vector<failover::WriterKey> take();
+    void on_data_available(eprosima::fastdds::dds::DataReader* reader) override;
+    std::vector<failover::WriterKey> take_lost();
+    std::vector<Observed> take_observed();
 
    private:
     std::mutex mutex_;
     std::vector<failover::WriterKey> lost_;
+    std::vector<Observed> observed_;
   };
-  LostWriters lost_writers_;
+  ObservedListener observed_listener_;
   failover::Ledger<LocationEstimate> ledger_;
   std::set<failover::WriterKey> own_writers_;  // every locations writer this process had
   std::string publisher_seen_;                 // discovering: a locator publishing our shard
