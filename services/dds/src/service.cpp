@@ -6,6 +6,7 @@
 #include <spdlog/spdlog.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <csignal>
 #include <cstdlib>
 #include <ctime>
@@ -46,6 +47,11 @@ void add_common_options(CLI::App& app, CommonOptions& o, bool site_required) {
   app.add_option("--log-level", o.log_level, "trace, debug, info, warn, error or off")
       ->capture_default_str()
       ->check(CLI::IsMember({"trace", "debug", "info", "warn", "error", "critical", "off"}));
+  app.add_option("--exit-timeout", o.exit_timeout_s,
+                 "Seconds the DDS teardown may take after the service stopped; then the "
+                 "process exits with its code at once")
+      ->capture_default_str()
+      ->check(CLI::Range(0.1, 3600.0));
 }
 
 StopRegistration::StopRegistration(StopRegistration&& other) noexcept
@@ -83,6 +89,11 @@ void StopSource::remove(std::uint64_t id) {
 std::size_t StopSource::callbacks() const {
   std::lock_guard lock(mutex_);
   return callbacks_.size();
+}
+
+void StopSource::teardown_started(int exit_code) {
+  teardown_code_ = exit_code;
+  teardown_since_ns_ = std::max<std::uint64_t>(1, monotonic_ns());
 }
 
 void StopSource::request_stop() {
@@ -123,6 +134,7 @@ int run_service(CLI::App& app, int argc, char** argv, const std::string& role,
   const sigset_t signals = block_stop_signals();
   StopSource stop;
   std::atomic<bool> finished{false};
+  const auto exit_timeout_ns = static_cast<std::uint64_t>(options.exit_timeout_s * 1e9);
   std::thread signal_thread([&] {
     while (!finished) {
       timespec timeout{0, 200'000'000};
@@ -130,6 +142,19 @@ int run_service(CLI::App& app, int argc, char** argv, const std::string& role,
       if (sig == SIGTERM || sig == SIGINT) {
         spdlog::info("{} received, stopping", sig == SIGTERM ? "SIGTERM" : "SIGINT");
         stop.request_stop();
+      }
+      // Fast DDS can take minutes to delete a reliable writer of many
+      // instances while a subscriber lags (each heartbeat walks the
+      // writer's history under the lock its deletion needs). Everything
+      // the service had to say was said and acknowledged (or given up on,
+      // bounded) before teardown_started; subscribers drop this
+      // participant after its lease.
+      const auto since = stop.teardown_since_ns();
+      if (since != 0 && !finished && monotonic_ns() - since > exit_timeout_ns) {
+        spdlog::warn("DDS teardown took more than {} s (--exit-timeout); exiting with code {} now",
+                     options.exit_timeout_s, stop.teardown_exit_code());
+        spdlog::shutdown();
+        std::_Exit(stop.teardown_exit_code());
       }
     }
   });

@@ -29,6 +29,9 @@ struct CommonOptions {
   std::string transport = "shm";
   std::string id;  // instance id; default <role>-<pid>
   std::string log_level = "info";
+  // Seconds the DDS teardown may take once the service has stopped; then
+  // the process exits with its code at once (run_service).
+  double exit_timeout_s = 10;
 };
 
 // Registers the common flags on `app`; `site_required` for services that
@@ -65,6 +68,13 @@ class StopSource {
   void request_stop();
   bool stop_requested() const { return stopped_; }
   std::size_t callbacks() const;
+  // The service has stopped with `exit_code` and is tearing its entities
+  // down; run_service exits with that code if the teardown outlasts
+  // --exit-timeout.
+  void teardown_started(int exit_code);
+  // Since when (CLOCK_MONOTONIC ns, 0: not yet) and with which code.
+  std::uint64_t teardown_since_ns() const { return teardown_since_ns_; }
+  int teardown_exit_code() const { return teardown_code_; }
 
  private:
   friend class StopRegistration;
@@ -73,6 +83,8 @@ class StopSource {
   std::vector<std::pair<std::uint64_t, std::function<void()>>> callbacks_;
   std::uint64_t next_id_ = 1;
   std::atomic<bool> stopped_{false};
+  std::atomic<int> teardown_code_{0};
+  std::atomic<std::uint64_t> teardown_since_ns_{0};
 };
 
 // Blocks SIGINT and SIGTERM in the calling thread and in every thread it

@@ -28,7 +28,9 @@ int service_main(int argc, char** argv, const std::string& description, const st
     const auto qos = load_qos_profiles(common.qos_profiles);
     spdlog::debug("QoS profiles from {}", qos);
     Service service(common, options, load_site(common.site));
-    return service.run(stop);
+    const int code = service.run(stop);
+    stop.teardown_started(code);  // bounded by --exit-timeout from here on
+    return code;
   });
 }
 
