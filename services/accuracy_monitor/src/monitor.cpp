@@ -77,6 +77,8 @@ Monitor::Monitor(const dds::CommonOptions& common, const MonitorOptions& options
     truth_ = read_truth(options_.truth);
     if (truth_.rejected.total()) spdlog::warn("{}: {}", options_.truth, truth_.rejected.summary());
   }
+  tag_scopes_.resize(site_.tracking_tags.size());
+  tag_counted_.resize(site_.tracking_tags.size());
   restore_state();
   host_ = std::make_unique<dds::ServiceHost>(dds::HostOptions{
       {common_.domain, "landmarc-monitor/" + common_.id, common_.transport, options_.lease_s},
@@ -136,7 +138,7 @@ void Monitor::on_truth(const bus::TruthPosition& t) {
 void Monitor::on_estimate(const LocationEstimate& e) {
   counters_.estimates_in.fetch_add(1, std::memory_order_relaxed);
   const std::string tag = e.tag_id().to_string();
-  auto& counted = counted_[tag];
+  auto& counted = counted_of(tag);
   if (counted.counted(e.stamp_ns())) {
     counters_.duplicates.fetch_add(1, std::memory_order_relaxed);
     return;
@@ -170,8 +172,18 @@ void Monitor::on_estimate(const LocationEstimate& e) {
   }
   const double err = (p - *truth).norm();
   scopes_["all"].add(err, options_.max_errors, e.stamp_ns());
-  scopes_[tag].add(err, options_.max_tag_errors, e.stamp_ns());
+  tag_scope(tag).add(err, options_.max_tag_errors, e.stamp_ns());
   state_dirty_ = true;
+}
+
+Monitor::Scope& Monitor::tag_scope(const std::string& tag) {
+  if (const auto i = site_.tracking_index(tag)) return tag_scopes_[*i];
+  return scopes_[tag];
+}
+
+Monitor::CountedStamps& Monitor::counted_of(const std::string& tag) {
+  if (const auto i = site_.tracking_index(tag)) return tag_counted_[*i];
+  return counted_[tag];
 }
 
 std::optional<Vec3> Monitor::truth_at(const std::string& tag, double t0) const {
@@ -217,17 +229,18 @@ void Monitor::restore_state() {
   }
   for (auto& s : state->scopes) {
     if (s.errors.size() > cap_of(s.name)) continue;  // saved with a larger cap
-    auto& scope = scopes_[s.name];
+    auto& scope =
+        s.name == "all" || s.name == "reference-loo" ? scopes_[s.name] : tag_scope(s.name);
     scope.errors = std::move(s.errors);
     scope.next = s.next;
     scope.stamp_ns = s.stamp_ns;
     scope.changed = true;  // reported at once
   }
-  for (const auto& [tag, stamp] : state->newest_counted) counted_[tag].add(stamp);
+  for (const auto& [tag, stamp] : state->newest_counted) counted_of(tag).add(stamp);
   restored_newest_ = std::move(state->newest_counted);
   const auto all = scopes_.find("all");
   spdlog::info("restored from {}: all {} estimates, {} scopes", options_.state,
-               all == scopes_.end() ? 0 : all->second.errors.size(), scopes_.size());
+               all == scopes_.end() ? 0 : all->second.errors.size(), state->scopes.size());
 }
 
 void Monitor::save_state() {
@@ -236,7 +249,15 @@ void Monitor::save_state() {
   for (const auto& [name, scope] : scopes_)
     if (name != "reference-loo")  // recomputed from the newest calibration
       state.scopes.push_back({name, scope.errors, scope.next, scope.stamp_ns});
+  for (std::size_t i = 0; i < tag_scopes_.size(); ++i) {
+    const auto& scope = tag_scopes_[i];
+    if (!scope.errors.empty())
+      state.scopes.push_back({site_.tracking_tags[i].id, scope.errors, scope.next, scope.stamp_ns});
+  }
   for (const auto& [tag, counted] : counted_) state.newest_counted[tag] = counted.newest();
+  for (std::size_t i = 0; i < tag_counted_.size(); ++i)
+    if (tag_counted_[i].size)
+      state.newest_counted[site_.tracking_tags[i].id] = tag_counted_[i].newest();
   try {
     monitor::save_state(options_.state, state);
     state_dirty_ = false;
@@ -310,8 +331,8 @@ void Monitor::publish_reports() {
     }
   }
   AccuracyReport r;
-  for (auto& [name, scope] : scopes_) {
-    if (!scope.changed || scope.errors.empty()) continue;
+  auto report = [&](const std::string& name, Scope& scope) {
+    if (!scope.changed || scope.errors.empty()) return;
     scope.changed = false;
     const auto st = summarize(scope.errors);
     r.scope(name);
@@ -323,7 +344,10 @@ void Monitor::publish_reports() {
     r.stamp_ns(scope.stamp_ns);
     if (observer_) observer_->on_accuracy(name, st, static_cast<double>(scope.stamp_ns) / 1e9);
     if (accuracy_.write(r)) counters_.reports_out.fetch_add(1, std::memory_order_relaxed);
-  }
+  };
+  for (auto& [name, scope] : scopes_) report(name, scope);
+  for (std::size_t i = 0; i < tag_scopes_.size(); ++i)
+    report(site_.tracking_tags[i].id, tag_scopes_[i]);
 }
 
 void Monitor::log_summary() {

@@ -143,7 +143,12 @@ void AccuracyObserver::on_reference_loo(const std::vector<std::uint32_t>& heard,
 
 void AccuracyObserver::on_accuracy(const std::string& scope, const ErrorStats& stats, double t_s) {
   state_->set_accuracy(scope, stats, t_s);
-  metrics_->set_accuracy(scope, stats.p50_m, stats.p90_m, stats.count);
+  // Series for the site-wide scopes only: three per tracking tag were
+  // 300,000 series on a site of 100,000 tags (most of the monitor's memory,
+  // and a /metrics page of tens of megabytes). A tag's own figures are on
+  // landmarc/accuracy and /api/accuracy.
+  if (!site_->tracking_index(scope))
+    metrics_->set_accuracy(scope, stats.p50_m, stats.p90_m, stats.count);
 }
 
 std::vector<Alarm> AccuracyObserver::tick() {

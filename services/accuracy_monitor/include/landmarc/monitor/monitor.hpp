@@ -117,7 +117,12 @@ class Monitor {
   std::unique_ptr<algorithms::Locator> loo_algorithm_;  // judged by leave-one-out
   TruthFile truth_;                                     // from --truth or the truth topic
   bool truth_from_topic_ = false;
-  std::map<std::string, Scope> scopes_;  // "all", tag ids, "reference-loo"
+  // "all", "reference-loo", and tags the site does not list; a tracking
+  // tag's own scope is in tag_scopes_, by its site index (100,000 tags:
+  // no string key, map node or hash bucket apiece).
+  std::map<std::string, Scope> scopes_;
+  std::vector<Scope> tag_scopes_;
+  Scope& tag_scope(const std::string& tag);
   struct LatestCalibration {
     Eigen::MatrixXd theta;             // readers x heard
     std::vector<std::uint32_t> heard;  // site index of each column
@@ -127,8 +132,11 @@ class Monitor {
   };
   std::optional<LatestCalibration> latest_calibration_;
   bool loo_due_ = false;
-  std::unordered_map<std::string, CountedStamps> counted_;  // per tag
-  std::map<std::string, std::uint64_t> restored_newest_;    // newest counted, from the state file
+  // Per tag: by site index, else by id (a tag the site does not list).
+  std::vector<CountedStamps> tag_counted_;
+  std::unordered_map<std::string, CountedStamps> counted_;
+  CountedStamps& counted_of(const std::string& tag);
+  std::map<std::string, std::uint64_t> restored_newest_;  // newest counted, from the state file
   bool state_dirty_ = false;
   bool state_failing_ = false;  // the last save failed (said once)
 
