@@ -6,8 +6,9 @@ set -euo pipefail
 PACKAGES=(
   # toolchain
   build-essential cmake ninja-build pkg-config git ccache
-  # sanitizer and fuzzing builds: clang with libFuzzer and the sanitizer runtimes
-  clang libclang-rt-14-dev
+  # sanitizer and fuzzing builds: clang 16 with libFuzzer and the sanitizer
+  # runtimes (clang 14 cannot compile the location hub's coroutines)
+  clang-16 libclang-rt-16-dev
   # DDS: Fast DDS 2.9, its IDL generator (needs Java) and CLI tools
   libfastrtps-dev libfastcdr-dev fastddsgen fastdds-tools default-jre-headless
   # core libraries

@@ -18,8 +18,11 @@ cd "$(dirname "$0")/.."
 ./deploy/install-deps.sh
 
 jobs=$(nproc)
+# clang 16 (Debian 12's clang-16): clang 14 cannot compile the location hub's
+# coroutines (services/CMakeLists.txt).
 have_clang=0
-command -v clang++ >/dev/null && have_clang=1
+clang_c=clang-16 clang_cxx=clang++-16
+command -v "$clang_cxx" >/dev/null && have_clang=1
 
 # configure_sanitized DIR address|thread [cmake args]: clang when installed
 # (GCC 12 accepts -fsanitize=float-cast-overflow but misses the double ->
@@ -31,7 +34,7 @@ configure_sanitized() {
   shift 2
   local args=(-DCMAKE_BUILD_TYPE=RelWithDebInfo -DLANDMARC_SANITIZE="$kind")
   if [ "$have_clang" = 1 ]; then
-    args+=(-DCMAKE_C_COMPILER=clang -DCMAKE_CXX_COMPILER=clang++
+    args+=(-DCMAKE_C_COMPILER="$clang_c" -DCMAKE_CXX_COMPILER="$clang_cxx"
            "-DCMAKE_CXX_FLAGS_RELWITHDEBINFO=-O1 -gline-tables-only")
     [ "$kind" = address ] && args+=(-DLANDMARC_FUZZ=ON)
   else
@@ -79,7 +82,7 @@ case "${1:-}" in
       exit 2
     fi
     shift 2
-    [ "$have_clang" = 1 ] || { echo "test.sh: --fuzz needs clang (libFuzzer); install clang" >&2; exit 2; }
+    [ "$have_clang" = 1 ] || { echo "test.sh: --fuzz needs clang 16 (libFuzzer); install clang-16 libclang-rt-16-dev" >&2; exit 2; }
     dir=${BUILD_DIR:-build-asan}
     configure_sanitized "$dir" address -DLANDMARC_FUZZ_SECONDS="$seconds"
     cmake --build "$dir" -j"$jobs" --target fuzz_targets

@@ -94,4 +94,17 @@ target_include_directories(landmarc_location_hub PUBLIC location_hub/include)
 target_link_libraries(landmarc_location_hub
   PUBLIC landmarc_hub_core landmarc_dds landmarc_observability nlohmann_json::nlohmann_json
   PRIVATE Boost::headers OpenSSL::SSL OpenSSL::Crypto PkgConfig::MOSQUITTO landmarc_warnings)
+# Boost 1.74's Asio turns co_await on under clang only with libc++'s
+# <experimental/coroutine>; clang 16 compiles it with libstdc++'s <coroutine>,
+# so both are set for clang (the sanitizer and fuzzing builds). clang 14
+# fails on the coroutine frames ("Cannot represent a difference across
+# sections"), so it is refused here with the way out.
+if(CMAKE_CXX_COMPILER_ID STREQUAL "Clang")
+  if(CMAKE_CXX_COMPILER_VERSION VERSION_LESS 16)
+    message(FATAL_ERROR "The location hub needs clang 16 or later (Asio's C++20 coroutines); "
+                        "configure with -DCMAKE_CXX_COMPILER=clang++-16")
+  endif()
+  target_compile_definitions(landmarc_location_hub PRIVATE BOOST_ASIO_HAS_CO_AWAIT=1
+                                                           BOOST_ASIO_HAS_STD_COROUTINE=1)
+endif()
 landmarc_service(location_hub landmarc-hub)
