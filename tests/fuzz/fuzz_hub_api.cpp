@@ -1,15 +1,19 @@
 // libFuzzer target: the hub's REST API as a function of a request (zones and
-// fences as JSON, paths, query strings, time ranges), over an in-memory
-// SQLite history store. Input: the first byte picks the method, the bytes up
+// fences as JSON, paths, query strings, time ranges), over a SQLite history
+// store in a scratch folder (the store needs write-ahead logging, which an
+// in-memory database has not). Input: the first byte picks the method, the bytes up
 // to the first newline are the target, the rest is the body; every request
 // carries a read-write token, so the write routes are reached.
 #include <unistd.h>
 
 #include <cstddef>
 #include <cstdint>
+#include <cstdlib>
+#include <filesystem>
 #include <fstream>
 #include <string>
 #include <string_view>
+#include <system_error>
 
 #include "landmarc/hub_service/api.hpp"
 
@@ -19,9 +23,22 @@ using namespace landmarc::hub;
 
 constexpr std::string_view kToken = "fuzz-token-0123456789abcdef";
 
+// The history store's scratch folder, removed at exit (a plain array: no
+// destructor runs before the exit handler that reads it).
+char scratch_dir[] = "/tmp/landmarc-fuzz-hub-XXXXXX";
+
+std::string scratch_store() {
+  if (::mkdtemp(scratch_dir) == nullptr) std::abort();
+  std::atexit([] {
+    std::error_code ignored;
+    std::filesystem::remove_all(scratch_dir, ignored);
+  });
+  return "sqlite:" + std::string(scratch_dir) + "/history.db";
+}
+
 struct Hub {
   Hub()
-      : state(open_history_store("sqlite::memory:"), {}, {"T1", "T2"}),
+      : state(open_history_store(scratch_store()), {}, {"T1", "T2"}),
         api(state, access, LocationContext{},
             [](const ApiRequest&) { return json_error(404, "no service route"); }) {
     const std::string tokens = "/tmp/landmarc-fuzz-hub-tokens-" + std::to_string(::getpid());
