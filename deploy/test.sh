@@ -69,7 +69,11 @@ case "${1:-}" in
     fi
     cmake --build "$dir" -j"$jobs" --target "${targets[@]}"
     # Reports name the source line; leaks and UB abort the program.
-    export ASAN_OPTIONS=${ASAN_OPTIONS:-detect_leaks=1:abort_on_error=0:strict_string_checks=1}
+    # new_delete_type_mismatch=0: Fast DDS 2.9 (Debian's libfastrtps, not
+    # ours) deletes its statistics writers through a base of another size
+    # in every participant's delete_contained_entities(); ASan's
+    # suppression files cannot name this check, so it is off.
+    export ASAN_OPTIONS=${ASAN_OPTIONS:-detect_leaks=1:abort_on_error=0:strict_string_checks=1:new_delete_type_mismatch=0}
     export UBSAN_OPTIONS=${UBSAN_OPTIONS:-print_stacktrace=1:halt_on_error=1}
     export TSAN_OPTIONS=${TSAN_OPTIONS:-halt_on_error=0:second_deadlock_stack=1}
     ctest --test-dir "$dir" --output-on-failure --timeout 900 -j"$jobs" -L 'unit|integration' \

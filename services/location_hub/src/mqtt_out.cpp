@@ -58,13 +58,14 @@ MqttOut::MqttOut(const MqttOutOptions& options) : options_(options) {
   }
   if (rest.empty()) throw std::invalid_argument("--mqtt-url: no host");
   const std::string host(rest);
+  // Checked before the client exists, so a refusal leaves nothing to free.
+  if (!options_.ca_file.empty()) check_pem_certificate("--mqtt-ca", options_.ca_file);
+  if (!options_.cert_file.empty()) check_pem_certificate("--mqtt-cert", options_.cert_file);
   init_library();
   mosq_ = mosquitto_new(options_.client_id.c_str(), true, this);
   if (!mosq_) throw std::runtime_error("mosquitto_new failed");
   if (tls) {
     // Without --mqtt-ca, the system's CA certificates (Debian's ca-certificates).
-    if (!options_.ca_file.empty()) check_pem_certificate("--mqtt-ca", options_.ca_file);
-    if (!options_.cert_file.empty()) check_pem_certificate("--mqtt-cert", options_.cert_file);
     const int trc =
         mosquitto_tls_set(mosq_, options_.ca_file.empty() ? nullptr : options_.ca_file.c_str(),
                           options_.ca_file.empty() ? kSystemCaPath : nullptr,
@@ -111,6 +112,7 @@ MqttOut::MqttOut(const MqttOutOptions& options) : options_(options) {
                  mosquitto_strerror(rc));
   if (mosquitto_loop_start(mosq_) != MOSQ_ERR_SUCCESS) {
     mosquitto_destroy(mosq_);
+    mosq_ = nullptr;
     throw std::runtime_error("MQTT output: cannot start the network thread");
   }
 }
