@@ -18,8 +18,11 @@ cd "$(dirname "$0")/.."
 ./deploy/install-deps.sh
 
 jobs=$(nproc)
+# clang 16 (Debian 12's clang-16): clang 14 cannot compile the location hub's
+# coroutines (services/CMakeLists.txt).
 have_clang=0
-command -v clang++ >/dev/null && have_clang=1
+clang_c=clang-16 clang_cxx=clang++-16
+command -v "$clang_cxx" >/dev/null && have_clang=1
 
 # configure_sanitized DIR address|thread [cmake args]: clang when installed
 # (GCC 12 accepts -fsanitize=float-cast-overflow but misses the double ->
@@ -31,7 +34,7 @@ configure_sanitized() {
   shift 2
   local args=(-DCMAKE_BUILD_TYPE=RelWithDebInfo -DLANDMARC_SANITIZE="$kind")
   if [ "$have_clang" = 1 ]; then
-    args+=(-DCMAKE_C_COMPILER=clang -DCMAKE_CXX_COMPILER=clang++
+    args+=(-DCMAKE_C_COMPILER="$clang_c" -DCMAKE_CXX_COMPILER="$clang_cxx"
            "-DCMAKE_CXX_FLAGS_RELWITHDEBINFO=-O1 -gline-tables-only")
     [ "$kind" = address ] && args+=(-DLANDMARC_FUZZ=ON)
   else
@@ -66,7 +69,11 @@ case "${1:-}" in
     fi
     cmake --build "$dir" -j"$jobs" --target "${targets[@]}"
     # Reports name the source line; leaks and UB abort the program.
-    export ASAN_OPTIONS=${ASAN_OPTIONS:-detect_leaks=1:abort_on_error=0:strict_string_checks=1}
+    # new_delete_type_mismatch=0: Fast DDS 2.9 (Debian's libfastrtps, not
+    # ours) deletes its statistics writers through a base of another size
+    # in every participant's delete_contained_entities(); ASan's
+    # suppression files cannot name this check, so it is off.
+    export ASAN_OPTIONS=${ASAN_OPTIONS:-detect_leaks=1:abort_on_error=0:strict_string_checks=1:new_delete_type_mismatch=0}
     export UBSAN_OPTIONS=${UBSAN_OPTIONS:-print_stacktrace=1:halt_on_error=1}
     export TSAN_OPTIONS=${TSAN_OPTIONS:-halt_on_error=0:second_deadlock_stack=1}
     ctest --test-dir "$dir" --output-on-failure --timeout 900 -j"$jobs" -L 'unit|integration' \
@@ -79,7 +86,7 @@ case "${1:-}" in
       exit 2
     fi
     shift 2
-    [ "$have_clang" = 1 ] || { echo "test.sh: --fuzz needs clang (libFuzzer); install clang" >&2; exit 2; }
+    [ "$have_clang" = 1 ] || { echo "test.sh: --fuzz needs clang 16 (libFuzzer); install clang-16 libclang-rt-16-dev" >&2; exit 2; }
     dir=${BUILD_DIR:-build-asan}
     configure_sanitized "$dir" address -DLANDMARC_FUZZ_SECONDS="$seconds"
     cmake --build "$dir" -j"$jobs" --target fuzz_targets
