@@ -54,28 +54,37 @@ TEST(Metrics, TextFormatCarriesTheStandardSeries) {
   const auto text = metrics->scrape();
   EXPECT_EQ(series_line(text, "landmarc_detections_in_total{service=\"unit\"}"),
             "landmarc_detections_in_total{service=\"unit\"} 3");
-  EXPECT_EQ(series_line(text,
-                        "landmarc_detections_rejected_total{service=\"unit\",cause=\"unknown_reader\"}"),
-            "landmarc_detections_rejected_total{service=\"unit\",cause=\"unknown_reader\"} 2");
+  EXPECT_EQ(
+      series_line(text,
+                  "landmarc_detections_rejected_total{service=\"unit\",cause=\"unknown_reader\"}"),
+      "landmarc_detections_rejected_total{service=\"unit\",cause=\"unknown_reader\"} 2");
   EXPECT_EQ(series_line(text, "landmarc_queue_depth{service=\"unit\",queue=\"readings\"}"),
             "landmarc_queue_depth{service=\"unit\",queue=\"readings\"} 7");
   EXPECT_EQ(series_line(text, "landmarc_estimates_total{service=\"unit\"}"),
             "landmarc_estimates_total{service=\"unit\"} 5");
-  EXPECT_EQ(series_line(text, "landmarc_estimate_latency_seconds_bucket{service=\"unit\",le=\"0.025\"}"),
-            "landmarc_estimate_latency_seconds_bucket{service=\"unit\",le=\"0.025\"} 1");
-  EXPECT_EQ(series_line(text, "landmarc_estimate_latency_seconds_bucket{service=\"unit\",le=\"0.01\"}"),
-            "landmarc_estimate_latency_seconds_bucket{service=\"unit\",le=\"0.01\"} 0");
+  EXPECT_EQ(
+      series_line(text, "landmarc_estimate_latency_seconds_bucket{service=\"unit\",le=\"0.025\"}"),
+      "landmarc_estimate_latency_seconds_bucket{service=\"unit\",le=\"0.025\"} 1");
+  EXPECT_EQ(
+      series_line(text, "landmarc_estimate_latency_seconds_bucket{service=\"unit\",le=\"0.01\"}"),
+      "landmarc_estimate_latency_seconds_bucket{service=\"unit\",le=\"0.01\"} 0");
   EXPECT_EQ(series_line(text, "landmarc_accuracy_p90_meters{service=\"unit\",scope=\"all\"}"),
             "landmarc_accuracy_p90_meters{service=\"unit\",scope=\"all\"} 1.9");
-  EXPECT_EQ(series_line(text, "landmarc_alarm_active{service=\"unit\",kind=\"reader_silent\",subject=\"R2\"}"),
-            "landmarc_alarm_active{service=\"unit\",kind=\"reader_silent\",subject=\"R2\"} 1");
-  EXPECT_EQ(series_line(text, "landmarc_dds_matched_endpoints{service=\"unit\",role=\"writer\",topic=\"landmarc/locations\"}"),
-            "landmarc_dds_matched_endpoints{service=\"unit\",role=\"writer\",topic=\"landmarc/locations\"} 2");
+  EXPECT_EQ(
+      series_line(text,
+                  "landmarc_alarm_active{service=\"unit\",kind=\"reader_silent\",subject=\"R2\"}"),
+      "landmarc_alarm_active{service=\"unit\",kind=\"reader_silent\",subject=\"R2\"} 1");
+  EXPECT_EQ(series_line(text,
+                        "landmarc_dds_matched_endpoints{service=\"unit\",role=\"writer\",topic="
+                        "\"landmarc/locations\"}"),
+            "landmarc_dds_matched_endpoints{service=\"unit\",role=\"writer\",topic=\"landmarc/"
+            "locations\"} 2");
   EXPECT_NE(text.find("# TYPE landmarc_estimates_per_second gauge"), std::string::npos);
   metrics->set_alarm("reader_silent", "R2", false);
-  EXPECT_EQ(series_line(metrics->scrape(),
-                        "landmarc_alarm_active{service=\"unit\",kind=\"reader_silent\",subject=\"R2\"}"),
-            "landmarc_alarm_active{service=\"unit\",kind=\"reader_silent\",subject=\"R2\"} 0");
+  EXPECT_EQ(
+      series_line(metrics->scrape(),
+                  "landmarc_alarm_active{service=\"unit\",kind=\"reader_silent\",subject=\"R2\"}"),
+      "landmarc_alarm_active{service=\"unit\",kind=\"reader_silent\",subject=\"R2\"} 0");
 }
 
 TEST(HttpServer, MetricsAndHealthOverHttp) {
@@ -158,6 +167,47 @@ class DashboardApi : public ::testing::Test {
   int port = 0;
 };
 
+// /api/estimates in pages: at most DashboardLimits::page_tags tags per page
+// (a smaller `limit` too), `offset` in tag-id order, `count` the whole
+// number; a bad offset or limit is refused with the reason.
+TEST(DashboardPages, EstimatesComeInPagesAndBadParametersAreRefused) {
+  DashboardLimits limits;
+  limits.page_tags = 1;
+  auto state = std::make_shared<DashboardState>(small_site(), limits);
+  HttpServer http(std::make_shared<ServiceMetrics>("monitor"), nullptr);
+  install_dashboard(http, state);
+  const int port = http.start("127.0.0.1", 0);
+  httplib::Client client("127.0.0.1", port);
+  auto page = [&](const std::string& query) {
+    auto r = client.Get(("/api/estimates" + query).c_str());
+    EXPECT_TRUE(r);
+    return std::make_pair(r ? r->status : 0, r ? json::parse(r->body) : json());
+  };
+  auto [status, first] = page("");
+  EXPECT_EQ(first["not_yet_estimated"], json::array({"T1"}));  // capped too
+  EXPECT_EQ(first["not_yet_estimated_count"], 2);
+  state->add_estimate("T1", 10, Vec3(2, 1, 0), {"A"});
+  state->add_estimate("T2", 10, Vec3(1, 1, 0), {"A"});
+  std::tie(status, first) = page("");
+  EXPECT_EQ(status, 200);
+  EXPECT_EQ(first["count"], 2);
+  ASSERT_EQ(first["tags"].size(), 1u);
+  EXPECT_EQ(first["tags"][0]["tag_id"], "T1");
+  EXPECT_EQ(first["limit"], 1);
+  auto [status2, second] = page("?offset=1&limit=50");
+  EXPECT_EQ(status2, 200);
+  ASSERT_EQ(second["tags"].size(), 1u);
+  EXPECT_EQ(second["tags"][0]["tag_id"], "T2");
+  EXPECT_EQ(second["offset"], 1);
+  EXPECT_EQ(page("?offset=9").second["tags"].size(), 0u);
+  for (const char* bad : {"?limit=0", "?limit=-1", "?offset=x", "?offset=1e3", "?limit="}) {
+    const auto [code, body] = page(bad);
+    EXPECT_EQ(code, 400) << bad;
+    EXPECT_NE(body.value("error", std::string()).find("whole number"), std::string::npos) << bad;
+  }
+  http.stop();
+}
+
 TEST_F(DashboardApi, SiteEstimatesAccuracyAlarms) {
   const auto site = get("/api/site");
   ASSERT_FALSE(site.is_null());
@@ -172,7 +222,7 @@ TEST_F(DashboardApi, SiteEstimatesAccuracyAlarms) {
   EXPECT_TRUE(est["data_age_s"].is_null());
   EXPECT_EQ(est["not_yet_estimated"], json::array({"T1", "T2"}));
 
-  state->add_estimate("T1", 10, Vec3(2, 1, 0), {"A", "B"});        // truth (2, 2) from the site
+  state->add_estimate("T1", 10, Vec3(2, 1, 0), {"A", "B"});  // truth (2, 2) from the site
   state->add_estimate("T1", 20, Vec3(2.3, 2.4, 0), {"B", "A"});
   state->add_estimate("T2", 20, Vec3(1, 1, 0), {"A"}, Vec3(1, 4, 0), 1.25);  // truth, radius
   est = get("/api/estimates");

@@ -3,9 +3,11 @@
 #include <spdlog/spdlog.h>
 
 #include <atomic>
+#include <charconv>
 #include <limits>
 #include <thread>
 
+#include "landmarc/input_limits.hpp"
 #include "landmarc/observability/dashboard.hpp"
 #include "landmarc/observability/http_server.hpp"
 #include "web_assets.hpp"
@@ -51,8 +53,25 @@ void install_dashboard(HttpServer& http, std::shared_ptr<DashboardState> state) 
   server.Get("/api/site", [state](const httplib::Request&, httplib::Response& res) {
     send_json(res, state->site_json());
   });
-  server.Get("/api/estimates", [state](const httplib::Request&, httplib::Response& res) {
-    send_json(res, state->estimates_json());
+  server.Get("/api/estimates", [state](const httplib::Request& req, httplib::Response& res) {
+    EstimatesPage page;
+    for (const auto& [name, target] :
+         {std::pair{"offset", &page.offset}, std::pair{"limit", &page.limit}}) {
+      if (!req.has_param(name)) continue;
+      const std::string value = req.get_param_value(name);
+      std::size_t parsed = 0;
+      const auto [end, ec] = std::from_chars(value.data(), value.data() + value.size(), parsed);
+      if (ec != std::errc{} || end != value.data() + value.size() ||
+          (parsed == 0 && std::string_view(name) == "limit")) {
+        res.status = 400;
+        send_json(res, {{"error", fmt::format("{}: want a whole number{}, got '{}'", name,
+                                              std::string_view(name) == "limit" ? " above 0" : "",
+                                              escape_for_log(value))}});
+        return;
+      }
+      *target = parsed;
+    }
+    send_json(res, state->estimates_json(page));
   });
   server.Get("/api/accuracy", [state](const httplib::Request&, httplib::Response& res) {
     send_json(res, state->accuracy_json());
@@ -62,8 +81,8 @@ void install_dashboard(HttpServer& http, std::shared_ptr<DashboardState> state) 
   });
   server.Get("/api", [](const httplib::Request&, httplib::Response& res) {
     send_json(res, {{"endpoints",
-                     {"/api/site", "/api/estimates", "/api/accuracy", "/api/alarms",
-                      "/api/events", "/metrics", "/healthz"}}});
+                     {"/api/site", "/api/estimates", "/api/accuracy", "/api/alarms", "/api/events",
+                      "/metrics", "/healthz"}}});
   });
 
   server.Get("/api/events", [state](const httplib::Request&, httplib::Response& res) {
@@ -81,8 +100,8 @@ void install_dashboard(HttpServer& http, std::shared_ptr<DashboardState> state) 
         "text/event-stream",
         [state, sent](std::size_t, httplib::DataSink& sink) {
           if (*sent != kNever) std::this_thread::sleep_for(kMinPushInterval);
-          const auto now = *sent == kNever ? state->version()
-                                           : state->wait_change(*sent, kKeepAlive);
+          const auto now =
+              *sent == kNever ? state->version() : state->wait_change(*sent, kKeepAlive);
           if (state->closed()) {
             sink.done();
             return false;

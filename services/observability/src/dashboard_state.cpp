@@ -162,10 +162,15 @@ json DashboardState::site_json() const {
               {"bounds", bounds}};
 }
 
-json DashboardState::estimates_json() const {
+json DashboardState::estimates_json(EstimatesPage page) const {
   std::lock_guard lock(mutex_);
+  const std::size_t limit = std::min(page.limit, limits_.page_tags);
   json tags = json::array();
-  for (const auto& [id, v] : tags_) {
+  auto first = tags_.begin();
+  std::advance(first, static_cast<std::ptrdiff_t>(std::min(page.offset, tags_.size())));
+  std::size_t taken = 0;
+  for (auto it = first; it != tags_.end() && taken < limit; ++it, ++taken) {
+    const auto& [id, v] = *it;
     json track = json::array();
     for (std::size_t i = 0; i < v.track.size(); ++i) {  // oldest first
       const auto& p = v.track[(v.track_next + i) % v.track.size()];
@@ -186,13 +191,17 @@ json DashboardState::estimates_json() const {
                     {"age_s", seconds_since(v.received)}});
   }
   json missing = json::array();
+  std::size_t missing_count = 0;
   for (const auto& t : site_->tracking_tags)
-    if (!tags_.count(t.id)) missing.push_back(t.id);
-  return json{{"count", tags.size()},
+    if (!tags_.count(t.id) && missing_count++ < limits_.page_tags) missing.push_back(t.id);
+  return json{{"count", tags_.size()},
+              {"offset", std::min(page.offset, tags_.size())},
+              {"limit", limit},
               {"latest_t_s", latest_t_s_ ? json(*latest_t_s_) : json(nullptr)},
               {"data_age_s", last_data_ ? json(seconds_since(*last_data_)) : json(nullptr)},
               {"tags", tags},
-              {"not_yet_estimated", missing}};
+              {"not_yet_estimated", missing},
+              {"not_yet_estimated_count", missing_count}};
 }
 
 json DashboardState::accuracy_json() const {

@@ -38,6 +38,17 @@ struct DashboardLimits {
   std::size_t error_samples = 2000;  // recent errors behind the CDF and "recent" figures
   std::size_t cdf_points = 200;      // most points sent per CDF
   std::size_t max_streams = 8;       // concurrent /api/events clients
+  // Most tags in one /api/estimates page (and in each /api/events push):
+  // a warehouse's 100,000 tags make a 25 MB page, and its JSON tree takes
+  // ten times that while it is built.
+  std::size_t page_tags = 5000;
+};
+
+// Which tags of /api/estimates a request wants: `offset` tags skipped (in
+// tag-id order), then at most `limit` (capped by DashboardLimits::page_tags).
+struct EstimatesPage {
+  std::size_t offset = 0;
+  std::size_t limit = SIZE_MAX;
 };
 
 class DashboardState {
@@ -58,7 +69,7 @@ class DashboardState {
   void set_alarms(std::vector<Alarm> alarms);
 
   nlohmann::json site_json() const;
-  nlohmann::json estimates_json() const;
+  nlohmann::json estimates_json(EstimatesPage page = {}) const;
   nlohmann::json accuracy_json() const;
   nlohmann::json alarms_json() const;
   // Everything that changes, as pushed on /api/events.
