@@ -224,6 +224,40 @@ TEST(SwapProtocol, UnmatchedSubscribersDelayReadyOnlyHalfATimeout) {
   EXPECT_EQ(n.effects.notes[0].level, Level::Warn);
 }
 
+// READY waits for a calibration as well as for the subscribers (200 ms
+// after both), and goes anyway, with a warning, after half a timeout.
+TEST(SwapProtocol, ReadyWaitsForACalibrationOnlyHalfATimeout) {
+  Pair p;
+  p.new_s.session = 1;
+  p.new_s.has_writer = true;
+  p.new_s.peer_matched_readers = 1;
+  p.new_s.step_since = t0;
+  TickContext c{t0 + 1s, 0, 1, false, {}};
+  c.calibrated = false;
+  auto n = on_tick(p.new_s, p.new_cfg, c);
+  EXPECT_TRUE(n.effects.send.empty());
+  c.now = t0 + 2s;
+  n = on_tick(n.state, p.new_cfg, c);
+  EXPECT_TRUE(n.effects.send.empty()) << "READY before a calibration arrived";
+  c.calibrated = true;
+  c.now = t0 + 2100ms;
+  n = on_tick(n.state, p.new_cfg, c);
+  EXPECT_TRUE(n.effects.send.empty()) << "READY without 200 ms to settle";
+  c.now = t0 + 2301ms;
+  n = on_tick(n.state, p.new_cfg, c);
+  ASSERT_EQ(n.effects.send.size(), 1u);
+  EXPECT_EQ(n.effects.send[0].kind, bus::HANDOVER_READY);
+  EXPECT_TRUE(n.effects.notes.empty());
+
+  c.calibrated = false;  // never calibrated: half a timeout, then anyway
+  c.now = t0 + 5s + 1ms;
+  auto late = on_tick(p.new_s, p.new_cfg, c);
+  ASSERT_EQ(late.effects.send.size(), 1u);
+  EXPECT_EQ(late.effects.send[0].kind, bus::HANDOVER_READY);
+  ASSERT_EQ(late.effects.notes.size(), 1u);
+  EXPECT_NE(late.effects.notes[0].text.find("no calibration"), std::string::npos);
+}
+
 TEST(SwapProtocol, YieldingWithoutTakeoverPublishesAgain) {
   Pair p;
   p.old_s.role = Role::Yielding;

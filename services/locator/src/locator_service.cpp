@@ -629,6 +629,7 @@ void LocatorService::handover_tick() {
   c.writer_matched = locations_.get() ? locations_.matched() : 0;
   c.expected_published = expected_tags_.empty();
   c.publisher_seen = publisher_seen_;
+  c.calibrated = !calibrations_.empty();
   if (swap::wants_acknowledgment(swap_, swap_config_, c.now, c.expected_published))
     c.acknowledged = locations_.get()->wait_for_acknowledgments(eprosima::fastrtps::Duration_t(
                          0, 20'000'000)) == eprosima::fastrtps::types::ReturnCode_t::RETCODE_OK;

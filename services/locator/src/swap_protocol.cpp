@@ -267,15 +267,21 @@ Step on_tick(const State& state, const Config& config, const TickContext& c) {
       e.send.push_back({s.replace, bus::HANDOVER_REQUEST, s.reclaim ? kReclaim : ""});
     }
     if (s.has_writer && !s.ready_sent) {
-      // The subscribers the old one has must know our writer before it stops.
+      // The subscribers the old one has must know our writer before it stops,
+      // and our first window must not wait for a calibration: windows that
+      // waited were lost in a burst on subscribers still settling on the
+      // new writer.
       const bool matched = c.writer_matched >= s.peer_matched_readers;
-      if (matched && s.prepared_at == Clock::time_point{}) s.prepared_at = c.now;
-      if ((matched && c.now - s.prepared_at > std::chrono::milliseconds(200)) ||
+      const bool prepared = matched && c.calibrated;
+      if (prepared && s.prepared_at == Clock::time_point{}) s.prepared_at = c.now;
+      if ((prepared && c.now - s.prepared_at > std::chrono::milliseconds(200)) ||
           c.now - s.step_since > config.timeout / 2) {
         if (!matched)
           note(e, Level::Warn,
                fmt::format("only {} of {} subscribers matched; handing over anyway",
                            c.writer_matched, s.peer_matched_readers));
+        else if (!c.calibrated)
+          note(e, Level::Warn, "no calibration has arrived; handing over anyway");
         s.ready_sent = true;
         s.step_since = c.now;
         e.send.push_back({s.replace, bus::HANDOVER_READY, {}});

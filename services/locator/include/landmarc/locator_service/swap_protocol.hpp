@@ -137,6 +137,9 @@ struct TickContext {
   // Discovering: the id of another locator seen publishing tags of this
   // shard since the discovery began (empty: none).
   std::string publisher_seen{};
+  // Joining: a calibration is at hand, so the first window that is ours
+  // can be located as soon as it arrives.
+  bool calibrated = true;
 };
 // Taking over: whether this tick must ask the writer if every subscriber
 // acknowledged our estimates (a blocking call, so the service makes it).
