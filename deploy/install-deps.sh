@@ -20,8 +20,10 @@ PACKAGES=(
   libgtest-dev libgmock-dev libbenchmark-dev python3 python3-sklearn python3-numpy
   # the location hub: HTTP + WebSocket (Boost.Beast), and the WebSocket client of its tests
   libboost-dev python3-websockets
-  # the exact-nearest-neighbour peer the locator benchmark is compared with
-  python3-faiss
+  # the exact-nearest-neighbour peer the locator benchmark is compared with,
+  # and OpenBLAS, so that numpy, scikit-learn and FAISS run on an optimised
+  # BLAS rather than the reference one (which made them 3-9x slower)
+  python3-faiss libopenblas0-pthread
   # interoperability proof: an Eclipse Cyclone DDS subscriber and ddsperf
   cyclonedds-dev cyclonedds-tools
   # process tools used by the integration tests
