@@ -73,11 +73,24 @@ case "${1:-}" in
     # ours) deletes its statistics writers through a base of another size
     # in every participant's delete_contained_entities(); ASan's
     # suppression files cannot name this check, so it is off.
-    export ASAN_OPTIONS=${ASAN_OPTIONS:-detect_leaks=1:abort_on_error=0:strict_string_checks=1:new_delete_type_mismatch=0}
-    export UBSAN_OPTIONS=${UBSAN_OPTIONS:-print_stacktrace=1:halt_on_error=1}
-    export TSAN_OPTIONS=${TSAN_OPTIONS:-halt_on_error=0:second_deadlock_stack=1}
+    # Every report of every process (the services a test starts as well as
+    # the test itself) goes to a file in $reports, and the run fails on any
+    # of ours, whether or not the test looked at the service's exit status
+    # (deploy/check-sanitizer-reports.py: TSan's reports inside Fast DDS's
+    # uninstrumented library are listed and set aside). TSan's own exit code
+    # is off (exitcode=0) so that those do not fail the tests themselves.
+    reports="$(cd "$dir" && pwd)/sanitizer-reports"
+    rm -rf "$reports"
+    mkdir -p "$reports"
+    log="log_path=$reports/report:log_exe_name=1"
+    export ASAN_OPTIONS=${ASAN_OPTIONS:-detect_leaks=1:abort_on_error=0:strict_string_checks=1:new_delete_type_mismatch=0}:$log
+    export UBSAN_OPTIONS=${UBSAN_OPTIONS:-print_stacktrace=1:halt_on_error=1}:$log
+    export TSAN_OPTIONS=${TSAN_OPTIONS:-halt_on_error=0:exitcode=0:second_deadlock_stack=1}:$log
+    status=0
     ctest --test-dir "$dir" --output-on-failure --timeout 900 -j"$jobs" -L 'unit|integration' \
-      -E '_NOT_BUILT$' "$@"
+      -E '_NOT_BUILT$' "$@" || status=$?
+    ./deploy/check-sanitizer-reports.py "$reports" || status=1
+    exit "$status"
     ;;
   --fuzz)
     seconds=${2:-}
