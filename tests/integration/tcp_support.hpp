@@ -107,6 +107,17 @@ inline std::string http_get(int port, const std::string& path) {
   return read_until_closed(c, 5000);
 }
 
+// Until the service's /healthz on `port` answers "ok" (for the gateway: an
+// aggregator has matched its readings writer, so nothing sent is lost).
+inline bool wait_healthy(int port, double timeout_s) {
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::duration<double>(timeout_s);
+  while (std::chrono::steady_clock::now() < deadline) {
+    if (http_get(port, "/healthz").find("\r\n\r\nok: ") != std::string::npos) return true;
+    std::this_thread::sleep_for(std::chrono::milliseconds(50));
+  }
+  return false;
+}
+
 inline bool wait_for_log(Process& p, const std::string& needle, double timeout_s) {
   const auto deadline = std::chrono::steady_clock::now() + std::chrono::duration<double>(timeout_s);
   while (std::chrono::steady_clock::now() < deadline) {

@@ -30,7 +30,7 @@ TEST(TcpIngest, BothFramingsWithMisbehavingClients) {
     a.insert(a.end(), b.begin(), b.end());
     return a;
   };
-  const int text_port = free_port(), proto_port = free_port();
+  const int text_port = free_port(), proto_port = free_port(), http_port = free_port();
 
   // The detections the good clients send, also written as a CSV for the
   // offline answer. Reader R4 reports as a power-level scan.
@@ -88,10 +88,12 @@ TEST(TcpIngest, BothFramingsWithMisbehavingClients) {
             fmt::format("127.0.0.1:{}", proto_port), "--stall-timeout", "1", "--max-frame-bytes",
             "4096", "--max-line-bytes", "256", "--log-level", "debug",
             // The detections carry the CSV's times, far from the wall clock.
-            "--max-clock-skew", "1e10"}),
+            "--max-clock-skew", "1e10", "--http-port", std::to_string(http_port)}),
       dir / "gw.log");
   ASSERT_TRUE(wait_for_log(gateway, fmt::format("port {}", proto_port), 20)) << gateway.log();
-  std::this_thread::sleep_for(std::chrono::seconds(1));  // DDS discovery
+  // Readings are VOLATILE: what is sent before the aggregator has matched
+  // is lost, and the windows it reaches are withheld.
+  ASSERT_TRUE(wait_healthy(http_port, 30)) << gateway.log();
 
   Client text(text_port), proto(proto_port);
   ASSERT_TRUE(text.connected());

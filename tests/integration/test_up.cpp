@@ -47,7 +47,9 @@ std::map<std::string, pid_t> children_of(pid_t parent) {
     if (ppid != parent || state == "Z") continue;
     std::error_code ec;
     const auto exe = fs::read_symlink(fmt::format("/proc/{}/exe", pid), ec);
-    if (!ec) out[exe.filename().string()] = static_cast<pid_t>(pid);
+    // Only our programs: a sanitizer build also starts llvm-symbolizer.
+    if (!ec && exe.filename().string().starts_with("landmarc"))
+      out[exe.filename().string()] = static_cast<pid_t>(pid);
   }
   ::closedir(proc);
   return out;
