@@ -18,6 +18,7 @@
 #include <functional>
 #include <map>
 #include <memory>
+#include <mutex>
 #include <stdexcept>
 #include <string>
 #include <vector>
@@ -106,6 +107,26 @@ class Reader {
   T scratch_;
 };
 
+// fastddsgen's getKey() serialises the key into a buffer and an MD5 state
+// that are members of the type object, and a participant shares that object
+// among all the endpoints of the type: a writer's write() on our thread and
+// a reader's receive thread (or two receive threads, one per transport)
+// computing keys at once give each other wrong instance handles, so a
+// sample can replace another instance's (found by ThreadSanitizer in the
+// locator, which writes and reads landmarc/locations). Locked here.
+template <class PubSubType>
+class KeyLockedType final : public PubSubType {
+ public:
+  bool getKey(void* data, eprosima::fastrtps::rtps::InstanceHandle_t* handle,
+              bool force_md5 = false) override {
+    std::lock_guard lock(key_mutex_);
+    return PubSubType::getKey(data, handle, force_md5);
+  }
+
+ private:
+  std::mutex key_mutex_;
+};
+
 class Node {
  public:
   // Creates the participant, publisher and subscriber; throws on failure.
@@ -118,12 +139,12 @@ class Node {
   Writer<typename PubSubType::type> writer(
       const TopicSpec& spec,
       const std::function<void(eprosima::fastdds::dds::DataWriterQos&)>& adjust = {}) {
-    auto* topic = topic_for(spec, [] { return new PubSubType(); });
+    auto* topic = topic_for(spec, [] { return new KeyLockedType<PubSubType>(); });
     return Writer<typename PubSubType::type>(create_writer(topic, spec, adjust));
   }
   template <class PubSubType>
   Reader<typename PubSubType::type> reader(const TopicSpec& spec) {
-    auto* topic = topic_for(spec, [] { return new PubSubType(); });
+    auto* topic = topic_for(spec, [] { return new KeyLockedType<PubSubType>(); });
     return Reader<typename PubSubType::type>(create_reader(topic, spec));
   }
 
