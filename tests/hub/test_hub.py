@@ -23,9 +23,10 @@ import urllib.error
 import urllib.request
 
 import websockets
+from own_domain import own_domain
 
 HUB = PUBLISHER = QOS = None  # from the command line
-DOMAIN = str(20 + (os.getpid() + 101) % 200)
+DOMAIN = str(own_domain())
 WRITE_TOKEN = "write-token-0123456789abcdef"
 READ_TOKEN = "read-token-0123456789abcdef"
 

@@ -29,9 +29,10 @@ import websockets
 
 import test_hub
 from test_hub import wait_for
+from own_domain import own_domain
 
 HUB = None
-DOMAIN = str(20 + (os.getpid() + 37) % 200)
+DOMAIN = str(own_domain())
 WRITE = "access-write-token-0123456789"
 READ = "access-read-token-0123456789"
 SITE = {

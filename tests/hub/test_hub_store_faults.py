@@ -27,9 +27,10 @@ import time
 import unittest
 import urllib.error
 import urllib.request
+from own_domain import own_domain
 
 HUB = PUBLISHER = QOS = SITE = None
-DOMAIN = "83"
+DOMAIN = str(own_domain())
 
 
 def free_port():
