@@ -2,36 +2,47 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <map>
 
 namespace landmarc {
 
-void SignalAccumulator::add(std::uint32_t tag, std::uint32_t reader, double value) {
-  auto [it, inserted] = slots_.try_emplace(tag, cells_.size());
-  if (inserted) cells_.resize(cells_.size() + readers_);
-  Cell& c = cells_[it->second + reader];
-  c.sum += value;
-  ++c.count;
+void SignalAccumulator::reserve(std::size_t tag_limit) {
+  slot_of_.resize(std::max(slot_of_.size(), tag_limit), kUnheard);
+  heard_.reserve(tag_limit);
+  sums_.reserve(tag_limit * readers_);
+  counts_.reserve(tag_limit * readers_);
+}
+
+std::uint32_t SignalAccumulator::open_slot(std::uint32_t tag) {
+  const auto slot = static_cast<std::uint32_t>(heard_.size());
+  heard_.push_back(tag);
+  sums_.resize(sums_.size() + readers_, 0.0);
+  counts_.resize(counts_.size() + readers_, 0);
+  return slot;
 }
 
 WindowSignals SignalAccumulator::take(std::int64_t index, double start_s) {
   WindowSignals w;
   w.index = index;
   w.start_s = start_s;
-  w.tags.reserve(slots_.size());
-  for (const auto& [tag, slot] : slots_) w.tags.push_back(tag);
-  std::sort(w.tags.begin(), w.tags.end());
+  w.tags = heard_;
+  // Tags mostly arrive in index order already (files list them in site order).
+  if (!std::is_sorted(w.tags.begin(), w.tags.end())) std::sort(w.tags.begin(), w.tags.end());
   w.vectors.resize(static_cast<Eigen::Index>(readers_), static_cast<Eigen::Index>(w.tags.size()));
-  for (std::size_t c = 0; c < w.tags.size(); ++c) {
-    const std::size_t slot = slots_[w.tags[c]];
+  double* column = w.vectors.data();
+  for (const auto tag : w.tags) {
+    const std::size_t first = std::size_t{slot_of_[tag]} * readers_;
     for (std::size_t r = 0; r < readers_; ++r) {
-      const Cell& cell = cells_[slot + r];
-      w.vectors(static_cast<Eigen::Index>(r), static_cast<Eigen::Index>(c)) =
-          cell.count ? cell.sum / cell.count : missing_;
+      const std::uint32_t count = counts_[first + r];
+      column[r] = count ? sums_[first + r] / count : missing_;
     }
+    column += readers_;
+    slot_of_[tag] = kUnheard;
   }
-  slots_.clear();
-  cells_.clear();
+  heard_.clear();
+  sums_.clear();
+  counts_.clear();
   return w;
 }
 
@@ -49,8 +60,12 @@ std::vector<WindowSignals> window_signals(const std::vector<Reading>& readings,
   std::vector<WindowSignals> out;
   if (out_of_range) *out_of_range = 0;
   if (readings.empty()) return out;
+  // Every tag index of the file, so that the accumulator never regrows.
+  std::uint32_t tag_limit = 0;
+  for (const auto& r : readings) tag_limit = std::max(tag_limit, r.tag + 1);
+  SignalAccumulator acc(reader_count, missing_value);
+  acc.reserve(tag_limit);
   if (!window_s) {
-    SignalAccumulator acc(reader_count, missing_value);
     double earliest = readings.front().time_s;
     for (const auto& r : readings) {
       acc.add(r.tag, r.reader, r.value);
@@ -60,17 +75,37 @@ std::vector<WindowSignals> window_signals(const std::vector<Reading>& readings,
     return out;
   }
   const double w = *window_s;
-  // Bucket reading indices by window number; readings need not be sorted.
-  std::map<std::int64_t, std::vector<std::size_t>> buckets;
   std::size_t rejected = 0;
-  for (std::size_t i = 0; i < readings.size(); ++i) {
-    if (const auto j = window_index(readings[i].time_s, w))
-      buckets[*j].push_back(i);
-    else
+  // Files mostly come in time order: then each window is a run of rows and
+  // is summed as it is read, without bucketing.
+  bool in_order = true;
+  std::int64_t last = std::numeric_limits<std::int64_t>::min();
+  for (const auto& r : readings) {
+    if (const auto j = window_index(r.time_s, w)) {
+      in_order = in_order && *j >= last;
+      last = *j;
+    } else {
       ++rejected;
+    }
   }
   if (out_of_range) *out_of_range = rejected;
-  SignalAccumulator acc(reader_count, missing_value);
+  if (in_order) {
+    std::optional<std::int64_t> current;
+    for (const auto& r : readings) {
+      const auto j = window_index(r.time_s, w);
+      if (!j) continue;
+      if (current && *j != *current)
+        out.push_back(acc.take(*current, static_cast<double>(*current) * w));
+      current = j;
+      acc.add(r.tag, r.reader, r.value);
+    }
+    if (current) out.push_back(acc.take(*current, static_cast<double>(*current) * w));
+    return out;
+  }
+  // Otherwise bucket reading indices by window number.
+  std::map<std::int64_t, std::vector<std::size_t>> buckets;
+  for (std::size_t i = 0; i < readings.size(); ++i)
+    if (const auto j = window_index(readings[i].time_s, w)) buckets[*j].push_back(i);
   for (const auto& [j, rows] : buckets) {
     for (auto i : rows) acc.add(readings[i].tag, readings[i].reader, readings[i].value);
     out.push_back(acc.take(j, static_cast<double>(j) * w));

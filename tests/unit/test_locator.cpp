@@ -6,6 +6,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <map>
 #include <numeric>
 #include <random>
 
@@ -221,6 +222,98 @@ TEST(Offline, WindowIndexIsCheckedAtTheLimits) {
   EXPECT_EQ(window_index(1e300, 1e-300), std::nullopt);  // the quotient overflows to inf
   EXPECT_EQ(window_index(std::nan(""), 1.0), std::nullopt);
   EXPECT_EQ(window_index(1e15, 3600.0), 277777777777);
+}
+
+// Window means straight from CONTRACT 5.1-5.2: per window, per tag, per
+// reader, the readings summed in file order.
+std::vector<WindowSignals> naive_windows(const std::vector<Reading>& readings, std::size_t readers,
+                                         double missing, std::optional<double> window_s) {
+  std::map<std::int64_t, std::map<std::uint32_t, std::vector<std::pair<double, int>>>> sums;
+  double earliest = INFINITY;
+  for (const auto& r : readings) {
+    std::int64_t j = 0;
+    if (window_s) {
+      const auto index = window_index(r.time_s, *window_s);
+      if (!index) continue;
+      j = *index;
+    }
+    earliest = std::min(earliest, r.time_s);
+    auto& cells = sums[j][r.tag];
+    if (cells.empty()) cells.assign(readers, {0.0, 0});
+    cells[r.reader].first += r.value;
+    ++cells[r.reader].second;
+  }
+  std::vector<WindowSignals> out;
+  for (const auto& [j, tags] : sums) {
+    WindowSignals w;
+    w.index = j;
+    w.start_s = window_s ? static_cast<double>(j) * *window_s : earliest;
+    w.vectors.resize(static_cast<Eigen::Index>(readers), static_cast<Eigen::Index>(tags.size()));
+    for (const auto& [tag, cells] : tags) {
+      const auto c = static_cast<Eigen::Index>(w.tags.size());
+      w.tags.push_back(tag);
+      for (std::size_t r = 0; r < readers; ++r)
+        w.vectors(static_cast<Eigen::Index>(r), c) =
+            cells[r].second ? cells[r].first / cells[r].second : missing;
+    }
+    out.push_back(std::move(w));
+  }
+  return out;
+}
+
+void expect_same_windows(const std::vector<WindowSignals>& got,
+                         const std::vector<WindowSignals>& want) {
+  ASSERT_EQ(got.size(), want.size());
+  for (std::size_t i = 0; i < got.size(); ++i) {
+    EXPECT_EQ(got[i].index, want[i].index);
+    EXPECT_EQ(got[i].start_s, want[i].start_s);
+    EXPECT_EQ(got[i].tags, want[i].tags);
+    ASSERT_EQ(got[i].vectors.cols(), want[i].vectors.cols());
+    // Bit for bit: the same sums in the same order.
+    EXPECT_TRUE((got[i].vectors.array() == want[i].vectors.array()).all()) << "window " << i;
+  }
+}
+
+TEST(Offline, WindowMeansEqualTheNaiveSumsInAndOutOfTimeOrder) {
+  std::mt19937 rng(7);
+  std::uniform_int_distribution<std::uint32_t> tag(0, 40), reader(0, 4);
+  std::uniform_real_distribution<double> time(-3.0, 9.0), value(-90.0, -40.0);
+  std::vector<Reading> readings;
+  for (int i = 0; i < 3000; ++i) readings.push_back({time(rng), reader(rng), tag(rng), value(rng)});
+  readings.push_back({1e300, 0, 5, -50.0});  // no window number
+  const std::size_t readers = 5;
+  for (const bool sorted : {false, true}) {
+    if (sorted)
+      std::stable_sort(readings.begin(), readings.end(),
+                       [](const Reading& a, const Reading& b) { return a.time_s < b.time_s; });
+    for (const std::optional<double> window :
+         {std::optional<double>{}, std::optional{1.0}, std::optional{0.25}, std::optional{100.0}}) {
+      SCOPED_TRACE(testing::Message() << "sorted " << sorted << " window " << window.value_or(0.0));
+      std::size_t out_of_range = 0;
+      const auto got = window_signals(readings, readers, -110.0, window, &out_of_range);
+      expect_same_windows(got, naive_windows(readings, readers, -110.0, window));
+      EXPECT_EQ(out_of_range, window ? 1u : 0u);
+    }
+  }
+}
+
+TEST(Offline, AccumulatorStartsEachWindowEmpty) {
+  SignalAccumulator acc(2, -110.0);
+  acc.add(7, 0, -50.0);
+  acc.add(3, 1, -60.0);
+  acc.add(7, 0, -52.0);
+  EXPECT_EQ(acc.tag_count(), 2u);
+  const auto first = acc.take(0, 0.0);
+  EXPECT_TRUE(acc.empty());
+  EXPECT_EQ(first.tags, (std::vector<std::uint32_t>{3, 7}));
+  EXPECT_EQ(first.vectors(0, 1), -51.0);
+  EXPECT_EQ(first.vectors(1, 1), -110.0);
+  EXPECT_EQ(first.vectors(1, 0), -60.0);
+  acc.add(7, 1, -40.0);
+  const auto second = acc.take(1, 1.0);
+  EXPECT_EQ(second.tags, (std::vector<std::uint32_t>{7}));
+  EXPECT_EQ(second.vectors(0, 0), -110.0);  // nothing left over from the first window
+  EXPECT_EQ(second.vectors(1, 0), -40.0);
 }
 
 // Straight from the contract's wording: every E, a full sort by (E, site order).

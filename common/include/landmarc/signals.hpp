@@ -20,27 +20,40 @@ struct WindowSignals {
   Eigen::MatrixXd vectors;          // readers x tags.size(): column c is tags[c]'s vector
 };
 
-// Sums of one window's readings per (tag, reader).
+// Sums of one window's readings per (tag, reader). Tag indices are dense
+// (TagTable), so a tag finds its cells through a vector indexed by tag, not a
+// hash lookup; each heard tag's cells are `reader_count` consecutive sums.
 class SignalAccumulator {
  public:
   SignalAccumulator(std::size_t reader_count, double missing_value)
       : readers_(reader_count), missing_(missing_value) {}
 
-  void add(std::uint32_t tag, std::uint32_t reader, double value);
-  bool empty() const { return slots_.empty(); }
-  std::size_t tag_count() const { return slots_.size(); }
+  // Room for tags below `tag_limit` without regrowing (capacity only: pages
+  // never written cost no memory).
+  void reserve(std::size_t tag_limit);
+  void add(std::uint32_t tag, std::uint32_t reader, double value) {
+    if (tag >= slot_of_.size()) slot_of_.resize(std::size_t{tag} + 1, kUnheard);
+    std::uint32_t& slot = slot_of_[tag];
+    if (slot == kUnheard) slot = open_slot(tag);
+    const std::size_t cell = std::size_t{slot} * readers_ + reader;
+    sums_[cell] += value;
+    ++counts_[cell];
+  }
+  bool empty() const { return heard_.empty(); }
+  std::size_t tag_count() const { return heard_.size(); }
   // The window's mean vectors; leaves the accumulator empty.
   WindowSignals take(std::int64_t index, double start_s);
 
  private:
-  struct Cell {
-    double sum = 0;
-    std::uint32_t count = 0;
-  };
+  static constexpr std::uint32_t kUnheard = 0xFFFFFFFFu;
+  std::uint32_t open_slot(std::uint32_t tag);
+
   std::size_t readers_;
   double missing_;
-  std::unordered_map<std::uint32_t, std::size_t> slots_;  // tag -> first cell
-  std::vector<Cell> cells_;
+  std::vector<std::uint32_t> slot_of_;  // tag -> slot, kUnheard when not heard
+  std::vector<std::uint32_t> heard_;    // slot -> tag, in the order first heard
+  std::vector<double> sums_;            // slot * readers + reader
+  std::vector<std::uint32_t> counts_;
 };
 
 // Largest |window number| accepted: up to 2^53 every window number and its
