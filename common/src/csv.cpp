@@ -8,6 +8,10 @@
 #include <cmath>
 #include <cstring>
 #include <fstream>
+#include <unordered_map>
+
+#include <fcntl.h>
+#include <unistd.h>
 
 #include "landmarc/input_limits.hpp"
 #include "landmarc/line_reader.hpp"
@@ -92,25 +96,38 @@ class Header {
   std::vector<std::size_t> columns_;
 };
 
-// Counts a rejected row and logs the first few of each file with file:line.
+// A rejected row as the log names it.
+struct KeptReject {
+  std::size_t line;
+  RejectReason reason;
+  std::string detail;
+};
+
+// Counts rejected rows and keeps the first few to be logged with file:line
+// once the file has been read (so that a file read in several parts logs
+// the same rows as one read from start to end).
 class RejectLog {
  public:
-  RejectLog(const std::filesystem::path& path, RejectCounts& counts)
-      : path_(path), counts_(counts) {}
+  explicit RejectLog(RejectCounts& counts) : counts_(counts) {}
   void reject(std::size_t line, RejectReason reason, std::string_view detail = {}) {
     counts_.add(reason);
-    if (counts_.total() <= kLoggedRejects)
-      spdlog::warn("{}:{}: row skipped: {}{}{}", path_.string(), line, to_string(reason),
-                   detail.empty() ? "" : ": ", escape_for_log(detail));
+    if (kept_.size() < kLoggedRejects) kept_.push_back({line, reason, std::string(detail)});
   }
-  void finish() const {
-    if (counts_.total() > 0) spdlog::warn("{}: {}", path_.string(), counts_.summary());
-  }
+  const std::vector<KeptReject>& kept() const { return kept_; }
 
  private:
-  const std::filesystem::path& path_;
   RejectCounts& counts_;
+  std::vector<KeptReject> kept_;
 };
+
+void log_rejects(const std::filesystem::path& path, const std::vector<KeptReject>& kept,
+                 const RejectCounts& counts) {
+  for (std::size_t i = 0; i < kept.size() && i < kLoggedRejects; ++i)
+    spdlog::warn("{}:{}: row skipped: {}{}{}", path.string(), kept[i].line,
+                 to_string(kept[i].reason), kept[i].detail.empty() ? "" : ": ",
+                 escape_for_log(kept[i].detail));
+  if (counts.total() > 0) spdlog::warn("{}: {}", path.string(), counts.summary());
+}
 
 // Iterates the data rows of a CSV file, skipping blank and over-long lines.
 template <typename RowFn>
@@ -134,7 +151,110 @@ void for_each_row(LineReader& reader, const Header& header, RejectLog& log, RowF
     }
     fn(fields, reader.line_number());
   }
-  log.finish();
+}
+
+// The same, then the rejects logged.
+template <typename RowFn>
+void for_each_row(LineReader& reader, const std::filesystem::path& path, const Header& header,
+                  RejectCounts& counts, RowFn&& fn) {
+  RejectLog log(counts);
+  for_each_row(reader, header, log, [&](const auto& f, std::size_t line) { fn(f, line, log); });
+  log_rejects(path, log.kept(), counts);
+}
+
+struct IdHash {
+  using is_transparent = void;
+  std::size_t operator()(std::string_view s) const { return std::hash<std::string_view>{}(s); }
+};
+
+// The rows of one run of lines of a readings file. Tags come from the table
+// (read only, so that several runs share it) or, when not in it, are
+// numbered on from its size in the order first seen here.
+struct ReadingsPart {
+  std::vector<Reading> readings;
+  RejectCounts rejected;
+  std::vector<KeptReject> kept;
+  std::vector<std::string> new_tags;
+  std::size_t lines = 0;  // lines read, for the line numbers of the next part
+};
+
+void parse_readings(LineReader& reader, const Header& header, const Site& site,
+                    const TagTable& tags, std::size_t reserve, ReadingsPart& out) {
+  out.readings.reserve(reserve);
+  RejectLog log(out.rejected);
+  const ValueRange range = physical_range(site.signal);
+  const auto first_new = static_cast<std::uint32_t>(tags.size());
+  std::unordered_map<std::string, std::uint32_t, IdHash, std::equal_to<>> new_index;
+  // Consecutive rows mostly repeat a tag (one tag heard by every reader), so
+  // the last id's index is kept to skip the hash lookup.
+  std::string last_tag;
+  std::uint32_t last_tag_index = 0;
+  bool have_last_tag = false;
+  std::size_t next_reader = 0;
+  for_each_row(reader, header, log, [&](const auto& f, std::size_t line) {
+    auto time = parse_finite(f[header[0]]);
+    if (!time) return log.reject(line, RejectReason::BadTime, f[header[0]]);
+    // Files list the readers in a cycle, so the reader after the last one is
+    // tried before the hash lookup.
+    const std::string_view reader_id = f[header[1]];
+    std::optional<std::uint32_t> reader_index;
+    if (next_reader < site.readers.size() && site.readers[next_reader].id == reader_id)
+      reader_index = static_cast<std::uint32_t>(next_reader);
+    else
+      reader_index = site.reader_index(reader_id);
+    if (!reader_index) return log.reject(line, RejectReason::UnknownReader, reader_id);
+    next_reader = *reader_index + 1 == site.readers.size() ? 0 : *reader_index + 1;
+    const std::string_view tag_id = f[header[2]];
+    if (tag_id.empty()) return log.reject(line, RejectReason::EmptyId, "tag_id");
+    auto value = parse_finite(f[header[3]]);
+    if (!value) return log.reject(line, RejectReason::BadValue, f[header[3]]);
+    if (!range.contains(*value)) return log.reject(line, RejectReason::OutOfRange, f[header[3]]);
+    if (!have_last_tag || tag_id != last_tag) {
+      last_tag.assign(tag_id);
+      if (const auto known = tags.find(tag_id)) {
+        last_tag_index = *known;
+      } else {
+        const auto next = first_new + static_cast<std::uint32_t>(out.new_tags.size());
+        const auto [it, inserted] = new_index.try_emplace(last_tag, next);
+        if (inserted) out.new_tags.push_back(last_tag);
+        last_tag_index = it->second;
+      }
+      have_last_tag = true;
+    }
+    out.readings.push_back({*time, *reader_index, last_tag_index, *value});
+  });
+  out.kept = log.kept();
+  out.lines = reader.line_number();
+}
+
+constexpr std::size_t kMaxReserve = std::size_t{1} << 25;
+
+// Offsets that cut [begin, size) into about `parts` runs of whole lines: each
+// cut is just after a line break (the last run ends at the end of the file,
+// wherever that is by the time it is read).
+std::vector<std::size_t> line_cuts(const std::filesystem::path& path, std::size_t begin,
+                                   std::size_t size, std::size_t parts) {
+  std::vector<std::size_t> cuts{begin};
+  const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
+  if (fd < 0) return cuts;
+  char buf[4096];
+  for (std::size_t i = 1; i < parts; ++i) {
+    std::size_t at = std::max(cuts.back(), begin + (size - begin) / parts * i);
+    // The cut follows the first line break at or after byte at - 1.
+    if (at > begin) --at;
+    std::size_t cut = SIZE_MAX;
+    while (cut == SIZE_MAX) {
+      const ssize_t n = ::pread(fd, buf, sizeof buf, static_cast<off_t>(at));
+      if (n <= 0) break;
+      if (const void* nl = std::memchr(buf, '\n', static_cast<std::size_t>(n)))
+        cut = at + static_cast<std::size_t>(static_cast<const char*>(nl) - buf) + 1;
+      at += static_cast<std::size_t>(n);
+    }
+    if (cut == SIZE_MAX || cut >= size) break;
+    if (cut > cuts.back()) cuts.push_back(cut);
+  }
+  ::close(fd);
+  return cuts;
 }
 
 }  // namespace
@@ -194,46 +314,77 @@ std::optional<double> parse_finite(std::string_view text) {
 }
 
 ReadingsFile read_readings(const std::filesystem::path& path, const Site& site, TagTable& tags) {
+  return read_readings(path, site, tags, nullptr);
+}
+
+ReadingsFile read_readings(const std::filesystem::path& path, const Site& site, TagTable& tags,
+                           WorkerPool* pool, std::size_t min_part_bytes) {
   LineReader reader(path);
   Header header(reader, path, {"time_s", "reader_id", "tag_id", "value"});
+  const std::size_t size = reader.size_hint();  // 0 for a pipe: read in one part
+  const std::size_t data = reader.offset() < size ? size - reader.offset() : 0;
+  std::size_t parts = 1;
+  if (pool != nullptr && pool->size() > 1 && data > 0)
+    // A few parts per thread, so that a core another process holds slows
+    // the read down by less than its share.
+    parts = std::clamp<std::size_t>(data / std::max<std::size_t>(min_part_bytes, 1), 1,
+                                    4 * std::size_t{pool->size()});
+  // A row takes at least 8 bytes ("0,R,T,1\n"), so the first part's vector,
+  // which gets the others' rows appended, never regrows; the pages of
+  // capacity a file does not use are never touched, so they cost address
+  // space, not memory.
+  const std::size_t whole = std::min<std::size_t>(size / 8 + 1, kMaxReserve);
+  std::vector<ReadingsPart> part;
+  std::size_t first_line = 0;  // of the first part, counted from the top of the file
+  if (parts > 1) {
+    const auto cuts = line_cuts(path, reader.offset(), size, parts);
+    part.resize(cuts.size());
+    first_line = reader.line_number();
+    spdlog::debug("{}: read in {} parts on {} threads", path.string(), cuts.size(), pool->size());
+    pool->parallel_for(cuts.size(), [&](std::size_t i) {
+      const bool last = i + 1 == cuts.size();
+      LineReader range(path, cuts[i], last ? SIZE_MAX : cuts[i + 1]);
+      const std::size_t bytes = last ? size - cuts[i] : cuts[i + 1] - cuts[i];
+      parse_readings(range, header, site, tags,
+                     i == 0 ? whole : std::min(bytes / 8 + 1, kMaxReserve), part[i]);
+    });
+  } else {
+    part.resize(1);
+    parse_readings(reader, header, site, tags, whole, part[0]);
+  }
+
+  // Parts in file order: tags first seen in a part take the next indices
+  // unless an earlier part saw them, as one read from start to end numbers
+  // them; line numbers run on from the part before.
   ReadingsFile out;
-  // A row takes at least 8 bytes ("0,R,T,1\n"), so this never regrows; the
-  // pages of capacity a file does not use are never touched, so they cost
-  // address space, not memory.
-  out.readings.reserve(std::min<std::size_t>(reader.size_hint() / 8 + 1, std::size_t{1} << 25));
-  RejectLog log(path, out.rejected);
-  const ValueRange range = physical_range(site.signal);
-  // Consecutive rows mostly repeat a tag (one tag heard by every reader), so
-  // the last id's index is kept to skip the hash lookup.
-  std::string last_tag;
-  std::uint32_t last_tag_index = 0;
-  bool have_last_tag = false;
-  std::size_t next_reader = 0;
-  for_each_row(reader, header, log, [&](const auto& f, std::size_t line) {
-    auto time = parse_finite(f[header[0]]);
-    if (!time) return log.reject(line, RejectReason::BadTime, f[header[0]]);
-    // Files list the readers in a cycle, so the reader after the last one is
-    // tried before the hash lookup.
-    const std::string_view reader_id = f[header[1]];
-    std::optional<std::uint32_t> reader_index;
-    if (next_reader < site.readers.size() && site.readers[next_reader].id == reader_id)
-      reader_index = static_cast<std::uint32_t>(next_reader);
-    else
-      reader_index = site.reader_index(reader_id);
-    if (!reader_index) return log.reject(line, RejectReason::UnknownReader, reader_id);
-    next_reader = *reader_index + 1 == site.readers.size() ? 0 : *reader_index + 1;
-    const std::string_view tag_id = f[header[2]];
-    if (tag_id.empty()) return log.reject(line, RejectReason::EmptyId, "tag_id");
-    auto value = parse_finite(f[header[3]]);
-    if (!value) return log.reject(line, RejectReason::BadValue, f[header[3]]);
-    if (!range.contains(*value)) return log.reject(line, RejectReason::OutOfRange, f[header[3]]);
-    if (!have_last_tag || tag_id != last_tag) {
-      last_tag.assign(tag_id);
-      last_tag_index = tags.intern(tag_id);
-      have_last_tag = true;
+  std::vector<KeptReject> kept;
+  const auto first_new = static_cast<std::uint32_t>(tags.size());
+  std::vector<std::uint32_t> index_of_new;
+  for (std::size_t i = 0; i < part.size(); ++i) {
+    auto& p = part[i];
+    index_of_new.clear();
+    bool renumbered = false;
+    for (std::size_t t = 0; t < p.new_tags.size(); ++t) {
+      index_of_new.push_back(tags.intern(p.new_tags[t]));
+      renumbered = renumbered || index_of_new.back() != first_new + t;
     }
-    out.readings.push_back({*time, *reader_index, last_tag_index, *value});
-  });
+    if (renumbered)
+      for (auto& r : p.readings)
+        if (r.tag >= first_new) r.tag = index_of_new[r.tag - first_new];
+    if (i == 0)
+      out.readings = std::move(p.readings);
+    else
+      out.readings.insert(out.readings.end(), p.readings.begin(), p.readings.end());
+    p.readings = {};
+    for (std::size_t r = 0; r < out.rejected.by_reason.size(); ++r)
+      out.rejected.by_reason[r] += p.rejected.by_reason[r];
+    for (auto& k : p.kept) {
+      k.line += first_line;
+      kept.push_back(std::move(k));
+    }
+    first_line += p.lines;
+  }
+  log_rejects(path, kept, out.rejected);
   return out;
 }
 
@@ -241,8 +392,7 @@ TruthFile read_truth(const std::filesystem::path& path) {
   LineReader reader(path);
   Header header(reader, path, {"time_s", "tag_id", "x", "y"}, {"z"});
   TruthFile out;
-  RejectLog log(path, out.rejected);
-  for_each_row(reader, header, log, [&](const auto& f, std::size_t line) {
+  for_each_row(reader, path, header, out.rejected, [&](const auto& f, std::size_t line, auto& log) {
     auto time = parse_finite(f[header[0]]);
     if (!time) return log.reject(line, RejectReason::BadTime, f[header[0]]);
     if (f[header[1]].empty()) return log.reject(line, RejectReason::EmptyId, "tag_id");
@@ -264,8 +414,7 @@ EstimatesFile read_estimates(const std::filesystem::path& path) {
   LineReader reader(path);
   Header header(reader, path, {"window_start_s", "tag_id", "x", "y", "z", "neighbors"});
   EstimatesFile out;
-  RejectLog log(path, out.rejected);
-  for_each_row(reader, header, log, [&](const auto& f, std::size_t line) {
+  for_each_row(reader, path, header, out.rejected, [&](const auto& f, std::size_t line, auto& log) {
     auto t = parse_finite(f[header[0]]);
     if (!t) return log.reject(line, RejectReason::BadTime, f[header[0]]);
     auto x = parse_finite(f[header[2]]);

@@ -5,6 +5,7 @@
 #include <sys/stat.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <cerrno>
 #include <cstring>
 #include <stdexcept>
@@ -31,6 +32,14 @@ LineReader::LineReader(const std::filesystem::path& path, std::size_t max_line)
   buffer_ = std::make_unique_for_overwrite<char[]>(capacity_);
 }
 
+LineReader::LineReader(const std::filesystem::path& path, std::size_t begin, std::size_t end,
+                       std::size_t max_line)
+    : LineReader(path, max_line) {
+  ranged_ = true;
+  read_pos_ = begin;
+  limit_ = std::max(begin, end);
+}
+
 LineReader::~LineReader() {
   if (fd_ >= 0) ::close(fd_);
 }
@@ -43,9 +52,14 @@ bool LineReader::refill() {
     begin_ = 0;
   }
   while (end_ < capacity_) {
-    const ssize_t n = ::read(fd_, buffer_.get() + end_, capacity_ - end_);
+    const std::size_t want = std::min(capacity_ - end_, limit_ - read_pos_);
+    const ssize_t n = want == 0 ? 0
+                      : ranged_
+                          ? ::pread(fd_, buffer_.get() + end_, want, static_cast<off_t>(read_pos_))
+                          : ::read(fd_, buffer_.get() + end_, want);
     if (n > 0) {
       end_ += static_cast<std::size_t>(n);
+      read_pos_ += static_cast<std::size_t>(n);
       return true;
     }
     if (n == 0) {

@@ -2,14 +2,17 @@
 #include <gtest/gtest.h>
 
 #include <charconv>
+#include <fstream>
 #include <random>
 #include <sstream>
 
+#include <fmt/format.h>
 #include <spdlog/sinks/ostream_sink.h>
 #include <spdlog/spdlog.h>
 
 #include "landmarc/csv.hpp"
 #include "landmarc/line_reader.hpp"
+#include "landmarc/worker_pool.hpp"
 #include "temp_dir.hpp"
 
 namespace landmarc {
@@ -192,6 +195,122 @@ TEST(Readings, LoggedIdsAreEscaped) {
   const std::string log = text.str();
   EXPECT_EQ(log.find('\x1b'), std::string::npos) << log;
   EXPECT_NE(log.find("R\\x1b[2J"), std::string::npos) << log;
+}
+
+// Everything read_readings logs at warning level and above, one line per
+// message, and (when asked) the debug lines too.
+struct CapturedRead {
+  ReadingsFile file;
+  std::string warnings, debug;
+};
+
+CapturedRead read_capturing(const std::filesystem::path& path, const Site& site, TagTable& tags,
+                            WorkerPool* pool, std::size_t min_part_bytes) {
+  std::ostringstream text;
+  auto sink = std::make_shared<spdlog::sinks::ostream_sink_mt>(text);
+  sink->set_pattern("%l %v");
+  auto previous = spdlog::default_logger();
+  auto logger = std::make_shared<spdlog::logger>("csv-test", sink);
+  logger->set_level(spdlog::level::debug);
+  spdlog::set_default_logger(logger);
+  CapturedRead out;
+  try {
+    out.file = pool ? read_readings(path, site, tags, pool, min_part_bytes)
+                    : read_readings(path, site, tags);
+  } catch (...) {
+    spdlog::set_default_logger(previous);
+    throw;
+  }
+  spdlog::set_default_logger(previous);
+  std::istringstream lines(text.str());
+  for (std::string line; std::getline(lines, line);)
+    (line.starts_with("debug ") ? out.debug : out.warnings) += line + "\n";
+  return out;
+}
+
+// A file with every kind of bad row scattered through it, tags the site does
+// not list first seen at many places, blank lines, CR LF and LF mixed, a
+// byte order mark and no line break after the last row.
+std::string messy_readings(std::uint32_t seed, std::size_t rows) {
+  std::mt19937 rng(seed);
+  std::string text = "\xEF\xBB\xBFtime_s,reader_id,tag_id,value\r\n";
+  const char* bad[] = {"0,R9,A,3", "0,R1,A,loud",  "noon,R1,A,3", "0,R1,A",
+                       "0,R1,,3",  "0,R1,A,1e308", "0,R1,A,nan",  ""};
+  for (std::size_t i = 0; i < rows; ++i) {
+    const auto roll = rng() % 20;
+    if (roll == 0) {
+      text += bad[rng() % std::size(bad)];
+    } else if (roll == 1) {
+      text += std::string(LineReader::kDefaultMaxLine + rng() % 100, 'L');  // too long
+    } else {
+      const auto tag = rng() % 3 == 0 ? fmt::format("N{}", rng() % 60) : (rng() % 2 ? "A" : "T");
+      text += fmt::format("{}.{},R{},{},-{}.{}", i / 10, rng() % 10, 1 + rng() % 2, tag,
+                          40 + rng() % 50, rng() % 10);
+    }
+    text += rng() % 3 == 0 ? "\r\n" : "\n";
+  }
+  text += "9.5,R2,LAST,-60";  // no line break
+  return text;
+}
+
+TEST(Readings, ReadInPartsEqualsOneReadFromStartToEnd) {
+  TempDir dir;
+  const Site site = two_reader_site();
+  WorkerPool pool(3);
+  for (const std::uint32_t seed : {1u, 2u, 3u}) {
+    const auto path = dir.write(fmt::format("r{}.csv", seed), messy_readings(seed, 400));
+    TagTable one_tags(site);
+    const auto one = read_capturing(path, site, one_tags, nullptr, 0);
+    ASSERT_GT(one.file.rejected.total(), 10u);
+    ASSERT_GT(one_tags.size(), 20u);
+    // Parts as small as can be, small, and about half the file.
+    const std::size_t half = std::filesystem::file_size(path) / 3;
+    for (const std::size_t part_bytes : {std::size_t{1}, std::size_t{700}, half}) {
+      SCOPED_TRACE(::testing::Message() << "seed " << seed << ", parts of " << part_bytes << " B");
+      TagTable tags(site);
+      const auto parts = read_capturing(path, site, tags, &pool, part_bytes);
+      // It was read in several parts (the file holds over a megabyte).
+      EXPECT_NE(parts.debug.find("read in "), std::string::npos) << parts.debug;
+      EXPECT_EQ(parts.debug.find("read in 1 parts"), std::string::npos) << parts.debug;
+      ASSERT_EQ(parts.file.readings.size(), one.file.readings.size());
+      for (std::size_t i = 0; i < one.file.readings.size(); ++i) {
+        const auto &a = parts.file.readings[i], &b = one.file.readings[i];
+        ASSERT_TRUE(a.time_s == b.time_s && a.reader == b.reader && a.tag == b.tag &&
+                    a.value == b.value)
+            << "row " << i;
+      }
+      EXPECT_EQ(parts.file.rejected.by_reason, one.file.rejected.by_reason);
+      ASSERT_EQ(tags.size(), one_tags.size());
+      for (std::uint32_t t = 0; t < tags.size(); ++t) EXPECT_EQ(tags.id(t), one_tags.id(t));
+      // The same first rejects with the same file:line, and the same summary.
+      EXPECT_EQ(parts.warnings, one.warnings);
+    }
+    EXPECT_EQ(one_tags.id(one.file.readings.back().tag), "LAST");
+  }
+}
+
+TEST(Readings, RejectsLoggedFromALaterPartNameTheirLine) {
+  TempDir dir;
+  const Site site = two_reader_site();
+  std::string text = "time_s,reader_id,tag_id,value\n";
+  for (int i = 0; i < 2000; ++i) text += "0,R1,A,-50\n";
+  text += "0,R7,A,-50\r\n";  // line 2002
+  for (int i = 0; i < 2000; ++i) text += "0,R2,T,-50\n";
+  text += "0,R1,A,-500";  // line 4003, no line break
+  const auto path = dir.write("r.csv", text);
+  WorkerPool pool(2);
+  TagTable tags(site);
+  const auto got = read_capturing(path, site, tags, &pool, 1000);
+  EXPECT_NE(got.debug.find("read in 8 parts"), std::string::npos) << got.debug;
+  EXPECT_EQ(got.file.readings.size(), 4000u);
+  EXPECT_NE(got.warnings.find("r.csv:2002: row skipped: unknown reader: R7"), std::string::npos)
+      << got.warnings;
+  EXPECT_NE(got.warnings.find("r.csv:4003: row skipped: value out of range: -500"),
+            std::string::npos)
+      << got.warnings;
+  EXPECT_NE(got.warnings.find("2 rows skipped (1 unknown reader, 1 value out of range)"),
+            std::string::npos)
+      << got.warnings;
 }
 
 TEST(Readings, DirectoryIsNamedAsSuch) {

@@ -42,7 +42,8 @@ Action add_evaluate_command(CLI::App& root) {
     const auto names = parse_algorithm_list(o->algorithm.empty() ? site.algorithm : o->algorithm);
     const std::vector<int> ks = o->k.empty() ? std::vector<int>{site.k} : parse_k_list(o->k);
     TagTable tags(site);
-    auto file = read_readings(o->readings, site, tags);
+    WorkerPool pool(o->threads);
+    auto file = read_readings(o->readings, site, tags, &pool);
     auto truth = read_truth(o->truth);
     std::size_t out_of_range = 0;
     const auto windows = window_signals(file.readings, site.reader_count(), site.missing_value,
@@ -50,7 +51,6 @@ Action add_evaluate_command(CLI::App& root) {
     if (out_of_range)
       spdlog::warn("{} readings skipped: time_s / window beyond +-2^53 windows (out of range)",
                    out_of_range);
-    WorkerPool pool(o->threads);
 
     const bool several = names.size() > 1;
     struct Row {

@@ -1,5 +1,7 @@
 #include <spdlog/spdlog.h>
 
+#include <chrono>
+
 #include "commands.hpp"
 #include "landmarc/algorithms/offline_locate.hpp"
 #include "landmarc/output_file.hpp"
@@ -28,8 +30,17 @@ Action add_locate_command(CLI::App& root) {
       ->check(CLI::Range(0u, 1024u));
 
   return [o] {
+    // Each stage's wall time, at debug level: where a long run goes.
+    auto mark = std::chrono::steady_clock::now();
+    auto stage = [&mark](std::string_view what) {
+      const auto now = std::chrono::steady_clock::now();
+      spdlog::debug("locate: {} in {:.3f} s", what,
+                    std::chrono::duration<double>(now - mark).count());
+      mark = now;
+    };
     const auto window = checked_window(o->window);
     Site site = load_site(o->site);
+    stage("site loaded");
     if (o->algorithm.empty()) o->algorithm = site.algorithm;
     check_algorithm(o->algorithm);
     int k = site.k;
@@ -39,8 +50,9 @@ Action add_locate_command(CLI::App& root) {
       k = ks.front();
     }
     TagTable tags(site);
-    auto file = read_readings(o->readings, site, tags);
     WorkerPool pool(o->threads);
+    auto file = read_readings(o->readings, site, tags, &pool);
+    stage("readings parsed");
     auto locator = algorithms::make_locator(o->algorithm, {k, &site, &pool});
     std::size_t out_of_range = 0;
     auto windows = window_signals(file.readings, site.reader_count(), site.missing_value, window,
@@ -48,11 +60,14 @@ Action add_locate_command(CLI::App& root) {
     if (out_of_range)
       spdlog::warn("{} readings skipped: time_s / window beyond +-2^53 windows (out of range)",
                    out_of_range);
+    stage("signal vectors built");
     auto estimates = algorithms::locate_windows(windows, site, tags, *locator).estimates;
+    stage("tags located");
     OutputFile out(o->out);
     out.write(estimates_header() + '\n');
     for (const auto& e : estimates) out.write(format_estimate_row(e) + '\n');
     out.finish();
+    stage("estimates written");
     spdlog::info("{}: {} readings used, {} skipped; {} estimates written to {}", o->readings,
                  file.readings.size(), file.rejected.total(), estimates.size(), o->out);
     return kExitOk;

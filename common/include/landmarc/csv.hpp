@@ -16,6 +16,7 @@
 
 #include "landmarc/site.hpp"
 #include "landmarc/tag_table.hpp"
+#include "landmarc/worker_pool.hpp"
 
 namespace landmarc {
 
@@ -63,6 +64,11 @@ std::optional<double> parse_finite(std::string_view text);
 std::string_view trim(std::string_view s);
 
 ReadingsFile read_readings(const std::filesystem::path& path, const Site& site, TagTable& tags);
+// The same, a regular file read in parts of at least `min_part_bytes` on the
+// pool's threads: the same rows, tag numbers, counts and logged rejects as
+// the one-thread read.
+ReadingsFile read_readings(const std::filesystem::path& path, const Site& site, TagTable& tags,
+                           WorkerPool* pool, std::size_t min_part_bytes = std::size_t{1} << 20);
 
 struct TruthRow {
   double time_s;

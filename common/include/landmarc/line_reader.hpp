@@ -5,6 +5,7 @@
 // reader of millions of rows allocates nothing per row.
 
 #include <cstddef>
+#include <cstdint>
 #include <filesystem>
 #include <memory>
 #include <string>
@@ -22,6 +23,11 @@ class LineReader {
   // Throws std::runtime_error naming the file when it cannot be opened or is
   // a directory.
   explicit LineReader(const std::filesystem::path& path, std::size_t max_line = kDefaultMaxLine);
+  // Only the bytes [begin, end) of a regular file, `begin` the start of a
+  // line: one of several readers sharing a file. line_number() counts from
+  // the range's first line.
+  LineReader(const std::filesystem::path& path, std::size_t begin, std::size_t end,
+             std::size_t max_line = kDefaultMaxLine);
   ~LineReader();
   LineReader(const LineReader&) = delete;
   LineReader& operator=(const LineReader&) = delete;
@@ -40,6 +46,9 @@ class LineReader {
   // Size of the file when it was opened (0 for a pipe or a device).
   std::size_t size_hint() const { return size_hint_; }
 
+  // Byte offset in the file of the first line not yet returned.
+  std::size_t offset() const { return read_pos_ - (end_ - begin_); }
+
  private:
   // Moves the unread bytes to the front and reads more after them; false at
   // the end of the file.
@@ -56,6 +65,9 @@ class LineReader {
   bool eof_ = false;
   std::size_t line_number_ = 0;
   std::size_t size_hint_ = 0;
+  std::size_t read_pos_ = 0;      // file offset of the next byte to read
+  std::size_t limit_ = SIZE_MAX;  // file offset where the range ends
+  bool ranged_ = false;           // reads with pread from read_pos_
 };
 
 }  // namespace landmarc
