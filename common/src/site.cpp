@@ -11,6 +11,7 @@
 
 #include <cmath>
 #include <fstream>
+#include <future>
 #include <sstream>
 #include <unordered_set>
 
@@ -28,64 +29,106 @@ std::optional<std::uint32_t> find(const auto& lookup, std::string_view id) {
   return it->second;
 }
 
+// A field's name for messages ("reference_tags[12].position.x"), put
+// together only when a message needs it: validating 100,000 tags builds none.
+class FieldName {
+ public:
+  FieldName(const char* name) : text_(name) {}
+  FieldName(const std::string& name) : text_(name) {}
+  FieldName(std::string_view list, std::size_t index) : text_(list), index_(index) {}
+  FieldName(const FieldName& parent, std::string_view member) : parent_(&parent), text_(member) {}
+  FieldName(const FieldName& parent, std::string_view member, std::size_t index)
+      : parent_(&parent), text_(member), index_(index) {}
+
+  std::string str() const {
+    std::string out = parent_ ? parent_->str() + "." : std::string();
+    out += text_;
+    if (index_) out += fmt::format("[{}]", *index_);
+    return out;
+  }
+
+ private:
+  const FieldName* parent_ = nullptr;
+  std::string_view text_;
+  std::optional<std::size_t> index_;
+};
+
+// Where an id was given: "readers[3].id", or "reference_grid[7]" without a
+// member; kept for every id to name the first use of a duplicate.
+struct IdField {
+  std::string_view list;
+  std::size_t index;
+  std::string_view member;
+  std::string str() const {
+    return member.empty() ? fmt::format("{}[{}]", list, index)
+                          : fmt::format("{}[{}].{}", list, index, member);
+  }
+};
+
 class Validator {
  public:
   explicit Validator(std::string_view source) : source_(source) {}
 
-  [[noreturn]] void fail(std::string_view field, std::string_view message) const {
-    throw SiteError(fmt::format("{}: {}: {}", source_, field, message));
+  [[noreturn]] void fail(const FieldName& field, std::string_view message) const {
+    throw SiteError(fmt::format("{}: {}: {}", source_, field.str(), message));
   }
 
-  void finite(double v, const std::string& field) const {
+  void finite(double v, const FieldName& field) const {
     if (!std::isfinite(v)) fail(field, fmt::format("must be a finite number, got {}", v));
   }
 
-  Vec3 position(const config::Position& p, const std::string& field) const {
-    finite(p.x(), field + ".x");
-    finite(p.y(), field + ".y");
-    finite(p.z(), field + ".z");
+  Vec3 position(const config::Position& p, const FieldName& field) const {
+    finite(p.x(), FieldName(field, "x"));
+    finite(p.y(), FieldName(field, "y"));
+    finite(p.z(), FieldName(field, "z"));
     return {p.x(), p.y(), p.z()};
   }
 
-  void id(const std::string& value, const std::string& field) {
-    if (value.empty()) fail(field, "id must not be empty");
-    if (value.size() > 64) fail(field, "id longer than 64 characters");
+  void reserve_ids(std::size_t n) { ids_.reserve(n); }
+
+  void id(const std::string& value, const IdField& where) {
+    if (value.empty()) fail(where.str(), "id must not be empty");
+    if (value.size() > 64) fail(where.str(), "id longer than 64 characters");
     if (value.find_first_of(",;\n\r\"") != std::string::npos)
-      fail(field,
+      fail(where.str(),
            fmt::format("id '{}' contains one of , ; \" or a line break", escape_for_log(value)));
     // A NUL or an escape sequence would end or rewrite the id in C strings,
     // logs and terminals; an id of spaces only is invisible in every table.
     for (unsigned char c : value)
       if (c < 0x20 || c == 0x7f)
-        fail(field, fmt::format("id '{}' contains a control character", escape_for_log(value)));
+        fail(where.str(),
+             fmt::format("id '{}' contains a control character", escape_for_log(value)));
     if (value.find_first_not_of(" \t") == std::string::npos)
-      fail(field, "id must not be only spaces");
-    auto [it, inserted] = ids_.emplace(value, field);
+      fail(where.str(), "id must not be only spaces");
+    auto [it, inserted] = ids_.emplace(value, where);
     if (!inserted)
-      fail(field, fmt::format("duplicate id '{}' (first used at {})", value, it->second));
+      fail(where.str(),
+           fmt::format("duplicate id '{}' (first used at {})", value, it->second.str()));
   }
 
  private:
   std::string source_;
-  std::unordered_map<std::string, std::string> ids_;
+  std::unordered_map<std::string, IdField> ids_;
 };
 
-TagInfo convert_tag(const config::Tag& t, const std::string& field, bool position_required,
-                    Validator& v) {
+TagInfo convert_tag(const config::Tag& t, std::string_view list, std::size_t index,
+                    bool position_required, Validator& v) {
+  const FieldName field(list, index);
   TagInfo tag;
-  v.id(t.id(), field + ".id");
+  v.id(t.id(), {list, index, "id"});
   tag.id = t.id();
   if (t.has_position()) {
-    tag.position = v.position(t.position(), field + ".position");
+    tag.position = v.position(t.position(), FieldName(field, "position"));
   } else if (position_required) {
-    v.fail(field + ".position", fmt::format("reference tag '{}' has no position", t.id()));
+    v.fail(FieldName(field, "position"), fmt::format("reference tag '{}' has no position", t.id()));
   }
   for (int i = 0; i < t.path_size(); ++i)
-    tag.path.push_back(v.position(t.path(i), fmt::format("{}.path[{}]", field, i)));
-  v.finite(t.speed_mps(), field + ".speed_mps");
-  if (t.speed_mps() < 0) v.fail(field + ".speed_mps", "must not be negative");
+    tag.path.push_back(
+        v.position(t.path(i), FieldName(field, "path", static_cast<std::size_t>(i))));
+  v.finite(t.speed_mps(), FieldName(field, "speed_mps"));
+  if (t.speed_mps() < 0) v.fail(FieldName(field, "speed_mps"), "must not be negative");
   if (!tag.path.empty() && t.speed_mps() <= 0)
-    v.fail(field + ".speed_mps", "a tag with a path needs a positive speed");
+    v.fail(FieldName(field, "speed_mps"), "a tag with a path needs a positive speed");
   tag.speed_mps = t.speed_mps();
   return tag;
 }
@@ -104,7 +147,7 @@ void expand_reference_grid(const config::ReferenceGrid& g, Site& site, Validator
       for (std::uint32_t x = 0; x < g.count_x(); ++x, ++n) {
         TagInfo tag;
         tag.id = fmt::format("{}{:0{}}", g.id_prefix(), n, width);
-        v.id(tag.id, fmt::format("{}[{}]", f, n));
+        v.id(tag.id, {"reference_grid", n, {}});
         tag.position = Vec3(origin.x() + x * spacing.x(), origin.y() + y * spacing.y(),
                             origin.z() + double(z) * spacing.z());
         site.reference_tags.push_back(std::move(tag));
@@ -132,7 +175,7 @@ void generate_tracking_tags(const config::TrackingGenerator& g, Site& site, Vali
   for (std::uint32_t i = 0; i < g.count(); ++i) {
     TagInfo tag;
     tag.id = fmt::format("{}{:0{}}", g.id_prefix(), i, width);
-    v.id(tag.id, fmt::format("{}[{}]", f, i));
+    v.id(tag.id, {"tracking_generator", i, {}});
     Vec3 p;
     for (int a = 0; a < 3; ++a) p[a] = lo[a] + (hi[a] - lo[a]) * next_unit();
     tag.position = p;
@@ -291,6 +334,10 @@ void convert_zones(const config::Site& msg, Site& site, const Validator& v) {
   }
 }
 
+// Site files from this size on are checked for duplicate keys on a thread
+// of their own.
+constexpr std::size_t kConcurrentCheckBytes = 256 * 1024;
+
 }  // namespace
 
 std::string_view to_string(SignalKind kind) {
@@ -319,6 +366,15 @@ void Site::index() {
 }
 
 Site parse_site(std::string_view json, std::string_view source) {
+  // The duplicate-key check reads the text on its own, so on a big file it
+  // runs beside protobuf's parser; its verdict still comes second.
+  std::future<void> duplicates;
+  if (json.size() >= kConcurrentCheckBytes) try {
+      duplicates =
+          std::async(std::launch::async, [json, source] { reject_duplicate_keys(json, source); });
+    } catch (const std::system_error&) {
+      // No thread to be had: checked below on this one.
+    }
   config::Site msg;
   google::protobuf::util::JsonParseOptions options;
   options.ignore_unknown_fields = false;
@@ -335,9 +391,12 @@ Site parse_site(std::string_view json, std::string_view source) {
       line += c;
     }
     while (!line.empty() && (line.back() == ' ' || line.back() == '^')) line.pop_back();
-    throw SiteError(fmt::format("{}: {}", source, line));
+    throw SiteError(fmt::format("{}: {}", source, line));  // waits for the check, ignores it
   }
-  reject_duplicate_keys(json, source);
+  if (duplicates.valid())
+    duplicates.get();
+  else
+    reject_duplicate_keys(json, source);
 
   Validator v(source);
   Site site;
@@ -350,21 +409,28 @@ Site parse_site(std::string_view json, std::string_view source) {
   site.signal = msg.signal() == config::POWER_LEVEL ? SignalKind::PowerLevel : SignalKind::RssiDbm;
 
   if (msg.readers_size() == 0) v.fail("readers", "a site needs at least one reader");
+  v.reserve_ids(static_cast<std::size_t>(msg.readers_size() + msg.reference_tags_size() +
+                                         msg.tracking_tags_size()));
+  site.readers.reserve(static_cast<std::size_t>(msg.readers_size()));
   for (int i = 0; i < msg.readers_size(); ++i) {
     const auto& r = msg.readers(i);
-    const std::string field = fmt::format("readers[{}]", i);
-    v.id(r.id(), field + ".id");
+    const auto index = static_cast<std::size_t>(i);
+    v.id(r.id(), {"readers", index, "id"});
     ReaderInfo reader{r.id(), std::nullopt};
-    if (r.has_position()) reader.position = v.position(r.position(), field + ".position");
+    if (r.has_position())
+      reader.position =
+          v.position(r.position(), FieldName(FieldName("readers", index), "position"));
     site.readers.push_back(std::move(reader));
   }
+  site.reference_tags.reserve(static_cast<std::size_t>(msg.reference_tags_size()));
   for (int i = 0; i < msg.reference_tags_size(); ++i)
     site.reference_tags.push_back(
-        convert_tag(msg.reference_tags(i), fmt::format("reference_tags[{}]", i), true, v));
+        convert_tag(msg.reference_tags(i), "reference_tags", static_cast<std::size_t>(i), true, v));
   if (msg.has_reference_grid()) expand_reference_grid(msg.reference_grid(), site, v);
+  site.tracking_tags.reserve(static_cast<std::size_t>(msg.tracking_tags_size()));
   for (int i = 0; i < msg.tracking_tags_size(); ++i)
     site.tracking_tags.push_back(
-        convert_tag(msg.tracking_tags(i), fmt::format("tracking_tags[{}]", i), false, v));
+        convert_tag(msg.tracking_tags(i), "tracking_tags", static_cast<std::size_t>(i), false, v));
   if (msg.has_tracking_generator()) generate_tracking_tags(msg.tracking_generator(), site, v);
 
   const auto& loc = msg.locator();
@@ -409,9 +475,24 @@ Site load_site(const std::filesystem::path& path) {
   if (!in)
     throw SiteError(fmt::format("{}: cannot open site file: {}", path.string(),
                                 std::generic_category().message(errno)));
-  std::ostringstream text;
-  text << in.rdbuf();
-  return parse_site(text.str(), path.string());
+  // In one read where the size is known (a regular file), else streamed.
+  std::string text;
+  const auto size = std::filesystem::file_size(path, ec);
+  if (!ec && size > 0) {
+    text.resize(static_cast<std::size_t>(size));
+    in.read(text.data(), static_cast<std::streamsize>(size));
+    text.resize(static_cast<std::size_t>(in.gcount()));
+    if (in.gcount() == static_cast<std::streamsize>(size) && in.peek() != EOF) {
+      std::ostringstream rest;
+      rest << in.rdbuf();  // the file grew meanwhile
+      text += rest.str();
+    }
+  } else {
+    std::ostringstream all;
+    all << in.rdbuf();
+    text = all.str();
+  }
+  return parse_site(text, path.string());
 }
 
 }  // namespace landmarc
