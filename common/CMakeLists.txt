@@ -4,6 +4,7 @@ add_library(landmarc_core STATIC
   src/site.cpp
   src/input_limits.cpp
   src/line_reader.cpp
+  src/huge_pages.cpp
   src/worker_pool.cpp
   src/tag_table.cpp
   src/csv.cpp

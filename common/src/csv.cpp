@@ -8,11 +8,13 @@
 #include <cmath>
 #include <cstring>
 #include <fstream>
+#include <iterator>
 #include <unordered_map>
 
 #include <fcntl.h>
 #include <unistd.h>
 
+#include "landmarc/huge_pages.hpp"
 #include "landmarc/input_limits.hpp"
 #include "landmarc/line_reader.hpp"
 
@@ -181,6 +183,7 @@ struct ReadingsPart {
 void parse_readings(LineReader& reader, const Header& header, const Site& site,
                     const TagTable& tags, std::size_t reserve, ReadingsPart& out) {
   out.readings.reserve(reserve);
+  advise_huge_pages(out.readings.data(), out.readings.capacity() * sizeof(Reading));
   RejectLog log(out.rejected);
   const ValueRange range = physical_range(site.signal);
   const auto first_new = static_cast<std::uint32_t>(tags.size());
@@ -325,10 +328,10 @@ ReadingsFile read_readings(const std::filesystem::path& path, const Site& site, 
   const std::size_t data = reader.offset() < size ? size - reader.offset() : 0;
   std::size_t parts = 1;
   if (pool != nullptr && pool->size() > 1 && data > 0)
-    // A few parts per thread, so that a core another process holds slows
+    // Two parts per thread, so that a core another process holds slows
     // the read down by less than its share.
     parts = std::clamp<std::size_t>(data / std::max<std::size_t>(min_part_bytes, 1), 1,
-                                    4 * std::size_t{pool->size()});
+                                    2 * std::size_t{pool->size()});
   // A row takes at least 8 bytes ("0,R,T,1\n"), so the first part's vector,
   // which gets the others' rows appended, never regrows; the pages of
   // capacity a file does not use are never touched, so they cost address
@@ -429,7 +432,7 @@ EstimatesFile read_estimates(const std::filesystem::path& path) {
   return out;
 }
 
-std::string format_number(double v) {
+void append_number(std::string& out, double v) {
   char buf[64];
   auto [end, ec] = std::to_chars(buf, buf + sizeof buf, v);
   std::string_view text(buf, static_cast<std::size_t>(end - buf));
@@ -442,16 +445,39 @@ std::string format_number(double v) {
     leading = false;
     ++digits;
   }
-  if (digits >= 9) return std::string(text);
-  return fmt::format("{:#.9g}", v);
+  if (digits >= 9)
+    out += text;
+  else
+    fmt::format_to(std::back_inserter(out), "{:#.9g}", v);
+}
+
+std::string format_number(double v) {
+  std::string out;
+  append_number(out, v);
+  return out;
 }
 
 std::string estimates_header() { return "window_start_s,tag_id,x,y,z,neighbors"; }
 
+void append_estimate_row(std::string& out, const Estimate& e) {
+  append_number(out, e.window_start_s);
+  out += ',';
+  out += e.tag_id;
+  for (const double v : {e.position.x(), e.position.y(), e.position.z()}) {
+    out += ',';
+    append_number(out, v);
+  }
+  out += ',';
+  for (std::size_t i = 0; i < e.neighbors.size(); ++i) {
+    if (i > 0) out += ';';
+    out += e.neighbors[i];
+  }
+}
+
 std::string format_estimate_row(const Estimate& e) {
-  return fmt::format("{},{},{},{},{},{}", format_number(e.window_start_s), e.tag_id,
-                     format_number(e.position.x()), format_number(e.position.y()),
-                     format_number(e.position.z()), fmt::join(e.neighbors, ";"));
+  std::string out;
+  append_estimate_row(out, e);
+  return out;
 }
 
 void write_estimates(const std::filesystem::path& path, const std::vector<Estimate>& estimates) {

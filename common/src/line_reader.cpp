@@ -13,7 +13,10 @@
 namespace landmarc {
 
 LineReader::LineReader(const std::filesystem::path& path, std::size_t max_line)
-    : path_(path), max_line_(max_line), capacity_(max_line + kChunk) {
+    : LineReader(path, max_line, ReadSize{kChunk}) {}
+
+LineReader::LineReader(const std::filesystem::path& path, std::size_t max_line, ReadSize read)
+    : path_(path), max_line_(max_line), capacity_(max_line + read.bytes) {
   fd_ = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
   if (fd_ < 0)
     throw std::runtime_error(
@@ -34,7 +37,7 @@ LineReader::LineReader(const std::filesystem::path& path, std::size_t max_line)
 
 LineReader::LineReader(const std::filesystem::path& path, std::size_t begin, std::size_t end,
                        std::size_t max_line)
-    : LineReader(path, max_line) {
+    : LineReader(path, max_line, ReadSize{kRangeChunk}) {
   ranged_ = true;
   read_pos_ = begin;
   limit_ = std::max(begin, end);

@@ -5,6 +5,8 @@
 #include <limits>
 #include <map>
 
+#include "landmarc/huge_pages.hpp"
+
 namespace landmarc {
 
 void SignalAccumulator::reserve(std::size_t tag_limit) {
@@ -12,6 +14,8 @@ void SignalAccumulator::reserve(std::size_t tag_limit) {
   heard_.reserve(tag_limit);
   sums_.reserve(tag_limit * readers_);
   counts_.reserve(tag_limit * readers_);
+  advise_huge_pages(sums_.data(), sums_.capacity() * sizeof(double));
+  advise_huge_pages(counts_.data(), counts_.capacity() * sizeof(std::uint32_t));
 }
 
 std::uint32_t SignalAccumulator::open_slot(std::uint32_t tag) {
@@ -30,6 +34,7 @@ WindowSignals SignalAccumulator::take(std::int64_t index, double start_s) {
   // Tags mostly arrive in index order already (files list them in site order).
   if (!std::is_sorted(w.tags.begin(), w.tags.end())) std::sort(w.tags.begin(), w.tags.end());
   w.vectors.resize(static_cast<Eigen::Index>(readers_), static_cast<Eigen::Index>(w.tags.size()));
+  advise_huge_pages(w.vectors.data(), static_cast<std::size_t>(w.vectors.size()) * sizeof(double));
   double* column = w.vectors.data();
   for (const auto tag : w.tags) {
     const std::size_t first = std::size_t{slot_of_[tag]} * readers_;

@@ -301,7 +301,7 @@ TEST(Readings, RejectsLoggedFromALaterPartNameTheirLine) {
   WorkerPool pool(2);
   TagTable tags(site);
   const auto got = read_capturing(path, site, tags, &pool, 1000);
-  EXPECT_NE(got.debug.find("read in 8 parts"), std::string::npos) << got.debug;
+  EXPECT_NE(got.debug.find("read in 4 parts"), std::string::npos) << got.debug;
   EXPECT_EQ(got.file.readings.size(), 4000u);
   EXPECT_NE(got.warnings.find("r.csv:2002: row skipped: unknown reader: R7"), std::string::npos)
       << got.warnings;

@@ -1,6 +1,9 @@
 #include <spdlog/spdlog.h>
 
+#include <algorithm>
 #include <chrono>
+#include <string>
+#include <vector>
 
 #include "commands.hpp"
 #include "landmarc/algorithms/offline_locate.hpp"
@@ -63,9 +66,24 @@ Action add_locate_command(CLI::App& root) {
     stage("signal vectors built");
     auto estimates = algorithms::locate_windows(windows, site, tags, *locator).estimates;
     stage("tags located");
+    // Rows formatted in blocks on the pool's threads, written in order.
     OutputFile out(o->out);
     out.write(estimates_header() + '\n');
-    for (const auto& e : estimates) out.write(format_estimate_row(e) + '\n');
+    constexpr std::size_t kRowsPerBlock = 2048;
+    const std::size_t blocks = (estimates.size() + kRowsPerBlock - 1) / kRowsPerBlock;
+    std::vector<std::string> text(blocks);
+    pool.parallel_for(blocks, [&](std::size_t b) {
+      const std::size_t end = std::min(estimates.size(), (b + 1) * kRowsPerBlock);
+      text[b].reserve((end - b * kRowsPerBlock) * 96);
+      for (std::size_t i = b * kRowsPerBlock; i < end; ++i) {
+        append_estimate_row(text[b], estimates[i]);
+        text[b] += '\n';
+      }
+    });
+    for (auto& t : text) {
+      out.write(t);
+      t = {};
+    }
     out.finish();
     stage("estimates written");
     spdlog::info("{}: {} readings used, {} skipped; {} estimates written to {}", o->readings,

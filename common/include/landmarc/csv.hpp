@@ -94,9 +94,12 @@ EstimatesFile read_estimates(const std::filesystem::path& path);
 void write_estimates(const std::filesystem::path& path, const std::vector<Estimate>& estimates);
 std::string estimates_header();
 std::string format_estimate_row(const Estimate& e);
+// The same row (no line break) appended to `out`.
+void append_estimate_row(std::string& out, const Estimate& e);
 
 // Shortest text that reads back as the same double, padded to at least 9
 // significant digits (CONTRACT section 4).
 std::string format_number(double v);
+void append_number(std::string& out, double v);
 
 }  // namespace landmarc

@@ -19,6 +19,9 @@ class LineReader {
 
   static constexpr std::size_t kDefaultMaxLine = 64 * 1024;
   static constexpr std::size_t kChunk = 1 << 20;  // bytes read per system call
+  // The same for one of several readers of a file, whose buffers together
+  // should stay small.
+  static constexpr std::size_t kRangeChunk = 1 << 18;
 
   // Throws std::runtime_error naming the file when it cannot be opened or is
   // a directory.
@@ -50,6 +53,10 @@ class LineReader {
   std::size_t offset() const { return read_pos_ - (end_ - begin_); }
 
  private:
+  struct ReadSize {
+    std::size_t bytes;
+  };
+  LineReader(const std::filesystem::path& path, std::size_t max_line, ReadSize read);
   // Moves the unread bytes to the front and reads more after them; false at
   // the end of the file.
   bool refill();

@@ -47,12 +47,21 @@ class LandmarcCalibration final : public Calibration {
       : locator_(k, std::move(refs)), pool_(pool) {}
   std::size_t reference_count() const override { return locator_.reference_count(); }
   void locate_batch(const Eigen::Ref<const Eigen::MatrixXd>& s, std::span<Fix> out) const override {
-    std::vector<Location> locations(out.size());
-    if (pool_)
-      locator_.locate_batch(s, locations, *pool_);
-    else
-      locator_.locate_batch(s, locations);
-    for (std::size_t i = 0; i < out.size(); ++i) out[i] = {locations[i], NAN};
+    // A few thousand tags at a time through one buffer, rather than a second
+    // array as large as `out` (a Location is 416 bytes): the same answers.
+    constexpr std::size_t kBlock = 4096;
+    std::vector<Location> locations(std::min(kBlock, out.size()));
+    for (std::size_t first = 0; first < out.size(); first += kBlock) {
+      const std::size_t n = std::min(kBlock, out.size() - first);
+      const auto part =
+          s.middleCols(static_cast<Eigen::Index>(first), static_cast<Eigen::Index>(n));
+      const std::span<Location> located(locations.data(), n);
+      if (pool_)
+        locator_.locate_batch(part, located, *pool_);
+      else
+        locator_.locate_batch(part, located);
+      for (std::size_t i = 0; i < n; ++i) out[first + i] = {located[i], NAN};
+    }
   }
 
  private:

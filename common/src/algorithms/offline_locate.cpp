@@ -3,6 +3,7 @@
 #include <cmath>
 
 #include "landmarc/evaluation.hpp"
+#include "landmarc/huge_pages.hpp"
 #include "landmarc/offline.hpp"
 
 namespace landmarc::algorithms {
@@ -25,6 +26,11 @@ LocatedWindows locate_windows(const std::vector<WindowSignals>& windows, const S
     const std::size_t n = w.tags.size() - first;
     if (n == 0) continue;
     if (!current) current = locator.calibrate(calibration.candidates());
+    if (fixes.capacity() < n) {
+      fixes = {};
+      fixes.reserve(n);
+      advise_huge_pages(fixes.data(), n * sizeof(Fix));  // 432 bytes a tag
+    }
     fixes.assign(n, Fix{});
     ids.clear();
     for (std::size_t c = 0; c < n; ++c) ids.push_back({tags.id(w.tags[first + c]), w.start_s});
