@@ -73,23 +73,30 @@ TEST(AlgorithmRegistry, LandmarcBehindTheSeamIsLandmarcLocatorBitForBit) {
   auto refs = references_of(site);
   std::mt19937 rng(7);
   std::normal_distribution<double> noise(0, 3);
-  Eigen::MatrixXd s(3, 50);
+  // More tags than the seam locates at a time (4096), the last block short.
+  constexpr std::size_t kTags = 9000;
+  Eigen::MatrixXd s(3, static_cast<Eigen::Index>(kTags));
   for (Eigen::Index c = 0; c < s.cols(); ++c)
     for (Eigen::Index i = 0; i < 3; ++i)
-      s(i, c) = linear_signal(Vec3(0.08 * c, 4 - 0.07 * c, 0))[i] + noise(rng);
+      s(i, c) = linear_signal(Vec3(0.08 * (c % 50), 4 - 0.07 * (c % 50), 0))[i] + noise(rng);
   LandmarcLocator direct(4, refs);
-  std::vector<Location> want(50);
+  std::vector<Location> want(kTags);
   direct.locate_batch(s, want);
-  auto locator = make_locator("landmarc", {4, &site});
-  auto calibration = locator->calibrate(refs);
-  std::vector<Fix> got(50);
-  std::vector<TagTime> tags(50, TagTime{"T", 0});
-  locator->locate(*calibration, s, tags, got);
-  for (std::size_t i = 0; i < want.size(); ++i) {
-    EXPECT_EQ(got[i].location.position, want[i].position) << i;
-    EXPECT_EQ(got[i].location.count, want[i].count);
-    EXPECT_EQ(got[i].location.neighbors, want[i].neighbors);
-    EXPECT_TRUE(std::isnan(got[i].error_m));
+  WorkerPool pool(3);
+  for (WorkerPool* p : {static_cast<WorkerPool*>(nullptr), &pool}) {
+    SCOPED_TRACE(p ? "pool" : "one thread");
+    auto locator = make_locator("landmarc", {4, &site, p});
+    auto calibration = locator->calibrate(refs);
+    std::vector<Fix> got(kTags);
+    std::vector<TagTime> tags(kTags, TagTime{"T", 0});
+    locator->locate(*calibration, s, tags, got);
+    for (std::size_t i = 0; i < want.size(); ++i) {
+      ASSERT_EQ(got[i].location.position, want[i].position) << i;
+      ASSERT_EQ(got[i].location.count, want[i].count);
+      ASSERT_EQ(got[i].location.neighbors, want[i].neighbors);
+      ASSERT_EQ(got[i].location.distances, want[i].distances);
+      EXPECT_TRUE(std::isnan(got[i].error_m));
+    }
   }
 }
 
