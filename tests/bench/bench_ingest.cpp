@@ -27,6 +27,7 @@
 #include "landmarc/locator.hpp"
 #include "landmarc/site.hpp"
 #include "landmarc/tag_table.hpp"
+#include "landmarc/worker_pool.hpp"
 #include "locator_workload.hpp"
 
 namespace landmarc::bench {
@@ -152,6 +153,23 @@ int run(const fs::path& dir, int repeats, bool reuse) {
       "readings_csv rows={} MiB={:.1f} wall_s={:.4f} rows_per_s={:.0f} MiB_per_s={:.0f} "
       "cpu_s={:.4f} rows_per_cpu_s={:.0f}\n",
       rows, mib, best, rows / best, mib / best, best_cpu, rows / best_cpu);
+  // The same file read in parts on every core, as `landmarc locate` reads it.
+  {
+    WorkerPool pool(WorkerPool::hardware_threads());
+    double wall = INFINITY;
+    for (int i = 0; i < repeats; ++i) {
+      TagTable tags(site);
+      const auto start = Clock::now();
+      const auto file = read_readings(csv, site, tags, &pool);
+      wall = std::min(wall, seconds_since(start));
+      if (file.readings.size() + file.rejected.total() != rows) {
+        std::cerr << "bench_ingest: the read in parts differs from the one-thread read\n";
+        return 1;
+      }
+    }
+    fmt::print("readings_csv_parts threads={} rows={} wall_s={:.4f} rows_per_s={:.0f}\n",
+               pool.size(), rows, wall, rows / wall);
+  }
   if (reuse) return 0;
 
   // The locator alone on the same workload (what compare_sklearn.py sets
