@@ -31,7 +31,8 @@ Action add_evaluate_command(CLI::App& root) {
                   "Locator algorithm, or a comma-separated list to compare (default: the site's "
                   "locator.algorithm, else landmarc): " +
                       algorithms::algorithm_names());
-  cmd->add_option("--threads", o->threads, "Locator threads (default 0: the machine's cores)")
+  cmd->add_option("--threads", o->threads,
+                  "Threads reading the readings file and locating (default 0: the machine's cores)")
       ->check(CLI::Range(0u, 1024u));
   cmd->add_flag("--json", o->json, "Print one JSON object per k and algorithm instead of a table");
   cmd->add_option("--cdf", o->cdf, "Write the error CDF, one line per k and algorithm, as SVG");

@@ -29,7 +29,8 @@ Action add_locate_command(CLI::App& root) {
   cmd->add_option("--algorithm", o->algorithm,
                   "Locator algorithm (default: the site's locator.algorithm, else landmarc): " +
                       algorithms::algorithm_names());
-  cmd->add_option("--threads", o->threads, "Locator threads (default 0: the machine's cores)")
+  cmd->add_option("--threads", o->threads,
+                  "Threads reading the readings file and locating (default 0: the machine's cores)")
       ->check(CLI::Range(0u, 1024u));
 
   return [o] {
