@@ -358,6 +358,9 @@ void Site::index() {
   reader_lookup_.clear();
   reference_lookup_.clear();
   tracking_lookup_.clear();
+  reader_lookup_.reserve(readers.size());
+  reference_lookup_.reserve(reference_tags.size());
+  tracking_lookup_.reserve(tracking_tags.size());
   for (std::uint32_t i = 0; i < readers.size(); ++i) reader_lookup_.emplace(readers[i].id, i);
   for (std::uint32_t i = 0; i < reference_tags.size(); ++i)
     reference_lookup_.emplace(reference_tags[i].id, i);

@@ -4,6 +4,7 @@ namespace landmarc {
 
 TagTable::TagTable(const Site& site) : reference_count_(site.reference_tags.size()) {
   ids_.reserve(site.reference_tags.size() + site.tracking_tags.size());
+  lookup_.reserve(ids_.capacity());
   for (const auto& t : site.reference_tags) intern(t.id);
   for (const auto& t : site.tracking_tags) intern(t.id);
 }
