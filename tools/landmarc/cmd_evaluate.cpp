@@ -31,7 +31,8 @@ Action add_evaluate_command(CLI::App& root) {
                   "Locator algorithm, or a comma-separated list to compare (default: the site's "
                   "locator.algorithm, else landmarc): " +
                       algorithms::algorithm_names());
-  cmd->add_option("--threads", o->threads, "Locator threads (default 0: the machine's cores)")
+  cmd->add_option("--threads", o->threads,
+                  "Threads reading the readings file and locating (default 0: the machine's cores)")
       ->check(CLI::Range(0u, 1024u));
   cmd->add_flag("--json", o->json, "Print one JSON object per k and algorithm instead of a table");
   cmd->add_option("--cdf", o->cdf, "Write the error CDF, one line per k and algorithm, as SVG");
@@ -42,7 +43,8 @@ Action add_evaluate_command(CLI::App& root) {
     const auto names = parse_algorithm_list(o->algorithm.empty() ? site.algorithm : o->algorithm);
     const std::vector<int> ks = o->k.empty() ? std::vector<int>{site.k} : parse_k_list(o->k);
     TagTable tags(site);
-    auto file = read_readings(o->readings, site, tags);
+    WorkerPool pool(o->threads);
+    auto file = read_readings(o->readings, site, tags, &pool);
     auto truth = read_truth(o->truth);
     std::size_t out_of_range = 0;
     const auto windows = window_signals(file.readings, site.reader_count(), site.missing_value,
@@ -50,7 +52,6 @@ Action add_evaluate_command(CLI::App& root) {
     if (out_of_range)
       spdlog::warn("{} readings skipped: time_s / window beyond +-2^53 windows (out of range)",
                    out_of_range);
-    WorkerPool pool(o->threads);
 
     const bool several = names.size() > 1;
     struct Row {

@@ -1,5 +1,10 @@
 #include <spdlog/spdlog.h>
 
+#include <algorithm>
+#include <chrono>
+#include <string>
+#include <vector>
+
 #include "commands.hpp"
 #include "landmarc/algorithms/offline_locate.hpp"
 #include "landmarc/output_file.hpp"
@@ -24,12 +29,22 @@ Action add_locate_command(CLI::App& root) {
   cmd->add_option("--algorithm", o->algorithm,
                   "Locator algorithm (default: the site's locator.algorithm, else landmarc): " +
                       algorithms::algorithm_names());
-  cmd->add_option("--threads", o->threads, "Locator threads (default 0: the machine's cores)")
+  cmd->add_option("--threads", o->threads,
+                  "Threads reading the readings file and locating (default 0: the machine's cores)")
       ->check(CLI::Range(0u, 1024u));
 
   return [o] {
+    // Each stage's wall time, at debug level: where a long run goes.
+    auto mark = std::chrono::steady_clock::now();
+    auto stage = [&mark](std::string_view what) {
+      const auto now = std::chrono::steady_clock::now();
+      spdlog::debug("locate: {} in {:.3f} s", what,
+                    std::chrono::duration<double>(now - mark).count());
+      mark = now;
+    };
     const auto window = checked_window(o->window);
     Site site = load_site(o->site);
+    stage("site loaded");
     if (o->algorithm.empty()) o->algorithm = site.algorithm;
     check_algorithm(o->algorithm);
     int k = site.k;
@@ -39,8 +54,9 @@ Action add_locate_command(CLI::App& root) {
       k = ks.front();
     }
     TagTable tags(site);
-    auto file = read_readings(o->readings, site, tags);
     WorkerPool pool(o->threads);
+    auto file = read_readings(o->readings, site, tags, &pool);
+    stage("readings parsed");
     auto locator = algorithms::make_locator(o->algorithm, {k, &site, &pool});
     std::size_t out_of_range = 0;
     auto windows = window_signals(file.readings, site.reader_count(), site.missing_value, window,
@@ -48,11 +64,29 @@ Action add_locate_command(CLI::App& root) {
     if (out_of_range)
       spdlog::warn("{} readings skipped: time_s / window beyond +-2^53 windows (out of range)",
                    out_of_range);
+    stage("signal vectors built");
     auto estimates = algorithms::locate_windows(windows, site, tags, *locator).estimates;
+    stage("tags located");
+    // Rows formatted in blocks on the pool's threads, written in order.
     OutputFile out(o->out);
     out.write(estimates_header() + '\n');
-    for (const auto& e : estimates) out.write(format_estimate_row(e) + '\n');
+    constexpr std::size_t kRowsPerBlock = 2048;
+    const std::size_t blocks = (estimates.size() + kRowsPerBlock - 1) / kRowsPerBlock;
+    std::vector<std::string> text(blocks);
+    pool.parallel_for(blocks, [&](std::size_t b) {
+      const std::size_t end = std::min(estimates.size(), (b + 1) * kRowsPerBlock);
+      text[b].reserve((end - b * kRowsPerBlock) * 96);
+      for (std::size_t i = b * kRowsPerBlock; i < end; ++i) {
+        append_estimate_row(text[b], estimates[i]);
+        text[b] += '\n';
+      }
+    });
+    for (auto& t : text) {
+      out.write(t);
+      t = {};
+    }
     out.finish();
+    stage("estimates written");
     spdlog::info("{}: {} readings used, {} skipped; {} estimates written to {}", o->readings,
                  file.readings.size(), file.rejected.total(), estimates.size(), o->out);
     return kExitOk;
