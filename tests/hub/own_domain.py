@@ -4,7 +4,7 @@ Tests run side by side (ctest -j), so an id derived from the pid alone can
 be another test's (pids 200 apart). A domain is claimed by an exclusive lock
 on a file in the temporary folder, which the kernel releases when the
 process exits; the C++ tests claim theirs the same way
-(tests/integration/process.hpp, own_domain), so neither kind collides.
+(tests/support/own_domain.hpp), so neither kind collides.
 """
 import fcntl
 import os

@@ -18,6 +18,7 @@
 #include <thread>
 
 #include "../observability/headless_chromium.hpp"
+#include "../support/own_domain.hpp"
 #include "../support/temp_dir.hpp"
 
 namespace landmarc {
@@ -71,7 +72,7 @@ std::string utc(std::time_t t) {
 
 TEST(HubDashboardInChromium, ZonesEventsAndPlayback) {
   testing::TempDir tmp;
-  const std::string domain = std::to_string(20 + (getpid() + 71) % 200);
+  const std::string domain = std::to_string(landmarc::test::own_domain());
   setenv("FASTRTPS_DEFAULT_PROFILES_FILE", kQos.c_str(), 1);
 
   // The dashboard, with no readings: the hub panel needs only the site map.

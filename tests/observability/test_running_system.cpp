@@ -13,6 +13,7 @@
 #include <sstream>
 #include <thread>
 
+#include "../support/own_domain.hpp"
 #include "../support/temp_dir.hpp"
 #include "headless_chromium.hpp"
 #include "landmarc/site.hpp"
@@ -50,10 +51,10 @@ std::pair<int, std::string> http_get(int port, const std::string& path) {
 TEST(RunningSystem, MonitorEndpointsAndDashboard) {
   testing::TempDir tmp;
   const Site site = load_site(kSite);
-  const std::string domain = std::to_string(20 + ::getpid() % 200);
+  const std::string domain = std::to_string(landmarc::test::own_domain());
   auto common = [&](const std::string& id) {
-    return std::vector<std::string>{"--site", kSite, "--domain", domain, "--id", id,
-                                    "--qos-profiles", LANDMARC_QOS_FILE};
+    return std::vector<std::string>{"--site", kSite, "--domain",       domain,
+                                    "--id",   id,    "--qos-profiles", LANDMARC_QOS_FILE};
   };
   auto start = [&](const std::string& exe, const std::string& id, std::vector<std::string> extra) {
     std::vector<std::string> argv{kBin + "/" + exe};
@@ -61,9 +62,9 @@ TEST(RunningSystem, MonitorEndpointsAndDashboard) {
     for (auto& a : extra) argv.push_back(a);
     return std::make_unique<ChildProcess>(argv, (tmp.path() / (id + ".log")).string());
   };
-  auto monitor = start("landmarc-monitor", "mon",
-                       {"--window", "10", "--report-period", "0.5", "--http-host", "127.0.0.1",
-                        "--http-port", "0"});
+  auto monitor = start(
+      "landmarc-monitor", "mon",
+      {"--window", "10", "--report-period", "0.5", "--http-host", "127.0.0.1", "--http-port", "0"});
   auto locator = start("landmarc-locator", "loc", {"--http-port", "0"});
   auto aggregator = start("landmarc-aggregator", "agg", {"--window", "10", "--http-port", "0"});
   auto gateway = start("landmarc-gateway", "gw", {"--source", "sim", "--speed", "10"});
@@ -116,9 +117,10 @@ TEST(RunningSystem, MonitorEndpointsAndDashboard) {
   EXPECT_EQ(metrics.first, 200);
   EXPECT_NE(metrics.second.find("landmarc_estimates_received_total{service=\"monitor\"}"),
             std::string::npos);
-  EXPECT_NE(metrics.second.find("landmarc_dds_matched_endpoints{service=\"monitor\",role=\"reader\","
-                                "topic=\"landmarc/locations\"} 1"),
-            std::string::npos)
+  EXPECT_NE(
+      metrics.second.find("landmarc_dds_matched_endpoints{service=\"monitor\",role=\"reader\","
+                          "topic=\"landmarc/locations\"} 1"),
+      std::string::npos)
       << metrics.second;
 
   // The locator's own /metrics counts what it wrote.
