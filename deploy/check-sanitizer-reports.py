@@ -8,9 +8,11 @@ log_path=DIR/report (deploy/test.sh --sanitize). Every AddressSanitizer,
 LeakSanitizer and UBSan report counts. A ThreadSanitizer report is set aside
 only when every access or lock in it (the first frame below the sanitizer's
 own interceptor: memcpy, pthread_mutex_lock, ...) lies inside Fast DDS's
-library: Debian's libfastrtps is not instrumented, so TSan sees its
+library or glibc: Debian's libfastrtps is not instrumented, so TSan sees its
 shared-memory transport (written by one process, read by another) and its
-internal lock order but not the synchronisation behind them. A report with
+internal lock order but not the synchronisation behind them; glibc guards
+its own state (e.g. the time zone that tzset() and localtime() share) with
+internal locks TSan does not see either. A report with
 one access or lock in our code, or in any other library, fails the run.
 """
 import pathlib
@@ -25,7 +27,7 @@ BLAMED = re.compile(
 # Lines that open a stack that only describes (where a mutex, a thread or
 # the memory came from).
 DESCRIBED = re.compile(r"^\s+(Location is|Mutex M\d+ (\(.*\) )?created|Thread T\d+)")
-FAST_DDS = "(libfastrtps.so"
+UNINSTRUMENTED = ("(libfastrtps.so", "(libc.so.6")
 
 
 def first_real_frame(frames):
@@ -91,7 +93,8 @@ def main():
             continue
         for report in tsan_reports(text):
             stacks = blamed_stacks(report)
-            if stacks and all(FAST_DDS in first_real_frame(s) for s in stacks):
+            if stacks and all(any(lib in first_real_frame(s) for lib in UNINSTRUMENTED)
+                              for s in stacks):
                 kind = re.sub(r" \(pid=\d+\)", "", report[0])
                 fast_dds[kind] = fast_dds.get(kind, 0) + 1
             else:
@@ -99,7 +102,7 @@ def main():
         if text.strip() and "ThreadSanitizer" not in text:
             ours.append((path, text.splitlines()))  # anything else a sanitizer wrote
     for kind, count in sorted(fast_dds.items()):
-        print(f"sanitizer reports inside Fast DDS's own code, set aside: {count} x {kind}")
+        print(f"sanitizer reports inside Fast DDS or glibc, set aside: {count} x {kind}")
     if not ours:
         print("sanitizer reports in our code: none")
         return 0

@@ -76,8 +76,8 @@ case "${1:-}" in
     # Every report of every process (the services a test starts as well as
     # the test itself) goes to a file in $reports, and the run fails on any
     # of ours, whether or not the test looked at the service's exit status
-    # (deploy/check-sanitizer-reports.py: TSan's reports inside Fast DDS's
-    # uninstrumented library are listed and set aside). TSan's own exit code
+    # (deploy/check-sanitizer-reports.py: TSan's reports wholly inside Fast
+    # DDS's or glibc's uninstrumented code are listed and set aside). TSan's own exit code
     # is off (exitcode=0) so that those do not fail the tests themselves.
     reports="$(cd "$dir" && pwd)/sanitizer-reports"
     rm -rf "$reports"
