@@ -65,6 +65,18 @@ wait_exit() {
   return 124
 }
 
+# wait_healthy NET HOST PORT SECONDS: 0 once GET /healthz on HOST's own
+# loopback answers 200, 1 after SECONDS.
+wait_healthy() {
+  local net=$1 host=$2 port=$3 limit=$4 i
+  for i in $(seq $((limit * 5))); do
+    "$LMNET" exec "$net" "$host" bash "$DEPLOY_SRC/deploy/docker/healthcheck.sh" "$port" \
+      127.0.0.1 2>/dev/null && return 0
+    sleep 0.2
+  done
+  return 1
+}
+
 check() {  # check DESCRIPTION COMMAND...: record a failure, go on
   if "${@:2}"; then
     echo "ok   $1"

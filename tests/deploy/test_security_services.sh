@@ -41,21 +41,13 @@ svc() {  # svc IDENTITY: the flags of a secured service
   echo --site "$SITE" --transport udp --qos-profiles "$PKI/profiles/$1.xml"
 }
 
-# Readings are VOLATILE and the secured handshakes are slow on a loaded
-# machine: the gateway waits for every readings subscriber (the aggregator,
-# and the monitor when built), not just the first to match.
-WAIT_READERS=1
-[ -x "$BIN/landmarc-monitor" ] && WAIT_READERS=2
-# shellcheck disable=SC2046
-# 1200 s of site time: five scan cycles, 30 s at 40x; then end of stream.
-start "$NET" 1 gateway "$BIN/landmarc-gateway" $(svc gateway) --id gw1 --source sim \
-  --speed "$SPEED" --duration 1200 --wait-readers "$WAIT_READERS"
-gateway=$LAST_PID
 # shellcheck disable=SC2046
 start "$NET" 2 aggregator "$BIN/landmarc-aggregator" $(svc aggregator) --id agg1 --window 2
 aggregator=$LAST_PID
+LOCATOR_PORT=18090
 # shellcheck disable=SC2046
-start "$NET" 3 locator "$BIN/landmarc-locator" $(svc locator) --id locator-1 --strength 10
+start "$NET" 3 locator "$BIN/landmarc-locator" $(svc locator) --id locator-1 --strength 10 \
+  --http-port "$LOCATOR_PORT"
 locator=$LAST_PID
 monitor=""
 if [ -x "$BIN/landmarc-monitor" ]; then
@@ -72,6 +64,21 @@ if [ -x "$BIN/landmarc-hub" ]; then
     --http-port "$HUB_PORT"
   hub=$LAST_PID
 fi
+
+# Readings and tag vectors are VOLATILE and the secured handshakes are slow
+# on a loaded machine (each pair of participants authenticates in turn): the
+# stream starts once the locator has matched the aggregator's tag vectors
+# (its /healthz), and the gateway then waits for every readings subscriber
+# (the aggregator, and the monitor when built), not just the first to match.
+wait_healthy "$NET" 3 "$LOCATOR_PORT" 90
+check "the secured locator matched the aggregator" [ $? -eq 0 ]
+WAIT_READERS=1
+[ -x "$BIN/landmarc-monitor" ] && WAIT_READERS=2
+# shellcheck disable=SC2046
+# 1200 s of site time: five scan cycles, 30 s at 40x; then end of stream.
+start "$NET" 1 gateway "$BIN/landmarc-gateway" $(svc gateway) --id gw1 --source sim \
+  --speed "$SPEED" --duration 1200 --wait-readers "$WAIT_READERS"
+gateway=$LAST_PID
 
 FORGED=FORGED-NOCERT,FORGED-ROGUE,FORGED-GUEST
 start "$NET" 6 forge-nocert "$PROBE" write-readings --profiles "$PLAIN" --gateway-id forger \
