@@ -19,7 +19,9 @@ import pathlib
 import re
 import sys
 
-FRAME = re.compile(r"^\s+#(\d+) (.*)$")
+FRAME = re.compile(r"^\s+#\d+ ")
+# The module of a frame: "(libstdc++.so.6+0xd1a2)" -> "libstdc++.so.6".
+MODULE = re.compile(r"\((\S+)\+0x[0-9a-f]+\)")
 # Lines that open a stack TSan blames: an access or a lock acquisition.
 BLAMED = re.compile(
     r"^\s+(Write|Read|Previous write|Previous read|Atomic|Previous atomic)"
@@ -34,7 +36,8 @@ def first_real_frame(frames):
     """The first frame that is not a sanitizer interceptor (no source, in the
     executable itself) nor a libstdc++ wrapper around one."""
     for frame in frames:
-        if " <null> (" in frame and ".so" not in frame.split(" <null> (", 1)[1].split("+")[0]:
+        module = MODULE.search(frame)
+        if " <null> (" in frame and module and ".so" not in module.group(1):
             continue  # an interceptor, linked into the executable
         if "(libstdc++.so" in frame and ("mutex" in frame or "thread" in frame):
             continue

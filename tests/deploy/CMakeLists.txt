@@ -11,6 +11,12 @@ add_test(NAME deploy.image_entrypoint
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/test_entrypoint.sh ${PROJECT_SOURCE_DIR})
 set_tests_properties(deploy.image_entrypoint PROPERTIES LABELS unit TIMEOUT 60)
 
+# The sorting of sanitizer reports that fails a sanitizer run (deploy/test.sh --sanitize).
+add_test(NAME deploy.check_sanitizer_reports
+         COMMAND ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/test_check_sanitizer_reports.py
+                 ${PROJECT_SOURCE_DIR})
+set_tests_properties(deploy.check_sanitizer_reports PROPERTIES LABELS unit TIMEOUT 120)
+
 # A subscriber and forger of LANDMARC topics for the multihost and security tests.
 add_executable(landmarc-dds-probe dds_probe.cpp)
 target_link_libraries(landmarc-dds-probe PRIVATE landmarc_dds_types CLI11::CLI11 landmarc_warnings)
