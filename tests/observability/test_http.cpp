@@ -208,6 +208,60 @@ TEST(DashboardPages, EstimatesComeInPagesAndBadParametersAreRefused) {
   http.stop();
 }
 
+// /api/alarms in pages like the estimates: in the order given (active
+// first), `active` and `count` the whole numbers, bad parameters refused.
+TEST(DashboardPages, AlarmsComeInPagesAndCountTheWhole) {
+  DashboardLimits limits;
+  limits.page_tags = 2;
+  auto state = std::make_shared<DashboardState>(small_site(), limits);
+  std::vector<Alarm> alarms;
+  for (int i = 0; i < 5; ++i) {
+    Alarm a;
+    a.kind = AlarmKind::ReferenceTagSilent;
+    a.subject = "REF" + std::to_string(i);
+    a.active = i < 3;
+    a.raised_s = 100 - i;
+    alarms.push_back(a);
+  }
+  state->set_alarms(alarms);
+  HttpServer http(std::make_shared<ServiceMetrics>("monitor"), nullptr);
+  install_dashboard(http, state);
+  const int port = http.start("127.0.0.1", 0);
+  httplib::Client client("127.0.0.1", port);
+  auto page = [&](const std::string& query) {
+    auto r = client.Get(("/api/alarms" + query).c_str());
+    EXPECT_TRUE(r);
+    return std::make_pair(r ? r->status : 0, r ? json::parse(r->body) : json());
+  };
+  auto subjects = [](const json& body) {
+    std::vector<std::string> out;
+    for (const auto& a : body["alarms"]) out.push_back(a["subject"]);
+    return out;
+  };
+  auto [status, first] = page("");
+  EXPECT_EQ(status, 200);
+  EXPECT_EQ(first["active"], 3);
+  EXPECT_EQ(first["count"], 5);
+  EXPECT_EQ(first["limit"], 2);
+  EXPECT_EQ(subjects(first), (std::vector<std::string>{"REF0", "REF1"}));
+  auto [status2, rest] = page("?offset=2&limit=10");
+  EXPECT_EQ(status2, 200);
+  EXPECT_EQ(rest["offset"], 2);
+  EXPECT_EQ(rest["active"], 3);
+  EXPECT_EQ(subjects(rest), (std::vector<std::string>{"REF2", "REF3"}));
+  EXPECT_EQ(subjects(page("?offset=4").second), (std::vector<std::string>{"REF4"}));
+  EXPECT_EQ(page("?offset=50").second["alarms"].size(), 0u);
+  EXPECT_EQ(page("?offset=50").second["offset"], 5);
+  // The live push carries the first page.
+  EXPECT_EQ(subjects(state->snapshot_json()["alarms"]), (std::vector<std::string>{"REF0", "REF1"}));
+  for (const char* bad : {"?limit=0", "?offset=-2", "?limit=two", "?offset="}) {
+    const auto [code, body] = page(bad);
+    EXPECT_EQ(code, 400) << bad;
+    EXPECT_NE(body.value("error", std::string()).find("whole number"), std::string::npos) << bad;
+  }
+  http.stop();
+}
+
 TEST_F(DashboardApi, SiteEstimatesAccuracyAlarms) {
   const auto site = get("/api/site");
   ASSERT_FALSE(site.is_null());

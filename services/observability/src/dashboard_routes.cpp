@@ -5,6 +5,7 @@
 #include <atomic>
 #include <charconv>
 #include <limits>
+#include <optional>
 #include <thread>
 
 #include "landmarc/input_limits.hpp"
@@ -38,6 +39,28 @@ void serve_asset(httplib::Server& server, const web::Asset& asset, const std::st
   });
 }
 
+// `offset` and `limit` of a list request; a bad one is answered 400 with
+// the reason, and nullopt returned.
+std::optional<ListPage> parse_page(const httplib::Request& req, httplib::Response& res) {
+  ListPage page;
+  for (const auto& [name, target] :
+       {std::pair{"offset", &page.offset}, std::pair{"limit", &page.limit}}) {
+    if (!req.has_param(name)) continue;
+    const std::string value = req.get_param_value(name);
+    std::size_t parsed = 0;
+    const auto [end, ec] = std::from_chars(value.data(), value.data() + value.size(), parsed);
+    const bool is_limit = std::string_view(name) == "limit";
+    if (ec != std::errc{} || end != value.data() + value.size() || (parsed == 0 && is_limit)) {
+      res.status = 400;
+      send_json(res, {{"error", fmt::format("{}: want a whole number{}, got '{}'", name,
+                                            is_limit ? " above 0" : "", escape_for_log(value))}});
+      return std::nullopt;
+    }
+    *target = parsed;
+  }
+  return page;
+}
+
 }  // namespace
 
 void install_dashboard(HttpServer& http, std::shared_ptr<DashboardState> state) {
@@ -54,30 +77,13 @@ void install_dashboard(HttpServer& http, std::shared_ptr<DashboardState> state) 
     send_json(res, state->site_json());
   });
   server.Get("/api/estimates", [state](const httplib::Request& req, httplib::Response& res) {
-    EstimatesPage page;
-    for (const auto& [name, target] :
-         {std::pair{"offset", &page.offset}, std::pair{"limit", &page.limit}}) {
-      if (!req.has_param(name)) continue;
-      const std::string value = req.get_param_value(name);
-      std::size_t parsed = 0;
-      const auto [end, ec] = std::from_chars(value.data(), value.data() + value.size(), parsed);
-      if (ec != std::errc{} || end != value.data() + value.size() ||
-          (parsed == 0 && std::string_view(name) == "limit")) {
-        res.status = 400;
-        send_json(res, {{"error", fmt::format("{}: want a whole number{}, got '{}'", name,
-                                              std::string_view(name) == "limit" ? " above 0" : "",
-                                              escape_for_log(value))}});
-        return;
-      }
-      *target = parsed;
-    }
-    send_json(res, state->estimates_json(page));
+    if (auto page = parse_page(req, res)) send_json(res, state->estimates_json(*page));
   });
   server.Get("/api/accuracy", [state](const httplib::Request&, httplib::Response& res) {
     send_json(res, state->accuracy_json());
   });
-  server.Get("/api/alarms", [state](const httplib::Request&, httplib::Response& res) {
-    send_json(res, state->alarms_json());
+  server.Get("/api/alarms", [state](const httplib::Request& req, httplib::Response& res) {
+    if (auto page = parse_page(req, res)) send_json(res, state->alarms_json(*page));
   });
   server.Get("/api", [](const httplib::Request&, httplib::Response& res) {
     send_json(res, {{"endpoints",

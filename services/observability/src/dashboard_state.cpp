@@ -162,7 +162,7 @@ json DashboardState::site_json() const {
               {"bounds", bounds}};
 }
 
-json DashboardState::estimates_json(EstimatesPage page) const {
+json DashboardState::estimates_json(ListPage page) const {
   std::lock_guard lock(mutex_);
   const std::size_t limit = std::min(page.limit, limits_.page_tags);
   json tags = json::array();
@@ -229,12 +229,16 @@ json DashboardState::accuracy_json() const {
                reference_errors_.empty() ? json(nullptr) : json(reference_errors_t_s_)}};
 }
 
-json DashboardState::alarms_json() const {
+json DashboardState::alarms_json(ListPage page) const {
   std::lock_guard lock(mutex_);
+  const std::size_t limit = std::min(page.limit, limits_.page_tags);
+  const std::size_t offset = std::min(page.offset, alarms_.size());
   json list = json::array();
   std::size_t active = 0;
-  for (const auto& a : alarms_) {
+  for (std::size_t i = 0; i < alarms_.size(); ++i) {
+    const auto& a = alarms_[i];
     active += a.active ? 1 : 0;
+    if (i < offset || i - offset >= limit) continue;
     list.push_back({{"kind", std::string(to_string(a.kind))},
                     {"subject", a.subject},
                     {"active", a.active},
@@ -245,7 +249,11 @@ json DashboardState::alarms_json() const {
                     {"message", a.message},
                     {"examples", a.examples}});
   }
-  return json{{"active", active}, {"alarms", list}};
+  return json{{"active", active},
+              {"count", alarms_.size()},
+              {"offset", offset},
+              {"limit", limit},
+              {"alarms", list}};
 }
 
 json DashboardState::snapshot_json() const {

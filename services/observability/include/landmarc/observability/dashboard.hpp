@@ -6,9 +6,9 @@
 // install_dashboard() adds the routes (docs/observability.md):
 //   GET /                      the dashboard (static files built into the binary)
 //   GET /api/site              site map
-//   GET /api/estimates         latest estimate per tag, with track and error
+//   GET /api/estimates         latest estimate per tag, with track and error (paged)
 //   GET /api/accuracy          figures per scope and the error CDFs
-//   GET /api/alarms            alarms, active first
+//   GET /api/alarms            alarms, active first (paged)
 //   GET /api/events            server-sent events: a "snapshot" on every change
 
 #include <nlohmann/json.hpp>
@@ -38,15 +38,17 @@ struct DashboardLimits {
   std::size_t error_samples = 2000;  // recent errors behind the CDF and "recent" figures
   std::size_t cdf_points = 200;      // most points sent per CDF
   std::size_t max_streams = 8;       // concurrent /api/events clients
-  // Most tags in one /api/estimates page (and in each /api/events push):
-  // a warehouse's 100,000 tags make a 25 MB page, and its JSON tree takes
-  // ten times that while it is built.
+  // Most tags in one /api/estimates page, and most alarms in one
+  // /api/alarms page (and in each /api/events push): a warehouse's 100,000
+  // tags make a 25 MB page, and its JSON tree takes ten times that while it
+  // is built; 10,000 silent reference tags are as many alarms.
   std::size_t page_tags = 5000;
 };
 
-// Which tags of /api/estimates a request wants: `offset` tags skipped (in
-// tag-id order), then at most `limit` (capped by DashboardLimits::page_tags).
-struct EstimatesPage {
+// Which part of a list (/api/estimates, /api/alarms) a request wants:
+// `offset` entries skipped (tags in tag-id order, alarms active first), then
+// at most `limit` (capped by DashboardLimits::page_tags).
+struct ListPage {
   std::size_t offset = 0;
   std::size_t limit = SIZE_MAX;
 };
@@ -69,9 +71,9 @@ class DashboardState {
   void set_alarms(std::vector<Alarm> alarms);
 
   nlohmann::json site_json() const;
-  nlohmann::json estimates_json(EstimatesPage page = {}) const;
+  nlohmann::json estimates_json(ListPage page = {}) const;
   nlohmann::json accuracy_json() const;
-  nlohmann::json alarms_json() const;
+  nlohmann::json alarms_json(ListPage page = {}) const;
   // Everything that changes, as pushed on /api/events.
   nlohmann::json snapshot_json() const;
 
