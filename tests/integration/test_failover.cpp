@@ -3,6 +3,7 @@
 // event with a hand-made clock: no DDS, no threads, no sleeps.
 
 #include <gtest/gtest.h>
+#include <CLI/CLI.hpp>
 
 #include "landmarc/locator_service/failover_ledger.hpp"
 #include "landmarc/locator_service/locator_service.hpp"

@@ -2,6 +2,7 @@
 // aggregator's event-time windows, the locator's shard hash.
 
 #include <gtest/gtest.h>
+#include <CLI/CLI.hpp>
 
 #include "landmarc/aggregator/aggregator.hpp"
 #include "landmarc/aggregator/windows.hpp"

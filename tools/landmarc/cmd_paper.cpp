@@ -2,6 +2,7 @@
 // simulated testbeds of deploy/sites, beside what the paper reports.
 #include <fmt/format.h>
 #include <spdlog/spdlog.h>
+#include <CLI/CLI.hpp>
 
 #include <filesystem>
 #include <map>

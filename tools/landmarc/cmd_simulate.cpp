@@ -1,6 +1,7 @@
 // landmarc simulate: readings and ground truth of a simulated site (CONTRACT 7).
 #include <fmt/format.h>
 #include <spdlog/spdlog.h>
+#include <CLI/CLI.hpp>
 
 #include <atomic>
 #include <chrono>

@@ -7,6 +7,7 @@
 // and the old one has stopped.
 #include <fmt/format.h>
 #include <signal.h>
+#include <CLI/CLI.hpp>
 
 #include <algorithm>
 #include <chrono>

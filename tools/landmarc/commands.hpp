@@ -2,12 +2,17 @@
 // Subcommands of the `landmarc` executable. Each add_*_command registers its
 // options on `root` and returns the action that runs once it was chosen.
 
-#include <CLI/CLI.hpp>
 #include <functional>
 #include <optional>
 #include <stdexcept>
 #include <string>
 #include <vector>
+
+// Declared only: CLI11 is header-only and costs seconds per translation unit
+// that includes it; the .cpp files that register options include it.
+namespace CLI {
+class App;
+}  // namespace CLI
 
 namespace landmarc::cli {
 

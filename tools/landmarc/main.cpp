@@ -1,6 +1,7 @@
 // landmarc: the command-line front end (CONTRACT section 7).
 #include <spdlog/sinks/stdout_color_sinks.h>
 #include <spdlog/spdlog.h>
+#include <CLI/CLI.hpp>
 
 #include <iostream>
 

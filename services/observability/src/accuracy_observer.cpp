@@ -3,6 +3,7 @@
 #include "landmarc/cli_checks.hpp"
 
 #include <spdlog/spdlog.h>
+#include <CLI/CLI.hpp>
 
 #include <cmath>
 

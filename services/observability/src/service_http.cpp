@@ -1,6 +1,7 @@
 #include "landmarc/observability/service_http.hpp"
 
 #include <spdlog/spdlog.h>
+#include <CLI/CLI.hpp>
 
 namespace landmarc::obs {
 

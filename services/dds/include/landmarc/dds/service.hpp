@@ -6,7 +6,6 @@
 // signal handling (SIGTERM/SIGINT stop the service gracefully) and the exit
 // codes 0 = ok, 1 = runtime failure, 2 = bad usage or configuration.
 
-#include <CLI/CLI.hpp>
 #include <atomic>
 #include <chrono>
 #include <cstdint>
@@ -15,6 +14,12 @@
 #include <stdexcept>
 #include <string>
 #include <vector>
+
+// Declared only: CLI11 is header-only and costs seconds per translation unit
+// that includes it; the .cpp files that register options include it.
+namespace CLI {
+class App;
+}  // namespace CLI
 
 namespace landmarc::dds {
 

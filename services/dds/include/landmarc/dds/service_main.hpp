@@ -3,6 +3,7 @@
 // profiles, the site, then the service's run loop until a stop is requested.
 
 #include <spdlog/spdlog.h>
+#include <CLI/CLI.hpp>
 
 #include <string>
 

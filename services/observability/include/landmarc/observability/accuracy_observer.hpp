@@ -9,7 +9,6 @@
 // clock moves on with the wall clock from the newest event, so that silence
 // is noticed even when nothing arrives at all.
 
-#include <CLI/CLI.hpp>
 #include <Eigen/Core>
 #include <chrono>
 #include <memory>
@@ -22,6 +21,12 @@
 #include "landmarc/observability/http_server.hpp"
 #include "landmarc/observability/metrics.hpp"
 #include "landmarc/observability/service_http.hpp"
+
+// Declared only: CLI11 is header-only and costs seconds per translation unit
+// that includes it; the .cpp files that register options include it.
+namespace CLI {
+class App;
+}  // namespace CLI
 
 namespace landmarc::obs {
 

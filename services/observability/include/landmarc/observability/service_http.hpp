@@ -2,10 +2,15 @@
 // The --http-host / --http-port flags every LANDMARC service takes, and
 // starting its HttpServer from them.
 
-#include <CLI/CLI.hpp>
 #include <string>
 
 #include "landmarc/observability/http_server.hpp"
+
+// Declared only: CLI11 is header-only and costs seconds per translation unit
+// that includes it; the .cpp files that register options include it.
+namespace CLI {
+class App;
+}  // namespace CLI
 
 namespace landmarc::obs {
 
@@ -13,7 +18,7 @@ struct HttpOptions {
   std::string host = "127.0.0.1";  // containers pass 0.0.0.0
   int port = -1;                   // -1: off; 0: any free port
   bool port_given = false;         // set by the parser when --http-port was on the command line
-  double unhealthy_after_s = 0;     // --unhealthy-after: /healthz fails when output stops (0: never)
+  double unhealthy_after_s = 0;    // --unhealthy-after: /healthz fails when output stops (0: never)
 };
 
 // default_port: what --http-port is without the flag (-1 = no HTTP).
