@@ -36,6 +36,8 @@ PACKAGES=(
   prometheus-cpp-dev libcpp-httplib-dev chromium fonts-dejavu-core
   # the gateway's MQTT source, and the broker its tests start
   libmosquitto-dev mosquitto
+  # mosquitto_sub, the independent subscriber of the hub's MQTT output tests
+  mosquitto-clients
   # the location hub's history: SQLite (embedded), PostgreSQL client, and the
   # PostgreSQL server its tests and benchmark start in a temporary folder
   libsqlite3-dev libpq-dev postgresql

@@ -389,6 +389,9 @@ class HubTest(unittest.TestCase):
             self.assertIn(field, out.stderr + out.stdout)
 
     def test_6_mqtt_output(self):
+        for tool in ("mosquitto", "mosquitto_sub"):
+            self.assertIsNotNone(shutil.which(tool), f"{tool} is not installed (./deploy/install-deps.sh "
+                                 "installs mosquitto and mosquitto-clients)")
         import socket
         with socket.socket() as s:
             s.bind(("127.0.0.1", 0))

@@ -438,6 +438,9 @@ class AccessTest(unittest.TestCase):
         self.assertEqual(removed + len(track), n)
 
     def test_mqtt_over_tls(self):
+        for tool in ("mosquitto", "mosquitto_sub"):
+            self.assertIsNotNone(shutil.which(tool), f"{tool} is not installed (./deploy/install-deps.sh "
+                                 "installs mosquitto and mosquitto-clients)")
         with socket.socket() as s:
             s.bind(("127.0.0.1", 0))
             port = s.getsockname()[1]
