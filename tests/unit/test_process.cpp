@@ -78,7 +78,9 @@ TEST(Process, AReapedChildIsNeverSignalled) {
 
 TEST(Process, StopEndsAChildWithSigtermOrSigkill) {
   SpawnOptions o;
-  o.argv = {"/bin/sh", "-c", "sleep 30"};
+  // exec: a shell that forked `sleep` would leave it holding the test's
+  // output open for 30 s after the shell was stopped.
+  o.argv = {"/bin/sh", "-c", "exec sleep 30"};
   Child c(o);
   EXPECT_FALSE(c.try_wait());
   const auto s = c.stop(std::chrono::seconds(10));
