@@ -2,7 +2,9 @@
 // a locator would, for the hub tests: one line of FIXES_CSV
 // (tag_id,x,y,z,stamp_s) per sample, in file order, each acknowledged by
 // every matched reader before the next, so none is replaced in the
-// KEEP_LAST 1 writer history.
+// KEEP_LAST 1 writer history (nor in a reader's KEEP_LAST history before its
+// service took it). Acknowledgements follow heartbeats: at the locators'
+// period (50 ms) 2,000 fixes took 100 s, so this writer beats every 2 ms.
 //
 // usage: fix_publisher DOMAIN FIXES_CSV [READERS]
 // Waits for READERS (default 1) matched readers first. Exit 0 when all were
@@ -37,7 +39,11 @@ int main(int argc, char** argv) {
   try {
     ldds::load_qos_profiles("");
     ldds::Node node({std::atoi(argv[1]), "fix-publisher", "shm"});
-    auto writer = node.writer<LocationEstimatePubSubType>(ldds::kLocations);
+    auto writer = node.writer<LocationEstimatePubSubType>(
+        ldds::kLocations, [](eprosima::fastdds::dds::DataWriterQos& qos) {
+          qos.reliable_writer_qos().times.heartbeatPeriod =
+              eprosima::fastrtps::Duration_t(0, 2'000'000);
+        });
     const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(30);
     while (writer.matched() < readers && std::chrono::steady_clock::now() < deadline)
       std::this_thread::sleep_for(std::chrono::milliseconds(20));
