@@ -33,6 +33,14 @@ target_link_libraries(landmarc_core
   PUBLIC landmarc_proto Eigen3::Eigen spdlog::spdlog
   PRIVATE landmarc_warnings nlohmann_json::nlohmann_json)
 set_target_properties(landmarc_core PROPERTIES POSITION_INDEPENDENT_CODE ON)
+# The sanitizer builds compile at -O0 (deploy/test.sh: half the compile time
+# of -O1, every check kept) but the locating core, where the tests spend
+# their CPU, at what this names (-O1 there).
+set(LANDMARC_CORE_OPTIMIZE "" CACHE STRING "Extra optimisation flags for landmarc_core alone")
+if(LANDMARC_CORE_OPTIMIZE)
+  separate_arguments(_landmarc_core_opt UNIX_COMMAND "${LANDMARC_CORE_OPTIMIZE}")
+  target_compile_options(landmarc_core PRIVATE ${_landmarc_core_opt})
+endif()
 
 # Child processes (spawn, wait, signal, log capture) for the programs and
 # tests that start others.

@@ -26,16 +26,19 @@ command -v "$clang_cxx" >/dev/null && have_clang=1
 
 # configure_sanitized DIR address|thread [cmake args]: clang when installed
 # (GCC 12 accepts -fsanitize=float-cast-overflow but misses the double ->
-# int64 casts that matter here, (int64)floor(x)); -O1 with line tables only,
-# enough for reports that name the source line at a fraction of full debug
-# information's compile and link time.
+# int64 casts that matter here, (int64)floor(x)); line tables only, enough
+# for reports that name the source line at a fraction of full debug
+# information's compile and link time. -O0 but for the locating core (-O1):
+# the services, tools and tests are I/O and templates (the hub's HTTP server
+# alone took 199 s at -O1 under ASan, 63 s at -O0), the core is where the
+# tests spend their CPU.
 configure_sanitized() {
   local dir=$1 kind=$2
   shift 2
   local args=(-DCMAKE_BUILD_TYPE=RelWithDebInfo -DLANDMARC_SANITIZE="$kind")
   if [ "$have_clang" = 1 ]; then
     args+=(-DCMAKE_C_COMPILER="$clang_c" -DCMAKE_CXX_COMPILER="$clang_cxx"
-           "-DCMAKE_CXX_FLAGS_RELWITHDEBINFO=-O1 -gline-tables-only")
+           "-DCMAKE_CXX_FLAGS_RELWITHDEBINFO=-O0 -gline-tables-only" -DLANDMARC_CORE_OPTIMIZE=-O1)
     [ "$kind" = address ] && args+=(-DLANDMARC_FUZZ=ON)
   else
     args+=("-DCMAKE_CXX_FLAGS_RELWITHDEBINFO=-O1 -g1")
