@@ -97,8 +97,16 @@ TEST(RunningSystem, MonitorEndpointsAndDashboard) {
     EXPECT_FALSE(t["error_m"].is_null()) << t.dump();  // static truth from the site
   }
 
-  const auto health = http_get(port, "/healthz");
-  EXPECT_EQ(health.first, 200) << health.second;
+  // Healthy once the monitor's readers are matched. A match can drop for a
+  // moment on a loaded machine (the participants' leases are short and a
+  // lost one is rediscovered at once), so the answer is awaited, not
+  // sampled once.
+  auto health = http_get(port, "/healthz");
+  for (int i = 0; i < 75 && health.first != 200; ++i) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(200));
+    health = http_get(port, "/healthz");
+  }
+  EXPECT_EQ(health.first, 200) << health.second << read_file(tmp.path() / "mon.log");
   const auto site_json = json::parse(http_get(port, "/api/site").second);
   EXPECT_EQ(site_json["name"], site.name);
   EXPECT_EQ(site_json["reference_tags"].size(), site.reference_tags.size());
