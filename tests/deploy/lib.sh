@@ -65,13 +65,14 @@ wait_exit() {
   return 124
 }
 
-# wait_healthy NET HOST PORT SECONDS: 0 once GET /healthz on HOST's own
-# loopback answers 200, 1 after SECONDS.
+# wait_healthy NET HOST PORT SECONDS [ADDRESS]: 0 once GET /healthz, asked
+# from HOST of NET, answers 200 on ADDRESS (HOST's own loopback when not
+# given), 1 after SECONDS.
 wait_healthy() {
-  local net=$1 host=$2 port=$3 limit=$4 i
+  local net=$1 host=$2 port=$3 limit=$4 address=${5:-127.0.0.1} i
   for i in $(seq $((limit * 5))); do
     "$LMNET" exec "$net" "$host" bash "$DEPLOY_SRC/deploy/docker/healthcheck.sh" "$port" \
-      127.0.0.1 2>/dev/null && return 0
+      "$address" 2>/dev/null && return 0
     sleep 0.2
   done
   return 1

@@ -121,12 +121,7 @@ if [ -n "$monitor" ]; then
 fi
 for entry in "${HTTP_HOSTS[@]}"; do
   read -r name host <<<"$entry"
-  ok=1
-  for _ in $(seq 100); do
-    "$LMNET" exec "$NET" 6 bash "$DEPLOY_SRC/deploy/docker/healthcheck.sh" 8080 \
-      "$(lmnet_addr "$NET" "$host")" 2>/dev/null && { ok=0; break; }
-    sleep 0.3
-  done
+  wait_healthy "$NET" 6 8080 30 "$(lmnet_addr "$NET" "$host")"; ok=$?
   check "the $name's /healthz (the compose health check) answers 200 to another host" [ $ok -eq 0 ]
 done
 
