@@ -9,6 +9,7 @@ add_library(landmarc_core STATIC
   src/tag_table.cpp
   src/csv.cpp
   src/output_file.cpp
+  src/secret_file.cpp
   src/signals.cpp
   src/locator.cpp
   src/offline.cpp

@@ -437,55 +437,68 @@ class AccessTest(unittest.TestCase):
         removed = sum(int(x) for x in re.findall(r"retention: (\d+) rows removed", hub.text()))
         self.assertEqual(removed + len(track), n)
 
-    def test_mqtt_over_tls(self):
+    def start_broker(self, name, conf):
+        """mosquitto on a free loopback port with these configuration lines; its port."""
         for tool in ("mosquitto", "mosquitto_sub"):
             self.assertIsNotNone(shutil.which(tool), f"{tool} is not installed (./deploy/install-deps.sh "
                                  "installs mosquitto and mosquitto-clients)")
         with socket.socket() as s:
             s.bind(("127.0.0.1", 0))
             port = s.getsockname()[1]
-        conf = os.path.join(self.dir, "mosquitto-tls.conf")
-        with open(conf, "w") as f:
-            f.write(f"listener {port} 127.0.0.1\nallow_anonymous true\npersistence false\n"
-                    f"cafile {self.pki['ca']}\ncertfile {self.pki['cert']}\n"
-                    f"keyfile {self.pki['key']}\ntls_version tlsv1.2\n")
-            if os.geteuid() == 0:  # else it drops to a user that cannot read the key
+        path = os.path.join(self.dir, f"mosquitto-{name}.conf")
+        with open(path, "w") as f:
+            f.write(f"listener {port} 127.0.0.1\npersistence false\n{conf}")
+            if os.geteuid() == 0:  # else it drops to a user that cannot read its files
                 f.write("user root\n")
-        broker_log = open(os.path.join(self.dir, "mosquitto-tls.log"), "w")
-        broker = subprocess.Popen(["mosquitto", "-c", conf], stdout=broker_log,
+        broker_log = open(os.path.join(self.dir, f"mosquitto-{name}.log"), "w")
+        broker = subprocess.Popen(["mosquitto", "-c", path], stdout=broker_log,
                                   stderr=subprocess.STDOUT)
         self.addCleanup(lambda: (broker.terminate(), broker.wait(10), broker_log.close()))
 
         def accepting():
             with socket.socket() as s:
                 return s.connect_ex(("127.0.0.1", port)) == 0
-        wait_for(accepting, 20, "the MQTT broker on TLS")
-        out_path = os.path.join(self.dir, "mqtt-tls.out")
-        fixes = [("new", 0.5 * i, 1.0, time.time() - 100 + i) for i in range(10)]
+        wait_for(accepting, 20, f"the MQTT broker ({name})")
+        return port
+
+    def subscribe_mqtt(self, name, port, count, *flags):
+        """mosquitto_sub on landmarc/hub/#, subscribed, stopping after `count`
+        messages; the process and the file it writes to."""
+        out_path = os.path.join(self.dir, f"mqtt-{name}.out")
         with open(out_path, "w") as out:
             sub = subprocess.Popen(
-                ["stdbuf", "-oL", "mosquitto_sub", "-h", "127.0.0.1", "-p", str(port),
-                 "--cafile", self.pki["ca"], "-t", "landmarc/hub/#", "-v", "-d",
-                 "-C", str(len(fixes)), "-W", "60", "-i", "hub-tls-sub"],
+                ["stdbuf", "-oL", "mosquitto_sub", "-h", "127.0.0.1", "-p", str(port), *flags,
+                 "-t", "landmarc/hub/#", "-v", "-d", "-C", str(count), "-W", "60",
+                 "-i", f"hub-sub-{name}"],
                 stdout=out, stderr=subprocess.STDOUT)
         self.addCleanup(lambda: sub.poll() is None and sub.kill())
 
         def subscribed():
             with open(out_path) as f:
                 return sub.poll() is None and "SUBACK" in f.read()
-        wait_for(subscribed, 20, "mosquitto_sub over TLS")
-        url = f"mqtts://127.0.0.1:{port}"
-        hub = self.hub("mqtt-tls", "--mqtt-url", url, "--mqtt-ca", self.pki["ca"])
-        wait_for(lambda: "MQTT output connected" in hub.text(), 20, "the hub's MQTT TLS link")
-        self.publish("mqtt-tls", fixes)
+        wait_for(subscribed, 20, f"mosquitto_sub ({name})")
+        return sub, out_path
+
+    def received_mqtt(self, sub, out_path, tag):
+        """The x coordinates of `tag`'s location updates mosquitto_sub got."""
         rc = sub.wait(60)
         with open(out_path) as f:
             self.assertEqual(rc, 0, f.read()[-2000:])
         with open(out_path) as f:
-            got = [json.loads(line.split(" ", 1)[1]) for line in f
-                   if line.startswith("landmarc/hub/location_updates/new ")]
-        self.assertEqual([g["position"]["coordinates"][0] for g in got],
-                         [0.5 * i for i in range(10)])
+            return [json.loads(line.split(" ", 1)[1])["position"]["coordinates"][0] for line in f
+                    if line.startswith(f"landmarc/hub/location_updates/{tag} ")]
+
+    def test_mqtt_over_tls(self):
+        port = self.start_broker(
+            "tls", f"allow_anonymous true\ncafile {self.pki['ca']}\ncertfile {self.pki['cert']}\n"
+                   f"keyfile {self.pki['key']}\ntls_version tlsv1.2\n")
+        fixes = [("new", 0.5 * i, 1.0, time.time() - 100 + i) for i in range(10)]
+        sub, out_path = self.subscribe_mqtt("tls", port, len(fixes), "--cafile", self.pki["ca"])
+        url = f"mqtts://127.0.0.1:{port}"
+        hub = self.hub("mqtt-tls", "--mqtt-url", url, "--mqtt-ca", self.pki["ca"])
+        wait_for(lambda: "MQTT output connected" in hub.text(), 20, "the hub's MQTT TLS link")
+        self.publish("mqtt-tls", fixes)
+        self.assertEqual(self.received_mqtt(sub, out_path, "new"), [0.5 * i for i in range(10)])
 
         # A broker whose certificate another CA signed is refused, and the log says why.
         wrong = self.hub("mqtt-wrong-ca", "--mqtt-url", url, "--mqtt-ca", self.pki["other"])
@@ -510,6 +523,54 @@ class AccessTest(unittest.TestCase):
             self.assertEqual(out.returncode, 2, (flags, out.stdout, out.stderr))
             self.assertIn(says, out.stdout + out.stderr, flags)
 
+
+    def test_mqtt_with_a_password(self):
+        self.assertIsNotNone(shutil.which("mosquitto_passwd"), "mosquitto_passwd is not installed "
+                             "(./deploy/install-deps.sh installs mosquitto)")
+        users = os.path.join(self.dir, "mosquitto.passwd")
+        subprocess.run(["mosquitto_passwd", "-b", "-c", users, "hub", "right horse"], check=True,
+                       capture_output=True, timeout=30)
+        port = self.start_broker("auth", f"allow_anonymous false\npassword_file {users}\n")
+        right = os.path.join(self.dir, "mqtt-right.secret")
+        wrong = os.path.join(self.dir, "mqtt-wrong.secret")
+        with open(right, "w") as f:
+            f.write("right horse\n")
+        with open(wrong, "w") as f:
+            f.write("battery staple\n")
+        fixes = [("authed", 0.25 * i, 1.0, time.time() - 50 + i) for i in range(6)]
+        sub, out_path = self.subscribe_mqtt("auth", port, len(fixes), "-u", "hub", "-P",
+                                            "right horse")
+        url = f"mqtt://127.0.0.1:{port}"
+        hub = self.hub("mqtt-auth", "--mqtt-url", url, "--mqtt-username", "hub",
+                       "--mqtt-password-file", right)
+        wait_for(lambda: "MQTT output connected" in hub.text(), 20, "the hub's MQTT login")
+        # The password crosses a plain connection here, and the log says so.
+        self.assertIn("unencrypted", hub.text())
+        self.assertNotIn("right horse", hub.text())
+        self.publish("mqtt-auth", fixes)
+        self.assertEqual(self.received_mqtt(sub, out_path, "authed"),
+                         [0.25 * i for i in range(6)])
+
+        # A wrong password, and none at all, are refused by the broker; the log says why.
+        for name, flags in (("mqtt-bad-password", ["--mqtt-username", "hub",
+                                                   "--mqtt-password-file", wrong]),
+                            ("mqtt-anonymous", [])):
+            refused = self.hub(name, "--mqtt-url", url, *flags)
+            wait_for(lambda: "broker refused the connection" in refused.text(), 20,
+                     f"the broker's refusal ({name})")
+            self.assertRegex(refused.text(), r"broker refused the connection: .*not authori[sz]ed")
+            self.assertNotIn("MQTT output connected", refused.text())
+        # A password without a user name, or an unreadable file, stops the hub at start.
+        base = [HUB, "--site", self.site, "--domain", DOMAIN, "--http-port", "0",
+                "--db", os.path.join(self.dir, "bad-mqtt-auth.sqlite"), "--mqtt-url", url]
+        unreadable = os.path.join(self.dir, "mqtt-unreadable.secret")
+        os.mkdir(unreadable)  # a folder: it exists, but is no file to read
+        for flags, says in ((["--mqtt-password-file", right], "needs --mqtt-username"),
+                            (["--mqtt-username", "hub", "--mqtt-password-file", unreadable],
+                             "--mqtt-password-file")):
+            out = subprocess.run(base + flags, capture_output=True, text=True, timeout=60)
+            self.assertEqual(out.returncode, 2, (flags, out.stdout, out.stderr))
+            self.assertIn(says, out.stdout + out.stderr, flags)
 
 if __name__ == "__main__":
     if len(sys.argv) < 4:

@@ -1,6 +1,7 @@
 add_executable(unit_tests
   test_site.cpp
   test_input_limits.cpp
+  test_secret_file.cpp
   test_csv.cpp
   test_locator.cpp
   test_evaluation.cpp

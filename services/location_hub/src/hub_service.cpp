@@ -79,6 +79,10 @@ void add_hub_options(CLI::App& app, HubOptions& o) {
       ->check(CLI::ExistingFile);
   app.add_option("--mqtt-key", o.mqtt_key, "mqtts: PEM private key of --mqtt-cert")
       ->check(CLI::ExistingFile);
+  app.add_option("--mqtt-username", o.mqtt_username, "MQTT user name at the broker, if it asks");
+  app.add_option("--mqtt-password-file", o.mqtt_password_file,
+                 "File whose first line is the MQTT password (needs --mqtt-username)")
+      ->check(CLI::ExistingFile);
   app.add_option("--mqtt-prefix", o.mqtt_prefix,
                  "MQTT topic prefix: PREFIX/location_updates/TAG, PREFIX/fence_events/ZONE")
       ->capture_default_str();
@@ -172,7 +176,8 @@ HubService::HubService(const dds::CommonOptions& common, const HubOptions& optio
     try {
       mqtt_ = std::make_unique<MqttOut>(
           MqttOutOptions{options_.mqtt_url, options_.mqtt_ca, options_.mqtt_cert, options_.mqtt_key,
-                         options_.mqtt_prefix, "landmarc-hub-" + common_.id});
+                         options_.mqtt_username, options_.mqtt_password_file, options_.mqtt_prefix,
+                         "landmarc-hub-" + common_.id});
     } catch (const std::invalid_argument& e) {
       throw dds::ConfigError(e.what());
     }

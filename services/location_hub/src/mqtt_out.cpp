@@ -7,6 +7,8 @@
 #include <openssl/x509.h>
 #include <spdlog/spdlog.h>
 
+#include "landmarc/secret_file.hpp"
+
 #include <charconv>
 #include <mutex>
 #include <stdexcept>
@@ -58,12 +60,33 @@ MqttOut::MqttOut(const MqttOutOptions& options) : options_(options) {
   }
   if (rest.empty()) throw std::invalid_argument("--mqtt-url: no host");
   const std::string host(rest);
+  if (!options_.password_file.empty() && options_.username.empty())
+    throw std::invalid_argument("--mqtt-password-file needs --mqtt-username");
+  std::string password;
+  if (!options_.password_file.empty()) {
+    try {
+      password = read_secret_file(options_.password_file);
+    } catch (const std::runtime_error& e) {
+      throw std::invalid_argument(fmt::format("--mqtt-password-file: {}", e.what()));
+    }
+  }
+  if (!tls && !password.empty())
+    spdlog::warn("MQTT output: the password goes to {} unencrypted; use mqtts:// for TLS",
+                 options_.url);
   // Checked before the client exists, so a refusal leaves nothing to free.
   if (!options_.ca_file.empty()) check_pem_certificate("--mqtt-ca", options_.ca_file);
   if (!options_.cert_file.empty()) check_pem_certificate("--mqtt-cert", options_.cert_file);
   init_library();
   mosq_ = mosquitto_new(options_.client_id.c_str(), true, this);
   if (!mosq_) throw std::runtime_error("mosquitto_new failed");
+  if (!options_.username.empty() &&
+      mosquitto_username_pw_set(mosq_, options_.username.c_str(),
+                                password.empty() ? nullptr : password.c_str()) !=
+          MOSQ_ERR_SUCCESS) {
+    mosquitto_destroy(mosq_);
+    mosq_ = nullptr;
+    throw std::invalid_argument("--mqtt-username: not a valid MQTT user name");
+  }
   if (tls) {
     // Without --mqtt-ca, the system's CA certificates (Debian's ca-certificates).
     const int trc =

@@ -22,6 +22,7 @@
 #include "landmarc/gateway/payloads.hpp"
 #include "landmarc/gateway/source.hpp"
 #include "landmarc/input_limits.hpp"
+#include "landmarc/secret_file.hpp"
 
 namespace landmarc::gateway {
 
@@ -68,14 +69,6 @@ BrokerUrl parse_url(const std::string& url) {
   return b;
 }
 
-std::string read_secret(const std::string& path) {
-  std::ifstream in(path);
-  if (!in) throw dds::ConfigError(fmt::format("--mqtt-password-file: cannot read '{}'", path));
-  std::string line;
-  std::getline(in, line);
-  return std::string(trim(line));
-}
-
 // mosquitto_lib_init/cleanup once per source.
 struct MosquittoLibrary {
   MosquittoLibrary() { mosquitto_lib_init(); }
@@ -107,7 +100,13 @@ class MqttSource final : public Source {
     }
     if (!o.id_map.empty()) ids_ = IdMap::load(o.id_map);
     ids_.learn_site(c.site);
-    if (!o.mqtt_password_file.empty()) password_ = read_secret(o.mqtt_password_file);
+    if (!o.mqtt_password_file.empty()) {
+      try {
+        password_ = read_secret_file(o.mqtt_password_file);
+      } catch (const std::runtime_error& e) {
+        throw dds::ConfigError(fmt::format("--mqtt-password-file: {}", e.what()));
+      }
+    }
     if (!o.mqtt_password_file.empty() && o.mqtt_username.empty())
       throw dds::ConfigError("--mqtt-password-file needs --mqtt-username");
     if (o.mqtt_cert.empty() != o.mqtt_key.empty())

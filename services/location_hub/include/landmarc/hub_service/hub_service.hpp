@@ -36,6 +36,7 @@ struct HubOptions {
   std::size_t max_pending = 1'000'000;       // held while the store fails; the oldest go beyond
   std::string mqtt_url;                      // mqtt[s]://HOST[:PORT]: omlox JSON over MQTT too
   std::string mqtt_ca, mqtt_cert, mqtt_key;  // mqtts: broker CA, optional client certificate
+  std::string mqtt_username, mqtt_password_file;
   std::string mqtt_prefix = "landmarc/hub";
   double retention_age_s = 0;
   std::uint64_t retention_bytes = 0;

@@ -17,13 +17,16 @@ struct MqttOutOptions {
   std::string url;                  // mqtt://HOST[:PORT] or mqtts://HOST[:PORT] (TLS)
   std::string ca_file;              // mqtts: PEM CA certificates the broker's must chain to
   std::string cert_file, key_file;  // mqtts: optional client certificate and key
+  std::string username;             // the broker's user name, if it asks for one
+  std::string password_file;        // its password: the file's first line (needs username)
   std::string prefix = "landmarc/hub";
   std::string client_id;
 };
 
 class MqttOut {
  public:
-  // Throws std::invalid_argument for a bad URL or unusable TLS files;
+  // Throws std::invalid_argument for a bad URL, unusable TLS files or an
+  // unreadable password file;
   // connects in the background and reconnects with back-off. A broker whose
   // certificate does not chain to the CA, or names another host, is refused
   // at every attempt, and the reason is logged.
