@@ -12,6 +12,8 @@ usage: hub_throughput.py --hub build/services/location_hub/landmarc-hub
            --publisher build/tests/bench/hub_stream_publisher
            --qos deploy/qos/landmarc_qos.xml --site deploy/sites/warehouse.json
            [--tags 100000] [--updates 200000] [--rates 12821,25000,50000]
+Progress every 10 s; a run whose delivery stalls is stopped after four times
+the stream's own length plus a minute, and counts as failed.
 Exit 0 when every run stored everything published, 1 otherwise.
 """
 import argparse
@@ -65,7 +67,11 @@ def run(args, rate, domain, workdir):
         samples = []
         pub = subprocess.Popen([args.publisher, str(domain), str(args.tags), str(args.updates),
                                 str(rate)], env=env, stdout=subprocess.PIPE, text=True)
-        last_change = time.time()
+        start = last_change = last_progress = time.time()
+        # A stalled delivery ends the run instead of the benchmark: four times
+        # the stream's own length, plus a minute.
+        deadline = start + 4 * args.updates / rate + 60
+        timed_out = False
         while True:
             m = metrics(port)
             now = time.time()
@@ -73,14 +79,29 @@ def run(args, rate, domain, workdir):
                       samples[-1][1]["landmarc_detections_out_total"]):
                 samples.append((now, m))
                 last_change = now
+            if m and now - last_progress >= 10:
+                print(f"  {now - start:5.0f} s: hub received "
+                      f"{m['landmarc_detections_in_total']:.0f}, stored "
+                      f"{m['landmarc_detections_out_total']:.0f}", flush=True)
+                last_progress = now
             done = pub.poll() is not None
             if done and (m and m["landmarc_detections_out_total"] + m["rejected"] >= args.updates
                          or now - last_change > 5):
                 break
+            if now > deadline:
+                timed_out = True
+                pub.kill()
+                pub.wait()
+                break
             time.sleep(0.1)
         published = pub.stdout.read().strip()
-        if pub.returncode != 0:
+        if timed_out:
+            published = f"publisher stopped after {deadline - start:.0f} s, not done"
+        elif pub.returncode != 0:
             raise RuntimeError(f"hub_stream_publisher failed ({pub.returncode})")
+        if not samples:
+            print(f"rate {rate:>8.0f}/s: {published}; the hub stored nothing", flush=True)
+            return False
         final = samples[-1][1]
         stored = final["landmarc_detections_out_total"]
         first = next(t for t, m in samples if m["landmarc_detections_out_total"] > 0)
