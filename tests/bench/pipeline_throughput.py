@@ -133,7 +133,9 @@ def run_once(args, shards, domain, out):
     if args.monitor:
         start("mon", "landmarc-monitor", ["--window", str(args.window)], base_port + 9)
     for i in range(shards):
-        start(f"loc{i}", "landmarc-locator", ["--shard", f"{i}/{shards}"], base_port + 1 + i)
+        start(f"loc{i}", "landmarc-locator",
+              ["--shard", f"{i}/{shards}"] + (["--algorithm", args.algorithm] if args.algorithm
+                                              else []), base_port + 1 + i)
     time.sleep(2)
     start("gw", "landmarc-gateway", ["--source", "replay", "--readings", args.readings,
                                      "--speed", "max", "--batch-size", "4096",
@@ -236,6 +238,8 @@ def main():
     ap.add_argument("--ddsperf-seconds", type=int, default=10)
     ap.add_argument("--stop-timeout", type=float, default=30,
                     help="seconds a service may take to stop after SIGTERM before it is killed")
+    ap.add_argument("--algorithm", help="the locators' --algorithm (default: the site's, else "
+                    "landmarc)")
     ap.add_argument("--monitor", action="store_true",
                     help="run the accuracy monitor too (its memory; it reads readings as well)")
     args = ap.parse_args()

@@ -289,6 +289,9 @@ TEST_F(DashboardApi, SiteEstimatesAccuracyAlarms) {
   EXPECT_EQ(t1["neighbors"], json::array({"B", "A"}));
   EXPECT_NEAR(t1["error_m"].get<double>(), 0.5, 1e-12);
   EXPECT_EQ(t1["track"].size(), 2u);
+  // Track points as drawn, to the millimetre, oldest first.
+  EXPECT_EQ(t1["track"][0], json::array({2.0, 1.0, 0.0}));
+  EXPECT_EQ(t1["track"][1], json::array({2.3, 2.4, 0.0}));
   EXPECT_EQ(t1["truth"]["y"], 2.0);
   EXPECT_NEAR(est["tags"][1]["error_m"].get<double>(), 3.0, 1e-12);
   EXPECT_TRUE(t1["estimated_error_m"].is_null());  // the algorithm gave none
@@ -307,6 +310,11 @@ TEST_F(DashboardApi, SiteEstimatesAccuracyAlarms) {
   acc = get("/api/accuracy");
   EXPECT_EQ(acc["scopes"]["reference-loo"]["p90_m"], 0.85);
   EXPECT_EQ(acc["cdf"]["reference_loo"].size(), 2u);
+
+  // A neighbour the site does not list (another locator's virtual reference)
+  // is shown by its name too.
+  state->add_estimate("T2", 21, Vec3(1, 1.5, 0), {"virtual-7", "A"}, Vec3(1, 4, 0));
+  EXPECT_EQ(get("/api/estimates")["tags"][1]["neighbors"], json::array({"virtual-7", "A"}));
 
   EXPECT_EQ(get("/api/alarms")["active"], 0);
   Alarm a;

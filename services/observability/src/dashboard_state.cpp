@@ -11,6 +11,10 @@ namespace {
 
 json point_json(const Vec3& p) { return json{{"x", p.x()}, {"y", p.y()}, {"z", p.z()}}; }
 
+// A track point as drawn: its float rounded to the millimetre, so that the
+// JSON says 12.346 rather than the float's 12.345678329467773.
+double millimetres(float v) { return std::round(static_cast<double>(v) * 1e3) / 1e3; }
+
 json optional_point(const std::optional<Vec3>& p) { return p ? point_json(*p) : json(nullptr); }
 
 json stats_json(const ErrorStats& s) {
@@ -68,6 +72,14 @@ void DashboardState::changed() {
   cv_.notify_all();
 }
 
+const std::string* DashboardState::neighbor_name(const std::string& id) {
+  if (const auto i = site_->reference_index(id)) return &site_->reference_tags[*i].id;
+  if (const auto it = other_neighbor_names_.find(id); it != other_neighbor_names_.end())
+    return &*it;
+  if (other_neighbor_names_.size() >= kMaxOtherNeighborNames) return nullptr;
+  return &*other_neighbor_names_.insert(id).first;
+}
+
 void DashboardState::add_estimate(const std::string& tag_id, double t_s, const Vec3& position,
                                   std::vector<std::string> neighbors, std::optional<Vec3> truth,
                                   double estimated_error_m) {
@@ -83,13 +95,16 @@ void DashboardState::add_estimate(const std::string& tag_id, double t_s, const V
   auto& view = tags_[tag_id];
   view.t_s = t_s;
   view.position = position;
-  view.neighbors = std::move(neighbors);
+  view.neighbors.clear();
+  for (const auto& n : neighbors)
+    if (const auto* name = neighbor_name(n)) view.neighbors.push_back(name);
   view.truth = truth;
   view.estimated_error_m = estimated_error_m;
+  const Eigen::Vector3f point = position.cast<float>();
   if (view.track.size() < limits_.track_points) {
-    view.track.push_back(position);
+    view.track.push_back(point);
   } else if (!view.track.empty()) {
-    view.track[view.track_next] = position;
+    view.track[view.track_next] = point;
     view.track_next = (view.track_next + 1) % view.track.size();
   }
   view.received = std::chrono::steady_clock::now();
@@ -174,14 +189,16 @@ json DashboardState::estimates_json(ListPage page) const {
     json track = json::array();
     for (std::size_t i = 0; i < v.track.size(); ++i) {  // oldest first
       const auto& p = v.track[(v.track_next + i) % v.track.size()];
-      track.push_back({p.x(), p.y(), p.z()});
+      track.push_back({millimetres(p.x()), millimetres(p.y()), millimetres(p.z())});
     }
+    json neighbor_ids = json::array();
+    for (const auto* n : v.neighbors) neighbor_ids.push_back(*n);
     const bool is_reference = site_->reference_index(id).has_value();
     tags.push_back({{"tag_id", id},
                     {"kind", is_reference ? "reference" : "tracking"},
                     {"t_s", v.t_s},
                     {"position", point_json(v.position)},
-                    {"neighbors", v.neighbors},
+                    {"neighbors", neighbor_ids},
                     {"truth", optional_point(v.truth)},
                     {"error_m", v.truth ? json((v.position - *v.truth).norm()) : json(nullptr)},
                     {"estimated_error_m",

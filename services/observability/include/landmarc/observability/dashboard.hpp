@@ -22,6 +22,7 @@
 #include <memory>
 #include <mutex>
 #include <optional>
+#include <set>
 #include <string>
 #include <vector>
 
@@ -97,13 +98,16 @@ class DashboardState {
   struct TagView {
     double t_s = 0;
     Vec3 position = Vec3::Zero();
-    std::vector<std::string> neighbors;
+    // Names held by the site, or by other_neighbor_names_: a pointer each
+    // instead of a string each (the warehouse keeps 100,000 of these views).
+    std::vector<const std::string*> neighbors;
     std::optional<Vec3> truth;
     double estimated_error_m = -1;  // the algorithm's error radius, negative: unknown
     // A ring once full, track_next the oldest: a vector grows by the points
     // a tag has, where a deque takes a 512-byte block for its first one (on a
     // site of 100,000 tags, 50 MB before any track is drawn).
-    std::vector<Vec3> track;
+    // Float: a track is only drawn, and keeps a millimetre to 10 km.
+    std::vector<Eigen::Vector3f> track;
     std::size_t track_next = 0;
     std::chrono::steady_clock::time_point received;
     std::uint64_t updates = 0;
@@ -112,7 +116,8 @@ class DashboardState {
     ErrorStats stats;
     double t_s = 0;
   };
-  void changed();  // mutex_ held
+  void changed();                                           // mutex_ held
+  const std::string* neighbor_name(const std::string& id);  // mutex_ held; null: not kept
 
   std::shared_ptr<const Site> site_;
   DashboardLimits limits_;
@@ -122,6 +127,10 @@ class DashboardState {
   bool closed_ = false;
   std::atomic<std::size_t> open_streams_{0};
   std::map<std::string, TagView, std::less<>> tags_;
+  // Neighbours the site does not list (another locator's virtual references),
+  // at most kMaxOtherNeighborNames of them; further ones are not drawn.
+  static constexpr std::size_t kMaxOtherNeighborNames = 4096;
+  std::set<std::string, std::less<>> other_neighbor_names_;
   std::deque<double> errors_;
   std::map<std::string, ScopeView, std::less<>> scopes_;
   std::map<std::string, double, std::less<>> reference_errors_;
