@@ -66,7 +66,6 @@ def main():
                 samples.setdefault(name, []).append((t, kib))
         print(f"{t:6.0f} s  " + "  ".join(f"{n} {k / 1024:.0f} MB" for n, k in sorted(row.items())),
               flush=True)
-    up.wait(timeout=60)
     # Growth without bound shows as a service still growing at the end: the
     # change over the second half and over the last quarter of the run.
     print("| service | first sample | peak | at the end | change over the second half "
@@ -79,6 +78,15 @@ def main():
         print(f"| {name} | {rows[0][1] / 1024:.0f} MB ({rows[0][0]:.0f} s) | "
               f"{max(k for _, k in rows) / 1024:.0f} MB | {rows[-1][1] / 1024:.0f} MB | "
               f"{(half[-1] - half[0]) / 1024:+.1f} MB | {(quarter[-1] - quarter[0]) / 1024:+.1f} MB |")
+    sys.stdout.flush()
+    # --run-for stops `landmarc up` by itself; one that does not is a fault.
+    try:
+        up.wait(timeout=120)
+    except subprocess.TimeoutExpired:
+        print("landmarc up did not stop within 120 s after --run-for; killed it", file=sys.stderr)
+        up.kill()
+        up.wait()
+        return 1
     return 0
 
 

@@ -358,18 +358,29 @@ Action add_up_command(CLI::App& root) {
       }
       if (o->run_for > 0 && Clock::now() - started > std::chrono::duration<double>(o->run_for))
         break;
-      locations.drain([&](const LocationEstimate& e, const auto&) {
-        rows[e.tag_id().to_string()] = {e, Clock::now()};
-        ++estimates;
-      });
+      // A bounded take per reader and round, so that a stream faster than
+      // the table (100,000 truth positions a second on the warehouse) cannot
+      // keep this loop from signals, --run-for and supervision.
+      constexpr std::size_t kPerRound = 50'000;
+      locations.drain(
+          [&](const LocationEstimate& e, const auto&) {
+            rows[e.tag_id().to_string()] = {e, Clock::now()};
+            ++estimates;
+          },
+          kPerRound);
       accuracy.drain(
-          [&](const AccuracyReport& r, const auto&) { reports[r.scope().to_string()] = r; });
-      health.drain([&](const bus::Heartbeat& h, const auto&) {
-        beats[h.role().to_string()] = {h, Clock::now()};
-      });
-      truth.drain([&](const bus::TruthPosition& t, const auto&) {
-        truth_now[t.tag_id().to_string()] = Vec3(t.x(), t.y(), t.z());
-      });
+          [&](const AccuracyReport& r, const auto&) { reports[r.scope().to_string()] = r; },
+          kPerRound);
+      health.drain(
+          [&](const bus::Heartbeat& h, const auto&) {
+            beats[h.role().to_string()] = {h, Clock::now()};
+          },
+          kPerRound);
+      truth.drain(
+          [&](const bus::TruthPosition& t, const auto&) {
+            truth_now[t.tag_id().to_string()] = Vec3(t.x(), t.y(), t.z());
+          },
+          kPerRound);
 
       // Supervision: a crashed service is restarted with back-off; one that
       // rejects its configuration (exit 2) is not, since it would fail again.

@@ -4,7 +4,10 @@
 // the XML profiles, and a WaitSet dispatcher so that samples are taken and
 // handled on the service's own worker thread (no work in DDS callbacks).
 
+#include <algorithm>
 #include <chrono>
+#include <cstdint>
+#include <fastdds/dds/core/LoanableSequence.hpp>
 #include <fastdds/dds/core/condition/GuardCondition.hpp>
 #include <fastdds/dds/core/condition/WaitSet.hpp>
 #include <fastdds/dds/domain/DomainParticipant.hpp>
@@ -79,18 +82,35 @@ template <class T>
 class Reader {
  public:
   Reader() = default;
-  // Takes every available sample, calling `handle` for each valid one.
-  // Returns how many were handled.
+  // Takes the available samples, at most `max` of them (default: all),
+  // calling `handle` for each valid one; returns how many were handled. Up
+  // to 256 per take(): Fast DDS 2.9 searches the reader's instances (one per
+  // tag on a keyed topic) on every take, so taking one sample per call costs
+  // one search per sample, and a fast stream is never drained.
   template <class F>
-  std::size_t drain(F&& handle) {
-    std::size_t n = 0;
-    eprosima::fastdds::dds::SampleInfo info;
-    while (reader_->take_next_sample(&scratch_, &info) == ReturnCode_t::RETCODE_OK) {
-      if (!info.valid_data) continue;
-      handle(scratch_, info);
-      ++n;
+  std::size_t drain(F&& handle, std::size_t max = SIZE_MAX) {
+    namespace fdds = eprosima::fastdds::dds;
+    std::size_t handled = 0, taken = 0;
+    fdds::LoanableSequence<T> samples;
+    fdds::SampleInfoSeq infos;
+    while (taken < max) {
+      const auto want = static_cast<std::int32_t>(std::min<std::size_t>(256, max - taken));
+      if (reader_->take(samples, infos, want) != ReturnCode_t::RETCODE_OK) break;
+      // The loan goes back even when `handle` throws.
+      struct Loan {
+        fdds::DataReader* reader;
+        fdds::LoanableSequence<T>& samples;
+        fdds::SampleInfoSeq& infos;
+        ~Loan() { reader->return_loan(samples, infos); }
+      } loan{reader_, samples, infos};
+      for (fdds::LoanableCollection::size_type i = 0; i < samples.length(); ++i) {
+        if (!infos[i].valid_data) continue;
+        handle(samples[i], infos[i]);
+        ++handled;
+      }
+      taken += static_cast<std::size_t>(samples.length());
     }
-    return n;
+    return handled;
   }
   eprosima::fastdds::dds::DataReader* get() const { return reader_; }
   int matched() const {
@@ -104,7 +124,6 @@ class Reader {
   friend class Node;
   explicit Reader(eprosima::fastdds::dds::DataReader* r) : reader_(r) {}
   eprosima::fastdds::dds::DataReader* reader_ = nullptr;
-  T scratch_;
 };
 
 // fastddsgen's getKey() serialises the key into a buffer and an MD5 state
