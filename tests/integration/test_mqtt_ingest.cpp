@@ -62,9 +62,10 @@ class Broker {
 // A QoS 1 publisher; publish() returns once the broker acknowledged.
 class Publisher {
  public:
-  explicit Publisher(int port) {
+  explicit Publisher(int port, const std::string& username = {}, const std::string& password = {}) {
     mosquitto_lib_init();
     m_ = mosquitto_new(nullptr, true, this);
+    if (!username.empty()) mosquitto_username_pw_set(m_, username.c_str(), password.c_str());
     mosquitto_publish_callback_set(m_, [](mosquitto*, void* self, int) {
       static_cast<Publisher*>(self)->acked_.fetch_add(1);
     });
@@ -239,6 +240,58 @@ TEST_F(MqttIngest, TlsWithAWrongCaIsRefused) {
   // From the right one: the wrong one never connected.
   EXPECT_EQ(probe.wait_for("gw", 1), (PublishedSet{{"R1", "REF1", -40}}));
   EXPECT_EQ(wrong.process.log().find("mqtt: connected"), std::string::npos) << wrong.process.log();
+}
+
+TEST_F(MqttIngest, ALoginIsSentAndAWrongOrMissingOneIsRefused) {
+  // mosquitto_passwd writes the broker's user file; the later
+  // allow_anonymous overrides the Broker's default.
+  const auto users = dir_ / "users";
+  ASSERT_EQ(
+      process::run({"/usr/bin/mosquitto_passwd", "-b", "-c", users.string(), "gw", "right horse"})
+          .shell_code(),
+      0);
+  std::ofstream(dir_ / "right.secret") << "right horse\n";
+  std::ofstream(dir_ / "wrong.secret") << "battery staple\n";
+  Broker broker(dir_, fmt::format("allow_anonymous false\npassword_file {}\n", users.string()));
+  ReadingsProbe probe(own_domain());
+  GatewayProcess right(
+      dir_, broker.port, "gw-right.log",
+      {"--mqtt-username", "gw", "--mqtt-password-file", (dir_ / "right.secret").string()});
+  GatewayProcess wrong(
+      dir_, broker.port, "gw-wrong.log",
+      {"--mqtt-username", "gw", "--mqtt-password-file", (dir_ / "wrong.secret").string()});
+  // Refused before a session exists, so they may share the client id.
+  GatewayProcess anonymous(dir_, broker.port, "gw-anonymous.log");
+  ASSERT_TRUE(right.subscribed()) << right.process.log() << broker.log();
+  for (auto* refused : {&wrong, &anonymous}) {
+    ASSERT_TRUE(wait_for_log(refused->process, "refused the connection", 20))
+        << refused->process.log();
+    EXPECT_NE(refused->process.log().find("not authorised"), std::string::npos)
+        << refused->process.log();
+    EXPECT_EQ(refused->process.log().find("mqtt: connected"), std::string::npos);
+  }
+  EXPECT_EQ(right.process.log().find("right horse"), std::string::npos);
+  Publisher pub(broker.port, "gw", "right horse");
+  ASSERT_TRUE(pub.ok());
+  ASSERT_TRUE(pub.publish("espresense/devices/REF1/kitchen", R"({"rssi":-40})"));
+  EXPECT_EQ(probe.wait_for("gw", 1), (PublishedSet{{"R1", "REF1", -40}}));
+}
+
+TEST_F(MqttIngest, APasswordWithoutAUserOrAnUnreadableFileExitsWithStatus2) {
+  Broker broker(dir_);
+  std::ofstream(dir_ / "right.secret") << "right horse\n";
+  GatewayProcess no_user(dir_, broker.port, "gw-no-user.log",
+                         {"--mqtt-password-file", (dir_ / "right.secret").string()});
+  EXPECT_EQ(no_user.process.wait(std::chrono::seconds(30)), 2);
+  EXPECT_NE(no_user.process.log().find("--mqtt-password-file needs --mqtt-username"),
+            std::string::npos)
+      << no_user.process.log();
+  GatewayProcess unreadable(
+      dir_, broker.port, "gw-unreadable.log",
+      {"--mqtt-username", "gw", "--mqtt-password-file", (dir_ / "no-such.secret").string()});
+  EXPECT_EQ(unreadable.process.wait(std::chrono::seconds(30)), 2);
+  EXPECT_NE(unreadable.process.log().find("--mqtt-password-file: cannot read"), std::string::npos)
+      << unreadable.process.log();
 }
 
 TEST_F(MqttIngest, WhatTheBrokerQueuedWhileTheGatewayWasKilledArrives) {
