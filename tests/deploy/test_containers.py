@@ -110,9 +110,26 @@ class Project:
             print("---- docker-compose logs (last 60 lines each) ----\n" + r.stdout[-20000:])
         self.down()
 
+    def leftovers(self):
+        """The project's containers, networks and volumes that still exist."""
+        label = f"label=com.docker.compose.project={self.name}"
+        return (self.containers(),
+                run(["docker", "network", "ls", "-q", "--filter", label]).stdout.split(),
+                run(["docker", "volume", "ls", "-q", "--filter", label]).stdout.split())
+
     def down(self):
         t0 = time.monotonic()
-        self.compose("down", "-v", "--remove-orphans", "-t", "10", check=False)
+        # docker-compose stops at the first object the engine refuses to remove
+        # (a network whose last endpoint the engine has not yet released, seen
+        # once in CI), leaving the volumes after it too: such a down is run
+        # again, at most three times, and each retry is logged with the reason.
+        for attempt in range(3):
+            r = self.compose("down", "-v", "--remove-orphans", "-t", "10", check=False)
+            if not any(self.leftovers()):
+                break
+            log(f"{self.name}: down left {self.leftovers()} (exit {r.returncode}: "
+                f"{(r.stderr or '').strip()[-300:]}); again")
+            time.sleep(1)
         log(f"{self.name}: down in {time.monotonic() - t0:.1f} s")
 
     def containers(self, service=None, all_states=True):
@@ -146,12 +163,7 @@ class Project:
             raise
 
     def assert_gone(self):
-        leftovers = []
-        leftovers += self.containers()
-        nets = run(["docker", "network", "ls", "-q", "--filter",
-                    f"label=com.docker.compose.project={self.name}"]).stdout.split()
-        vols = run(["docker", "volume", "ls", "-q", "--filter",
-                    f"label=com.docker.compose.project={self.name}"]).stdout.split()
+        leftovers, nets, vols = self.leftovers()
         if leftovers or nets or vols:
             raise RuntimeError(f"docker-compose down left containers {leftovers}, networks {nets}, "
                                f"volumes {vols}")
