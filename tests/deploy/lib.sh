@@ -78,6 +78,28 @@ wait_healthy() {
   return 1
 }
 
+# wait_matched NET HOST PORT TOPIC SECONDS: 0 once the service's /metrics on
+# HOST's loopback shows at least one remote endpoint matched on TOPIC
+# (landmarc_dds_matched_endpoints), 1 after SECONDS. Secured participants
+# match only after their handshake, which a loaded machine can delay.
+wait_matched() {
+  local net=$1 host=$2 port=$3 topic=$4 limit=$5
+  "$LMNET" exec "$net" "$host" python3 -c 'import re, sys, time, urllib.request
+port, topic, limit = sys.argv[1], sys.argv[2], float(sys.argv[3])
+line = re.compile(r"^landmarc_dds_matched_endpoints\{[^}]*topic=\"" + re.escape(topic) +
+                  r"\"[^}]*\} ([0-9.e+]+)$", re.M)
+deadline = time.monotonic() + limit
+while time.monotonic() < deadline:
+    try:
+        with urllib.request.urlopen(f"http://127.0.0.1:{port}/metrics", timeout=2) as r:
+            if any(float(v) >= 1 for v in line.findall(r.read().decode())):
+                sys.exit(0)
+    except OSError:
+        pass
+    time.sleep(0.2)
+sys.exit(1)' "$port" "$topic" "$limit"
+}
+
 check() {  # check DESCRIPTION COMMAND...: record a failure, go on
   if "${@:2}"; then
     echo "ok   $1"

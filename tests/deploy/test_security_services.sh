@@ -72,6 +72,13 @@ fi
 # (the aggregator, and the monitor when built), not just the first to match.
 wait_healthy "$NET" 3 "$LOCATOR_PORT" 90
 check "the secured locator matched the aggregator" [ $? -eq 0 ]
+# The hub's handshake with the locator can take as long again (a lost
+# handshake message is resent after 0.5, 1, 2, ... s): estimates are
+# VOLATILE, so the stream waits for it as well.
+if [ -n "$hub" ]; then
+  wait_matched "$NET" 5 "$HUB_PORT" landmarc/locations 90
+  check "the secured hub matched the locator" [ $? -eq 0 ]
+fi
 WAIT_READERS=1
 [ -x "$BIN/landmarc-monitor" ] && WAIT_READERS=2
 # shellcheck disable=SC2046
@@ -142,9 +149,23 @@ leaked = [t for t in forged if status(t) != 404]
 print("hub: missing", missing, "forged", leaked)
 sys.exit(1 if missing or leaked else 0)' "$HUB_PORT" "$TAGS" "$FORGED"
 }
+hub_report() {  # what the hub received and matched, for a failed check
+  "$LMNET" exec "$NET" 5 python3 -c 'import sys, urllib.request
+with urllib.request.urlopen(f"http://127.0.0.1:{sys.argv[1]}/metrics", timeout=5) as r:
+    for line in r.read().decode().splitlines():
+        if line.startswith(("landmarc_dds_matched", "landmarc_detections", "landmarc_hub_batches")):
+            print("hub metrics:", line)' "$HUB_PORT" || true
+}
 if [ -n "$hub" ]; then
   check "the secured hub is running (its permissions allow its topics)" kill -0 "$hub"
-  check "the secured hub stored every tracking tag's location, no forged one" hub_stored
+  # A batch is stored within --batch-ms of its arrival: poll briefly.
+  stored=1
+  for _ in $(seq 10); do
+    hub_stored && { stored=0; break; }
+    sleep 1
+  done
+  [ $stored -eq 0 ] || hub_report
+  check "the secured hub stored every tracking tag's location, no forged one" [ $stored -eq 0 ]
 fi
 
 # Not one forged detection even reached the aggregator: it received exactly
