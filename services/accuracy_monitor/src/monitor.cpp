@@ -91,14 +91,14 @@ Monitor::Monitor(const dds::CommonOptions& common, const MonitorOptions& options
   // The monitor's own reader profiles (deploy/qos/landmarc_qos.xml): sized
   // for what it keeps, not for a locator's needs.
   locations_ = node.reader<LocationEstimatePubSubType>(
-      {dds::kLocations.topic, dds::kLocations.writer_profile, "monitor_locations_reader"});
+      dds::kLocations.with_reader_profile("monitor_locations_reader"));
   snapshots_ = node.reader<bus::CalibrationSnapshotPubSubType>(
-      {dds::kCalibration.topic, dds::kCalibration.writer_profile, "monitor_calibration_reader"});
+      dds::kCalibration.with_reader_profile("monitor_calibration_reader"));
   truth_reader_ = node.reader<bus::TruthPositionPubSubType>(
-      {dds::kTruth.topic, dds::kTruth.writer_profile, "monitor_truth_reader"});
+      dds::kTruth.with_reader_profile("monitor_truth_reader"));
   accuracy_ = node.writer<AccuracyReportPubSubType>(dds::kAccuracy);
   readings_ = node.reader<bus::ReadingBatchPubSubType>(
-      {dds::kReadings.topic, dds::kReadings.writer_profile, "monitor_readings_reader"});
+      dds::kReadings.with_reader_profile("monitor_readings_reader"));
   alarm_writer_ = node.writer<AlarmReportPubSubType>(dds::kAlarms);
   try {
     observer_ = std::make_unique<obs::AccuracyObserver>(

@@ -84,9 +84,10 @@ class Reader {
   Reader() = default;
   // Takes the available samples, at most `max` of them (default: all),
   // calling `handle` for each valid one; returns how many were handled. Up
-  // to 256 per take(): Fast DDS 2.9 searches the reader's instances (one per
-  // tag on a keyed topic) on every take, so taking one sample per call costs
-  // one search per sample, and a fast stream is never drained.
+  // to the topic's samples_per_take per take(): Fast DDS 2.9 searches the
+  // reader's instances (one per tag on a keyed topic) on every take, so
+  // taking one sample per call costs one search per sample, and a fast
+  // stream of per-tag samples is never drained.
   template <class F>
   std::size_t drain(F&& handle, std::size_t max = SIZE_MAX) {
     namespace fdds = eprosima::fastdds::dds;
@@ -94,7 +95,8 @@ class Reader {
     fdds::LoanableSequence<T> samples;
     fdds::SampleInfoSeq infos;
     while (taken < max) {
-      const auto want = static_cast<std::int32_t>(std::min<std::size_t>(256, max - taken));
+      const auto want = static_cast<std::int32_t>(
+          std::min<std::size_t>(static_cast<std::size_t>(per_take_), max - taken));
       if (reader_->take(samples, infos, want) != ReturnCode_t::RETCODE_OK) break;
       // The loan goes back even when `handle` throws.
       struct Loan {
@@ -122,8 +124,10 @@ class Reader {
  private:
   using ReturnCode_t = eprosima::fastrtps::types::ReturnCode_t;
   friend class Node;
-  explicit Reader(eprosima::fastdds::dds::DataReader* r) : reader_(r) {}
+  Reader(eprosima::fastdds::dds::DataReader* r, int per_take)
+      : reader_(r), per_take_(std::max(1, per_take)) {}
   eprosima::fastdds::dds::DataReader* reader_ = nullptr;
+  int per_take_ = 1;
 };
 
 // fastddsgen's getKey() serialises the key into a buffer and an MD5 state
@@ -164,7 +168,7 @@ class Node {
   template <class PubSubType>
   Reader<typename PubSubType::type> reader(const TopicSpec& spec) {
     auto* topic = topic_for(spec, [] { return new KeyLockedType<PubSubType>(); });
-    return Reader<typename PubSubType::type>(create_reader(topic, spec));
+    return Reader<typename PubSubType::type>(create_reader(topic, spec), spec.samples_per_take);
   }
 
   eprosima::fastdds::dds::DomainParticipant* participant() const { return participant_; }

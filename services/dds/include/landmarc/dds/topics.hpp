@@ -10,6 +10,19 @@ struct TopicSpec {
   std::string_view topic;
   std::string_view writer_profile;
   std::string_view reader_profile;
+  // Most samples one take() of a reader returns (Reader::drain). Per-tag
+  // topics take many at a time; a topic whose sample is already a batch of
+  // thousands takes one, because each sample a take() lends stays allocated
+  // in the reader's pool at the largest size it has held (256 readings
+  // batches were 23 MB of the monitor's peak on the warehouse).
+  int samples_per_take = 256;
+
+  // The same topic read with another reader profile (the monitor's own QoS).
+  constexpr TopicSpec with_reader_profile(std::string_view profile) const {
+    TopicSpec spec = *this;
+    spec.reader_profile = profile;
+    return spec;
+  }
 };
 
 // Public (CONTRACT section 8).
@@ -24,11 +37,11 @@ inline constexpr TopicSpec kFenceEvents{"landmarc/fence_events", "fence_events_w
 
 // The project's own.
 inline constexpr TopicSpec kReadings{"landmarc/internal/readings", "readings_writer",
-                                     "readings_reader"};
+                                     "readings_reader", 1};
 inline constexpr TopicSpec kCalibration{"landmarc/internal/calibration", "calibration_writer",
-                                        "calibration_reader"};
-inline constexpr TopicSpec kSignals{"landmarc/internal/signals", "signals_writer",
-                                    "signals_reader"};
+                                        "calibration_reader", 1};
+inline constexpr TopicSpec kSignals{"landmarc/internal/signals", "signals_writer", "signals_reader",
+                                    1};
 inline constexpr TopicSpec kTruth{"landmarc/internal/truth", "truth_writer", "truth_reader"};
 inline constexpr TopicSpec kHandover{"landmarc/internal/handover", "handover_writer",
                                      "handover_reader"};
