@@ -1,5 +1,6 @@
 # Alarms, metrics, HTTP endpoints and the dashboard.
 add_executable(observability_unit_tests
+  test_accuracy_observer.cpp
   test_alarms.cpp
   test_leave_one_out.cpp
   test_output_watch.cpp

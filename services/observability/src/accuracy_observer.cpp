@@ -5,6 +5,7 @@
 #include <spdlog/spdlog.h>
 #include <CLI/CLI.hpp>
 
+#include <array>
 #include <cmath>
 
 namespace landmarc::obs {
@@ -161,14 +162,28 @@ std::vector<Alarm> AccuracyObserver::tick() {
       spdlog::debug("alarm updated: {}", a.message);
       continue;
     }
-    metrics_->set_alarm(std::string(to_string(a.kind)), a.subject, a.active);
+    // A series per subject for readers and site-wide alarms; reference
+    // tags are counted per kind only (a warehouse has 10,000 of them, and a
+    // series each was 11 MB of the monitor): /api/alarms and
+    // landmarc/alarms name them.
+    if (a.kind != AlarmKind::ReferenceTagSilent && a.kind != AlarmKind::ReferenceTagJump)
+      metrics_->set_alarm(std::string(to_string(a.kind)), a.subject, a.active);
     if (a.active)
       spdlog::warn("alarm raised: {}", a.message);
     else
       spdlog::info("alarm cleared: {} {} (now {:.2f}, limit {:.2f})", to_string(a.kind), a.subject,
                    a.value, a.limit);
   }
-  if (!changes.empty()) state_->set_alarms(engine_.all());
+  if (!changes.empty() || !alarm_counts_set_) {
+    auto alarms = engine_.all();
+    std::array<std::size_t, kAlarmKindCount> active{};
+    for (const auto& a : alarms)
+      if (a.active) ++active[static_cast<std::size_t>(a.kind)];
+    for (std::size_t k = 0; k < kAlarmKindCount; ++k)
+      metrics_->set_alarms_active(std::string(to_string(static_cast<AlarmKind>(k))), active[k]);
+    alarm_counts_set_ = true;
+    if (!changes.empty()) state_->set_alarms(std::move(alarms));
+  }
   return changes;
 }
 

@@ -87,6 +87,11 @@ ServiceMetrics::ServiceMetrics(std::string service)
                         .Help("1 while an alarm is raised, 0 once cleared")
                         .Labels(service_label(service_))
                         .Register(*registry_)),
+      alarms_active_(BuildGauge()
+                         .Name("landmarc_alarms_active")
+                         .Help("Alarms of a kind raised now")
+                         .Labels(service_label(service_))
+                         .Register(*registry_)),
       matched_(BuildGauge()
                    .Name("landmarc_dds_matched_endpoints")
                    .Help("Remote DDS endpoints matched with ours, by topic and our role")
@@ -135,9 +140,9 @@ void ServiceMetrics::roll_to(std::int64_t second) {
 
 void ServiceMetrics::estimates_published(std::uint64_t n) {
   estimates_total_->Increment(static_cast<double>(n));
-  const auto second = std::chrono::duration_cast<std::chrono::seconds>(
-                          std::chrono::steady_clock::now() - started_)
-                          .count();
+  const auto second =
+      std::chrono::duration_cast<std::chrono::seconds>(std::chrono::steady_clock::now() - started_)
+          .count();
   std::lock_guard lock(rate_mutex_);
   roll_to(second);
   per_second_[static_cast<std::size_t>(second % static_cast<std::int64_t>(per_second_.size()))] +=
@@ -155,6 +160,10 @@ void ServiceMetrics::set_alarm(const std::string& kind, const std::string& subje
   alarm_active_.Add({{"kind", kind}, {"subject", subject}}).Set(active ? 1 : 0);
 }
 
+void ServiceMetrics::set_alarms_active(const std::string& kind, std::size_t count) {
+  alarms_active_.Add({{"kind", kind}}).Set(static_cast<double>(count));
+}
+
 void ServiceMetrics::set_matched(const std::string& topic, const std::string& role, int count) {
   matched_.Add({{"topic", topic}, {"role", role}}).Set(count);
 }
@@ -162,8 +171,12 @@ void ServiceMetrics::set_matched(const std::string& topic, const std::string& ro
 void ServiceMetrics::set_healthy(bool healthy) { healthy_.Add({}).Set(healthy ? 1 : 0); }
 
 prometheus::Counter& ServiceMetrics::counter(const std::string& name, const std::string& help) {
-  return BuildCounter().Name(name).Help(help).Labels(service_label(service_)).Register(*registry_).Add(
-      {});
+  return BuildCounter()
+      .Name(name)
+      .Help(help)
+      .Labels(service_label(service_))
+      .Register(*registry_)
+      .Add({});
 }
 
 void ServiceMetrics::on_scrape(std::function<void(ServiceMetrics&)> hook) {

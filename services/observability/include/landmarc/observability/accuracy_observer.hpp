@@ -83,6 +83,7 @@ class AccuracyObserver {
   std::shared_ptr<const Site> site_;
   ObserverOptions options_;
   AlarmEngine engine_;
+  bool alarm_counts_set_ = false;  // landmarc_alarms_active written once, then on changes
   std::shared_ptr<ServiceMetrics> metrics_;
   std::shared_ptr<DashboardState> state_;
   std::unique_ptr<HttpServer> http_;

@@ -50,6 +50,8 @@ class ServiceMetrics {
   void set_accuracy(const std::string& scope, double p50_m, double p90_m, std::uint64_t count);
   // 1 while the alarm (kind, subject) is raised, 0 once cleared.
   void set_alarm(const std::string& kind, const std::string& subject, bool active);
+  // Alarms of a kind raised now.
+  void set_alarms_active(const std::string& kind, std::size_t count);
   // Remote endpoints matched on a topic; role is "writer" or "reader" (ours).
   void set_matched(const std::string& topic, const std::string& role, int count);
   // 1 when the health check last passed.
@@ -82,6 +84,7 @@ class ServiceMetrics {
   prometheus::Family<prometheus::Gauge>& accuracy_p90_;
   prometheus::Family<prometheus::Gauge>& accuracy_count_;
   prometheus::Family<prometheus::Gauge>& alarm_active_;
+  prometheus::Family<prometheus::Gauge>& alarms_active_;
   prometheus::Family<prometheus::Gauge>& matched_;
   prometheus::Family<prometheus::Gauge>& healthy_;
   prometheus::Family<prometheus::Gauge>& info_;
