@@ -208,6 +208,45 @@ TEST(DashboardPages, EstimatesComeInPagesAndBadParametersAreRefused) {
   http.stop();
 }
 
+// Site tags (reference and tracking) and tags the site does not list come
+// in one tag-id order; a tag's own figures do not make it estimated.
+TEST(DashboardPages, SiteAndUnlistedTagsShareOneIdOrder) {
+  DashboardState state(small_site());
+  ErrorStats stats;
+  stats.count = 3;
+  stats.p90_m = 1.5;
+  state.set_accuracy("T2", stats, 4);
+  state.set_accuracy("all", stats, 4);
+  for (const char* id : {"T2", "ZZ", "B", "M", "T1"}) state.add_estimate(id, 5, Vec3(1, 2, 0), {});
+  state.set_accuracy("T1", stats, 6);
+  auto ids = [](const json& page) {
+    std::vector<std::string> out;
+    for (const auto& t : page["tags"]) out.push_back(t["tag_id"]);
+    return out;
+  };
+  const auto all = state.estimates_json();
+  EXPECT_EQ(all["count"], 5);
+  EXPECT_EQ(ids(all), (std::vector<std::string>{"B", "M", "T1", "T2", "ZZ"}));
+  EXPECT_EQ(all["tags"][0]["kind"], "reference");
+  EXPECT_EQ(all["tags"][1]["kind"], "tracking");
+  EXPECT_EQ(all["not_yet_estimated_count"], 0);
+  EXPECT_EQ(ids(state.estimates_json({1, 2})), (std::vector<std::string>{"M", "T1"}));
+  EXPECT_EQ(ids(state.estimates_json({4, 10})), (std::vector<std::string>{"ZZ"}));
+  const auto scopes = state.accuracy_json()["scopes"];
+  EXPECT_EQ(scopes.size(), 3u);
+  EXPECT_EQ(scopes["T1"]["t_s"], 6);
+  EXPECT_EQ(scopes["T2"]["p90_m"], 1.5);
+  EXPECT_EQ(scopes["all"]["count"], 3);
+
+  DashboardState figures_only(small_site());
+  figures_only.set_accuracy("T1", stats, 4);
+  const auto none = figures_only.estimates_json();
+  EXPECT_EQ(none["count"], 0);
+  EXPECT_EQ(none["tags"].size(), 0u);
+  EXPECT_EQ(none["not_yet_estimated_count"], 2);
+  EXPECT_EQ(figures_only.accuracy_json()["scopes"]["T1"]["p90_m"], 1.5);
+}
+
 // /api/alarms in pages like the estimates: in the order given (active
 // first), `active` and `count` the whole numbers, bad parameters refused.
 TEST(DashboardPages, AlarmsComeInPagesAndCountTheWhole) {

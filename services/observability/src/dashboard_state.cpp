@@ -65,7 +65,52 @@ DashboardState::DashboardState(Site site, DashboardLimits limits)
     : DashboardState(indexed(std::move(site)), limits) {}
 
 DashboardState::DashboardState(std::shared_ptr<const Site> site, DashboardLimits limits)
-    : site_(std::move(site)), limits_(limits) {}
+    : site_(std::move(site)), limits_(limits) {
+  const std::size_t refs = site_->reference_tags.size();
+  const std::size_t slots = refs + site_->tracking_tags.size();
+  site_views_.resize(slots);
+  slots_by_id_.resize(slots);
+  for (std::size_t i = 0; i < slots; ++i) slots_by_id_[i] = static_cast<std::uint32_t>(i);
+  const auto id_of = [&](std::uint32_t slot) -> const std::string& {
+    return slot < refs ? site_->reference_tags[slot].id : site_->tracking_tags[slot - refs].id;
+  };
+  std::sort(slots_by_id_.begin(), slots_by_id_.end(),
+            [&](std::uint32_t a, std::uint32_t b) { return id_of(a) < id_of(b); });
+}
+
+std::optional<std::size_t> DashboardState::site_slot(std::string_view id) const {
+  if (const auto i = site_->reference_index(id)) return *i;
+  if (const auto i = site_->tracking_index(id)) return site_->reference_tags.size() + *i;
+  return std::nullopt;
+}
+
+template <class F>
+void DashboardState::for_each_estimated(F&& f) const {
+  const std::size_t refs = site_->reference_tags.size();
+  auto site_it = slots_by_id_.begin();
+  auto other_it = other_views_.begin();
+  // The next estimated site view, or none.
+  const auto skip_unestimated = [&] {
+    while (site_it != slots_by_id_.end() &&
+           (!site_views_[*site_it] || site_views_[*site_it]->updates == 0))
+      ++site_it;
+  };
+  skip_unestimated();
+  while (site_it != slots_by_id_.end() || other_it != other_views_.end()) {
+    const std::string* site_id = nullptr;
+    if (site_it != slots_by_id_.end())
+      site_id = *site_it < refs ? &site_->reference_tags[*site_it].id
+                                : &site_->tracking_tags[*site_it - refs].id;
+    if (site_id && (other_it == other_views_.end() || *site_id < other_it->first)) {
+      if (!f(*site_id, *site_views_[*site_it])) return;
+      ++site_it;
+      skip_unestimated();
+    } else {
+      if (!f(other_it->first, other_it->second)) return;
+      ++other_it;
+    }
+  }
+}
 
 void DashboardState::changed() {
   ++version_;
@@ -92,7 +137,16 @@ void DashboardState::add_estimate(const std::string& tag_id, double t_s, const V
     }
   }
   std::lock_guard lock(mutex_);
-  auto& view = tags_[tag_id];
+  TagView* slot_view = nullptr;
+  if (const auto slot = site_slot(tag_id)) {
+    auto& p = site_views_[*slot];
+    if (!p) p = std::make_unique<TagView>();
+    if (p->updates == 0) ++site_estimated_;
+    slot_view = p.get();
+  } else {
+    slot_view = &other_views_[tag_id];
+  }
+  auto& view = *slot_view;
   view.t_s = t_s;
   view.position = position;
   view.neighbors.clear();
@@ -120,7 +174,13 @@ void DashboardState::add_estimate(const std::string& tag_id, double t_s, const V
 
 void DashboardState::set_accuracy(const std::string& scope, const ErrorStats& stats, double t_s) {
   std::lock_guard lock(mutex_);
-  scopes_[scope] = {stats, t_s};
+  if (const auto slot = site_slot(scope)) {
+    auto& p = site_views_[*slot];
+    if (!p) p = std::make_unique<TagView>();
+    p->accuracy = ScopeView{stats, t_s};
+  } else {
+    scopes_[scope] = {stats, t_s};
+  }
   changed();
 }
 
@@ -181,11 +241,11 @@ json DashboardState::estimates_json(ListPage page) const {
   std::lock_guard lock(mutex_);
   const std::size_t limit = std::min(page.limit, limits_.page_tags);
   json tags = json::array();
-  auto first = tags_.begin();
-  std::advance(first, static_cast<std::ptrdiff_t>(std::min(page.offset, tags_.size())));
-  std::size_t taken = 0;
-  for (auto it = first; it != tags_.end() && taken < limit; ++it, ++taken) {
-    const auto& [id, v] = *it;
+  const std::size_t count = site_estimated_ + other_views_.size();
+  std::size_t index = 0;
+  for_each_estimated([&](const std::string& id, const TagView& v) {
+    if (index++ < page.offset) return true;
+    if (tags.size() >= limit) return false;
     json track = json::array();
     for (std::size_t i = 0; i < v.track.size(); ++i) {  // oldest first
       const auto& p = v.track[(v.track_next + i) % v.track.size()];
@@ -206,13 +266,17 @@ json DashboardState::estimates_json(ListPage page) const {
                     {"track", track},
                     {"updates", v.updates},
                     {"age_s", seconds_since(v.received)}});
-  }
+    return true;
+  });
   json missing = json::array();
   std::size_t missing_count = 0;
-  for (const auto& t : site_->tracking_tags)
-    if (!tags_.count(t.id) && missing_count++ < limits_.page_tags) missing.push_back(t.id);
-  return json{{"count", tags_.size()},
-              {"offset", std::min(page.offset, tags_.size())},
+  for (const auto& t : site_->tracking_tags) {
+    const auto& view = site_views_[*site_slot(t.id)];
+    if ((!view || view->updates == 0) && missing_count++ < limits_.page_tags)
+      missing.push_back(t.id);
+  }
+  return json{{"count", count},
+              {"offset", std::min(page.offset, count)},
               {"limit", limit},
               {"latest_t_s", latest_t_s_ ? json(*latest_t_s_) : json(nullptr)},
               {"data_age_s", last_data_ ? json(seconds_since(*last_data_)) : json(nullptr)},
@@ -224,11 +288,17 @@ json DashboardState::estimates_json(ListPage page) const {
 json DashboardState::accuracy_json() const {
   std::lock_guard lock(mutex_);
   json scopes = json::object();
-  for (const auto& [scope, v] : scopes_) {
+  const auto add_scope = [&](const std::string& scope, const ScopeView& v) {
     auto s = stats_json(v.stats);
     s["t_s"] = v.t_s;
     scopes[scope] = s;
-  }
+  };
+  for (const auto& [scope, v] : scopes_) add_scope(scope, v);
+  const std::size_t refs = site_->reference_tags.size();
+  for (std::size_t slot = 0; slot < site_views_.size(); ++slot)
+    if (const auto& view = site_views_[slot]; view && view->accuracy)
+      add_scope(slot < refs ? site_->reference_tags[slot].id : site_->tracking_tags[slot - refs].id,
+                *view->accuracy);
   std::vector<double> recent(errors_.begin(), errors_.end());
   std::vector<double> loo;
   json loo_list = json::array();

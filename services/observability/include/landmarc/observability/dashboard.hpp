@@ -95,6 +95,10 @@ class DashboardState {
   const DashboardLimits& limits() const { return limits_; }
 
  private:
+  struct ScopeView {
+    ErrorStats stats;
+    double t_s = 0;
+  };
   struct TagView {
     double t_s = 0;
     Vec3 position = Vec3::Zero();
@@ -110,15 +114,16 @@ class DashboardState {
     std::vector<Eigen::Vector3f> track;
     std::size_t track_next = 0;
     std::chrono::steady_clock::time_point received;
-    std::uint64_t updates = 0;
-  };
-  struct ScopeView {
-    ErrorStats stats;
-    double t_s = 0;
+    std::uint64_t updates = 0;          // 0: no estimate yet (the view holds only the figures)
+    std::optional<ScopeView> accuracy;  // the tag's own figures (set_accuracy)
   };
   void changed();                                           // mutex_ held
   const std::string* neighbor_name(const std::string& id);  // mutex_ held; null: not kept
-
+  // The slot of a site tag in site_views_ (reference tags, then tracking tags).
+  std::optional<std::size_t> site_slot(std::string_view id) const;
+  // Calls f(id, view) for every estimated tag in tag-id order until f returns false.
+  template <class F>
+  void for_each_estimated(F&& f) const;  // mutex_ held
   std::shared_ptr<const Site> site_;
   DashboardLimits limits_;
   mutable std::mutex mutex_;
@@ -126,13 +131,20 @@ class DashboardState {
   std::uint64_t version_ = 0;
   bool closed_ = false;
   std::atomic<std::size_t> open_streams_{0};
-  std::map<std::string, TagView, std::less<>> tags_;
+  // The site's tags by slot, a view allocated at a tag's first estimate or
+  // figures: a pointer per tag instead of a string-keyed map node and a
+  // second map for the figures (on the warehouse, 10 MB less).
+  std::vector<std::unique_ptr<TagView>> site_views_;
+  std::vector<std::uint32_t> slots_by_id_;  // every slot, in tag-id order
+  std::size_t site_estimated_ = 0;          // site views with updates > 0
+  // Tags the site does not list.
+  std::map<std::string, TagView, std::less<>> other_views_;
   // Neighbours the site does not list (another locator's virtual references),
   // at most kMaxOtherNeighborNames of them; further ones are not drawn.
   static constexpr std::size_t kMaxOtherNeighborNames = 4096;
   std::set<std::string, std::less<>> other_neighbor_names_;
   std::deque<double> errors_;
-  std::map<std::string, ScopeView, std::less<>> scopes_;
+  std::map<std::string, ScopeView, std::less<>> scopes_;  // scopes other than site tags
   std::map<std::string, double, std::less<>> reference_errors_;
   double reference_errors_t_s_ = 0;
   std::vector<Alarm> alarms_;
