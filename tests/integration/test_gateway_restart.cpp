@@ -1,16 +1,22 @@
-// A simulating gateway killed with SIGKILL and started again the way
-// `landmarc up` restarts it goes on with the site clock: its first
-// detections are not older than the last ones of the killed gateway, so the
-// aggregator takes them instead of dropping them as late.
+// The simulating gateway as a process on its own domain. Killed with
+// SIGKILL and started again the way `landmarc up` restarts it, it goes on
+// with the site clock: its first detections are not older than the last ones
+// of the killed gateway, so the aggregator takes them instead of dropping
+// them as late. Its ground truth is sent for a still tag once and for a
+// moving tag every --truth-period.
 
 #include <fmt/format.h>
 #include <gtest/gtest.h>
 #include <signal.h>
 
 #include <algorithm>
+#include <map>
+#include <set>
+#include <thread>
 
 #include "gateway_probe.hpp"
 #include "landmarc/dds/service.hpp"
+#include "landmarc/site.hpp"
 #include "pipeline_support.hpp"
 #include "tcp_support.hpp"
 
@@ -50,6 +56,50 @@ TEST(GatewayRestart, ASimulatedClockGoesOnAfterKill9) {
       *std::min_element(times.begin() + static_cast<long>(before), times.end());
   EXPECT_GE(first_after, last) << second.log();
   second.stop();
+  fs::remove_all(dir);
+}
+
+// 60 s of site time, truth every 2 s: 30 rounds. A subscriber that was there
+// from the start gets a moving tag's truth every round and a still tag's
+// once (the topic is TRANSIENT_LOCAL, so a later one would still get it).
+TEST(GatewayTruth, StillTagsOnceMovingTagsEveryPeriod) {
+  const fs::path dir = fs::temp_directory_path() / fmt::format("gateway-truth-{}", ::getpid());
+  fs::create_directories(dir);
+  const int domain = own_domain();
+  const std::string site_path = LANDMARC_SITES_DIR "/paper-walk-rssi.json";
+  const Site site = load_site(site_path);
+  std::set<std::string> moving, still;
+  for (const auto& t : site.tracking_tags) (t.path.empty() ? still : moving).insert(t.id);
+  ASSERT_FALSE(moving.empty());
+  ASSERT_FALSE(still.empty());
+
+  (void)dds::load_qos_profiles(LANDMARC_QOS_FILE);
+  dds::Node node(dds::NodeOptions{domain, "truth-test", "shm"});
+  auto truth = node.reader<bus::TruthPositionPubSubType>(dds::kTruth);
+  // The gateway waits for a readings subscriber: this one.
+  ReadingsProbe probe(domain);
+  Process gateway(service("landmarc-gateway"),
+                  {"--site", site_path, "--domain", std::to_string(domain), "--id", "gw",
+                   "--qos-profiles", LANDMARC_QOS_FILE, "--source", "sim", "--speed", "30",
+                   "--duration", "60", "--truth-period", "2"},
+                  dir / "gw.log");
+  std::map<std::string, std::size_t> samples;
+  auto take = [&] {
+    truth.drain(
+        [&](const bus::TruthPosition& t, const auto&) { ++samples[t.tag_id().to_string()]; });
+  };
+  std::optional<int> status;
+  while (!(status = gateway.wait(std::chrono::milliseconds(20)))) take();
+  ASSERT_EQ(status, std::optional<int>(0)) << gateway.log();
+  // The last samples are in flight or in the reader's history.
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(2);
+  while (std::chrono::steady_clock::now() < deadline) {
+    take();
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  }
+  for (const auto& id : still) EXPECT_EQ(samples[id], 1u) << id;
+  for (const auto& id : moving) EXPECT_GE(samples[id], 25u) << id;
+  EXPECT_EQ(samples.size(), site.tracking_tags.size());
   fs::remove_all(dir);
 }
 

@@ -54,6 +54,7 @@ class SimSource final : public Source {
     std::vector<Reading> out;
     bus::TruthPosition truth;
     double next_truth = 0;
+    std::uint64_t truth_rounds = 0;
     const auto start = Clock::now();
     const auto step = std::chrono::milliseconds(20);
     while (!stop.stop_requested()) {
@@ -65,6 +66,11 @@ class SimSource final : public Source {
       if (o.duration_s > 0) target = std::min(target, o.duration_s);
       while (next_truth <= target) {
         for (std::size_t i = 0; i < site.tracking_tags.size(); ++i) {
+          // A tag that does not move has one truth, sent in the first round
+          // (the topic is TRANSIENT_LOCAL, so later subscribers get it too):
+          // resending it every period was 100,000 samples a second on the
+          // warehouse for every truth subscriber to take.
+          if (truth_rounds > 0 && !sim.is_moving(i)) continue;
           const Vec3 p = sim.true_position(i, next_truth);
           truth.tag_id(site.tracking_tags[i].id);
           truth.x(p.x());
@@ -74,6 +80,7 @@ class SimSource final : public Source {
           host.truth_writer().write(truth);
         }
         next_truth += o.truth_period_s;
+        ++truth_rounds;
       }
       out.clear();
       if (target > sim.now()) sim.advance(target, out);
