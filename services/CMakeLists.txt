@@ -8,10 +8,12 @@ add_library(landmarc_dds STATIC
   dds/src/service.cpp
   dds/src/health.cpp
   dds/src/service_host.cpp
+  dds/src/thread_id_cache.cpp
 )
 target_include_directories(landmarc_dds PUBLIC dds/include)
 target_link_libraries(landmarc_dds
   PUBLIC landmarc_core landmarc_dds_types landmarc_observability CLI11::CLI11 Threads::Threads
+    ${CMAKE_DL_LIBS}
   PRIVATE landmarc_warnings)
 target_compile_definitions(landmarc_dds PRIVATE
   LANDMARC_DEFAULT_QOS_FILE="${PROJECT_SOURCE_DIR}/deploy/qos/landmarc_qos.xml")

@@ -30,7 +30,7 @@ gtest_discover_tests(services_tcp_tests PROPERTIES LABELS integration TIMEOUT 12
   DISCOVERY_TIMEOUT 30)
 
 add_executable(services_unit_tests test_services_unit.cpp test_swap_protocol.cpp test_failover.cpp test_standby.cpp
-  test_calibration_history.cpp test_stop_source.cpp test_monitor_state.cpp)
+  test_calibration_history.cpp test_stop_source.cpp test_monitor_state.cpp test_thread_id_cache.cpp)
 target_link_libraries(services_unit_tests PRIVATE
   landmarc_reader_gateway landmarc_calibration_aggregator landmarc_locator
   landmarc_accuracy_monitor landmarc_process GTest::gtest_main

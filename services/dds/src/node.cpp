@@ -1,4 +1,5 @@
 #include "landmarc/dds/node.hpp"
+#include "landmarc/dds/thread_id_cache.hpp"
 
 #include <fmt/format.h>
 #include <spdlog/spdlog.h>
@@ -63,6 +64,8 @@ std::string load_qos_profiles(const std::string& flag_path) {
 }
 
 Node::Node(const NodeOptions& options) {
+  spdlog::debug("gettid answered from a per-thread cache: {}",
+                thread_id_cache_active() ? "yes" : "no (sanitizer build)");
   auto* factory = fdds::DomainParticipantFactory::get_instance();
   if (options.transport != "shm" && options.transport != "udp")
     throw ConfigError(fmt::format("--transport: '{}' is not shm or udp", options.transport));
