@@ -157,9 +157,14 @@
     </data_reader>
 
     <!-- landmarc/internal/truth: newest true position per tag, for late monitors. -->
+    <!-- One instance per tracking tag, without a limit: Fast DDS's default of
+         10 instances refused the truth of every further tag, and the
+         monitor's figures on a big site covered 10 tags. -->
     <data_writer profile_name="truth_writer">
+      <historyMemoryPolicy>DYNAMIC_REUSABLE</historyMemoryPolicy>
       <topic>
         <historyQos><kind>KEEP_LAST</kind><depth>1</depth></historyQos>
+        <resourceLimitsQos><max_samples>0</max_samples><max_instances>0</max_instances><max_samples_per_instance>1</max_samples_per_instance></resourceLimitsQos>
       </topic>
       <qos>
         <reliability><kind>RELIABLE</kind></reliability>
@@ -167,8 +172,10 @@
       </qos>
     </data_writer>
     <data_reader profile_name="truth_reader">
+      <historyMemoryPolicy>DYNAMIC_REUSABLE</historyMemoryPolicy>
       <topic>
         <historyQos><kind>KEEP_LAST</kind><depth>64</depth></historyQos>
+        <resourceLimitsQos><max_samples>0</max_samples><max_instances>0</max_instances><max_samples_per_instance>64</max_samples_per_instance></resourceLimitsQos>
       </topic>
       <qos>
         <reliability><kind>RELIABLE</kind></reliability>
@@ -299,6 +306,7 @@
     <data_reader profile_name="monitor_truth_reader">
       <topic>
         <historyQos><kind>KEEP_LAST</kind><depth>2</depth></historyQos>
+        <resourceLimitsQos><max_samples>0</max_samples><max_instances>0</max_instances><max_samples_per_instance>2</max_samples_per_instance></resourceLimitsQos>
       </topic>
       <qos>
         <reliability><kind>RELIABLE</kind></reliability>

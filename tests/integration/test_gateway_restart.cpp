@@ -59,19 +59,22 @@ TEST(GatewayRestart, ASimulatedClockGoesOnAfterKill9) {
   fs::remove_all(dir);
 }
 
-// 60 s of site time, truth every 2 s: 30 rounds. A subscriber that was there
-// from the start gets a moving tag's truth every round and a still tag's
-// once (the topic is TRANSIENT_LOCAL, so a later one would still get it).
+// 20 s of site time, truth every second: 21 rounds, on a site of 12
+// tracking tags (8 of them walking), more than Fast DDS's default of 10
+// instances. A subscriber that was there from the start gets a moving tag's
+// truth every round and a still tag's once (the topic is TRANSIENT_LOCAL,
+// so a later one would still get it), and every tag's.
 TEST(GatewayTruth, StillTagsOnceMovingTagsEveryPeriod) {
   const fs::path dir = fs::temp_directory_path() / fmt::format("gateway-truth-{}", ::getpid());
   fs::create_directories(dir);
   const int domain = own_domain();
-  const std::string site_path = LANDMARC_SITES_DIR "/paper-walk-rssi.json";
+  const std::string site_path = LANDMARC_SITES_DIR "/warehouse-walk.json";
   const Site site = load_site(site_path);
   std::set<std::string> moving, still;
   for (const auto& t : site.tracking_tags) (t.path.empty() ? still : moving).insert(t.id);
   ASSERT_FALSE(moving.empty());
   ASSERT_FALSE(still.empty());
+  ASSERT_GT(site.tracking_tags.size(), 10u);
 
   (void)dds::load_qos_profiles(LANDMARC_QOS_FILE);
   dds::Node node(dds::NodeOptions{domain, "truth-test", "shm"});
@@ -80,8 +83,8 @@ TEST(GatewayTruth, StillTagsOnceMovingTagsEveryPeriod) {
   ReadingsProbe probe(domain);
   Process gateway(service("landmarc-gateway"),
                   {"--site", site_path, "--domain", std::to_string(domain), "--id", "gw",
-                   "--qos-profiles", LANDMARC_QOS_FILE, "--source", "sim", "--speed", "30",
-                   "--duration", "60", "--truth-period", "2"},
+                   "--qos-profiles", LANDMARC_QOS_FILE, "--source", "sim", "--speed", "max",
+                   "--duration", "20", "--truth-period", "1"},
                   dir / "gw.log");
   std::map<std::string, std::size_t> samples;
   auto take = [&] {
@@ -98,7 +101,7 @@ TEST(GatewayTruth, StillTagsOnceMovingTagsEveryPeriod) {
     std::this_thread::sleep_for(std::chrono::milliseconds(20));
   }
   for (const auto& id : still) EXPECT_EQ(samples[id], 1u) << id;
-  for (const auto& id : moving) EXPECT_GE(samples[id], 25u) << id;
+  for (const auto& id : moving) EXPECT_GE(samples[id], 15u) << id;
   EXPECT_EQ(samples.size(), site.tracking_tags.size());
   fs::remove_all(dir);
 }

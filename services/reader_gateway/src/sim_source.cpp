@@ -54,7 +54,13 @@ class SimSource final : public Source {
     std::vector<Reading> out;
     bus::TruthPosition truth;
     double next_truth = 0;
-    std::uint64_t truth_rounds = 0;
+    // A still tag's truth goes out until one write of it is accepted.
+    std::vector<char> still_sent(site.tracking_tags.size(), 0);
+    std::uint64_t truth_refused = 0;
+    const auto report_refused = [&] {
+      if (truth_refused > 0)
+        spdlog::warn("{} ground-truth writes refused by the DDS writer", truth_refused);
+    };
     const auto start = Clock::now();
     const auto step = std::chrono::milliseconds(20);
     while (!stop.stop_requested()) {
@@ -68,19 +74,25 @@ class SimSource final : public Source {
         for (std::size_t i = 0; i < site.tracking_tags.size(); ++i) {
           // A tag that does not move has one truth, sent in the first round
           // (the topic is TRANSIENT_LOCAL, so later subscribers get it too):
-          // resending it every period was 100,000 samples a second on the
-          // warehouse for every truth subscriber to take.
-          if (truth_rounds > 0 && !sim.is_moving(i)) continue;
+          // resending it every period would be 100,000 samples a second on
+          // the warehouse for every truth subscriber to take.
+          if (!sim.is_moving(i) && still_sent[i]) continue;
           const Vec3 p = sim.true_position(i, next_truth);
           truth.tag_id(site.tracking_tags[i].id);
           truth.x(p.x());
           truth.y(p.y());
           truth.z(p.z());
           truth.stamp_ns(dds::to_stamp_ns(next_truth + offset_s_));
-          host.truth_writer().write(truth);
+          if (host.truth_writer().write(truth)) {
+            still_sent[i] = 1;
+          } else if (truth_refused++ == 0) {
+            spdlog::warn(
+                "tag '{}': ground truth refused by the DDS writer; sent again next "
+                "period (the total is logged at the end)",
+                site.tracking_tags[i].id);
+          }
         }
         next_truth += o.truth_period_s;
-        ++truth_rounds;
       }
       out.clear();
       if (target > sim.now()) sim.advance(target, out);
@@ -89,11 +101,13 @@ class SimSource final : public Source {
       batcher.flush(&stop);
       host.heartbeat();
       if (o.duration_s > 0 && sim.now() >= o.duration_s) {
+        report_refused();
         host.finish_stream();
         return dds::kExitOk;
       }
     }
     batcher.flush(nullptr);
+    report_refused();
     return dds::kExitOk;
   }
 
