@@ -94,7 +94,7 @@ while time.monotonic() < deadline:
         with urllib.request.urlopen(f"http://127.0.0.1:{port}/metrics", timeout=2) as r:
             if any(float(v) >= 1 for v in line.findall(r.read().decode())):
                 sys.exit(0)
-    except OSError:
+    except Exception:  # not up yet, or an answer cut short
         pass
     time.sleep(0.2)
 sys.exit(1)' "$port" "$topic" "$limit"

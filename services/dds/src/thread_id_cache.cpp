@@ -32,6 +32,7 @@
 #include <unistd.h>
 
 #include <atomic>
+#include <cerrno>
 #include <cstdarg>
 
 namespace {
@@ -39,32 +40,60 @@ namespace {
 using SyscallFn = long (*)(long, ...);
 
 std::atomic<SyscallFn> libc_syscall{nullptr};
-std::atomic<unsigned long> cached_answers{0};
 thread_local long cached_tid = 0;
+thread_local unsigned long cached_answers = 0;
 
-// Resolved without a function-local static: its guard may wait on a futex,
-// through syscall().
+void forget_tid() { cached_tid = 0; }
+
+// libc's syscall(), resolved on first use: the libraries' own constructors
+// run before this file's and may already make calls.
 SyscallFn next_syscall() {
   SyscallFn f = libc_syscall.load(std::memory_order_acquire);
   if (f == nullptr) {
+    const int saved_errno = errno;
     f = reinterpret_cast<SyscallFn>(dlsym(RTLD_NEXT, "syscall"));
+    errno = saved_errno;
     libc_syscall.store(f, std::memory_order_release);
   }
   return f;
 }
 
-void forget_tid_in_child() { cached_tid = 0; }
+// The fork handler runs in a forked child's only thread.
+__attribute__((constructor)) void install_fork_handler() {
+  next_syscall();
+  pthread_atfork(nullptr, nullptr, forget_tid);
+}
 
-// At load time: the child handler runs in a forked child's only thread.
-const int atfork_registered = pthread_atfork(nullptr, nullptr, forget_tid_in_child);
+bool creates_process(long number) {
+  switch (number) {
+#ifdef SYS_fork
+    case SYS_fork:
+#endif
+#ifdef SYS_vfork
+    case SYS_vfork:
+#endif
+#ifdef SYS_clone3
+    case SYS_clone3:
+#endif
+    case SYS_clone:
+      return true;
+    default:
+      return false;
+  }
+}
 
 }  // namespace
 
 extern "C" long syscall(long number, ...) noexcept {
   if (number == SYS_gettid) {
-    if (cached_tid == 0) cached_tid = next_syscall()(SYS_gettid);
-    cached_answers.fetch_add(1, std::memory_order_relaxed);
+    if (cached_tid == 0) cached_tid = ::gettid();
+    ++cached_answers;
     return cached_tid;
+  }
+  const SyscallFn next = next_syscall();
+  if (next == nullptr) {  // a static link: no libc syscall() to hand on to
+    errno = ENOSYS;
+    return -1;
   }
   // Six arguments whatever the call takes, as libc's own syscall() passes
   // six registers: the ABI's save area holds them all.
@@ -73,12 +102,15 @@ extern "C" long syscall(long number, ...) noexcept {
   long a[6];
   for (auto& x : a) x = va_arg(ap, long);
   va_end(ap);
-  return next_syscall()(number, a[0], a[1], a[2], a[3], a[4], a[5]);
+  const long result = next(number, a[0], a[1], a[2], a[3], a[4], a[5]);
+  // A child made by a raw fork or clone runs no fork handler.
+  if (result == 0 && creates_process(number)) cached_tid = 0;
+  return result;
 }
 
 namespace landmarc::dds {
-bool thread_id_cache_active() { return atfork_registered == 0; }
-unsigned long thread_id_cache_answers() { return cached_answers.load(std::memory_order_relaxed); }
+bool thread_id_cache_active() { return next_syscall() != nullptr; }
+unsigned long thread_id_cache_answers() { return cached_answers; }
 }  // namespace landmarc::dds
 
 #else

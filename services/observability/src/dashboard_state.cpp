@@ -271,9 +271,9 @@ json DashboardState::estimates_json(ListPage page) const {
   json missing = json::array();
   std::size_t missing_count = 0;
   for (const auto& t : site_->tracking_tags) {
-    const auto& view = site_views_[*site_slot(t.id)];
-    if ((!view || view->updates == 0) && missing_count++ < limits_.page_tags)
-      missing.push_back(t.id);
+    const auto slot = site_slot(t.id);
+    const bool estimated = slot && site_views_[*slot] && site_views_[*slot]->updates > 0;
+    if (!estimated && missing_count++ < limits_.page_tags) missing.push_back(t.id);
   }
   return json{{"count", count},
               {"offset", std::min(page.offset, count)},

@@ -6,7 +6,7 @@ namespace landmarc::dds {
 
 // False in sanitizer builds, which keep libc's syscall().
 bool thread_id_cache_active();
-// gettid calls answered from the cache so far.
+// gettid calls of the calling thread answered from the cache so far.
 unsigned long thread_id_cache_answers();
 
 }  // namespace landmarc::dds
