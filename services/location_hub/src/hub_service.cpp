@@ -304,26 +304,17 @@ void HubService::on_location(const LocationEstimate& e) {
   if (pending_.size() >= options_.batch_max && !store_failing_) flush();
 }
 
-// Up to 256 samples per take rather than one: Fast DDS 2.9 looks for the
-// next sample over the reader's instances (one per tag) on each take. While
-// samples keep coming the drain does not return to the tick, so a batch
-// that is due is stored here (otherwise, at high rates, locations waited
-// for whole 5,000-location batches, seconds unacknowledged).
+// While samples keep coming the drain does not return to the tick, so a
+// batch that is due is stored here (otherwise, at high rates, locations
+// waited for whole 5,000-location batches, seconds unacknowledged).
 void HubService::drain_locations() {
-  namespace fdds = eprosima::fastdds::dds;
-  fdds::LoanableSequence<LocationEstimate> samples;
-  fdds::SampleInfoSeq infos;
-  while (locations_.get()->take(samples, infos, 256) ==
-         eprosima::fastrtps::types::ReturnCode_t::RETCODE_OK) {
-    for (fdds::LoanableCollection::size_type i = 0; i < samples.length(); ++i) {
-      if (infos[i].valid_data) on_location(samples[i]);
-    }
-    locations_.get()->return_loan(samples, infos);
+  locations_.drain([this](const LocationEstimate& e, const auto&) {
+    on_location(e);
     if (!pending_.empty() && !store_failing_ &&
         std::chrono::steady_clock::now() - oldest_pending_ >=
             std::chrono::duration<double, std::milli>(options_.batch_ms))
       flush();
-  }
+  });
 }
 
 void HubService::flush() {
