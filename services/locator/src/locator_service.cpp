@@ -52,8 +52,9 @@ void LocatorService::ObservedListener::on_data_available(fdds::DataReader* reade
   std::vector<Observed> taken;
   while (reader->take_next_sample(&e, &info) == eprosima::fastrtps::types::ReturnCode_t::RETCODE_OK)
     if (info.valid_data)
-      taken.push_back({e.tag_id().to_string(), e.locator_id().to_string(), e.tag_id(), e.stamp_ns(),
-                       key_of(info.publication_handle)});
+      taken.push_back({e.tag_id(),
+                       e.locator_id() == own_id_ ? std::string() : e.locator_id().to_string(),
+                       e.stamp_ns(), key_of(info.publication_handle)});
   if (taken.empty()) return;
   std::lock_guard lock(mutex_);
   observed_.insert(observed_.end(), std::make_move_iterator(taken.begin()),
@@ -199,6 +200,7 @@ LocatorService::LocatorService(const dds::CommonOptions& common, const LocatorOp
       {std::chrono::duration_cast<failover::Clock::duration>(6 * lease + std::chrono::seconds(1)),
        std::chrono::duration_cast<failover::Clock::duration>(lease / 2), std::size_t{1} << 18});
   observed_ = node.reader<LocationEstimatePubSubType>(dds::kLocations);
+  observed_listener_.set_own_id(common_.id);
   if (observed_.get()->set_listener(&observed_listener_,
                                     fdds::StatusMask::subscription_matched()
                                         << fdds::StatusMask::data_available()) !=
@@ -267,9 +269,10 @@ void LocatorService::drop_locations_writer() {
 }
 
 void LocatorService::on_observed(const Observed& o) {
-  ledger_.observed(o.tag, o.stamp_ns, o.writer, std::chrono::steady_clock::now());
-  if (swap_.discovering && o.locator_id != common_.id && serves(o.tag_id))
-    publisher_seen_ = o.locator_id;
+  ledger_.observed(o.tag_id.to_string(), o.stamp_ns, o.writer, std::chrono::steady_clock::now());
+  if (swap_.discovering && !o.other_locator.empty() && o.other_locator != common_.id &&
+      serves(o.tag_id))
+    publisher_seen_ = o.other_locator;
 }
 
 void LocatorService::take_over_lost_owners() {
@@ -549,6 +552,10 @@ void LocatorService::locate(const bus::TrackingSignals& s,
     if (swap_.taking_over) expected_tags_.erase(t.tag_id().to_string());
   }
   counters_.estimates_out.fetch_add(written, std::memory_order_relaxed);
+  // Our own estimates came back through observed_ during the writes: hand
+  // them to the ledger now, so a locator behind by several windows holds one
+  // window of them, not all (1 M records, 264 MB on the live warehouse).
+  for (const auto& o : observed_listener_.take_observed()) on_observed(o);
   last_estimate_wall_ns_ = dds::wall_ns();
   host_->observer().metrics().estimates_published(written);
   if (!s.tumbling() && s.ingest_ns()) {

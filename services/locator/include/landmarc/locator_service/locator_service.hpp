@@ -166,8 +166,8 @@ class LocatorService {
   dds::Reader<LocationEstimate> observed_;
   // What the ledger needs of one estimate observed_ took.
   struct Observed {
-    std::string tag, locator_id;
     eprosima::fastrtps::fixed_string<64> tag_id;
+    std::string other_locator;  // the writing locator's id, empty if it is this one
     std::uint64_t stamp_ns = 0;
     failover::WriterKey writer{};
   };
@@ -185,8 +185,12 @@ class LocatorService {
     void on_data_available(eprosima::fastdds::dds::DataReader* reader) override;
     std::vector<failover::WriterKey> take_lost();
     std::vector<Observed> take_observed();
+    // Before the listener is attached: this locator's own estimates carry no
+    // locator id (most of what is observed; no string to allocate).
+    void set_own_id(std::string id) { own_id_ = std::move(id); }
 
    private:
+    std::string own_id_;
     std::mutex mutex_;
     std::vector<failover::WriterKey> lost_;
     std::vector<Observed> observed_;
