@@ -4,7 +4,6 @@
 #include "landmarc/monitor/state_file.hpp"
 
 #include <fmt/format.h>
-#include <malloc.h>
 #include <spdlog/spdlog.h>
 #include <CLI/CLI.hpp>
 
@@ -457,11 +456,6 @@ obs::Health Monitor::health() const {
 }
 
 int monitor_main(int argc, char** argv) {
-  // glibc gives each thread that allocates its own arena (up to 8 per core);
-  // the monitor's samples arrive on DDS threads and are freed by its worker,
-  // which leaves every arena part-used: two arenas took its peak on the
-  // warehouse replay from 189 MB to 180 MB (docs/observability.md).
-  mallopt(M_ARENA_MAX, 2);
   return dds::service_main<Monitor, MonitorOptions>(
       argc, argv, "LANDMARC accuracy monitor: publishes AccuracyReport on landmarc/accuracy",
       "landmarc-monitor", "monitor", add_monitor_options);

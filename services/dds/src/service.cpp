@@ -1,6 +1,7 @@
 #include "landmarc/dds/service.hpp"
 
 #include <fmt/format.h>
+#include <malloc.h>
 #include <pthread.h>
 #include <spdlog/sinks/stdout_color_sinks.h>
 #include <spdlog/spdlog.h>
@@ -21,6 +22,19 @@
 #include "landmarc/site.hpp"
 
 namespace landmarc::dds {
+
+namespace {
+
+// glibc gives each thread that allocates its own arena (up to 8 per core);
+// a service's samples are allocated on Fast DDS's threads and freed by its
+// worker, which leaves every arena part-used and the process holding memory
+// it has freed. Two arenas keep it near its working set (README, "Memory").
+// The mmap threshold is left dynamic: Fast DDS grows its per-reader change
+// lists one element at a time, and a fixed low threshold turned each of
+// those copies into a fresh mapping (the simulator's start took minutes).
+void limit_allocator_retention() { mallopt(M_ARENA_MAX, 2); }
+
+}  // namespace
 
 void add_common_options(CLI::App& app, CommonOptions& o, bool site_required) {
   if (const char* env = std::getenv("LANDMARC_DOMAIN_ID"); env && *env) {
@@ -124,6 +138,7 @@ int run_service(CLI::App& app, int argc, char** argv, const std::string& role,
     std::cerr << app.get_name() << ": " << e.what() << " (see --help)\n";
     return kExitUsage;
   }
+  limit_allocator_retention();
   if (options.id.empty()) options.id = fmt::format("{}-{}", role, ::getpid());
   auto logger = spdlog::stderr_color_mt(app.get_name());
   spdlog::set_default_logger(logger);
