@@ -2,6 +2,7 @@
 #include <fmt/format.h>
 #include <spdlog/spdlog.h>
 
+#include <algorithm>
 #include <cmath>
 #include <thread>
 
@@ -63,13 +64,21 @@ class SimSource final : public Source {
     };
     const auto start = Clock::now();
     const auto step = std::chrono::milliseconds(20);
+    // At most this much site time per step, so that a gateway held up by
+    // back-pressure (an aggregator waiting for a slow locator) catches up in
+    // steps of bounded size: one step over the minutes it fell behind held
+    // all their readings at once (600 MB on the live warehouse).
+    const double max_step_s = std::max(1.0, 0.5 * c_.speed);
+    bool behind = false;
     while (!stop.stop_requested()) {
       double target = sim.now() + 1.0;  // maximum speed: one site second per step
       if (c_.speed > 0) {
-        std::this_thread::sleep_for(step);
+        if (!behind) std::this_thread::sleep_for(step);
         target = std::chrono::duration<double>(Clock::now() - start).count() * c_.speed;
       }
       if (o.duration_s > 0) target = std::min(target, o.duration_s);
+      behind = target > sim.now() + max_step_s;
+      if (behind) target = sim.now() + max_step_s;
       while (next_truth <= target) {
         for (std::size_t i = 0; i < site.tracking_tags.size(); ++i) {
           // A tag that does not move has one truth, sent in the first round
