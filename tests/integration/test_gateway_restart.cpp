@@ -14,9 +14,13 @@
 #include <set>
 #include <thread>
 
+#include <fastdds/dds/domain/DomainParticipantFactory.hpp>
+
 #include "gateway_probe.hpp"
+#include "ingest_metrics.hpp"
 #include "landmarc/dds/service.hpp"
 #include "landmarc/site.hpp"
+#include "landmarc_internalPubSubTypes.h"
 #include "pipeline_support.hpp"
 #include "tcp_support.hpp"
 
@@ -105,6 +109,65 @@ TEST(GatewayTruth, StillTagsOnceMovingTagsEveryPeriod) {
   for (const auto& id : still) EXPECT_EQ(samples[id], 1u) << id;
   for (const auto& id : moving) EXPECT_GE(samples[id], 3u) << id;
   EXPECT_EQ(samples.size(), site.tracking_tags.size());
+  fs::remove_all(dir);
+}
+
+// A locator that is alive but takes nothing (here a reader whose history
+// holds one signals sample and is never read): the aggregator's signals
+// writer fills, waits its blocking time for each further sample and then
+// gives it up. Each refusal is logged, counted on /metrics and in the stop
+// line; the aggregator itself goes on and stops cleanly.
+TEST(AggregatorBackPressure, RefusedSignalsAreCountedAndLogged) {
+  const fs::path dir = fs::temp_directory_path() / fmt::format("aggregator-refused-{}", ::getpid());
+  fs::create_directories(dir);
+  const int domain = own_domain();
+  const std::string site_path = LANDMARC_SITES_DIR "/paper-standard.json";
+  (void)dds::load_qos_profiles(LANDMARC_QOS_FILE);
+  const std::string stalled_profile = R"(<?xml version="1.0" encoding="UTF-8" ?>
+<dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"><profiles>
+  <data_reader profile_name="stalled_signals_reader">
+    <topic>
+      <historyQos><kind>KEEP_ALL</kind></historyQos>
+      <resourceLimitsQos><max_samples>1</max_samples><max_instances>1</max_instances>
+        <max_samples_per_instance>1</max_samples_per_instance><allocated_samples>1</allocated_samples></resourceLimitsQos>
+    </topic>
+    <qos><reliability><kind>RELIABLE</kind></reliability><durability><kind>VOLATILE</kind></durability></qos>
+  </data_reader>
+</profiles></dds>)";
+  ASSERT_EQ(
+      eprosima::fastdds::dds::DomainParticipantFactory::get_instance()->load_XML_profiles_string(
+          stalled_profile.c_str(), stalled_profile.size()),
+      eprosima::fastrtps::types::ReturnCode_t::RETCODE_OK);
+  dds::Node node(dds::NodeOptions{domain, "stalled-locator", "shm"});
+  auto stalled = node.reader<bus::TrackingSignalsPubSubType>(
+      dds::kSignals.with_reader_profile("stalled_signals_reader"));
+  const int port = free_port();
+  const auto common = [&](const std::string& id) {
+    return std::vector<std::string>{"--site", site_path, "--domain",       std::to_string(domain),
+                                    "--id",   id,        "--qos-profiles", LANDMARC_QOS_FILE};
+  };
+  auto agg_args = common("agg");
+  for (const char* a : {"--tags-per-sample", "1", "--http-port"}) agg_args.push_back(a);
+  agg_args.push_back(std::to_string(port));
+  Process aggregator(service("landmarc-aggregator"), agg_args, dir / "agg.log");
+  auto gw_args = common("gw");
+  for (const char* a : {"--source", "sim", "--speed", "max"}) gw_args.push_back(a);
+  Process gateway(service("landmarc-gateway"), gw_args, dir / "gw.log");
+  // One sample per tracking tag and window (8 a window): the writer's 256
+  // fill after 32 windows, then each further sample waits 1 s.
+  double refused = 0;
+  for (int i = 0; i < 600 && refused < 2; ++i) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(100));
+    refused = metric(port, "landmarc_tag_vectors_refused_total{service=\"aggregator\"}");
+  }
+  EXPECT_GE(refused, 2) << aggregator.log();
+  EXPECT_EQ(gateway.stop(), 0) << gateway.log();
+  EXPECT_EQ(aggregator.stop(), 0) << aggregator.log();
+  const std::string log = aggregator.log();
+  EXPECT_NE(log.find("tracking signals not published (locators not keeping up)"), std::string::npos)
+      << log;
+  EXPECT_EQ(log.find(" 0 refused in "), std::string::npos) << log;
+  EXPECT_NE(log.find(" refused in "), std::string::npos) << log;
   fs::remove_all(dir);
 }
 

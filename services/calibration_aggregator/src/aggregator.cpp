@@ -103,6 +103,10 @@ Aggregator::Aggregator(const dds::CommonOptions& common, const AggregatorOptions
     obs::mirror(m.detections_rejected("unknown_reader"), counters_.unknown_reader.load());
     obs::mirror(m.detections_rejected("time_out_of_range"), counters_.time_out_of_range.load());
     obs::mirror(m.detections_rejected("missing_batch"), counters_.sequence_gaps.load());
+    obs::mirror(m.counter("landmarc_tag_vectors_refused_total",
+                          "Tag vectors not published: the signals writer refused their sample "
+                          "after its blocking time (locators not keeping up)"),
+                counters_.tag_vectors_refused.load());
     m.set_matched(std::string(dds::kReadings.topic), "reader", readings_.matched());
     m.set_matched(std::string(dds::kCalibration.topic), "writer", calibration_writer_.matched());
     m.set_matched(std::string(dds::kSignals.topic), "writer", signals_writer_.matched());
@@ -254,11 +258,21 @@ void Aggregator::close_windows(bool everything) {
       signals_.calibration_epoch(epoch_);
       signals_.ingest_ns(0);
       signals_.chunk_count(static_cast<std::uint32_t>(chunks));
+      // Once a chunk is refused, the locators are behind: the rest of the
+      // window is given up at once, not after another second each, which
+      // would only hold the readings (and the gateways) up.
+      std::size_t given_up = 0;
       for (std::size_t k = 0; k < chunks; ++k) {
         auto& out = signals_.tags();
         out.clear();
         const std::size_t from = first + k * per;
         const std::size_t to = std::min(w.tags.size(), from + per);
+        if (given_up > 0) {
+          ++given_up;
+          counters_.signals_refused.fetch_add(1, std::memory_order_relaxed);
+          counters_.tag_vectors_refused.fetch_add(to - from, std::memory_order_relaxed);
+          continue;
+        }
         for (std::size_t c = from; c < to; ++c) {
           out.emplace_back();
           auto& s = out.back();
@@ -269,8 +283,11 @@ void Aggregator::close_windows(bool everything) {
         }
         signals_.chunk(static_cast<std::uint32_t>(k));
         signals_.sequence_number(window_sequence(w.index, static_cast<std::uint32_t>(k)));
-        write_signals(fmt::format("window {} chunk {}/{}", w.index, k + 1, chunks));
+        if (!write_signals(fmt::format("window {} chunk {}/{}", w.index, k + 1, chunks)))
+          given_up = 1;
       }
+      if (given_up > 1)
+        spdlog::error("window {}: its last {} chunks not published either", w.index, given_up - 1);
     }
   }
 }
@@ -279,10 +296,19 @@ void Aggregator::close_windows(bool everything) {
 // window (window_sequence). A number written but not delivered tells a
 // locator that something was lost.
 bool Aggregator::write_signals(const std::string& what) {
-  if (!signals_writer_.write(signals_)) {
-    spdlog::error("{}: tracking signals not published (locators not keeping up)", what);
+  // Stopping with locators that refused the last sample: what is left is
+  // counted as refused without a second's wait each, so that the stop stays
+  // within its time limit.
+  const bool stopping = stop_ && stop_->stop_requested();
+  if ((stopping && behind_) || !signals_writer_.write(signals_)) {
+    counters_.signals_refused.fetch_add(1, std::memory_order_relaxed);
+    counters_.tag_vectors_refused.fetch_add(signals_.tags().size(), std::memory_order_relaxed);
+    if (!(stopping && behind_))
+      spdlog::error("{}: tracking signals not published (locators not keeping up)", what);
+    behind_ = true;
     return false;
   }
+  behind_ = false;
   counters_.signals_out.fetch_add(1, std::memory_order_relaxed);
   counters_.tag_vectors_out.fetch_add(signals_.tags().size(), std::memory_order_relaxed);
   return true;
@@ -369,6 +395,7 @@ void Aggregator::tick() {
 }
 
 int Aggregator::run(dds::StopSource& stop) {
+  stop_ = &stop;
   host_->on_data(readings_.get(), [this] {
     // receive: the time in the reader between two batches handled.
     auto mark = std::chrono::steady_clock::now();
@@ -390,13 +417,14 @@ int Aggregator::run(dds::StopSource& stop) {
   spdlog::info(
       "stopped: {} detections in {} batches ({} used, {} late, {} unknown reader, {} "
       "missing batches), {} windows ({} withheld), {} snapshots, {} tag "
-      "vectors out in {} samples; first "
+      "vectors out in {} samples ({} refused in {} samples); first "
       "batch at wall {:.6f} s; peak RSS {} KiB",
       counters_.detections_in.load(), counters_.batches_in.load(), counters_.detections_used.load(),
       counters_.late.load(), counters_.unknown_reader.load(), counters_.sequence_gaps.load(),
       counters_.windows_closed.load(), counters_.windows_withheld.load(),
       counters_.snapshots_out.load(), counters_.tag_vectors_out.load(),
-      counters_.signals_out.load(), static_cast<double>(first_batch_wall_ns_) / 1e9,
+      counters_.signals_out.load(), counters_.tag_vectors_refused.load(),
+      counters_.signals_refused.load(), static_cast<double>(first_batch_wall_ns_) / 1e9,
       dds::peak_rss_kib());
   return dds::kExitOk;
 }

@@ -60,6 +60,10 @@ struct AggregatorCounters {
   std::atomic<std::uint64_t> snapshots_out{0};
   std::atomic<std::uint64_t> signals_out{0};
   std::atomic<std::uint64_t> tag_vectors_out{0};
+  // Signals samples (and their tag vectors) the writer refused after its
+  // blocking time: the locators did not keep up.
+  std::atomic<std::uint64_t> signals_refused{0};
+  std::atomic<std::uint64_t> tag_vectors_refused{0};
   std::atomic<std::uint64_t> ends_of_stream{0};
   std::atomic<std::uint64_t> windows_withheld{0};  // not seen whole (joined late, batches lost)
   // Stages (landmarc_stage_*_total, docs/observability.md): receive = taking
@@ -118,6 +122,8 @@ class Aggregator {
   std::atomic<std::uint64_t> readings_unread_{0};  // batches waiting in the reader
   std::uint64_t first_batch_wall_ns_ = 0;          // for throughput figures (stop line)
   AggregatorCounters counters_;
+  const dds::StopSource* stop_ = nullptr;      // run()'s, to give up waiting on a stop
+  bool behind_ = false;                        // the last signals sample was refused
   std::unique_ptr<obs::StageMetrics> stages_;  // families in host_'s registry
   // Last: destroyed first, so HTTP stops before anything it reads goes.
   std::unique_ptr<dds::ServiceHost> host_;
