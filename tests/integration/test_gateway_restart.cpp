@@ -3,7 +3,8 @@
 // with the site clock: its first detections are not older than the last ones
 // of the killed gateway, so the aggregator takes them instead of dropping
 // them as late. Its ground truth is sent for a still tag once and for a
-// moving tag every --truth-period.
+// moving tag every --truth-period. Fed by it, an aggregator whose locators
+// stop taking counts what it gives up and still stops cleanly.
 
 #include <fmt/format.h>
 #include <gtest/gtest.h>
