@@ -140,7 +140,8 @@ TEST(AggregatorBackPressure, RefusedSignalsAreCountedAndLogged) {
           stalled_profile.c_str(), stalled_profile.size()),
       eprosima::fastrtps::types::ReturnCode_t::RETCODE_OK);
   dds::Node node(dds::NodeOptions{domain, "stalled-locator", "shm"});
-  auto stalled = node.reader<bus::TrackingSignalsPubSubType>(
+  // Held, never read: it is the locator that takes nothing.
+  [[maybe_unused]] const auto stalled = node.reader<bus::TrackingSignalsPubSubType>(
       dds::kSignals.with_reader_profile("stalled_signals_reader"));
   const int port = free_port();
   const auto common = [&](const std::string& id) {

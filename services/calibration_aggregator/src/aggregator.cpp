@@ -269,8 +269,7 @@ void Aggregator::close_windows(bool everything) {
         const std::size_t to = std::min(w.tags.size(), from + per);
         if (given_up > 0) {
           ++given_up;
-          counters_.signals_refused.fetch_add(1, std::memory_order_relaxed);
-          counters_.tag_vectors_refused.fetch_add(to - from, std::memory_order_relaxed);
+          count_refused(to - from);
           continue;
         }
         for (std::size_t c = from; c < to; ++c) {
@@ -295,14 +294,18 @@ void Aggregator::close_windows(bool everything) {
 // Sliding samples are numbered in order within the run; tumbling ones by
 // window (window_sequence). A number written but not delivered tells a
 // locator that something was lost.
+void Aggregator::count_refused(std::size_t tag_vectors) {
+  counters_.signals_refused.fetch_add(1, std::memory_order_relaxed);
+  counters_.tag_vectors_refused.fetch_add(tag_vectors, std::memory_order_relaxed);
+}
+
 bool Aggregator::write_signals(const std::string& what) {
   // Stopping with locators that refused the last sample: what is left is
   // counted as refused without a second's wait each, so that the stop stays
   // within its time limit.
   const bool stopping = stop_ && stop_->stop_requested();
   if ((stopping && behind_) || !signals_writer_.write(signals_)) {
-    counters_.signals_refused.fetch_add(1, std::memory_order_relaxed);
-    counters_.tag_vectors_refused.fetch_add(signals_.tags().size(), std::memory_order_relaxed);
+    count_refused(signals_.tags().size());
     if (!(stopping && behind_))
       spdlog::error("{}: tracking signals not published (locators not keeping up)", what);
     behind_ = true;

@@ -270,14 +270,17 @@ void LocatorService::drop_locations_writer() {
 
 void LocatorService::on_observed(const Observed& o) {
   ledger_.observed(o.tag_id.to_string(), o.stamp_ns, o.writer, std::chrono::steady_clock::now());
-  if (swap_.discovering && !o.other_locator.empty() && o.other_locator != common_.id &&
-      serves(o.tag_id))
+  if (swap_.discovering && !o.other_locator.empty() && serves(o.tag_id))
     publisher_seen_ = o.other_locator;
+}
+
+void LocatorService::observe_taken() {
+  for (const auto& o : observed_listener_.take_observed()) on_observed(o);
 }
 
 void LocatorService::take_over_lost_owners() {
   const auto now = std::chrono::steady_clock::now();
-  for (const auto& o : observed_listener_.take_observed()) on_observed(o);
+  observe_taken();
   for (const auto& key : observed_listener_.take_lost())
     if (!own_writers_.count(key)) ledger_.writer_lost(key, now);
   if (!ledger_.has_gaps()) return;
@@ -555,7 +558,7 @@ void LocatorService::locate(const bus::TrackingSignals& s,
   // Our own estimates came back through observed_ during the writes: hand
   // them to the ledger now, so a locator behind by several windows holds one
   // window of them, not all (1 M records, 264 MB on the live warehouse).
-  for (const auto& o : observed_listener_.take_observed()) on_observed(o);
+  observe_taken();
   last_estimate_wall_ns_ = dds::wall_ns();
   host_->observer().metrics().estimates_published(written);
   if (!s.tumbling() && s.ingest_ns()) {
@@ -694,7 +697,7 @@ int LocatorService::run(dds::StopSource& stop) {
   stop_ = &stop;
   auto drain_all = [this] {
     check_resumed();
-    for (const auto& o : observed_listener_.take_observed()) on_observed(o);
+    observe_taken();
     snapshots_.drain([this](const bus::CalibrationSnapshot& s, const auto&) { on_snapshot(s); });
     signals_.drain([this](const bus::TrackingSignals& s, const auto&) { on_signals(s); });
     handover_in_.drain([this](const bus::LocatorHandover& h, const auto&) { on_handover(h); });

@@ -78,7 +78,7 @@ class SimSource final : public Source {
       }
       if (o.duration_s > 0) target = std::min(target, o.duration_s);
       behind = target > sim.now() + max_step_s;
-      if (behind) target = sim.now() + max_step_s;
+      target = std::min(target, sim.now() + max_step_s);
       while (next_truth <= target) {
         for (std::size_t i = 0; i < site.tracking_tags.size(); ++i) {
           // A tag that does not move has one truth, sent in the first round

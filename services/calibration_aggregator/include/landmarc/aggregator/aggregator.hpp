@@ -89,6 +89,8 @@ class Aggregator {
   void publish_snapshot(double time_s);
   void publish_sliding(std::uint64_t ingest_ns);
   bool write_signals(const std::string& what);
+  // One signals sample of `tag_vectors` not published (counters).
+  void count_refused(std::size_t tag_vectors);
   void tick();
 
   dds::CommonOptions common_;

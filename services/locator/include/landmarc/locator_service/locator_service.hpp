@@ -118,6 +118,8 @@ class LocatorService {
   // they lost, and a resumed pause.
   struct Observed;
   void on_observed(const Observed& o);
+  // Everything the listener took since the last call, to the ledger.
+  void observe_taken();
   void take_over_lost_owners();
   void check_resumed();
   void drop_locations_writer();
