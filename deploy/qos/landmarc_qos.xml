@@ -130,7 +130,9 @@
     <data_writer profile_name="calibration_writer">
       <topic>
         <!-- Deep enough that a burst of windows (a resumed aggregator) loses no
-             epoch a window still needs; late locators get them all. -->
+             epoch a window still needs; late locators get them all. The
+             aggregator lowers the depth on a big site so the snapshots kept
+             stay within 64 MiB (dds::calibration_history_depth). -->
         <historyQos><kind>KEEP_LAST</kind><depth>64</depth></historyQos>
       </topic>
       <qos>

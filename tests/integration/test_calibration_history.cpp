@@ -4,6 +4,7 @@
 
 #include <gtest/gtest.h>
 
+#include "landmarc/dds/topics.hpp"
 #include "landmarc/locator_service/calibration_history.hpp"
 
 namespace landmarc::locator_service {
@@ -70,6 +71,56 @@ TEST(CalibrationHistory, KeepsABoundedNumberOfEpochsPerRunAndOfRuns) {
   EXPECT_TRUE(h.has_run(2 + History::kRuns));
   const std::pair<std::uint64_t, std::uint64_t> newest{2 + History::kRuns, 1};
   EXPECT_EQ(h.newest(), newest);
+}
+
+TEST(CalibrationHistory, ABigSitesSnapshotsAreBoundedByBytes) {
+  History h(64, 10'000);  // room for ten snapshots of 1,000 bytes
+  for (std::uint64_t e = 1; e <= 30; ++e) h.add(1, e, static_cast<int>(e), 1'000);
+  EXPECT_EQ(h.size(), 10u);
+  EXPECT_EQ(h.bytes(), 10'000u);
+  EXPECT_EQ(h.find(1, 20, true, false).outcome, Outcome::Newer);
+  EXPECT_EQ(*h.find(1, 21, true, false).value, 21);
+  EXPECT_EQ(*h.find(1, 30, true, false).value, 30);
+  // A new run's snapshots take the old run's spare epochs first, but the
+  // old run keeps its newest for the windows it still has queued.
+  for (std::uint64_t e = 1; e <= 9; ++e) h.add(2, e, 100 + static_cast<int>(e), 1'000);
+  EXPECT_EQ(h.size(), 10u);
+  ASSERT_TRUE(h.has_run(1));
+  EXPECT_EQ(h.find(1, 30, true, false).outcome, Outcome::Exact);
+  EXPECT_EQ(h.find(1, 29, true, true).outcome, Outcome::Newer);
+  EXPECT_EQ(*h.find(2, 1, true, false).value, 101);
+  // From then on the new run's own oldest epochs go; the old run's newest
+  // stays until runs are evicted by count.
+  h.add(2, 10, 110, 1'000);
+  EXPECT_TRUE(h.has_run(1));
+  EXPECT_EQ(h.find(2, 1, true, true).outcome, Outcome::Newer);
+  EXPECT_EQ(*h.find(2, 2, true, false).value, 102);
+  EXPECT_EQ(h.size(), 10u);
+  EXPECT_EQ(h.bytes(), 10'000u);
+}
+
+TEST(CalibrationHistory, ASnapshotLargerThanTheBudgetIsStillKeptAlone) {
+  History h(64, 1'000);
+  h.add(1, 1, 1, 400);
+  h.add(1, 2, 2, 5'000);
+  EXPECT_EQ(h.size(), 1u);
+  EXPECT_EQ(*h.find(1, 2, true, false).value, 2);
+  EXPECT_EQ(h.bytes(), 5'000u);
+  // A hot standby's copy of a kept epoch is not counted twice.
+  h.add(1, 2, 99, 5'000);
+  EXPECT_EQ(h.bytes(), 5'000u);
+  EXPECT_EQ(*h.find(1, 2, true, false).value, 2);
+}
+
+TEST(CalibrationHistoryDepth, SmallSitesKeepSixtyFourAndBigOnesFewerButTwo) {
+  EXPECT_EQ(dds::calibration_history_depth(0), 64);
+  EXPECT_EQ(dds::calibration_history_depth(16 * 4 * 8), 64);  // the paper's testbed
+  const std::size_t warehouse = 10'000 * (36 * 8 + 32);
+  const int depth = dds::calibration_history_depth(warehouse);
+  EXPECT_LT(depth, 64);
+  EXPECT_LE(static_cast<std::size_t>(depth) * warehouse, dds::kCalibrationHistoryBytes);
+  EXPECT_GT(static_cast<std::size_t>(depth + 1) * warehouse, dds::kCalibrationHistoryBytes);
+  EXPECT_EQ(dds::calibration_history_depth(dds::kCalibrationHistoryBytes), 2);
 }
 
 }  // namespace

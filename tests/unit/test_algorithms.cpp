@@ -123,6 +123,22 @@ TEST(VirtualReferences, LocateOffGridPointsOnANoiseFreeFieldBetterThanLandmarc) 
       << " neighbours, power " << vire.choice().weight_power;
 }
 
+// What a service budgets its kept calibrations by: at least the signal
+// matrix (and, for virtual references, the virtual rows), not a guess.
+TEST(CalibrationMemory, CountsTheSignalsAndTheVirtualRows) {
+  Site site = linear_grid_site();
+  auto refs = references_of(site);
+  const std::size_t signal_bytes = sizeof(double) * static_cast<std::size_t>(refs.signals.size());
+  const auto exact = make_locator("landmarc", {4, &site})->calibrate(refs);
+  EXPECT_GE(exact->memory_bytes(), refs.memory_bytes());
+  EXPECT_GT(refs.memory_bytes(), signal_bytes);
+  VirtualReferenceCalibration vire(refs, site, 4);
+  ASSERT_GT(vire.virtual_count(), 0u);
+  EXPECT_GE(vire.memory_bytes(),
+            refs.memory_bytes() + sizeof(double) * 3 * (vire.virtual_count() + refs.size()));
+  EXPECT_GT(vire.memory_bytes(), exact->memory_bytes());
+}
+
 TEST(VirtualReferences, ReadersTheTagWasNotHeardByDoNotCountWhenLeaveOneOutSaysSo) {
   Site site = linear_grid_site();
   site.missing_value = -110;

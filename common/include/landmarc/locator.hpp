@@ -29,6 +29,13 @@ class LandmarcLocator {
   std::size_t reader_count() const { return static_cast<std::size_t>(refs_.signals.cols()); }
   std::size_t reference_count() const { return refs_.size(); }
   const ReferenceSet& references() const { return refs_; }
+  // Heap bytes held: the references and the screening pass's copies.
+  std::size_t memory_bytes() const {
+    return refs_.memory_bytes() +
+           sizeof(double) *
+               static_cast<std::size_t>(centre_.size() + norm2_.size() + norm_.size()) +
+           sizeof(float) * static_cast<std::size_t>(refs_f_.size());
+  }
 
   // One tracking tag; s holds reader_count() values. No heap allocation.
   // With no candidates, count is 0 and position is undefined.

@@ -79,6 +79,11 @@ struct ReferenceSet {
   Eigen::Matrix<double, Eigen::Dynamic, 3> positions;  // candidates x 3
   std::vector<std::uint32_t> site_index;               // candidate row -> reference tag index
   std::size_t size() const { return site_index.size(); }
+  // Heap bytes of the three arrays (what a kept calibration costs).
+  std::size_t memory_bytes() const {
+    return sizeof(double) * static_cast<std::size_t>(signals.size() + positions.size()) +
+           sizeof(std::uint32_t) * site_index.capacity();
+  }
 };
 
 // Latest vector θ of each reference tag (CONTRACT 5.3).

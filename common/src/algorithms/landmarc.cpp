@@ -46,6 +46,7 @@ class LandmarcCalibration final : public Calibration {
   LandmarcCalibration(int k, ReferenceSet refs, WorkerPool* pool)
       : locator_(k, std::move(refs)), pool_(pool) {}
   std::size_t reference_count() const override { return locator_.reference_count(); }
+  std::size_t memory_bytes() const override { return sizeof(*this) + locator_.memory_bytes(); }
   void locate_batch(const Eigen::Ref<const Eigen::MatrixXd>& s, std::span<Fix> out) const override {
     // A few thousand tags at a time through one buffer, rather than a second
     // array as large as `out` (a Location is 416 bytes): the same answers.

@@ -651,6 +651,21 @@ double VirtualReferenceCalibration::signal_residual(const Eigen::Ref<const Eigen
   return readers > 0 ? sum / readers : NAN;
 }
 
+std::size_t VirtualReferenceCalibration::memory_bytes() const {
+  const auto doubles = [](const auto& m) {
+    return sizeof(double) * static_cast<std::size_t>(m.size());
+  };
+  const auto rows = [](const std::vector<std::vector<std::uint32_t>>& v) {
+    std::size_t n = sizeof(std::vector<std::uint32_t>) * v.capacity();
+    for (const auto& r : v) n += sizeof(std::uint32_t) * r.capacity();
+    return n;
+  };
+  return sizeof(*this) + refs_.memory_bytes() + doubles(dense_) + doubles(dense_pos_) +
+         rows(owned_) + rows(by_strongest_) + doubles(rows_) +
+         sizeof(double) * loo_error_.capacity() + sizeof(std::uint32_t) * held_.capacity() +
+         sizeof(std::size_t) * bucket_start_.capacity() + (coarse_ ? coarse_->memory_bytes() : 0);
+}
+
 std::uint32_t VirtualReferenceCalibration::row_of(std::uint32_t site_index) const {
   auto it = std::lower_bound(refs_.site_index.begin(), refs_.site_index.end(), site_index);
   return static_cast<std::uint32_t>(it - refs_.site_index.begin());

@@ -6,11 +6,14 @@
 #include <fmt/format.h>
 #include <spdlog/spdlog.h>
 #include <CLI/CLI.hpp>
+#include <fastdds/dds/publisher/qos/DataWriterQos.hpp>
 
 #include <algorithm>
 #include <cmath>
 
 namespace landmarc::aggregator {
+
+namespace fdds = eprosima::fastdds::dds;
 
 void add_aggregator_options(CLI::App& app, AggregatorOptions& o) {
   obs::add_http_options(app, o.http, -1);
@@ -83,7 +86,14 @@ Aggregator::Aggregator(const dds::CommonOptions& common, const AggregatorOptions
       options_.http});
   auto& node = host_->node();
   readings_ = node.reader<bus::ReadingBatchPubSubType>(dds::kReadings);
-  calibration_writer_ = node.writer<bus::CalibrationSnapshotPubSubType>(dds::kCalibration);
+  // A snapshot holds every reference tag's vector (and its id): keep as
+  // many as fit the calibration memory budget.
+  const std::size_t snapshot_bytes =
+      site_.reference_tags.size() * (site_.reader_count() * sizeof(double) + 32);
+  const int depth = dds::calibration_history_depth(snapshot_bytes);
+  calibration_writer_ = node.writer<bus::CalibrationSnapshotPubSubType>(
+      dds::kCalibration, [depth](fdds::DataWriterQos& q) { q.history().depth = depth; });
+  spdlog::info("calibration history: {} snapshots of up to {} bytes", depth, snapshot_bytes);
   signals_writer_ = node.writer<bus::TrackingSignalsPubSubType>(dds::kSignals);
   host_->observe([this] {
     const auto tick = last_tick_ns_.load();

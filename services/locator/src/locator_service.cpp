@@ -379,10 +379,13 @@ void LocatorService::on_snapshot(const bus::CalibrationSnapshot& s) {
     spdlog::error("{}; ignored", error);
     return;
   }
+  auto calibration = algorithm_->calibrate(std::move(*refs));
+  const std::size_t bytes = calibration->memory_bytes();
   if (!calibrations_.has_run(s.incarnation()))
-    spdlog::info("calibration from aggregator run {} ('{}'), epoch {}", s.incarnation(),
-                 escape_for_log(s.aggregator_id().to_string()), s.epoch());
-  calibrations_.add(s.incarnation(), s.epoch(), algorithm_->calibrate(std::move(*refs)));
+    spdlog::info("calibration from aggregator run {} ('{}'), epoch {}, {:.1f} MB", s.incarnation(),
+                 escape_for_log(s.aggregator_id().to_string()), s.epoch(),
+                 static_cast<double>(bytes) / 1e6);
+  calibrations_.add(s.incarnation(), s.epoch(), std::move(calibration), bytes);
   calibrating.reset();
   // Windows that waited for this epoch can go now.
   drain_pending(false);

@@ -48,6 +48,9 @@ class Calibration {
  public:
   virtual ~Calibration() = default;
   virtual std::size_t reference_count() const = 0;
+  // Heap bytes this calibration holds, so a service can bound how many it
+  // keeps by memory rather than by count (a site's size varies a thousandfold).
+  virtual std::size_t memory_bytes() const = 0;
   // One Fix per column of s (readers x tags), without per-tag state.
   virtual void locate_batch(const Eigen::Ref<const Eigen::MatrixXd>& s,
                             std::span<Fix> out) const = 0;

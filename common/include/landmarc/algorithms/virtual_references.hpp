@@ -36,6 +36,7 @@ class VirtualReferenceCalibration final : public Calibration {
   VirtualReferenceCalibration(ReferenceSet refs, const Site& site, int k);
 
   std::size_t reference_count() const override { return refs_.size(); }
+  std::size_t memory_bytes() const override;
   std::size_t virtual_count() const {
     return static_cast<std::size_t>(dense_.rows()) - refs_.size();
   }

@@ -2,6 +2,8 @@
 // Names of every DDS topic and QoS profile the services use. The QoS itself
 // lives in deploy/qos/landmarc_qos.xml under these profile names.
 
+#include <algorithm>
+#include <cstddef>
 #include <string_view>
 
 namespace landmarc::dds {
@@ -46,6 +48,21 @@ inline constexpr TopicSpec kTruth{"landmarc/internal/truth", "truth_writer", "tr
 inline constexpr TopicSpec kHandover{"landmarc/internal/handover", "handover_writer",
                                      "handover_reader"};
 inline constexpr TopicSpec kHealth{"landmarc/internal/health", "health_writer", "health_reader"};
+
+// Calibration snapshots kept, by memory: the aggregator's writer (for late
+// locators and the burst of windows a resumed aggregator sends) and each
+// locator (for the windows still queued) keep at most kCalibrationEpochs of
+// them, and fewer where they would pass kCalibrationHistoryBytes. A paper
+// testbed's snapshot is 500 bytes, the warehouse's 2.9 MB: 64 of those held
+// 185 MB in the aggregator and 300 MB in the locator.
+inline constexpr std::size_t kCalibrationEpochs = 64;
+inline constexpr std::size_t kCalibrationHistoryBytes = std::size_t{64} << 20;
+// History depth for snapshots of `snapshot_bytes` each (at least 2: the
+// newest and the one a window in flight may still name).
+constexpr int calibration_history_depth(std::size_t snapshot_bytes) {
+  const std::size_t fit = kCalibrationHistoryBytes / std::max<std::size_t>(snapshot_bytes, 1);
+  return static_cast<int>(std::clamp<std::size_t>(fit, 2, kCalibrationEpochs));
+}
 
 inline constexpr std::string_view kParticipantProfile = "landmarc_participant";
 inline constexpr std::string_view kParticipantProfileUdp = "landmarc_participant_udp";

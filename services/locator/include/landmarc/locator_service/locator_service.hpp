@@ -19,6 +19,7 @@
 #include "landmarc/dds/node.hpp"
 #include "landmarc/dds/service.hpp"
 #include "landmarc/dds/service_host.hpp"
+#include "landmarc/dds/topics.hpp"
 #include "landmarc/locator.hpp"
 #include "landmarc/locator_service/calibration_history.hpp"
 #include "landmarc/locator_service/failover_ledger.hpp"
@@ -138,7 +139,8 @@ class LocatorService {
   int k_;
   std::uint32_t shard_index_ = 0, shard_count_ = 1;
   std::unique_ptr<algorithms::Locator> algorithm_;  // per-tag state lives here
-  CalibrationHistory<std::shared_ptr<const algorithms::Calibration>> calibrations_;
+  CalibrationHistory<std::shared_ptr<const algorithms::Calibration>> calibrations_{
+      dds::kCalibrationEpochs, dds::kCalibrationHistoryBytes};
   struct Pending {
     bus::TrackingSignals signals;
     std::chrono::steady_clock::time_point since;
