@@ -66,7 +66,8 @@ target_include_directories(landmarc_calibration_aggregator PUBLIC calibration_ag
 target_link_libraries(landmarc_calibration_aggregator PUBLIC landmarc_dds landmarc_observability PRIVATE landmarc_warnings)
 landmarc_service(calibration_aggregator landmarc-aggregator)
 
-add_library(landmarc_locator STATIC locator/src/locator_service.cpp locator/src/swap_protocol.cpp)
+add_library(landmarc_locator STATIC locator/src/locator_service.cpp locator/src/locations_writers.cpp
+  locator/src/swap_protocol.cpp)
 target_include_directories(landmarc_locator PUBLIC locator/include)
 target_link_libraries(landmarc_locator PUBLIC landmarc_dds landmarc_observability PRIVATE landmarc_warnings)
 landmarc_service(locator landmarc-locator)

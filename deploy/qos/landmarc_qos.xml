@@ -268,10 +268,6 @@
         <reliability><kind>RELIABLE</kind></reliability>
         <durability><kind>TRANSIENT_LOCAL</kind></durability>
         <ownership><kind>EXCLUSIVE</kind></ownership>
-        <liveliness>
-          <kind>AUTOMATIC</kind>
-          <lease_duration><sec>0</sec><nanosec>500000000</nanosec></lease_duration>
-        </liveliness>
       </qos>
       <times>
         <heartbeatResponseDelay><sec>0</sec><nanosec>0</nanosec></heartbeatResponseDelay>
@@ -349,10 +345,6 @@
         <reliability><kind>RELIABLE</kind></reliability>
         <durability><kind>TRANSIENT_LOCAL</kind></durability>
         <ownership><kind>EXCLUSIVE</kind></ownership>
-        <liveliness>
-          <kind>AUTOMATIC</kind>
-          <lease_duration><sec>0</sec><nanosec>500000000</nanosec></lease_duration>
-        </liveliness>
       </qos>
       <times>
         <heartbeatResponseDelay><sec>0</sec><nanosec>0</nanosec></heartbeatResponseDelay>

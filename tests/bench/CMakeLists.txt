@@ -76,6 +76,16 @@ add_test(NAME bench_ingest_mqtt_smoke
   COMMAND bench_ingest_mqtt --messages 50 --batch 10 --repeats 1)
 set_tests_properties(bench_ingest_mqtt_smoke PROPERTIES LABELS bench TIMEOUT 120)
 
+# One write on landmarc/locations against the number of writers the tags
+# are split over (README, Performance). Domain 230: above the 20-219 that
+# tests claim (tests/support/own_domain.hpp), its topics its own.
+add_executable(bench_locations_writers bench_locations_writers.cpp)
+target_link_libraries(bench_locations_writers PRIVATE landmarc_dds landmarc_warnings)
+add_test(NAME bench_locations_writers_smoke
+  COMMAND bench_locations_writers 230 2000 2 2 udp 1 4)
+set_tests_properties(bench_locations_writers_smoke PROPERTIES LABELS bench TIMEOUT 120
+  ENVIRONMENT "FASTRTPS_DEFAULT_PROFILES_FILE=${PROJECT_SOURCE_DIR}/deploy/qos/landmarc_qos.xml")
+
 # The running hub fed the warehouse stream over DDS (docs/hub.md): updates
 # stored per second, read from its /metrics.
 add_executable(hub_stream_publisher hub_stream_publisher.cpp)

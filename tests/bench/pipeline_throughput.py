@@ -119,7 +119,7 @@ def stages(out, last_estimate):
 
 def run_once(args, shards, domain, out):
     bin_dir = os.path.join(args.build, "bin")
-    common = ["--site", args.site, "--domain", str(domain), "--qos-profiles", QOS]
+    common = ["--site", args.site, "--domain", str(domain), "--qos-profiles", args.qos or QOS]
     base_port = 19000 + (domain % 50) * 20
     procs = {}
 
@@ -135,7 +135,7 @@ def run_once(args, shards, domain, out):
     for i in range(shards):
         start(f"loc{i}", "landmarc-locator",
               ["--shard", f"{i}/{shards}"] + (["--algorithm", args.algorithm] if args.algorithm
-                                              else []), base_port + 1 + i)
+                                              else []) + args.locator_arg, base_port + 1 + i)
     time.sleep(2)
     start("gw", "landmarc-gateway", ["--source", "replay", "--readings", args.readings,
                                      "--speed", "max", "--batch-size", "4096",
@@ -240,6 +240,11 @@ def main():
                     help="seconds a service may take to stop after SIGTERM before it is killed")
     ap.add_argument("--algorithm", help="the locators' --algorithm (default: the site's, else "
                     "landmarc)")
+    ap.add_argument("--locator-arg", action="append", default=[],
+                    help="one more argument for every locator (repeat it), e.g. "
+                         "--locator-arg=--writers=1")
+    ap.add_argument("--qos", help="QoS profiles file for every service (default: "
+                                  "deploy/qos/landmarc_qos.xml)")
     ap.add_argument("--monitor", action="store_true",
                     help="run the accuracy monitor too (its memory; it reads readings as well)")
     args = ap.parse_args()

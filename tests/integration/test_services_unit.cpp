@@ -1,6 +1,7 @@
 // Unit tests of the services' DDS-free parts: TCP ingest decoding, the
 // aggregator's event-time windows, the locator's shard hash.
 
+#include <fmt/format.h>
 #include <gtest/gtest.h>
 #include <CLI/CLI.hpp>
 
@@ -249,6 +250,36 @@ TEST(Shards, HashIsStableAndSplitsTags) {
   EXPECT_EQ(locator_service::parse_shard("2/3"), std::make_pair(2u, 3u));
   EXPECT_THROW(locator_service::parse_shard("3/3"), dds::ConfigError);
   EXPECT_THROW(locator_service::parse_shard("x"), dds::ConfigError);
+}
+
+// A big site's tags are spread over several locations writers, evenly also
+// within one shard (whose tags agree on shard_hash modulo the shard count).
+TEST(LocationsWriters, CountFollowsTheTagsAndEveryShardSpreadsEvenly) {
+  using locator_service::LocationsWriters;
+  EXPECT_EQ(LocationsWriters::count_for(8, 0), 1);
+  EXPECT_EQ(LocationsWriters::count_for(0, 0), 1);
+  EXPECT_EQ(LocationsWriters::count_for(12'500, 0), 1);
+  EXPECT_EQ(LocationsWriters::count_for(12'501, 0), 2);
+  EXPECT_EQ(LocationsWriters::count_for(100'000, 0), 8);
+  EXPECT_EQ(LocationsWriters::count_for(10'000'000, 0), LocationsWriters::kMaxWriters);
+  EXPECT_EQ(LocationsWriters::count_for(100'000, 3), 3);
+  EXPECT_EQ(LocationsWriters::count_for(8, 99), LocationsWriters::kMaxWriters);
+  for (std::uint64_t shards : {1u, 2u, 4u}) {
+    std::size_t per_writer[8] = {};
+    std::size_t in_shard = 0;
+    for (int i = 0; i < 40'000; ++i) {
+      const std::string id = fmt::format("pallet-{:06}", i);
+      if (locator_service::shard_hash(id) % shards != 0) continue;
+      ++in_shard;
+      const auto w = LocationsWriters::writer_of(id, 8);
+      ASSERT_LT(w, 8u);
+      ASSERT_EQ(w, LocationsWriters::writer_of(id, 8));  // always the same writer
+      ++per_writer[w];
+    }
+    for (auto n : per_writer)
+      EXPECT_NEAR(static_cast<double>(n), in_shard / 8.0, in_shard / 40.0) << shards << " shard(s)";
+  }
+  EXPECT_EQ(LocationsWriters::writer_of("T1", 1), 0u);
 }
 
 }  // namespace

@@ -100,6 +100,8 @@ class SwapTest : public ::testing::Test {
   Process start(const std::string& name, const std::string& id, std::vector<std::string> extra) {
     auto args = common(id);
     args.insert(args.end(), extra.begin(), extra.end());
+    if (name == "landmarc-locator")
+      args.insert(args.end(), locator_extra_.begin(), locator_extra_.end());
     return Process(service(name), args, dir_ / (id + "-" + std::to_string(++starts_) + ".log"));
   }
   Process recorder(double duration_s) {
@@ -144,17 +146,21 @@ class SwapTest : public ::testing::Test {
     return false;
   }
 
+  // kill -9 of the owner, its restart stronger, then weaker (below).
+  void kill_restart_and_check();
+
   fs::path dir_;
   std::string domain_, site_;
   std::set<std::string> tags_;
   int starts_ = 0;
+  std::vector<std::string> locator_extra_;  // more arguments for every locator
 };
 
 // kill -9 of the owner: the standby's estimates reach an independent
 // subscriber within 1 s plus one update interval. A restarted owner with the
 // higher strength regains its tags; restarted weaker, it leaves them to the
 // standby.
-TEST_F(SwapTest, KilledOwnerFailsOverToStandbyAndRestartedOwnerRegainsOrYields) {
+void SwapTest::kill_restart_and_check() {
   auto [agg, primary, standby, rec, gw] = owner_and_standby("primary");
   ASSERT_TRUE(wait_all_from("primary", 30s)) << "the primary never owned every tag";
   std::this_thread::sleep_for(2s);
@@ -202,6 +208,17 @@ TEST_F(SwapTest, KilledOwnerFailsOverToStandbyAndRestartedOwnerRegainsOrYields) 
               std::set<std::string>{"standby"})
         << id;
   }
+}
+
+TEST_F(SwapTest, KilledOwnerFailsOverToStandbyAndRestartedOwnerRegainsOrYields) {
+  kill_restart_and_check();
+}
+
+// The same with each locator's tags split over three writers (as on a big
+// site): ownership is per tag, so failover and regaining work tag by tag.
+TEST_F(SwapTest, TagsSplitOverSeveralWritersFailOverAndComeBackTheSame) {
+  locator_extra_ = {"--writers", "3"};
+  kill_restart_and_check();
 }
 
 // A swap while no signals flow (the gateway paused): the new locator holds

@@ -451,8 +451,8 @@ obs::Health Monitor::health() const {
   if (last_tick_ns_.load() == 0 || since_tick_s > 5) return {false, "worker loop not running"};
   if (matched_locations_.load() == 0)
     return {false, fmt::format("no locator matched on {}", dds::kLocations.topic)};
-  return {true, fmt::format("{} locator(s) matched, {} estimates", matched_locations_.load(),
-                            counters_.estimates_in.load())};
+  return {true, fmt::format("{} locations writer(s) matched, {} estimates",
+                            matched_locations_.load(), counters_.estimates_in.load())};
 }
 
 int monitor_main(int argc, char** argv) {

@@ -28,20 +28,13 @@ namespace {
 std::atomic<bool> g_continued{false};
 void on_sigcont(int) { g_continued.store(true); }
 
-failover::WriterKey key_of(const fdds::InstanceHandle_t& handle) {
-  failover::WriterKey key{};
-  const eprosima::fastrtps::rtps::octet* bytes = handle.value;
-  std::memcpy(key.data(), bytes, key.size());
-  return key;
-}
-
 }  // namespace
 
 void LocatorService::ObservedListener::on_subscription_matched(
     fdds::DataReader*, const fdds::SubscriptionMatchedStatus& s) {
   if (s.current_count_change >= 0) return;
   std::lock_guard lock(mutex_);
-  lost_.push_back(key_of(s.last_publication_handle));
+  lost_.push_back(writer_key(s.last_publication_handle));
 }
 
 void LocatorService::ObservedListener::on_data_available(fdds::DataReader* reader) {
@@ -54,7 +47,7 @@ void LocatorService::ObservedListener::on_data_available(fdds::DataReader* reade
     if (info.valid_data)
       taken.push_back({e.tag_id(),
                        e.locator_id() == own_id_ ? std::string() : e.locator_id().to_string(),
-                       e.stamp_ns(), key_of(info.publication_handle)});
+                       e.stamp_ns(), writer_key(info.publication_handle)});
   if (taken.empty()) return;
   std::lock_guard lock(mutex_);
   observed_.insert(observed_.end(), std::make_move_iterator(taken.begin()),
@@ -136,6 +129,10 @@ void add_locator_options(CLI::App& app, LocatorOptions& o) {
       ->check(cli_checks::Positive);
   app.add_option("--threads", o.threads, "Locator threads (default 0: the machine's cores)")
       ->check(within(0, 1024, true, "0..1024"));
+  app.add_option("--writers", o.writers,
+                 "DataWriters of landmarc/locations the tags are split over (default 0: one per "
+                 "12,500 tracking tags this shard serves, at most 16)")
+      ->check(within(0, LocationsWriters::kMaxWriters, true, "0..16"));
 }
 
 std::uint64_t shard_hash(std::string_view tag_id) {
@@ -172,6 +169,8 @@ LocatorService::LocatorService(const dds::CommonOptions& common, const LocatorOp
     throw std::invalid_argument("algorithm '" + name + "' revises a whole run: offline only");
   algorithm_ = algorithms::make_locator(name, {k_, &site_, pool_.get()});
   std::tie(shard_index_, shard_count_) = parse_shard(options_.shard);
+  writer_count_ =
+      LocationsWriters::count_for(site_.tracking_tags.size() / shard_count_, options_.writers);
   // Fast DDS 2.9 hands a tag to the standby only once the owner's writer is
   // gone (not when its liveliness lapses), so a crashed locator must be
   // dropped fast: its participant lease is short.
@@ -249,23 +248,14 @@ LocatorService::LocatorService(const dds::CommonOptions& common, const LocatorOp
 }
 
 void LocatorService::create_locations_writer(int strength) {
-  locations_ = host_->node().writer<LocationEstimatePubSubType>(
-      dds::kLocations, [strength](fdds::DataWriterQos& q) {
-        q.ownership_strength().value = static_cast<std::uint32_t>(strength);
-      });
-  own_writers_.insert(key_of(locations_.get()->get_instance_handle()));
+  locations_.create(host_->node(), strength, writer_count_);
+  for (const auto& key : locations_.keys()) own_writers_.insert(key);
 }
 
 void LocatorService::drop_locations_writer() {
-  auto* writer = locations_.get();
-  if (!writer) return;
-  locations_ = {};
+  if (!locations_.exists()) return;
   locations_matched_ = 0;
-  // Fast DDS 2.9 hands out its publisher only as const; deleting a writer
-  // through it is what the publisher is for.
-  if (const_cast<fdds::Publisher*>(writer->get_publisher())->delete_datawriter(writer) !=
-      eprosima::fastrtps::types::ReturnCode_t::RETCODE_OK)
-    spdlog::error("landmarc/locations: the old writer could not be deleted");
+  if (!locations_.drop()) spdlog::error("landmarc/locations: an old writer could not be deleted");
 }
 
 void LocatorService::on_observed(const Observed& o) {
@@ -292,7 +282,7 @@ void LocatorService::take_over_lost_owners() {
   for (const auto& k : due) {
     // Only what this instance may publish now (not while joining, not past
     // a swap boundary that is the other side's).
-    if (!locations_.get() || swap_.role == swap::Role::Joining ||
+    if (!locations_.exists() || swap_.role == swap::Role::Joining ||
         !swap::may_publish(swap_, k.sample))
       continue;
     // Oldest first, one window at a time: a tag's next estimate must not
@@ -586,8 +576,7 @@ bool LocatorService::serves(const eprosima::fastrtps::fixed_string<64>& tag_id) 
 }
 
 void LocatorService::send_handover(const swap::Outgoing& message) {
-  const auto h =
-      swap::to_message(swap_config_, swap_, message, locations_.get() ? locations_.matched() : 0);
+  const auto h = swap::to_message(swap_config_, swap_, message, locations_.matched());
   if (!handover_out_.write(h)) spdlog::error("handover message to '{}' not sent", message.to);
 }
 
@@ -617,10 +606,9 @@ void LocatorService::apply(swap::Step step) {
 }
 
 void LocatorService::wait_for_subscribers_to_take() {
-  if (!locations_.get()) return;
+  if (!locations_.exists()) return;
   // Bounded: a subscriber that stopped reading must not stall the locator.
-  if (locations_.get()->wait_for_acknowledgments(eprosima::fastrtps::Duration_t(0, 500'000'000)) !=
-      eprosima::fastrtps::types::ReturnCode_t::RETCODE_OK)
+  if (!locations_.wait_for_acknowledgments(eprosima::fastrtps::Duration_t(0, 500'000'000)))
     spdlog::debug("held windows: subscribers did not acknowledge within 0.5 s");
 }
 
@@ -631,7 +619,7 @@ void LocatorService::on_handover(const bus::LocatorHandover& h) {
   apply(swap::on_message(swap_, swap_config_, h,
                          {std::chrono::steady_clock::now(),
                           {last_incarnation_, last_sequence_},
-                          locations_.get() ? locations_.matched() : 0,
+                          locations_.matched(),
                           held,
                           previous_sequence_}));
 }
@@ -640,13 +628,13 @@ void LocatorService::handover_tick() {
   swap::TickContext c;
   c.now = std::chrono::steady_clock::now();
   c.new_session = dds::wall_ns();
-  c.writer_matched = locations_.get() ? locations_.matched() : 0;
+  c.writer_matched = locations_.matched();
   c.expected_published = expected_tags_.empty();
   c.publisher_seen = publisher_seen_;
   c.calibrated = !calibrations_.empty();
   if (swap::wants_acknowledgment(swap_, swap_config_, c.now, c.expected_published))
-    c.acknowledged = locations_.get()->wait_for_acknowledgments(eprosima::fastrtps::Duration_t(
-                         0, 20'000'000)) == eprosima::fastrtps::types::ReturnCode_t::RETCODE_OK;
+    c.acknowledged =
+        locations_.wait_for_acknowledgments(eprosima::fastrtps::Duration_t(0, 20'000'000));
   apply(swap::on_tick(swap_, swap_config_, c));
 }
 
@@ -659,12 +647,11 @@ std::pair<double, double> LocatorService::latency_us() const {
 void LocatorService::tick() {
   last_tick_ns_ = dds::monotonic_ns();
   check_resumed();
-  if (locations_.get()) locations_matched_ = locations_.matched();
+  if (locations_.exists()) locations_matched_ = locations_.matched();
   take_over_lost_owners();
   // MANUAL_BY_TOPIC liveliness: only a worker loop that runs keeps this
   // instance the owner of its tags (a hung process loses them).
-  if (locations_.get() &&
-      locations_.get()->assert_liveliness() != eprosima::fastrtps::types::ReturnCode_t::RETCODE_OK)
+  if (locations_.exists() && !locations_.assert_liveliness())
     spdlog::warn("landmarc/locations: liveliness not asserted; subscribers may drop this locator");
   handover_tick();
   host_->observer()
@@ -708,9 +695,10 @@ int LocatorService::run(dds::StopSource& stop) {
   host_->on_data(snapshots_.get(), drain_all);
   host_->on_data(signals_.get(), drain_all);
   host_->on_data(handover_in_.get(), drain_all);
-  spdlog::info("locating site '{}' with {} k={} as '{}' (shard {}, strength {}) on domain {}",
-               site_.name, algorithm_->name(), k_, common_.id, options_.shard, options_.strength,
-               common_.domain);
+  spdlog::info(
+      "locating site '{}' with {} k={} as '{}' (shard {}, strength {}, {} writer{}) on domain {}",
+      site_.name, algorithm_->name(), k_, common_.id, options_.shard, options_.strength,
+      writer_count_, writer_count_ == 1 ? "" : "s", common_.domain);
   host_->run(stop, std::chrono::milliseconds(50), [this] { tick(); });
   snapshots_.drain([this](const bus::CalibrationSnapshot& s, const auto&) { on_snapshot(s); });
   signals_.drain([this](const bus::TrackingSignals& s, const auto&) { on_signals(s); });
@@ -718,8 +706,8 @@ int LocatorService::run(dds::StopSource& stop) {
   if (!held_.empty())
     spdlog::warn("stopped while joining: {} held signals samples not published", held_.size());
   using eprosima::fastrtps::types::ReturnCode_t;
-  if (locations_.get() && locations_.get()->wait_for_acknowledgments(
-                              eprosima::fastrtps::Duration_t(2, 0)) != ReturnCode_t::RETCODE_OK)
+  if (locations_.exists() &&
+      !locations_.wait_for_acknowledgments(eprosima::fastrtps::Duration_t(2, 0)))
     spdlog::warn("stopping: not every subscriber acknowledged the last estimates within 2 s");
   if (handover_out_.get()->wait_for_acknowledgments(eprosima::fastrtps::Duration_t(1, 0)) !=
       ReturnCode_t::RETCODE_OK)

@@ -23,6 +23,7 @@
 #include "landmarc/locator.hpp"
 #include "landmarc/locator_service/calibration_history.hpp"
 #include "landmarc/locator_service/failover_ledger.hpp"
+#include "landmarc/locator_service/locations_writers.hpp"
 #include "landmarc/locator_service/seen_samples.hpp"
 #include "landmarc/locator_service/swap_protocol.hpp"
 #include "landmarc/observability/service_observer.hpp"
@@ -45,6 +46,7 @@ struct LocatorOptions {
   double handover_timeout_s = 10;  // a handover step not answered by then is given up
   obs::HttpOptions http;           // /metrics and /healthz (docs/observability.md)
   unsigned threads = 0;            // locator threads per window; 0: the machine's cores
+  int writers = 0;                 // landmarc/locations writers; 0: one per 12,500 tags served
 };
 
 void add_locator_options(CLI::App& app, LocatorOptions& options);
@@ -164,8 +166,9 @@ class LocatorService {
 
   dds::Reader<bus::CalibrationSnapshot> snapshots_;
   dds::Reader<bus::TrackingSignals> signals_;
-  dds::Writer<LocationEstimate> locations_;  // created late when joining a swap
-  std::atomic<int> locations_matched_{0};    // its subscribers, for the HTTP thread
+  LocationsWriters locations_;             // created late when joining a swap
+  int writer_count_ = 1;                   // of locations_, fixed at start
+  std::atomic<int> locations_matched_{0};  // its subscribers, for the HTTP thread
   // landmarc/locations as a subscriber sees it (EXCLUSIVE ownership).
   dds::Reader<LocationEstimate> observed_;
   // What the ledger needs of one estimate observed_ took.
