@@ -387,6 +387,16 @@ TEST_F(SwapTest, ThreeShardsServeEveryTagExactlyOnce) {
   auto gw = gateway();
   ASSERT_EQ(rec.wait(60s), std::optional<int>(0));
 
+  // Each shard's failover reader heard its own writer only (shard
+  // partitions), while the recorder, in the default partition, heard all.
+  for (int i = 0; i < 3; ++i) {
+    auto& shard = shards[static_cast<std::size_t>(i)];
+    EXPECT_EQ(shard.stop(), 0) << shard.log();
+    EXPECT_NE(
+        shard.log().find(fmt::format("failover reader: 1 writer(s) of shard {}/3 matched", i)),
+        std::string::npos)
+        << shard.log();
+  }
   const auto tags = by_tag(read_arrivals(arrivals()));
   std::set<std::string> seen;
   std::set<std::string> shards_used;

@@ -144,12 +144,14 @@ fdds::DataWriter* Node::create_writer(fdds::Topic* topic, const TopicSpec& spec,
   return writer;
 }
 
-fdds::DataReader* Node::create_reader(fdds::Topic* topic, const TopicSpec& spec) {
+fdds::DataReader* Node::create_reader(fdds::Topic* topic, const TopicSpec& spec,
+                                      const std::function<void(fdds::DataReaderQos&)>& adjust) {
   fdds::DataReaderQos qos;
   if (subscriber_->get_datareader_qos_from_profile(std::string(spec.reader_profile), qos) !=
       ReturnCode_t::RETCODE_OK)
     throw ConfigError(fmt::format("QoS profile '{}' (reader of {}) not found in the profiles file",
                                   spec.reader_profile, spec.topic));
+  if (adjust) adjust(qos);
   auto* reader = subscriber_->create_datareader(topic, qos);
   if (!reader) throw DdsError(fmt::format("cannot create a reader for {}", spec.topic));
   return reader;

@@ -8,6 +8,8 @@
 #include <chrono>
 #include <cstring>
 
+#include <fmt/format.h>
+
 #include "landmarc/dds/topics.hpp"
 #include "landmarc/locator_service/locator_service.hpp"
 #include "landmarcPubSubTypes.h"
@@ -38,12 +40,20 @@ std::size_t LocationsWriters::writer_of(std::string_view tag_id, std::size_t cou
   return static_cast<std::size_t>((mixed >> 32) % count);
 }
 
-void LocationsWriters::create(dds::Node& node, int strength, int count) {
+std::string LocationsWriters::shard_partition(std::uint32_t index, std::uint32_t count) {
+  return fmt::format("landmarc-shard-{}-of-{}", index, count);
+}
+
+void LocationsWriters::create(dds::Node& node, int strength, int count,
+                              const std::string& partition) {
   drop();
   for (int i = 0; i < std::max(count, 1); ++i)
     writers_.push_back(node.writer<LocationEstimatePubSubType>(
-        dds::kLocations, [strength](fdds::DataWriterQos& q) {
+        dds::kLocations, [strength, &partition](fdds::DataWriterQos& q) {
           q.ownership_strength().value = static_cast<std::uint32_t>(strength);
+          // Fast DDS 2.9's per-endpoint partitions, ';'-separated: the empty
+          // name first is the default partition.
+          q.properties().properties().emplace_back("partitions", ";" + partition);
         }));
 }
 

@@ -198,7 +198,13 @@ LocatorService::LocatorService(const dds::CommonOptions& common, const LocatorOp
   ledger_ = failover::Ledger<LocationEstimate>(
       {std::chrono::duration_cast<failover::Clock::duration>(6 * lease + std::chrono::seconds(1)),
        std::chrono::duration_cast<failover::Clock::duration>(lease / 2), std::size_t{1} << 18});
-  observed_ = node.reader<LocationEstimatePubSubType>(dds::kLocations);
+  // Only this shard's locators' estimates: those of other shards are of no
+  // use to the ledger, and acknowledging them slowed every shard's writes.
+  observed_ =
+      node.reader<LocationEstimatePubSubType>(dds::kLocations, [this](fdds::DataReaderQos& q) {
+        q.properties().properties().emplace_back(
+            "partitions", LocationsWriters::shard_partition(shard_index_, shard_count_));
+      });
   observed_listener_.set_own_id(common_.id);
   if (observed_.get()->set_listener(&observed_listener_,
                                     fdds::StatusMask::subscription_matched()
@@ -242,13 +248,16 @@ LocatorService::LocatorService(const dds::CommonOptions& common, const LocatorOp
     m.queue_depth("signals_unread").Set(static_cast<double>(signals_unread_.load()));
     m.set_matched(std::string(dds::kCalibration.topic), "reader", snapshots_.matched());
     m.set_matched(std::string(dds::kLocations.topic), "writer", locations_matched_.load());
+    // The failover reader: the writers of this shard's locators it hears.
+    m.set_matched(std::string(dds::kLocations.topic), "reader", observed_.matched());
   });
   estimate_.locator_id(common_.id);
   estimate_.algorithm(std::string(algorithm_->name()));
 }
 
 void LocatorService::create_locations_writer(int strength) {
-  locations_.create(host_->node(), strength, writer_count_);
+  locations_.create(host_->node(), strength, writer_count_,
+                    LocationsWriters::shard_partition(shard_index_, shard_count_));
   for (const auto& key : locations_.keys()) own_writers_.insert(key);
 }
 
@@ -712,6 +721,10 @@ int LocatorService::run(dds::StopSource& stop) {
   if (handover_out_.get()->wait_for_acknowledgments(eprosima::fastrtps::Duration_t(1, 0)) !=
       ReturnCode_t::RETCODE_OK)
     spdlog::warn("stopping: the last handover message was not acknowledged within 1 s");
+  // Its own writers and those of the shard's other locators (a standby, a
+  // swap peer): the failover reader hears no other shard.
+  spdlog::info("failover reader: {} writer(s) of shard {} matched", observed_.matched(),
+               options_.shard);
   const auto [p50, p99] = latency_us();
   spdlog::info(
       "stopped: {} signal samples ({} vectors, {} missing samples, {} duplicates), {} estimates "

@@ -166,9 +166,12 @@ class Node {
     return Writer<typename PubSubType::type>(create_writer(topic, spec, adjust));
   }
   template <class PubSubType>
-  Reader<typename PubSubType::type> reader(const TopicSpec& spec) {
+  Reader<typename PubSubType::type> reader(
+      const TopicSpec& spec,
+      const std::function<void(eprosima::fastdds::dds::DataReaderQos&)>& adjust = {}) {
     auto* topic = topic_for(spec, [] { return new KeyLockedType<PubSubType>(); });
-    return Reader<typename PubSubType::type>(create_reader(topic, spec), spec.samples_per_take);
+    return Reader<typename PubSubType::type>(create_reader(topic, spec, adjust),
+                                             spec.samples_per_take);
   }
 
   eprosima::fastdds::dds::DomainParticipant* participant() const { return participant_; }
@@ -179,8 +182,9 @@ class Node {
   eprosima::fastdds::dds::DataWriter* create_writer(
       eprosima::fastdds::dds::Topic* topic, const TopicSpec& spec,
       const std::function<void(eprosima::fastdds::dds::DataWriterQos&)>& adjust);
-  eprosima::fastdds::dds::DataReader* create_reader(eprosima::fastdds::dds::Topic* topic,
-                                                    const TopicSpec& spec);
+  eprosima::fastdds::dds::DataReader* create_reader(
+      eprosima::fastdds::dds::Topic* topic, const TopicSpec& spec,
+      const std::function<void(eprosima::fastdds::dds::DataReaderQos&)>& adjust);
 
   eprosima::fastdds::dds::DomainParticipant* participant_ = nullptr;
   eprosima::fastdds::dds::Publisher* publisher_ = nullptr;

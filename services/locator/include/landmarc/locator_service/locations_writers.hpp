@@ -12,6 +12,7 @@
 #include <fastdds/dds/common/InstanceHandle.hpp>
 
 #include <cstdint>
+#include <string>
 #include <string_view>
 #include <vector>
 
@@ -39,8 +40,16 @@ class LocationsWriters {
   LocationsWriters(const LocationsWriters&) = delete;
   LocationsWriters& operator=(const LocationsWriters&) = delete;
 
-  // `count` writers of ownership strength `strength`; throws dds::DdsError.
-  void create(dds::Node& node, int strength, int count);
+  // The partition of a shard's writers ("landmarc-shard-i-of-N"). They are
+  // in the default partition too, which every subscriber that names none is
+  // in; a locator's own reader of landmarc/locations (the failover ledger's)
+  // names only its shard's, so shards do not acknowledge each other's
+  // estimates, which only the shard's own locators can use.
+  static std::string shard_partition(std::uint32_t index, std::uint32_t count);
+
+  // `count` writers of ownership strength `strength` in `partition` (and
+  // the default one); throws dds::DdsError.
+  void create(dds::Node& node, int strength, int count, const std::string& partition);
   // Deletes them (nothing when there are none). False if Fast DDS refused one.
   bool drop();
   bool exists() const { return !writers_.empty(); }
