@@ -34,6 +34,14 @@ namespace {
 // those copies into a fresh mapping (the simulator's start took minutes).
 void limit_allocator_retention() { mallopt(M_ARENA_MAX, 2); }
 
+// Even so, memory freed in the middle of an arena stays resident until
+// malloc_trim: under `landmarc up` on the warehouse the simulating gateway
+// held 500 MB to 1.1 GB of RSS for a heap that peaked at 344 MB, and one
+// malloc_trim(0) brought it from 504 to 244 MB. So the service host trims
+// every kTrimPeriod (each call holds an arena's lock for a few milliseconds).
+constexpr std::uint64_t kTrimPeriodNs = 10'000'000'000ull;
+void return_freed_memory() { malloc_trim(0); }
+
 }  // namespace
 
 void add_common_options(CLI::App& app, CommonOptions& o, bool site_required) {
@@ -152,7 +160,12 @@ int run_service(CLI::App& app, int argc, char** argv, const std::string& role,
   std::atomic<bool> finished{false};
   const auto exit_timeout_ns = static_cast<std::uint64_t>(options.exit_timeout_s * 1e9);
   std::thread signal_thread([&] {
+    auto next_trim = monotonic_ns() + kTrimPeriodNs;
     while (!finished) {
+      if (monotonic_ns() >= next_trim) {
+        return_freed_memory();
+        next_trim = monotonic_ns() + kTrimPeriodNs;
+      }
       timespec timeout{0, 200'000'000};
       const int sig = sigtimedwait(&signals, nullptr, &timeout);
       if (sig == SIGTERM || sig == SIGINT) {
