@@ -115,7 +115,7 @@ TEST(CalibrationHistory, ASnapshotLargerThanTheBudgetIsStillKeptAlone) {
 TEST(CalibrationHistoryDepth, SmallSitesKeepSixtyFourAndBigOnesFewerButTwo) {
   EXPECT_EQ(dds::calibration_history_depth(0), 64);
   EXPECT_EQ(dds::calibration_history_depth(16 * 4 * 8), 64);  // the paper's testbed
-  const std::size_t warehouse = 10'000 * (36 * 8 + 32);
+  const std::size_t warehouse = 10'000 * (64 * 8 + 32);       // 10,000 references, 64 readers
   const int depth = dds::calibration_history_depth(warehouse);
   EXPECT_LT(depth, 64);
   EXPECT_LE(static_cast<std::size_t>(depth) * warehouse, dds::kCalibrationHistoryBytes);

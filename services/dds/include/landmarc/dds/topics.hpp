@@ -53,8 +53,8 @@ inline constexpr TopicSpec kHealth{"landmarc/internal/health", "health_writer", 
 // locators and the burst of windows a resumed aggregator sends) and each
 // locator (for the windows still queued) keep at most kCalibrationEpochs of
 // them, and fewer where they would pass kCalibrationHistoryBytes. A paper
-// testbed's snapshot is 500 bytes, the warehouse's 2.9 MB: 64 of those held
-// 185 MB in the aggregator and 300 MB in the locator.
+// testbed's snapshot is 500 bytes, the warehouse's 5.4 MB: 64 of those
+// would hold 350 MB in the aggregator and 520 MB in the locator.
 inline constexpr std::size_t kCalibrationEpochs = 64;
 inline constexpr std::size_t kCalibrationHistoryBytes = std::size_t{64} << 20;
 // History depth for snapshots of `snapshot_bytes` each (at least 2: the
