@@ -234,8 +234,11 @@
     </data_reader>
 
     <!-- landmarc/locations (public, CONTRACT 8): RELIABLE, TRANSIENT_LOCAL,
-         KEEP_LAST 1, EXCLUSIVE ownership. A 500 ms liveliness lease lets a
-         standby locator take a tag over well within a second of the owner dying.
+         KEEP_LAST 1, EXCLUSIVE ownership. The writer offers a 500 ms
+         MANUAL_BY_TOPIC liveliness lease (a hung locator shows as not alive to
+         a subscriber that requests one); the project's readers request none,
+         since Fast DDS 2.9 wakes a thread per received sample for it and moves
+         ownership on the participant lease, not on liveliness.
          One instance per tag, as many as the site has (Fast DDS's default
          stops at 10, and the writer then refuses new tags); samples sized as
          written, not at the type's bound (2.4 KB each for 100,000 tags). -->

@@ -8,7 +8,8 @@
 // usage: bench_locations_writers DOMAIN TAGS WINDOWS SUBSCRIBERS TRANSPORT WRITERS...
 // For each WRITERS count (e.g. 1 2 4 8) a fresh topic: one participant
 // (TRANSPORT udp as the locator by default, or shm) writes WINDOWS windows of TAGS estimates, tag t
-// on writer t mod WRITERS, to SUBSCRIBERS participants that take everything on their own threads
+// on writer t mod WRITERS (as even as the locator's own spread), to SUBSCRIBERS participants that
+// take everything on their own threads
 // (as the monitor, the hub and a table do). Prints one line per count: microseconds per write of
 // the last window, the mean over all windows, and whether every subscriber got every estimate. Exit
 // 0 when all did, 1 on a loss or a DDS failure, 2 on bad usage.

@@ -219,6 +219,17 @@ TEST_F(SwapTest, KilledOwnerFailsOverToStandbyAndRestartedOwnerRegainsOrYields) 
 TEST_F(SwapTest, TagsSplitOverSeveralWritersFailOverAndComeBackTheSame) {
   locator_extra_ = {"--writers", "3"};
   kill_restart_and_check();
+  // Every locator started had its three writers.
+  std::size_t started = 0;
+  for (const auto& entry : fs::directory_iterator(dir_)) {
+    const auto name = entry.path().filename().string();
+    if (name.rfind("primary-", 0) != 0 && name.rfind("standby-", 0) != 0) continue;
+    std::ifstream in(entry.path());
+    const std::string log((std::istreambuf_iterator<char>(in)), {});
+    EXPECT_NE(log.find("3 writers)"), std::string::npos) << name << ": " << log;
+    ++started;
+  }
+  EXPECT_EQ(started, 4u);  // primary, standby, primary again, primary weaker
 }
 
 // A swap while no signals flow (the gateway paused): the new locator holds

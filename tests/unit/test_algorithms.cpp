@@ -131,7 +131,8 @@ TEST(CalibrationMemory, CountsTheSignalsAndTheVirtualRows) {
   const std::size_t signal_bytes = sizeof(double) * static_cast<std::size_t>(refs.signals.size());
   const auto exact = make_locator("landmarc", {4, &site})->calibrate(refs);
   EXPECT_GE(exact->memory_bytes(), refs.memory_bytes());
-  EXPECT_GT(refs.memory_bytes(), signal_bytes);
+  EXPECT_EQ(refs.memory_bytes(), signal_bytes + sizeof(double) * 3 * refs.size() +
+                                     sizeof(std::uint32_t) * refs.site_index.capacity());
   VirtualReferenceCalibration vire(refs, site, 4);
   ASSERT_GT(vire.virtual_count(), 0u);
   EXPECT_GE(vire.memory_bytes(),

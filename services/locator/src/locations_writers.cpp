@@ -47,14 +47,21 @@ std::string LocationsWriters::shard_partition(std::uint32_t index, std::uint32_t
 void LocationsWriters::create(dds::Node& node, int strength, int count,
                               const std::string& partition) {
   drop();
-  for (int i = 0; i < std::max(count, 1); ++i)
-    writers_.push_back(node.writer<LocationEstimatePubSubType>(
-        dds::kLocations, [strength, &partition](fdds::DataWriterQos& q) {
-          q.ownership_strength().value = static_cast<std::uint32_t>(strength);
-          // Fast DDS 2.9's per-endpoint partitions, ';'-separated: the empty
-          // name first is the default partition.
-          q.properties().properties().emplace_back("partitions", ";" + partition);
-        }));
+  // All or none: a writer made before a failure is deleted again, so none
+  // publishes without being known as this locator's own.
+  try {
+    for (int i = 0; i < std::max(count, 1); ++i)
+      writers_.push_back(node.writer<LocationEstimatePubSubType>(
+          dds::kLocations, [strength, &partition](fdds::DataWriterQos& q) {
+            q.ownership_strength().value = static_cast<std::uint32_t>(strength);
+            // Fast DDS 2.9's per-endpoint partitions, ';'-separated: the empty
+            // name first is the default partition.
+            q.properties().properties().emplace_back("partitions", ";" + partition);
+          }));
+  } catch (...) {
+    drop();
+    throw;
+  }
 }
 
 bool LocationsWriters::drop() {

@@ -32,6 +32,7 @@ void on_sigcont(int) { g_continued.store(true); }
 
 void LocatorService::ObservedListener::on_subscription_matched(
     fdds::DataReader*, const fdds::SubscriptionMatchedStatus& s) {
+  matched_.store(s.current_count, std::memory_order_relaxed);
   if (s.current_count_change >= 0) return;
   std::lock_guard lock(mutex_);
   lost_.push_back(writer_key(s.last_publication_handle));
@@ -249,7 +250,7 @@ LocatorService::LocatorService(const dds::CommonOptions& common, const LocatorOp
     m.set_matched(std::string(dds::kCalibration.topic), "reader", snapshots_.matched());
     m.set_matched(std::string(dds::kLocations.topic), "writer", locations_matched_.load());
     // The failover reader: the writers of this shard's locators it hears.
-    m.set_matched(std::string(dds::kLocations.topic), "reader", observed_.matched());
+    m.set_matched(std::string(dds::kLocations.topic), "reader", observed_listener_.matched());
   });
   estimate_.locator_id(common_.id);
   estimate_.algorithm(std::string(algorithm_->name()));
@@ -658,8 +659,10 @@ void LocatorService::tick() {
   check_resumed();
   if (locations_.exists()) locations_matched_ = locations_.matched();
   take_over_lost_owners();
-  // MANUAL_BY_TOPIC liveliness: only a worker loop that runs keeps this
-  // instance the owner of its tags (a hung process loses them).
+  // MANUAL_BY_TOPIC liveliness: only a worker loop that runs keeps the
+  // writers alive, so a subscriber that requests a lease sees a hung
+  // process as not alive (DDS versions that move ownership on liveliness
+  // then fail over from it).
   if (locations_.exists() && !locations_.assert_liveliness())
     spdlog::warn("landmarc/locations: liveliness not asserted; subscribers may drop this locator");
   handover_tick();
@@ -723,7 +726,7 @@ int LocatorService::run(dds::StopSource& stop) {
     spdlog::warn("stopping: the last handover message was not acknowledged within 1 s");
   // Its own writers and those of the shard's other locators (a standby, a
   // swap peer): the failover reader hears no other shard.
-  spdlog::info("failover reader: {} writer(s) of shard {} matched", observed_.matched(),
+  spdlog::info("failover reader: {} writer(s) of shard {} matched", observed_listener_.matched(),
                options_.shard);
   const auto [p50, p99] = latency_us();
   spdlog::info(

@@ -195,8 +195,13 @@ class LocatorService {
     // Before the listener is attached: this locator's own estimates carry no
     // locator id (most of what is observed; no string to allocate).
     void set_own_id(std::string id) { own_id_ = std::move(id); }
+    // Writers matched, as the last matched event said. Read from here, not
+    // by get_subscription_matched_status(): that resets the count change
+    // this listener tells a lost writer by, and may run on another thread.
+    int matched() const { return matched_.load(std::memory_order_relaxed); }
 
    private:
+    std::atomic<int> matched_{0};
     std::string own_id_;
     std::mutex mutex_;
     std::vector<failover::WriterKey> lost_;
