@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <stdexcept>
 
 namespace landmarc {
@@ -12,6 +13,17 @@ namespace {
 constexpr Eigen::Index kBlock = 256;
 
 using BlockArray = Eigen::Array<double, Eigen::Dynamic, 1, 0, kBlock, 1>;
+
+// Reference rows per screening product: a block's float rows and its
+// products with a group of tags stay in L2.
+constexpr Eigen::Index kScreenBlock = 1024;
+// References per chunk: each tag keeps its smallest screening value per
+// chunk, and the chunks that can hold one of its k nearest get the exact sum.
+constexpr Eigen::Index kChunk = 16;
+static_assert(kScreenBlock % kChunk == 0);
+// Signal vectors (centred) this long or longer, or not finite, skip the
+// float pass: their squares would leave float's range.
+constexpr double kScreenedNorm = 1e15;
 
 // The k best (E, candidate row) so far, ordered by E then by row. Rows arrive
 // in ascending order, so a newcomer with an equal E ranks after the others.
@@ -95,9 +107,29 @@ LandmarcLocator::LandmarcLocator(int k, ReferenceSet refs)
   centre_ = refs_.signals.rows() ? Eigen::RowVectorXd(refs_.signals.colwise().mean())
                                  : Eigen::RowVectorXd::Zero(refs_.signals.cols());
   const Eigen::MatrixXd centred = refs_.signals.rowwise() - centre_;
-  refs_f_ = centred.cast<float>();
   norm2_ = centred.rowwise().squaredNorm().array();
   norm_ = norm2_.sqrt();
+  max_norm_ = norm_.size() ? norm_.maxCoeff() : 0.0;
+  screenable_ = refs_.signals.allFinite() && max_norm_ < kScreenedNorm;
+  // The float copies in screening order: within each block, member j of
+  // chunk c (row begin + kChunk·c + j) sits at begin + j·chunks + c, so the
+  // block's products come out as kChunk runs whose element-wise minimum is
+  // the minimum of each chunk. Rows past the last reference pad the last
+  // chunk with |θ'|² = +inf.
+  const Eigen::Index m = refs_.signals.rows();
+  const Eigen::Index padded = (m + kChunk - 1) / kChunk * kChunk;
+  refs_f_.setZero(padded, refs_.signals.cols());
+  norm2_f_.setConstant(padded, INFINITY);
+  for (Eigen::Index begin = 0; begin < padded; begin += kScreenBlock) {
+    const Eigen::Index chunks = std::min(kScreenBlock, padded - begin) / kChunk;
+    for (Eigen::Index c = 0; c < chunks; ++c)
+      for (Eigen::Index j = 0; j < kChunk; ++j) {
+        const Eigen::Index row = begin + kChunk * c + j, at = begin + j * chunks + c;
+        if (row >= m) continue;
+        refs_f_.row(at) = centred.row(row).cast<float>();
+        norm2_f_[at] = static_cast<float>(norm2_[row]);
+      }
+  }
 }
 
 Location LandmarcLocator::locate(const Eigen::Ref<const Eigen::VectorXd>& s) const {
@@ -127,7 +159,8 @@ void check_batch(const Eigen::Ref<const Eigen::MatrixXd>& s, std::span<Location>
 // Screening pays off once a distance costs more than the bookkeeping around
 // it: many readers and many references.
 bool LandmarcLocator::screened(const Eigen::Ref<const Eigen::MatrixXd>& s) const {
-  return refs_.signals.cols() >= 8 && refs_.signals.rows() >= 2 * kBlock && s.cols() >= 4;
+  return screenable_ && refs_.signals.cols() >= 8 && refs_.signals.rows() >= 2 * kBlock &&
+         s.cols() >= 4;
 }
 
 void LandmarcLocator::locate_batch(const Eigen::Ref<const Eigen::MatrixXd>& s,
@@ -188,55 +221,60 @@ void LandmarcLocator::locate_batch_direct(const Eigen::Ref<const Eigen::MatrixXd
 }
 
 namespace {
+// The smallest float not below x.
+float float_at_least(double x) {
+  if (!(x < static_cast<double>(std::numeric_limits<float>::max()))) return INFINITY;
+  auto f = static_cast<float>(x);
+  if (static_cast<double>(f) < x) f = std::nextafter(f, INFINITY);
+  return f;
+}
 
-// The k smallest upper bounds seen so far (a max-heap of size k): its top is
-// the threshold T such that at least k references have a true d2 <= T.
-class UpperBoundK {
+// Keeps the k smallest values offered, ascending.
+class SmallestK {
  public:
-  explicit UpperBoundK(int k) : k_(k) {}
-  double threshold() const {
-    return static_cast<int>(heap_.size()) < k_ ? INFINITY : heap_.front();
-  }
-  void offer(double upper) {
-    if (static_cast<int>(heap_.size()) < k_) {
-      heap_.push_back(upper);
-      std::push_heap(heap_.begin(), heap_.end());
-    } else if (upper < heap_.front()) {
-      std::pop_heap(heap_.begin(), heap_.end());
-      heap_.back() = upper;
-      std::push_heap(heap_.begin(), heap_.end());
-    }
+  explicit SmallestK(int k) : k_(k) {}
+  // The k-th smallest so far (+inf until there are k).
+  float kth() const { return count_ < k_ ? INFINITY : best_[k_ - 1]; }
+  void offer(float v) {
+    if (!(v < kth())) return;
+    int at = count_ < k_ ? count_++ : k_ - 1;
+    for (; at > 0 && best_[at - 1] > v; --at) best_[at] = best_[at - 1];
+    best_[at] = v;
   }
 
  private:
   int k_;
-  std::vector<double> heap_;
+  int count_ = 0;
+  float best_[kMaxK];
 };
-
-struct Candidate {
-  double lower;
-  std::uint32_t row;
-};
-
 }  // namespace
 
 void LandmarcLocator::locate_batch_screened(const Eigen::Ref<const Eigen::MatrixXd>& s,
                                             std::span<Location> out) const {
   const Eigen::Index m = refs_.signals.rows(), n = refs_.signals.cols();
-  constexpr Eigen::Index kTagGroup = 64, kRefBlock = 1024;
+  constexpr Eigen::Index kTagGroup = 64;
   // With θ' = θ - c and s' = s - c (c = centre_), d² = |θ'|² + |s'|² - 2θ'·s'.
   // The dot product comes from float32 copies of θ' and s': rounding each
   // to float and summing n products in any order errs by at most
   // (2 + n)·u_f·|θ'|·|s'| (u_f = 2^-24; Higham ch. 3). The double parts
-  // (centring, norms, the direct sum the survivors get below) err by at
-  // most n·u·(|θ'| + |s'|)², u = 2^-53. Both with a safety factor of 4.
+  // (centring, norms) err by at most n·u·(|θ'| + |s'|)², u = 2^-53;
+  // evaluating |θ'|² - 2θ'·s' in float adds at most 2.02·u_f·(|θ'| + |s'|)².
+  // All with a safety factor of 2 to 4, and with the largest |θ'| of the
+  // site, so the margin is one number per tag: a reference's
+  // partial = |θ'|² - 2θ'·s' (float) gives d² within partial + |s'|² ± margin.
   const double gamma_f = 4.0 * static_cast<double>(n + 8) * 0x1.0p-24;
-  const double gamma = 4.0 * static_cast<double>(n + 8) * 0x1.0p-53;
+  const double gamma = 4.0 * static_cast<double>(n + 8) * 0x1.0p-53 + 4.0 * 0x1.0p-24;
+  const Eigen::Index chunks = (m + kChunk - 1) / kChunk;
+  const Eigen::Index padded = refs_f_.rows();
   Eigen::MatrixXf dots;
   Eigen::MatrixXf group_f;
-  Eigen::ArrayXd lower(kRefBlock), margin(kRefBlock);
-  std::vector<UpperBoundK> bounds;
-  std::vector<std::vector<Candidate>> candidates(static_cast<std::size_t>(kTagGroup));
+  // Each tag's smallest partial per chunk of kChunk references, padded with
+  // +inf to kChunk·groups chunks.
+  const Eigen::Index groups = (chunks + kChunk - 1) / kChunk;
+  Eigen::MatrixXf minima = Eigen::MatrixXf::Constant(groups * kChunk, kTagGroup, INFINITY);
+  Eigen::ArrayXf group_min(groups);
+  std::vector<Eigen::Index> open_chunks;
+  BlockArray d2;
   for (Eigen::Index t0 = 0; t0 < s.cols(); t0 += kTagGroup) {
     const Eigen::Index tags = std::min(kTagGroup, s.cols() - t0);
     const auto group = s.middleCols(t0, tags);
@@ -244,42 +282,62 @@ void LandmarcLocator::locate_batch_screened(const Eigen::Ref<const Eigen::Matrix
     group_f = centred.cast<float>();
     const Eigen::ArrayXd s_norm2 = centred.colwise().squaredNorm().transpose().array();
     const Eigen::ArrayXd s_norm = s_norm2.sqrt();
-    bounds.assign(static_cast<std::size_t>(tags), UpperBoundK(k_));
-    for (auto& c : candidates) c.clear();
-    for (Eigen::Index begin = 0; begin < m; begin += kRefBlock) {
-      const Eigen::Index len = std::min(kRefBlock, m - begin);
+    for (Eigen::Index begin = 0; begin < padded; begin += kScreenBlock) {
+      const Eigen::Index len = std::min(kScreenBlock, padded - begin), runs = len / kChunk;
       dots.noalias() = refs_f_.middleRows(begin, len) * group_f;  // len x tags
-      const auto a = norm2_.segment(begin, len);
-      const auto ra = norm_.segment(begin, len);
       for (Eigen::Index t = 0; t < tags; ++t) {
-        auto& bound = bounds[static_cast<std::size_t>(t)];
-        auto& cand = candidates[static_cast<std::size_t>(t)];
-        const double b = s_norm2[t], rb = s_norm[t];
-        // Vectorised bounds for the whole block, then a cheap scalar scan.
-        margin.head(len) = 2.0 * gamma_f * ra * rb + gamma * (ra + rb).square();
-        lower.head(len) = (a + b - 2.0 * dots.col(t).array().cast<double>()) - margin.head(len);
-        double threshold = bound.threshold();
-        for (Eigen::Index r = 0; r < len; ++r) {
-          if (lower[r] > threshold) continue;  // k others are surely nearer
-          cand.push_back({lower[r], static_cast<std::uint32_t>(begin + r)});
-          bound.offer(lower[r] + 2.0 * margin[r]);
-          threshold = bound.threshold();
-        }
+        auto chunk_min = minima.col(t).segment(begin / kChunk, runs).array();
+        const auto products = dots.col(t).array();
+        chunk_min = norm2_f_.segment(begin, runs) - 2.0f * products.head(runs);
+        for (Eigen::Index j = 1; j < kChunk; ++j)
+          chunk_min = chunk_min.min(norm2_f_.segment(begin + j * runs, runs) -
+                                    2.0f * products.segment(j * runs, runs));
       }
     }
-    // Exact distances of the survivors, in site order so ties resolve as in locate().
     for (Eigen::Index t = 0; t < tags; ++t) {
-      const double threshold = bounds[static_cast<std::size_t>(t)].threshold();
+      const double rb = s_norm[t];
+      if (!(rb < kScreenedNorm)) {  // out of float's range: every reference
+        out[static_cast<std::size_t>(t0 + t)] = locate(group.col(t));
+        continue;
+      }
+      const double margin =
+          2.0 * gamma_f * max_norm_ * rb + gamma * (max_norm_ + rb) * (max_norm_ + rb);
+      // Chunk minima come from distinct references, so the k-th smallest
+      // (+ b + margin) bounds from above a d² that at least k references
+      // reach; a reference among the k nearest has partial <= that bound
+      // - b + margin, so its chunk's minimum is at most the k-th chunk
+      // minimum + 2·margin: the other chunks stay shut.
+      // Chunk c belongs to group c mod groups; a group's minimum is the
+      // smallest of its chunks' minima, one vector pass for all groups.
+      const auto column = minima.col(t).array();
+      group_min = column.head(groups);
+      for (Eigen::Index j = 1; j < kChunk; ++j)
+        group_min = group_min.min(column.segment(j * groups, groups));
+      // The k-th smallest chunk minimum is among the chunks of the groups
+      // whose minimum is at most the k-th smallest group minimum.
+      SmallestK by_group(k_), by_chunk(k_);
+      for (Eigen::Index g = 0; g < groups; ++g) by_group.offer(group_min[g]);
+      const float group_limit = by_group.kth();
+      for (Eigen::Index g = 0; g < groups; ++g) {
+        if (!(group_min[g] <= group_limit)) continue;
+        for (Eigen::Index j = 0; j < kChunk; ++j) by_chunk.offer(column[g + j * groups]);
+      }
+      const double limit = static_cast<double>(by_chunk.kth()) + 2.0 * margin;
+      const float open = float_at_least(limit);
+      open_chunks.clear();
+      for (Eigen::Index g = 0; g < groups; ++g) {
+        if (!(group_min[g] <= open)) continue;
+        for (Eigen::Index j = 0; j < kChunk; ++j)
+          if (column[g + j * groups] <= open) open_chunks.push_back(g + j * groups);
+      }
+      // The open chunks in site order, their distances by the direct sum.
+      std::sort(open_chunks.begin(), open_chunks.end());
       const double* sv = group.col(t).data();
       NearestK best(k_);
-      for (const auto& c : candidates[static_cast<std::size_t>(t)]) {
-        if (c.lower > threshold) continue;
-        double d2 = 0;
-        for (Eigen::Index i = 0; i < n; ++i) {
-          const double d = refs_.signals(c.row, i) - sv[i];
-          d2 += d * d;
-        }
-        if (d2 < best.bound()) best.offer(d2, c.row);
+      for (const Eigen::Index c : open_chunks) {
+        const Eigen::Index begin = c * kChunk, len = std::min(kChunk, m - begin);
+        block_distances(refs_.signals, begin, len, sv, d2);
+        offer_block(d2, begin, best);
       }
       best.finish(refs_, out[static_cast<std::size_t>(t0 + t)]);
     }

@@ -6,6 +6,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <map>
 #include <numeric>
 #include <random>
@@ -423,6 +424,92 @@ TEST(Locator, ScreenedBatchEqualsDirectOnTiesAndMissingReaders) {
       }
     }
   }
+}
+
+// The screened batch on a smooth radio map (path loss from 36 readers plus
+// noise, as a floor gives): the k nearest sit close together in one or two
+// chunks of the site order and many references are nearly as close, so the
+// chunk limits are tested where they are tight. 5,003 references: several
+// screening blocks and a last chunk padded past the end. k up to kMaxK.
+TEST(Locator, ScreenedBatchEqualsDirectOnASmoothRadioMap) {
+  std::mt19937_64 rng(23);
+  std::normal_distribution<double> noise(0.0, 2.0);
+  const int side = 6, readers = side * side, m = 5003;
+  auto rssi = [&](int r, double x, double y) {
+    const double rx = (r % side + 0.5) * 10, ry = (r / side + 0.5) * 10;
+    return -40.0 - 22.0 * std::log10(std::max(0.5, std::hypot(x - rx, y - ry)));
+  };
+  ReferenceSet refs;
+  refs.signals.resize(m, readers);
+  refs.positions.resize(m, 3);
+  for (int j = 0; j < m; ++j) {
+    const double x = (j % 71) * 60.0 / 71, y = (j / 71) * 60.0 / 71;
+    for (int i = 0; i < readers; ++i) refs.signals(j, i) = rssi(i, x, y) + 0.5 * noise(rng);
+    refs.positions.row(j) << x, y, 0;
+    refs.site_index.push_back(static_cast<std::uint32_t>(j));
+  }
+  std::uniform_real_distribution<double> coord(0, 60);
+  Eigen::MatrixXd batch(readers, 300);
+  for (int t = 0; t < batch.cols(); ++t) {
+    const double x = coord(rng), y = coord(rng);
+    for (int i = 0; i < readers; ++i) batch(i, t) = rssi(i, x, y) + noise(rng);
+  }
+  for (int k : {1, 4, kMaxK}) {
+    LandmarcLocator locator(k, refs);
+    std::vector<Location> got(static_cast<std::size_t>(batch.cols()));
+    locator.locate_batch(batch, got);
+    for (int t = 0; t < batch.cols(); ++t) {
+      const auto one = locator.locate(batch.col(t));
+      ASSERT_EQ(got[t].count, k);
+      ASSERT_EQ(got[t].neighbors, one.neighbors) << "k " << k << " tag " << t;
+      ASSERT_EQ(got[t].distances, one.distances);
+      ASSERT_EQ(got[t].position, one.position);
+    }
+  }
+}
+
+// Vectors the float pass cannot hold (not finite, or beyond float's range)
+// take the direct path, in a batch and in the references, with the same
+// answers as one tag at a time.
+TEST(Locator, ScreenedBatchHandsVectorsOutOfFloatRangeToTheDirectPath) {
+  std::mt19937_64 rng(5);
+  std::uniform_int_distribution<int> dbm(-95, -40);
+  const int readers = 12, m = 1500;
+  ReferenceSet refs;
+  refs.signals.resize(m, readers);
+  refs.positions.resize(m, 3);
+  for (int j = 0; j < m; ++j) {
+    for (int i = 0; i < readers; ++i) refs.signals(j, i) = dbm(rng);
+    refs.positions.row(j) << j % 30, j / 30, 0;
+    refs.site_index.push_back(static_cast<std::uint32_t>(j));
+  }
+  Eigen::MatrixXd batch(readers, 70);
+  for (int t = 0; t < batch.cols(); ++t)
+    for (int i = 0; i < readers; ++i) batch(i, t) = dbm(rng);
+  batch(3, 5) = std::numeric_limits<double>::quiet_NaN();
+  batch(0, 6) = 1e300;
+  batch(7, 7) = -std::numeric_limits<double>::infinity();
+  batch(2, 8) = 1e20;
+  auto check = [&](const ReferenceSet& set) {
+    LandmarcLocator locator(4, set);
+    std::vector<Location> got(static_cast<std::size_t>(batch.cols()));
+    locator.locate_batch(batch, got);
+    for (int t = 0; t < batch.cols(); ++t) {
+      const auto one = locator.locate(batch.col(t));
+      ASSERT_EQ(got[t].count, one.count) << "tag " << t;
+      for (int i = 0; i < one.count; ++i) {
+        ASSERT_EQ(got[t].neighbors[i], one.neighbors[i]) << "tag " << t;
+        ASSERT_EQ(got[t].distances[i], one.distances[i]) << "tag " << t;
+      }
+      if (one.count > 0 && one.position.allFinite()) {
+        ASSERT_EQ(got[t].position, one.position);
+      }
+    }
+  };
+  check(refs);
+  ReferenceSet odd = refs;  // one reference beyond float's range: no float pass at all
+  odd.signals(100, 4) = 1e200;
+  check(odd);
 }
 
 // The threaded batch gives the single-threaded batch's answers bit for bit,

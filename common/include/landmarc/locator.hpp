@@ -34,7 +34,7 @@ class LandmarcLocator {
     return refs_.memory_bytes() +
            sizeof(double) *
                static_cast<std::size_t>(centre_.size() + norm2_.size() + norm_.size()) +
-           sizeof(float) * static_cast<std::size_t>(refs_f_.size());
+           sizeof(float) * static_cast<std::size_t>(refs_f_.size() + norm2_f_.size());
   }
 
   // One tracking tag; s holds reader_count() values. No heap allocation.
@@ -42,10 +42,11 @@ class LandmarcLocator {
   Location locate(const Eigen::Ref<const Eigen::VectorXd>& s) const;
 
   // Many tracking tags (columns of s). Same answers as locate(), bit for bit.
-  // On large sites it screens the references with one matrix product per
-  // block (|θ|² + |s|² - 2θ·s) under a rigorous rounding-error bound, then
-  // recomputes the exact distance of the few references that could still be
-  // among the k nearest, so the result stays exact.
+  // On large sites it screens the references with one float matrix product
+  // per block (|θ|² + |s|² - 2θ·s) under a rigorous rounding-error bound,
+  // keeps each tag's smallest screening value per chunk of 16 references,
+  // and gives the exact double sum only to the chunks that could hold one
+  // of the k nearest, so the result stays exact.
   void locate_batch(const Eigen::Ref<const Eigen::MatrixXd>& s, std::span<Location> out) const;
 
   // The same, the tags split over `pool`'s threads in groups; every tag takes
@@ -65,10 +66,14 @@ class LandmarcLocator {
   // The screening pass works in float32 on signals centred on the
   // references' per-reader mean: distances do not change, the norms in
   // the error bound shrink, and a float GEMM has twice the lanes.
-  Eigen::RowVectorXd centre_;                                    // mean θ per reader
-  Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic> refs_f_;  // θ_j - centre
-  Eigen::ArrayXd norm2_;                                         // |θ_j - centre|² per reference
-  Eigen::ArrayXd norm_;                                          // |θ_j - centre|
+  Eigen::RowVectorXd centre_;  // mean θ per reader
+  // θ_j - centre in float, rows in screening order (see the constructor).
+  Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic> refs_f_;
+  Eigen::ArrayXd norm2_;     // |θ_j - centre|² per reference
+  Eigen::ArrayXd norm_;      // |θ_j - centre|
+  Eigen::ArrayXf norm2_f_;   // norm2_ in float, screening order, +inf past the last row
+  double max_norm_ = 0;      // largest norm_
+  bool screenable_ = false;  // finite signals within float's range
 };
 
 }  // namespace landmarc
