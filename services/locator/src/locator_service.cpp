@@ -529,7 +529,12 @@ void LocatorService::locate(const bus::TrackingSignals& s,
   obs::StageTimer publishing(counters_.stage_publish, mine.size());
   // landmarc/locations keeps one sample per tag: in a burst, this window's
   // estimates would replace the last window's before subscribers took them.
-  if (paced()) wait_for_subscribers_to_take();
+  // A window's chunks hold distinct tags, so only a new window waits.
+  const std::optional<WindowId> window =
+      s.tumbling() ? std::optional<WindowId>(WindowId{s.incarnation(), s.window_index()})
+                   : std::nullopt;
+  if (paced() && (!window || window != last_written_window_)) wait_for_subscribers_to_take();
+  last_written_window_ = window;
   std::size_t written = 0;
   const auto kept_at = std::chrono::steady_clock::now();
   for (std::size_t i = 0; i < mine.size(); ++i) {

@@ -149,6 +149,14 @@ class LocatorService {
   };
   std::deque<Pending> pending_;
   bool paced_ = false;  // a burst is being published (drain_pending, activation)
+  // The tumbling window of the last estimates written: its other chunks
+  // need not wait for subscribers (their tags are other tags).
+  struct WindowId {
+    std::uint64_t incarnation = 0;
+    std::int64_t index = 0;
+    bool operator==(const WindowId&) const = default;
+  };
+  std::optional<WindowId> last_written_window_;
 
   swap::Config swap_config_;
   swap::State swap_;                       // worker thread only
