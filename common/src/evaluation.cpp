@@ -5,14 +5,25 @@
 
 namespace landmarc {
 
+namespace {
+// The q-percentile of values[from, end), whose elements before `from` are
+// all no larger than the rest. Selects the two order statistics it
+// interpolates between instead of sorting: the same values, linear time.
+double percentile_in_place(std::vector<double>& values, std::size_t from, double q) {
+  const double pos = q * static_cast<double>(values.size() - 1);
+  const auto lo = std::max(from, static_cast<std::size_t>(std::floor(pos)));
+  const auto at = values.begin() + static_cast<std::ptrdiff_t>(lo);
+  std::nth_element(values.begin() + static_cast<std::ptrdiff_t>(from), at, values.end());
+  const double low = *at;
+  const double high = lo + 1 < values.size() ? *std::min_element(at + 1, values.end()) : low;
+  const double frac = pos - static_cast<double>(lo);
+  return low + (high - low) * frac;
+}
+}  // namespace
+
 double percentile(std::vector<double> values, double q) {
   if (values.empty()) return 0.0;
-  std::sort(values.begin(), values.end());
-  const double pos = q * static_cast<double>(values.size() - 1);
-  const auto lo = static_cast<std::size_t>(std::floor(pos));
-  const auto hi = std::min(lo + 1, values.size() - 1);
-  const double frac = pos - static_cast<double>(lo);
-  return values[lo] + (values[hi] - values[lo]) * frac;
+  return percentile_in_place(values, 0, q);
 }
 
 ErrorStats summarize(const std::vector<double>& errors) {
@@ -22,8 +33,12 @@ ErrorStats summarize(const std::vector<double>& errors) {
   double sum = 0;
   for (double e : errors) sum += e;
   s.mean_m = sum / static_cast<double>(errors.size());
-  s.p50_m = percentile(errors, 0.5);
-  s.p90_m = percentile(errors, 0.9);
+  std::vector<double> work = errors;
+  s.p50_m = percentile_in_place(work, 0, 0.5);
+  // Selecting the median left every element before it no larger than it.
+  const auto median_at =
+      static_cast<std::size_t>(std::floor(0.5 * static_cast<double>(work.size() - 1)));
+  s.p90_m = percentile_in_place(work, median_at, 0.9);
   s.max_m = *std::max_element(errors.begin(), errors.end());
   return s;
 }

@@ -1,6 +1,10 @@
 // Error figures of CONTRACT section 6 and the CDF plot.
 #include <gtest/gtest.h>
 
+#include <algorithm>
+#include <cmath>
+#include <random>
+
 #include "landmarc/cdf_plot.hpp"
 #include "landmarc/evaluation.hpp"
 
@@ -19,6 +23,35 @@ TEST(Evaluation, PercentilesInterpolateLikeNumpy) {
   EXPECT_NEAR(s.p90_m, 3 + 0.7 * 7, 1e-12);
   EXPECT_DOUBLE_EQ(s.max_m, 10);
   EXPECT_EQ(summarize({}).count, 0u);
+}
+
+// Selection gives exactly the values interpolation between sorted
+// neighbours gives: every size up to 40 and a large one, with repeats.
+TEST(Evaluation, PercentilesEqualTheSortedComputationBitForBit) {
+  std::mt19937_64 rng(3);
+  std::uniform_int_distribution<int> coarse(0, 9);
+  std::uniform_real_distribution<double> fine(0, 30);
+  auto sorted_percentile = [](std::vector<double> v, double q) {
+    std::sort(v.begin(), v.end());
+    const double pos = q * static_cast<double>(v.size() - 1);
+    const auto lo = static_cast<std::size_t>(std::floor(pos));
+    const auto hi = std::min(lo + 1, v.size() - 1);
+    return v[lo] + (v[hi] - v[lo]) * (pos - static_cast<double>(lo));
+  };
+  std::vector<std::size_t> sizes;
+  for (std::size_t n = 1; n <= 40; ++n) sizes.push_back(n);
+  sizes.push_back(100'003);
+  for (const std::size_t n : sizes)
+    for (const bool repeats : {true, false}) {
+      std::vector<double> v(n);
+      for (auto& x : v) x = repeats ? coarse(rng) : fine(rng);
+      for (const double q : {0.0, 0.1, 0.5, 0.9, 0.95, 1.0})
+        ASSERT_EQ(percentile(v, q), sorted_percentile(v, q)) << "n " << n << " q " << q;
+      const auto s = summarize(v);
+      ASSERT_EQ(s.p50_m, sorted_percentile(v, 0.5)) << "n " << n;
+      ASSERT_EQ(s.p90_m, sorted_percentile(v, 0.9)) << "n " << n;
+      ASSERT_EQ(s.max_m, *std::max_element(v.begin(), v.end()));
+    }
 }
 
 TruthFile moving_tag() {

@@ -15,7 +15,8 @@ struct ErrorStats {
   double mean_m = 0, p50_m = 0, p90_m = 0, max_m = 0;
 };
 
-// Linear-interpolation percentile (numpy's default); q in [0, 1]. Sorts a copy.
+// Linear-interpolation percentile (numpy's default); q in [0, 1]. Selects
+// the two order statistics it needs (linear time), the values a sort gives.
 double percentile(std::vector<double> values, double q);
 ErrorStats summarize(const std::vector<double>& errors);
 
