@@ -327,8 +327,10 @@ void LandmarcLocator::locate_batch_screened(const Eigen::Ref<const Eigen::Matrix
       open_chunks.clear();
       for (Eigen::Index g = 0; g < groups; ++g) {
         if (!(group_min[g] <= open)) continue;
-        for (Eigen::Index j = 0; j < kChunk; ++j)
-          if (column[g + j * groups] <= open) open_chunks.push_back(g + j * groups);
+        for (Eigen::Index j = 0; j < kChunk; ++j) {
+          const Eigen::Index c = g + j * groups;
+          if (c < chunks && column[c] <= open) open_chunks.push_back(c);  // padding never opens
+        }
       }
       // The open chunks in site order, their distances by the direct sum.
       std::sort(open_chunks.begin(), open_chunks.end());
