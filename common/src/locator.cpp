@@ -116,6 +116,7 @@ LandmarcLocator::LandmarcLocator(int k, ReferenceSet refs)
   // block's products come out as kChunk runs whose element-wise minimum is
   // the minimum of each chunk. Rows past the last reference pad the last
   // chunk with |θ'|² = +inf.
+  if (!screenable_) return;  // no float pass: values beyond float's range are not cast
   const Eigen::Index m = refs_.signals.rows();
   const Eigen::Index padded = (m + kChunk - 1) / kChunk * kChunk;
   refs_f_.setZero(padded, refs_.signals.cols());
@@ -279,9 +280,16 @@ void LandmarcLocator::locate_batch_screened(const Eigen::Ref<const Eigen::Matrix
     const Eigen::Index tags = std::min(kTagGroup, s.cols() - t0);
     const auto group = s.middleCols(t0, tags);
     const Eigen::MatrixXd centred = group.colwise() - centre_.transpose();
-    group_f = centred.cast<float>();
     const Eigen::ArrayXd s_norm2 = centred.colwise().squaredNorm().transpose().array();
     const Eigen::ArrayXd s_norm = s_norm2.sqrt();
+    // A tag beyond float's range takes the direct path below; its column
+    // of the product is zeros rather than a cast out of range.
+    group_f.resize(n, tags);
+    for (Eigen::Index t = 0; t < tags; ++t)
+      if (s_norm[t] < kScreenedNorm)
+        group_f.col(t) = centred.col(t).cast<float>();
+      else
+        group_f.col(t).setZero();
     for (Eigen::Index begin = 0; begin < padded; begin += kScreenBlock) {
       const Eigen::Index len = std::min(kScreenBlock, padded - begin), runs = len / kChunk;
       dots.noalias() = refs_f_.middleRows(begin, len) * group_f;  // len x tags
