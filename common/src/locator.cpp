@@ -311,9 +311,9 @@ void LandmarcLocator::locate_batch_screened(const Eigen::Ref<const Eigen::Matrix
       const double margin =
           2.0 * gamma_f * max_norm_ * rb + gamma * (max_norm_ + rb) * (max_norm_ + rb);
       // Chunk minima come from distinct references, so the k-th smallest
-      // (+ b + margin) bounds from above a d² that at least k references
+      // (+ |s'|² + margin) bounds from above a d² that at least k references
       // reach; a reference among the k nearest has partial <= that bound
-      // - b + margin, so its chunk's minimum is at most the k-th chunk
+      // - |s'|² + margin, so its chunk's minimum is at most the k-th chunk
       // minimum + 2·margin: the other chunks stay shut.
       // Chunk c belongs to group c mod groups; a group's minimum is the
       // smallest of its chunks' minima, one vector pass for all groups.
