@@ -309,6 +309,9 @@ void LocatorService::take_over_lost_owners() {
     tags.insert(k.tag);
   }
   if (sent == 0) return;
+  // These estimates are of other windows: the next chunk of signals waits
+  // for them to be taken, whatever window it is of.
+  last_written_window_.reset();
   counters_.taken_over.fetch_add(sent);
   counters_.estimates_out.fetch_add(sent);
   host_->observer().metrics().estimates_published(sent);

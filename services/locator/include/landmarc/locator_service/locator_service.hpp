@@ -149,8 +149,9 @@ class LocatorService {
   };
   std::deque<Pending> pending_;
   bool paced_ = false;  // a burst is being published (drain_pending, activation)
-  // The tumbling window of the last estimates written: its other chunks
-  // need not wait for subscribers (their tags are other tags).
+  // The tumbling window of the last estimates written, if nothing else was
+  // written since: its other chunks need not wait for subscribers (their
+  // tags are other tags).
   struct WindowId {
     std::uint64_t incarnation = 0;
     std::int64_t index = 0;
