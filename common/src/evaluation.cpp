@@ -6,22 +6,17 @@
 namespace landmarc {
 
 namespace {
-// Where the q-percentile's lower order statistic sits among n values.
-std::size_t lower_index(std::size_t n, double q) {
-  return static_cast<std::size_t>(std::floor(q * static_cast<double>(n - 1)));
-}
-
-// The q-percentile of `values`, whose elements before `from` are all no
-// larger than the rest (from <= lower_index). Selects the two order
-// statistics it interpolates between instead of sorting: the same values,
-// linear time.
+// The q-percentile of values[from, end), whose elements before `from` are
+// all no larger than the rest. Selects the two order statistics it
+// interpolates between instead of sorting: the same values, linear time.
 double percentile_in_place(std::vector<double>& values, std::size_t from, double q) {
-  const std::size_t lo = lower_index(values.size(), q);
+  const double pos = q * static_cast<double>(values.size() - 1);
+  const auto lo = std::max(from, static_cast<std::size_t>(std::floor(pos)));
   const auto at = values.begin() + static_cast<std::ptrdiff_t>(lo);
   std::nth_element(values.begin() + static_cast<std::ptrdiff_t>(from), at, values.end());
   const double low = *at;
   const double high = lo + 1 < values.size() ? *std::min_element(at + 1, values.end()) : low;
-  const double frac = q * static_cast<double>(values.size() - 1) - static_cast<double>(lo);
+  const double frac = pos - static_cast<double>(lo);
   return low + (high - low) * frac;
 }
 }  // namespace
@@ -41,7 +36,9 @@ ErrorStats summarize(const std::vector<double>& errors) {
   std::vector<double> work = errors;
   s.p50_m = percentile_in_place(work, 0, 0.5);
   // Selecting the median left every element before it no larger than it.
-  s.p90_m = percentile_in_place(work, lower_index(work.size(), 0.5), 0.9);
+  const auto median_at =
+      static_cast<std::size_t>(std::floor(0.5 * static_cast<double>(work.size() - 1)));
+  s.p90_m = percentile_in_place(work, median_at, 0.9);
   s.max_m = *std::max_element(errors.begin(), errors.end());
   return s;
 }
