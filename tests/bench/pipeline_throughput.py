@@ -150,8 +150,23 @@ def run_once(args, shards, domain, out):
         rss[name] = usage.ru_maxrss / 1024
         return procs[name][0].returncode
 
+    def fail_if_one_died():
+        # A service that exits early (a QoS it refuses, a bad flag) would
+        # leave the gateway waiting for its readers for ever: stop them all
+        # and name the log instead.
+        for name, (p, _, _) in procs.items():
+            if name != "gw" and exited(p.pid):
+                code = reap(name)
+                for other, (q, _, _) in procs.items():
+                    if other != name and q.returncode is None:
+                        q.kill()
+                        q.wait()
+                sys.exit(f"pipeline_throughput: {name} exited early with code {code}, "
+                         f"see {out}/{name}.log")
+
     gw_stages = {}
     while not exited(procs["gw"][0].pid):
+        fail_if_one_died()
         gw_stages = stage_table(procs["gw"][1]) or gw_stages
         time.sleep(0.2)
     if reap("gw") != 0:
@@ -159,6 +174,7 @@ def run_once(args, shards, domain, out):
     # The locators are done when their estimate counters stop moving.
     last, still_since = None, time.time()
     while time.time() - still_since < 3:
+        fail_if_one_died()
         now = tuple(metric(procs[f"loc{i}"][1], "landmarc_estimates_total") for i in range(shards))
         if now != last:
             last, still_since = now, time.time()
