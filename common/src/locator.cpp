@@ -5,6 +5,10 @@
 #include <limits>
 #include <stdexcept>
 
+#if defined(__AVX512F__)
+#include <immintrin.h>
+#endif
+
 namespace landmarc {
 namespace {
 
@@ -97,9 +101,57 @@ inline void offer_block(const BlockArray& d2, Eigen::Index begin, NearestK& best
     if (d2[b] < best.bound()) best.offer(d2[b], static_cast<std::uint32_t>(begin + b));
 }
 
+#if defined(__AVX512F__)
+// Tags per register tile of the fused kernel, and chunk members per pass:
+// 16 accumulators, 4 member loads and 4 broadcasts per reader.
+constexpr Eigen::Index kPanelTags = 2;
+constexpr int kPanelMembers = 8;
+
+// For `panels` panels of 16 chunks (lane L of panel p is chunk 16p + L) and
+// tags t < tags (a multiple of kPanelTags): minima[t·stride + 16p + L] =
+// min over the chunk's members j of norm2 + Σ_r θ'_r·(-2 s'_r), accumulated
+// in float with one rounding per reader (any order meets the bound of
+// locate_batch_screened). The products never leave the registers.
+void panel_minima(const float* refs, const float* norm2, Eigen::Index n, Eigen::Index panels,
+                  const float* neg2s, Eigen::Index tags, float* minima, Eigen::Index stride) {
+  for (Eigen::Index p = 0; p < panels; ++p) {
+    const float* panel = refs + p * kChunk * n * 16;
+    const float* panel_norm2 = norm2 + p * kChunk * 16;
+    for (Eigen::Index t = 0; t < tags; t += kPanelTags) {
+      const float* s = neg2s + t * n;
+      __m512 low[kPanelTags];
+      for (auto& v : low) v = _mm512_set1_ps(INFINITY);
+      for (int j0 = 0; j0 < kChunk; j0 += kPanelMembers) {
+        __m512 acc[kPanelMembers][kPanelTags];
+        for (auto& row : acc)
+          for (auto& v : row) v = _mm512_setzero_ps();
+        const float* members = panel + j0 * n * 16;
+        for (Eigen::Index r = 0; r < n; ++r) {
+          __m512 theta[kPanelMembers];
+          for (int i = 0; i < kPanelMembers; ++i)
+            theta[i] = _mm512_loadu_ps(members + (i * n + r) * 16);
+          for (Eigen::Index q = 0; q < kPanelTags; ++q) {
+            const __m512 b = _mm512_set1_ps(s[q * n + r]);
+            for (int i = 0; i < kPanelMembers; ++i)
+              acc[i][q] = _mm512_fmadd_ps(theta[i], b, acc[i][q]);
+          }
+        }
+        for (int i = 0; i < kPanelMembers; ++i) {
+          const __m512 nv = _mm512_loadu_ps(panel_norm2 + (j0 + i) * 16);
+          for (Eigen::Index q = 0; q < kPanelTags; ++q)
+            low[q] = _mm512_min_ps(low[q], _mm512_add_ps(nv, acc[i][q]));
+        }
+      }
+      for (Eigen::Index q = 0; q < kPanelTags; ++q)
+        _mm512_storeu_ps(minima + (t + q) * stride + p * 16, low[q]);
+    }
+  }
+}
+#endif
+
 }  // namespace
 
-LandmarcLocator::LandmarcLocator(int k, ReferenceSet refs)
+LandmarcLocator::LandmarcLocator(int k, ReferenceSet refs, Screening screening)
     : k_(std::clamp(k, 1, kMaxK)), refs_(std::move(refs)) {
   if (refs_.signals.rows() != static_cast<Eigen::Index>(refs_.size()) ||
       refs_.positions.rows() != static_cast<Eigen::Index>(refs_.size()))
@@ -118,6 +170,27 @@ LandmarcLocator::LandmarcLocator(int k, ReferenceSet refs)
   // chunk with |θ'|² = +inf.
   if (!screenable_) return;  // no float pass: values beyond float's range are not cast
   const Eigen::Index m = refs_.signals.rows();
+#if defined(__AVX512F__)
+  panels_ = screening == Screening::Best;
+#else
+  (void)screening;
+#endif
+  if (panels_) {
+    // Panel order: panel p holds chunks 16p..16p+15 as the 16 lanes; for
+    // member j and reader r, lane L is row 16·(16p + L) + j, at column
+    // (16p + j)·n + r. Rows past the last reference are 0 with |θ'|² = +inf.
+    const Eigen::Index n = refs_.signals.cols();
+    const Eigen::Index panels = ((m + kChunk - 1) / kChunk + 15) / 16;
+    refs_f_.setZero(16, panels * kChunk * n);
+    norm2_f_.setConstant(panels * kChunk * 16, INFINITY);
+    for (Eigen::Index row = 0; row < m; ++row) {
+      const Eigen::Index c = row / kChunk, j = row % kChunk, p = c / 16, lane = c % 16;
+      for (Eigen::Index r = 0; r < n; ++r)
+        refs_f_(lane, (p * kChunk + j) * n + r) = static_cast<float>(centred(row, r));
+      norm2_f_[(p * kChunk + j) * 16 + lane] = static_cast<float>(norm2_[row]);
+    }
+    return;
+  }
   const Eigen::Index padded = (m + kChunk - 1) / kChunk * kChunk;
   refs_f_.setZero(padded, refs_.signals.cols());
   norm2_f_.setConstant(padded, INFINITY);
@@ -266,7 +339,7 @@ void LandmarcLocator::locate_batch_screened(const Eigen::Ref<const Eigen::Matrix
   const double gamma_f = 4.0 * static_cast<double>(n + 8) * 0x1.0p-24;
   const double gamma = 4.0 * static_cast<double>(n + 8) * 0x1.0p-53 + 4.0 * 0x1.0p-24;
   const Eigen::Index chunks = (m + kChunk - 1) / kChunk;
-  const Eigen::Index padded = refs_f_.rows();
+  const Eigen::Index padded = (m + kChunk - 1) / kChunk * kChunk;
   Eigen::MatrixXf dots;
   Eigen::MatrixXf group_f;
   // Each tag's smallest partial per chunk of kChunk references, padded with
@@ -284,15 +357,20 @@ void LandmarcLocator::locate_batch_screened(const Eigen::Ref<const Eigen::Matrix
     const Eigen::ArrayXd s_norm = s_norm2.sqrt();
     // A tag beyond float's range takes the direct path below; its column
     // of the product is zeros rather than a cast out of range.
-    group_f.resize(n, tags);
+    group_f.setZero(n, kTagGroup);
     for (Eigen::Index t = 0; t < tags; ++t)
-      if (s_norm[t] < kScreenedNorm)
-        group_f.col(t) = centred.col(t).cast<float>();
-      else
-        group_f.col(t).setZero();
-    for (Eigen::Index begin = 0; begin < padded; begin += kScreenBlock) {
+      if (s_norm[t] < kScreenedNorm) group_f.col(t) = centred.col(t).cast<float>();
+#if defined(__AVX512F__)
+    if (panels_) {
+      group_f *= -2.0f;  // exact: a power of two, no overflow below kScreenedNorm
+      const Eigen::Index tiles = (tags + kPanelTags - 1) / kPanelTags * kPanelTags;
+      panel_minima(refs_f_.data(), norm2_f_.data(), n, groups, group_f.data(), tiles, minima.data(),
+                   minima.rows());
+    }
+#endif
+    for (Eigen::Index begin = 0; !panels_ && begin < padded; begin += kScreenBlock) {
       const Eigen::Index len = std::min(kScreenBlock, padded - begin), runs = len / kChunk;
-      dots.noalias() = refs_f_.middleRows(begin, len) * group_f;  // len x tags
+      dots.noalias() = refs_f_.middleRows(begin, len) * group_f.leftCols(tags);  // len x tags
       for (Eigen::Index t = 0; t < tags; ++t) {
         auto chunk_min = minima.col(t).segment(begin / kChunk, runs).array();
         const auto products = dots.col(t).array();

@@ -382,6 +382,11 @@ TEST(Locator, AgreesWithNaiveImplementationOnTieHeavyData) {
   }
 }
 
+// Both ways of finding the chunk minima: the fused kernel where the build
+// has AVX-512 (else the product again), and the float matrix product.
+constexpr LandmarcLocator::Screening kScreenings[] = {LandmarcLocator::Screening::Best,
+                                                      LandmarcLocator::Screening::Product};
+
 // The screened batch path (many readers and references: a float32 pass under
 // an error bound, then exact distances) against one tag at a time on the
 // direct double path, bit for bit, on data full of ties: integer dBm, one
@@ -401,28 +406,30 @@ TEST(Locator, ScreenedBatchEqualsDirectOnTiesAndMissingReaders) {
       refs.positions.row(j) << j % 60, j / 60, 0;
       refs.site_index.push_back(static_cast<std::uint32_t>(j));
     }
-    for (int k : {1, 4, 9}) {
-      LandmarcLocator locator(k, refs);
-      Eigen::MatrixXd batch(readers, 400);
-      for (int t = 0; t < batch.cols(); ++t) {
-        const int copy = static_cast<int>(rng() % m);
-        for (int i = 0; i < readers; ++i)
-          batch(i, t) = t % 4 == 0     ? refs.signals(copy, i)
-                        : t % 4 == 1   ? refs.signals(copy, i) + (i == 0 ? 0.5 : 0.0)
-                        : unheard(rng) ? -150.0
-                                       : dbm(rng);
+    for (int k : {1, 4, 9})
+      for (const auto screening : kScreenings) {
+        LandmarcLocator locator(k, refs, screening);
+        Eigen::MatrixXd batch(readers, 400);
+        for (int t = 0; t < batch.cols(); ++t) {
+          const int copy = static_cast<int>(rng() % m);
+          for (int i = 0; i < readers; ++i)
+            batch(i, t) = t % 4 == 0     ? refs.signals(copy, i)
+                          : t % 4 == 1   ? refs.signals(copy, i) + (i == 0 ? 0.5 : 0.0)
+                          : unheard(rng) ? -150.0
+                                         : dbm(rng);
+        }
+        std::vector<Location> got(static_cast<std::size_t>(batch.cols()));
+        locator.locate_batch(batch, got);
+        for (int t = 0; t < batch.cols(); ++t) {
+          const auto one = locator.locate(batch.col(t));
+          ASSERT_EQ(got[t].count, one.count);
+          ASSERT_EQ(got[t].neighbors, one.neighbors)
+              << "readers " << readers << " k " << k << " tag " << t << " screening "
+              << static_cast<int>(screening);
+          ASSERT_EQ(got[t].distances, one.distances);
+          ASSERT_EQ(got[t].position, one.position);
+        }
       }
-      std::vector<Location> got(static_cast<std::size_t>(batch.cols()));
-      locator.locate_batch(batch, got);
-      for (int t = 0; t < batch.cols(); ++t) {
-        const auto one = locator.locate(batch.col(t));
-        ASSERT_EQ(got[t].count, one.count);
-        ASSERT_EQ(got[t].neighbors, one.neighbors)
-            << "readers " << readers << " k " << k << " tag " << t;
-        ASSERT_EQ(got[t].distances, one.distances);
-        ASSERT_EQ(got[t].position, one.position);
-      }
-    }
   }
 }
 
@@ -454,18 +461,20 @@ TEST(Locator, ScreenedBatchEqualsDirectOnASmoothRadioMap) {
     const double x = coord(rng), y = coord(rng);
     for (int i = 0; i < readers; ++i) batch(i, t) = rssi(i, x, y) + noise(rng);
   }
-  for (int k : {1, 4, kMaxK}) {
-    LandmarcLocator locator(k, refs);
-    std::vector<Location> got(static_cast<std::size_t>(batch.cols()));
-    locator.locate_batch(batch, got);
-    for (int t = 0; t < batch.cols(); ++t) {
-      const auto one = locator.locate(batch.col(t));
-      ASSERT_EQ(got[t].count, k);
-      ASSERT_EQ(got[t].neighbors, one.neighbors) << "k " << k << " tag " << t;
-      ASSERT_EQ(got[t].distances, one.distances);
-      ASSERT_EQ(got[t].position, one.position);
+  for (int k : {1, 4, kMaxK})
+    for (const auto screening : kScreenings) {
+      LandmarcLocator locator(k, refs, screening);
+      std::vector<Location> got(static_cast<std::size_t>(batch.cols()));
+      locator.locate_batch(batch, got);
+      for (int t = 0; t < batch.cols(); ++t) {
+        const auto one = locator.locate(batch.col(t));
+        ASSERT_EQ(got[t].count, k);
+        ASSERT_EQ(got[t].neighbors, one.neighbors)
+            << "k " << k << " tag " << t << " screening " << static_cast<int>(screening);
+        ASSERT_EQ(got[t].distances, one.distances);
+        ASSERT_EQ(got[t].position, one.position);
+      }
     }
-  }
 }
 
 // Vectors the float pass cannot hold (not finite, or beyond float's range)
@@ -490,8 +499,8 @@ TEST(Locator, ScreenedBatchHandsVectorsOutOfFloatRangeToTheDirectPath) {
   batch(0, 6) = 1e300;
   batch(7, 7) = -std::numeric_limits<double>::infinity();
   batch(2, 8) = 1e20;
-  auto check = [&](const ReferenceSet& set) {
-    LandmarcLocator locator(4, set);
+  auto check = [&](const ReferenceSet& set, LandmarcLocator::Screening screening) {
+    LandmarcLocator locator(4, set, screening);
     std::vector<Location> got(static_cast<std::size_t>(batch.cols()));
     locator.locate_batch(batch, got);
     for (int t = 0; t < batch.cols(); ++t) {
@@ -506,10 +515,12 @@ TEST(Locator, ScreenedBatchHandsVectorsOutOfFloatRangeToTheDirectPath) {
       }
     }
   };
-  check(refs);
   ReferenceSet odd = refs;  // one reference beyond float's range: no float pass at all
   odd.signals(100, 4) = 1e200;
-  check(odd);
+  for (const auto screening : kScreenings) {
+    check(refs, screening);
+    check(odd, screening);
+  }
 }
 
 // The threaded batch gives the single-threaded batch's answers bit for bit,
@@ -529,21 +540,22 @@ TEST(Locator, ThreadedBatchIsBitIdentical) {
       refs.positions.row(j) << j % 40, j / 40, 0;
       refs.site_index.push_back(static_cast<std::uint32_t>(j));
     }
-    LandmarcLocator locator(4, refs);
-    for (int tags : {1, 5, 64, 333, 1000}) {
-      Eigen::MatrixXd batch(readers, tags);
-      for (int t = 0; t < tags; ++t)
-        for (int i = 0; i < readers; ++i) batch(i, t) = std::round(rssi(rng));
-      std::vector<Location> one(static_cast<std::size_t>(tags)), many(one.size());
-      locator.locate_batch(batch, one);
-      locator.locate_batch(batch, many, pool);
-      for (std::size_t t = 0; t < one.size(); ++t) {
-        ASSERT_EQ(many[t].count, one[t].count);
-        ASSERT_EQ(many[t].neighbors, one[t].neighbors) << "readers " << readers << " tag " << t;
-        ASSERT_EQ(many[t].distances, one[t].distances);
-        ASSERT_EQ(many[t].position, one[t].position);
+    for (const auto screening : kScreenings)
+      for (int tags : {1, 5, 64, 333, 1000}) {
+        LandmarcLocator locator(4, refs, screening);
+        Eigen::MatrixXd batch(readers, tags);
+        for (int t = 0; t < tags; ++t)
+          for (int i = 0; i < readers; ++i) batch(i, t) = std::round(rssi(rng));
+        std::vector<Location> one(static_cast<std::size_t>(tags)), many(one.size());
+        locator.locate_batch(batch, one);
+        locator.locate_batch(batch, many, pool);
+        for (std::size_t t = 0; t < one.size(); ++t) {
+          ASSERT_EQ(many[t].count, one[t].count);
+          ASSERT_EQ(many[t].neighbors, one[t].neighbors) << "readers " << readers << " tag " << t;
+          ASSERT_EQ(many[t].distances, one[t].distances);
+          ASSERT_EQ(many[t].position, one[t].position);
+        }
       }
-    }
   }
 }
 

@@ -22,8 +22,15 @@ struct Location {
 
 class LandmarcLocator {
  public:
+  // How the float pass finds each chunk's smallest screening value. Product:
+  // a float matrix product per block of references, on any processor.
+  // Best: where the build targets AVX-512, one fused kernel over references
+  // stored in panels of 16 chunks, which never stores the products; else
+  // Product. Both give the same answers; Product is there to compare them.
+  enum class Screening { Best, Product };
+
   // refs.signals is candidates x readers. k is clamped to [1, kMaxK].
-  LandmarcLocator(int k, ReferenceSet refs);
+  LandmarcLocator(int k, ReferenceSet refs, Screening screening = Screening::Best);
 
   int k() const { return k_; }
   std::size_t reader_count() const { return static_cast<std::size_t>(refs_.signals.cols()); }
@@ -67,13 +74,15 @@ class LandmarcLocator {
   // references' per-reader mean: distances do not change, the norms in
   // the error bound shrink, and a float GEMM has twice the lanes.
   Eigen::RowVectorXd centre_;  // mean θ per reader
-  // θ_j - centre in float, rows in screening order (see the constructor).
+  // θ_j - centre in float: rows in screening order, or 16 x (panels·16·n)
+  // in panel order (see the constructor).
   Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic> refs_f_;
   Eigen::ArrayXd norm2_;     // |θ_j - centre|² per reference
   Eigen::ArrayXd norm_;      // |θ_j - centre|
   Eigen::ArrayXf norm2_f_;   // norm2_ in float, screening order, +inf past the last row
   double max_norm_ = 0;      // largest norm_
   bool screenable_ = false;  // finite signals within float's range
+  bool panels_ = false;      // refs_f_ in panel order, for the fused kernel
 };
 
 }  // namespace landmarc
