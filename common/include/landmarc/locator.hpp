@@ -49,8 +49,8 @@ class LandmarcLocator {
   Location locate(const Eigen::Ref<const Eigen::VectorXd>& s) const;
 
   // Many tracking tags (columns of s). Same answers as locate(), bit for bit.
-  // On large sites it screens the references with one float matrix product
-  // per block (|θ|² + |s|² - 2θ·s) under a rigorous rounding-error bound,
+  // On large sites it screens the references in float (|θ|² + |s|² - 2θ·s,
+  // see Screening) under a rigorous rounding-error bound,
   // keeps each tag's smallest screening value per chunk of 16 references,
   // and gives the exact double sum only to the chunks that could hold one
   // of the k nearest, so the result stays exact.
