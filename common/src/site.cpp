@@ -1,6 +1,7 @@
 #include "landmarc/site.hpp"
 
 #include <cerrno>
+#include <charconv>
 #include <filesystem>
 #include <system_error>
 
@@ -130,6 +131,239 @@ TagInfo convert_tag(const config::Tag& t, std::string_view list, std::size_t ind
   if (!tag.path.empty() && t.speed_mps() <= 0)
     v.fail(FieldName(field, "speed_mps"), "a tag with a path needs a positive speed");
   tag.speed_mps = t.speed_mps();
+  return tag;
+}
+
+// Big site files are mostly their tag lists, and protobuf's JSON parser
+// takes about 50 ns a byte. A list whose every element is plain ({"id":
+// "...", "position": {"x": n, "y": n, "z": n}}, any key order, plain ASCII
+// ids, JSON numbers) is read here straight into Tag messages; the file goes
+// to protobuf with such lists emptied. Anything else, anywhere (an escape,
+// another key, a string for a number, a repeated key), leaves the file to
+// protobuf whole, so what a site means and every error stay protobuf's.
+class PlainTagLists {
+ public:
+  // One element as protobuf would have read it: an id (empty if absent) and
+  // a position message (axes absent are 0).
+  struct Plain {
+    std::string_view id;
+    bool has_position = false;
+    Vec3 position = Vec3::Zero();
+  };
+
+  // The lists found plain, or nothing when there is none.
+  static std::optional<PlainTagLists> scan(std::string_view json) {
+    PlainTagLists out;
+    out.text_ = json;
+    if (!out.scan_top() || out.lists_.empty()) return std::nullopt;
+    return out;
+  }
+
+  // The file with each plain list replaced by [].
+  std::string reduced() const {
+    std::string out;
+    out.reserve(text_.size() / 8);
+    std::size_t at = 0;
+    for (const auto& list : lists_) {
+      out.append(text_.substr(at, list.begin - at));
+      out += "[]";
+      at = list.end;
+    }
+    out.append(text_.substr(at));
+    return out;
+  }
+
+  // The plain reference (false) or tracking (true) list, if it was plain.
+  const std::vector<Plain>* list(bool tracking) const {
+    for (const auto& l : lists_)
+      if (l.tracking == tracking) return &l.tags;
+    return nullptr;
+  }
+
+ private:
+  struct List {
+    bool tracking;
+    std::size_t begin, end;  // the list's brackets, end one past ']'
+    std::vector<Plain> tags;
+  };
+
+  void ws() {
+    while (at_ < text_.size() &&
+           (text_[at_] == ' ' || text_[at_] == '\t' || text_[at_] == '\n' || text_[at_] == '\r'))
+      ++at_;
+  }
+  bool eat(char c) {
+    ws();
+    if (at_ >= text_.size() || text_[at_] != c) return false;
+    ++at_;
+    return true;
+  }
+  // A string of printable ASCII without escapes.
+  bool plain_string(std::string_view& out) {
+    if (!eat('"')) return false;
+    const std::size_t begin = at_;
+    while (at_ < text_.size() && text_[at_] != '"') {
+      const auto c = static_cast<unsigned char>(text_[at_]);
+      if (c < 0x20 || c > 0x7e || c == '\\') return false;
+      ++at_;
+    }
+    if (at_ >= text_.size()) return false;
+    out = text_.substr(begin, at_ - begin);
+    ++at_;
+    return true;
+  }
+  // A JSON number (RFC 8259 grammar) that a double holds.
+  bool number(double& out) {
+    ws();
+    const std::size_t begin = at_;
+    auto digits = [&] {
+      const std::size_t from = at_;
+      while (at_ < text_.size() && text_[at_] >= '0' && text_[at_] <= '9') ++at_;
+      return at_ > from;
+    };
+    if (at_ < text_.size() && text_[at_] == '-') ++at_;
+    if (at_ < text_.size() && text_[at_] == '0')
+      ++at_;
+    else if (!digits())
+      return false;
+    bool fraction_or_exponent = false;
+    if (at_ < text_.size() && text_[at_] == '.') {
+      ++at_;
+      fraction_or_exponent = true;
+      if (!digits()) return false;
+    }
+    if (at_ < text_.size() && (text_[at_] == 'e' || text_[at_] == 'E')) {
+      ++at_;
+      fraction_or_exponent = true;
+      if (at_ < text_.size() && (text_[at_] == '+' || text_[at_] == '-')) ++at_;
+      if (!digits()) return false;
+    }
+    const auto [end, ec] = std::from_chars(text_.data() + begin, text_.data() + at_, out);
+    if (ec != std::errc() || end != text_.data() + at_ || !std::isfinite(out)) return false;
+    // Protobuf reads a number without fraction or exponent as an integer
+    // first, so "-0" is +0 there (and "-0.0" is -0).
+    if (out == 0 && !fraction_or_exponent) out = 0.0;
+    return true;
+  }
+  bool position(Vec3& p) {
+    if (!eat('{')) return false;
+    bool seen[3] = {false, false, false};
+    if (eat('}')) return true;
+    do {
+      std::string_view key;
+      double value = 0;
+      if (!plain_string(key) || key.size() != 1 || key[0] < 'x' || key[0] > 'z') return false;
+      const int axis = key[0] - 'x';
+      if (seen[axis] || !eat(':') || !number(value)) return false;
+      seen[axis] = true;
+      p[axis] = value;
+    } while (eat(','));
+    return eat('}');
+  }
+  bool tag(Plain& t) {
+    if (!eat('{')) return false;
+    if (eat('}')) return true;
+    bool id = false, pos = false;
+    do {
+      std::string_view key;
+      if (!plain_string(key) || !eat(':')) return false;
+      if (key == "id" && !id) {
+        if (!plain_string(t.id)) return false;
+        id = true;
+      } else if (key == "position" && !pos) {
+        if (!position(t.position)) return false;
+        t.has_position = pos = true;
+      } else {
+        return false;
+      }
+    } while (eat(','));
+    return eat('}');
+  }
+  bool tag_list(List& list) {
+    ws();
+    list.begin = at_;
+    if (!eat('[')) return false;
+    if (!eat(']')) {
+      do {
+        if (!tag(list.tags.emplace_back())) return false;
+      } while (eat(','));
+      if (!eat(']')) return false;
+    }
+    list.end = at_;
+    return true;
+  }
+  // Past any JSON value, without reading it: strings (escapes skipped),
+  // brackets counted, anything else up to the next delimiter.
+  bool skip_value() {
+    ws();
+    int depth = 0;
+    do {
+      if (at_ >= text_.size()) return false;
+      const char c = text_[at_];
+      if (c == '"') {
+        for (++at_; at_ < text_.size() && text_[at_] != '"'; ++at_)
+          if (text_[at_] == '\\') ++at_;
+        if (at_ >= text_.size()) return false;
+        ++at_;
+      } else if (c == '{' || c == '[') {
+        ++depth;
+        ++at_;
+      } else if (c == '}' || c == ']') {
+        if (--depth < 0) return false;
+        ++at_;
+      } else if (depth == 0) {
+        while (at_ < text_.size() &&
+               std::string_view(",}] \t\n\r").find(text_[at_]) == std::string_view::npos)
+          ++at_;
+      } else {
+        ++at_;
+      }
+    } while (depth > 0);
+    return true;
+  }
+  bool scan_top() {
+    if (!eat('{')) return false;
+    if (eat('}')) return true;
+    bool listed[2] = {false, false};
+    do {
+      std::string_view key;
+      if (!plain_string(key) || !eat(':')) return false;
+      const bool reference = key == "reference_tags" || key == "referenceTags";
+      const bool tracking = key == "tracking_tags" || key == "trackingTags";
+      if (reference || tracking) {
+        if (listed[tracking]) return false;  // both spellings: protobuf's to judge
+        listed[tracking] = true;
+        const std::size_t start = at_;
+        List list{tracking, 0, 0, {}};
+        if (tag_list(list)) {
+          lists_.push_back(std::move(list));
+          continue;
+        }
+        at_ = start;  // not plain: this list stays protobuf's
+      }
+      if (!skip_value()) return false;
+    } while (eat(','));
+    if (!eat('}')) return false;
+    ws();
+    return at_ == text_.size();
+  }
+
+  std::string_view text_;
+  std::size_t at_ = 0;
+  std::vector<List> lists_;
+};
+
+// What convert_tag makes of the same element read by protobuf.
+TagInfo convert_plain_tag(const PlainTagLists::Plain& t, std::string_view list, std::size_t index,
+                          bool position_required, Validator& v) {
+  TagInfo tag;
+  tag.id = t.id;
+  v.id(tag.id, {list, index, "id"});
+  if (t.has_position)
+    tag.position = t.position;
+  else if (position_required)
+    v.fail(FieldName(FieldName(list, index), "position"),
+           fmt::format("reference tag '{}' has no position", tag.id));
   return tag;
 }
 
@@ -368,7 +602,8 @@ void Site::index() {
     tracking_lookup_.emplace(tracking_tags[i].id, i);
 }
 
-Site parse_site(std::string_view json, std::string_view source) {
+namespace {
+config::Site parse_message(std::string_view json, std::string_view source) {
   // The duplicate-key check reads the text on its own, so on a big file it
   // runs beside protobuf's parser; its verdict still comes second.
   std::future<void> duplicates;
@@ -400,6 +635,23 @@ Site parse_site(std::string_view json, std::string_view source) {
     duplicates.get();
   else
     reject_duplicate_keys(json, source);
+  return msg;
+}
+}  // namespace
+
+Site parse_site(std::string_view json, std::string_view source, TagListReading reading) {
+  config::Site msg;
+  auto plain = reading == TagListReading::Scanned ? PlainTagLists::scan(json) : std::nullopt;
+  if (plain) try {
+      msg = parse_message(plain->reduced(), source);
+    } catch (const SiteError&) {
+      plain.reset();
+      msg = parse_message(json, source);  // the whole file's own error
+    }
+  else
+    msg = parse_message(json, source);
+  const auto* plain_references = plain ? plain->list(false) : nullptr;
+  const auto* plain_tracking = plain ? plain->list(true) : nullptr;
 
   Validator v(source);
   Site site;
@@ -412,8 +664,12 @@ Site parse_site(std::string_view json, std::string_view source) {
   site.signal = msg.signal() == config::POWER_LEVEL ? SignalKind::PowerLevel : SignalKind::RssiDbm;
 
   if (msg.readers_size() == 0) v.fail("readers", "a site needs at least one reader");
-  v.reserve_ids(static_cast<std::size_t>(msg.readers_size() + msg.reference_tags_size() +
-                                         msg.tracking_tags_size()));
+  const std::size_t references = plain_references
+                                     ? plain_references->size()
+                                     : static_cast<std::size_t>(msg.reference_tags_size());
+  const std::size_t tracking =
+      plain_tracking ? plain_tracking->size() : static_cast<std::size_t>(msg.tracking_tags_size());
+  v.reserve_ids(static_cast<std::size_t>(msg.readers_size()) + references + tracking);
   site.readers.reserve(static_cast<std::size_t>(msg.readers_size()));
   for (int i = 0; i < msg.readers_size(); ++i) {
     const auto& r = msg.readers(i);
@@ -425,12 +681,20 @@ Site parse_site(std::string_view json, std::string_view source) {
           v.position(r.position(), FieldName(FieldName("readers", index), "position"));
     site.readers.push_back(std::move(reader));
   }
-  site.reference_tags.reserve(static_cast<std::size_t>(msg.reference_tags_size()));
+  site.reference_tags.reserve(references);
+  if (plain_references)
+    for (std::size_t i = 0; i < references; ++i)
+      site.reference_tags.push_back(
+          convert_plain_tag((*plain_references)[i], "reference_tags", i, true, v));
   for (int i = 0; i < msg.reference_tags_size(); ++i)
     site.reference_tags.push_back(
         convert_tag(msg.reference_tags(i), "reference_tags", static_cast<std::size_t>(i), true, v));
   if (msg.has_reference_grid()) expand_reference_grid(msg.reference_grid(), site, v);
-  site.tracking_tags.reserve(static_cast<std::size_t>(msg.tracking_tags_size()));
+  site.tracking_tags.reserve(tracking);
+  if (plain_tracking)
+    for (std::size_t i = 0; i < tracking; ++i)
+      site.tracking_tags.push_back(
+          convert_plain_tag((*plain_tracking)[i], "tracking_tags", i, false, v));
   for (int i = 0; i < msg.tracking_tags_size(); ++i)
     site.tracking_tags.push_back(
         convert_tag(msg.tracking_tags(i), "tracking_tags", static_cast<std::size_t>(i), false, v));

@@ -1,6 +1,7 @@
 // Site loading and every rejection of CONTRACT section 1.
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <filesystem>
 
 #include <fmt/format.h>
@@ -189,6 +190,107 @@ TEST(Site, DirectoryIsNamedAsSuch) {
     EXPECT_NE(std::string(e.what()).find("is a directory"), std::string::npos) << e.what();
   }
   std::filesystem::remove(dir);
+}
+
+// Tag lists of plain elements are read by a scanner of their own and the rest
+// of the file by protobuf; one element that is not plain (here an extra
+// "speed_mps": 0, which means nothing new) leaves its whole list to protobuf.
+// Both readings must give the same site, bit for bit, whatever the spelling
+// of the numbers, the order of the keys or the whitespace.
+TEST(Site, PlainTagListsReadAsProtobufReadsThem) {
+  const char* numbers[] = {"0",
+                           "-0",
+                           "7",
+                           "-12",
+                           "3.25",
+                           "1e2",
+                           "1E+2",
+                           "-2.5e-3",
+                           "0.1",
+                           "123456789012345678901234567890",
+                           "1e-320",
+                           "4.9e-324",
+                           "0.30000000000000004",
+                           "-1.7976931348623157e308",
+                           "-0.0",
+                           "-0e0",
+                           "18446744073709551617"};
+  std::size_t next = 0;
+  auto number = [&] { return numbers[next++ % std::size(numbers)]; };
+  auto list = [&](const char* prefix, int count, bool all_positioned, bool spoil) {
+    std::string out = "[";
+    for (int i = 0; i < count; ++i) {
+      if (i) out += i % 3 ? ", " : ",\n\t ";
+      std::string pos;
+      const int axes = i % 8;  // which of x, y, z are given
+      for (int a = 0; a < 3; ++a)
+        if (axes & (1 << a))
+          pos += fmt::format("{}\"{}\" :{}", pos.empty() ? "" : ", ", "xyz"[a], number());
+      const bool positioned = all_positioned || i % 5 != 0;
+      const std::string id = fmt::format("\"id\": \"{}-{} ~!#{}\"", prefix, i, i % 7);
+      const std::string position = positioned ? fmt::format("\"position\": {{{}}}", pos) : "";
+      std::string element = i % 2 || position.empty()
+                                ? id + (position.empty() ? "" : ", " + position)
+                                : position + ",\r\n" + id;
+      if (spoil && i == count - 1) element += ", \"speed_mps\": 0";
+      out += "{" + element + "}";
+    }
+    return out + "]";
+  };
+  for (const bool camel : {false, true}) {
+    auto site = [&](bool spoil) {
+      next = 0;
+      return fmt::format(
+          R"({{"name": "plain", "readers": [{{"id": "R1"}}], "{}": {}, "locator": {{"k": 2}},
+              "{}": {}}})",
+          camel ? "referenceTags" : "reference_tags", list("ref", 300, true, spoil),
+          camel ? "trackingTags" : "tracking_tags", list("tag", 200, false, spoil));
+    };
+    const Site fast = parse_site(site(false), "plain.json");
+    const Site slow = parse_site(site(true), "plain.json");
+    auto same = [](const std::vector<TagInfo>& a, const std::vector<TagInfo>& b) {
+      ASSERT_EQ(a.size(), b.size());
+      for (std::size_t i = 0; i < a.size(); ++i) {
+        ASSERT_EQ(a[i].id, b[i].id);
+        ASSERT_EQ(a[i].position.has_value(), b[i].position.has_value()) << a[i].id;
+        if (!a[i].position) continue;
+        for (int axis = 0; axis < 3; ++axis) {
+          const double x = (*a[i].position)[axis], y = (*b[i].position)[axis];
+          ASSERT_EQ(x, y) << a[i].id << " axis " << axis;
+          ASSERT_EQ(std::signbit(x), std::signbit(y)) << a[i].id << " axis " << axis;
+        }
+        ASSERT_TRUE(a[i].path.empty());
+        ASSERT_EQ(a[i].speed_mps, b[i].speed_mps);
+      }
+    };
+    same(fast.reference_tags, slow.reference_tags);
+    same(fast.tracking_tags, slow.tracking_tags);
+    EXPECT_EQ(fast.reference_index("ref-299 ~!#5"), 299u);
+    EXPECT_EQ(fast.tracking_index("tag-0 ~!#0"), 0u);
+    EXPECT_EQ(fast.k, 2);
+  }
+}
+
+// A plain list's errors name the element as protobuf's reading would, and a
+// fault outside the lists is reported at its byte in the whole file.
+TEST(Site, PlainTagListErrorsNameTheElement) {
+  const std::string base = R"({"readers": [{"id": "R1"}],
+    "reference_tags": [{"id": "A", "position": {"x": 1}}, {"id": "B", "position": {"y": 2}}],
+    "tracking_tags": [{"id": "T"}, {"id": "U", "position": {"z": 3}}]})";
+  expect_rejected(replace(base, R"("id": "U")", R"("id": "A")"),
+                  "tracking_tags[1].id: duplicate id 'A' (first used at reference_tags[0].id)");
+  expect_rejected(replace(base, R"({"id": "B", "position": {"y": 2}})", R"({"id": "B"})"),
+                  "reference_tags[1].position: reference tag 'B' has no position");
+  expect_rejected(replace(base, R"("id": "T")", R"("id": "")"), "tracking_tags[0].id");
+  expect_rejected(replace(base, R"("id": "T")", R"("id": "T", "id": "V")"),
+                  "tracking_tags[0].id: duplicate key");
+  expect_rejected(replace(base, R"({"x": 1})", R"({"x": 1, "x": 2})"),
+                  "reference_tags[0].position.x: duplicate key");
+  expect_rejected(replace(base, R"({"z": 3})", R"({"z": 1e400})"), "exceeds the range of double");
+  expect_rejected(replace(base, R"({"z": 3})", R"({"z": 01})"), "Octal/hex numbers");
+  // A trailing comma after the lists: the byte counts in the whole file.
+  const std::string trailing = base.substr(0, base.size() - 1) + ",}";
+  expect_rejected(trailing, fmt::format("not valid JSON at byte {}", trailing.size()));
 }
 
 TEST(Site, ExpandsReferenceGridAndTrackingGenerator) {

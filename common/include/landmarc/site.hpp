@@ -89,7 +89,12 @@ struct Site {
 };
 
 // Parses and validates a site; `source` names the input in error messages.
-Site parse_site(std::string_view json, std::string_view source);
+// How tag lists are read: Scanned reads lists of plain elements with a
+// scanner of its own (the fast way, same sites and errors); Protobuf leaves
+// the whole file to protobuf's JSON parser (to compare the two).
+enum class TagListReading { Scanned, Protobuf };
+Site parse_site(std::string_view json, std::string_view source,
+                TagListReading reading = TagListReading::Scanned);
 Site load_site(const std::filesystem::path& path);
 
 }  // namespace landmarc
