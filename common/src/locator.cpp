@@ -96,7 +96,19 @@ inline void block_distances(const Eigen::MatrixXd& signals, Eigen::Index begin, 
     d2 += (signals.col(i).segment(begin, len).array() - s[i]).square();
 }
 
-inline void offer_block(const BlockArray& d2, Eigen::Index begin, NearestK& best) {
+// One whole chunk's distances: the same operations as block_distances, in
+// the same order, element by element (so the same bits), with the sums
+// held in registers instead of a memory round trip per reader.
+using ChunkArray = Eigen::Array<double, kChunk, 1>;
+inline void chunk_distances(const Eigen::MatrixXd& signals, Eigen::Index begin, const double* s,
+                            ChunkArray& d2) {
+  d2 = (signals.col(0).segment<kChunk>(begin).array() - s[0]).square();
+  for (Eigen::Index i = 1; i < signals.cols(); ++i)
+    d2 += (signals.col(i).segment<kChunk>(begin).array() - s[i]).square();
+}
+
+template <class Distances>
+inline void offer_block(const Distances& d2, Eigen::Index begin, NearestK& best) {
   for (Eigen::Index b = 0; b < d2.size(); ++b)
     if (d2[b] < best.bound()) best.offer(d2[b], static_cast<std::uint32_t>(begin + b));
 }
@@ -349,6 +361,7 @@ void LandmarcLocator::locate_batch_screened(const Eigen::Ref<const Eigen::Matrix
   Eigen::ArrayXf group_min(groups);
   std::vector<Eigen::Index> open_chunks;
   BlockArray d2;
+  ChunkArray chunk_d2;
   for (Eigen::Index t0 = 0; t0 < s.cols(); t0 += kTagGroup) {
     const Eigen::Index tags = std::min(kTagGroup, s.cols() - t0);
     const auto group = s.middleCols(t0, tags);
@@ -424,8 +437,13 @@ void LandmarcLocator::locate_batch_screened(const Eigen::Ref<const Eigen::Matrix
       NearestK best(k_);
       for (const Eigen::Index c : open_chunks) {
         const Eigen::Index begin = c * kChunk, len = std::min(kChunk, m - begin);
-        block_distances(refs_.signals, begin, len, sv, d2);
-        offer_block(d2, begin, best);
+        if (len == kChunk) {
+          chunk_distances(refs_.signals, begin, sv, chunk_d2);
+          offer_block(chunk_d2, begin, best);
+        } else {
+          block_distances(refs_.signals, begin, len, sv, d2);
+          offer_block(d2, begin, best);
+        }
       }
       best.finish(refs_, out[static_cast<std::size_t>(t0 + t)]);
     }
