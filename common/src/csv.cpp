@@ -173,7 +173,7 @@ struct IdHash {
 // (read only, so that several runs share it) or, when not in it, are
 // numbered on from its size in the order first seen here.
 struct ReadingsPart {
-  std::vector<Reading> readings;
+  ReadingVector readings;
   RejectCounts rejected;
   std::vector<KeptReject> kept;
   std::vector<std::string> new_tags;
@@ -374,11 +374,7 @@ ReadingsFile read_readings(const std::filesystem::path& path, const Site& site, 
     if (renumbered)
       for (auto& r : p.readings)
         if (r.tag >= first_new) r.tag = index_of_new[r.tag - first_new];
-    if (i == 0)
-      out.readings = std::move(p.readings);
-    else
-      out.readings.insert(out.readings.end(), p.readings.begin(), p.readings.end());
-    p.readings = {};
+    if (i == 0) out.readings = std::move(p.readings);
     for (std::size_t r = 0; r < out.rejected.by_reason.size(); ++r)
       out.rejected.by_reason[r] += p.rejected.by_reason[r];
     for (auto& k : p.kept) {
@@ -386,6 +382,20 @@ ReadingsFile read_readings(const std::filesystem::path& path, const Site& site, 
       kept.push_back(std::move(k));
     }
     first_line += p.lines;
+  }
+  // The later parts' rows after the first's, copied on the pool: the
+  // result's new pages are written once each, on both cores.
+  if (part.size() > 1) {
+    std::vector<std::size_t> at(part.size(), out.readings.size());
+    for (std::size_t i = 1; i < part.size(); ++i)
+      at[i] = (i == 1 ? at[0] : at[i - 1] + part[i - 1].readings.size());
+    out.readings.resize(at.back() + part.back().readings.size());  // not written here
+    pool->parallel_for(part.size() - 1, [&](std::size_t j) {
+      auto& rows = part[j + 1].readings;
+      std::copy(rows.begin(), rows.end(),
+                out.readings.begin() + static_cast<std::ptrdiff_t>(at[j + 1]));
+      rows = {};
+    });
   }
   log_rejects(path, kept, out.rejected);
   return out;

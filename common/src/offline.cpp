@@ -45,7 +45,7 @@ std::vector<Estimate> locate_windows(const std::vector<WindowSignals>& windows, 
   return out;
 }
 
-std::vector<Estimate> locate_readings(const std::vector<Reading>& readings, const Site& site,
+std::vector<Estimate> locate_readings(std::span<const Reading> readings, const Site& site,
                                       const TagTable& tags, const LocateOptions& options) {
   std::size_t out_of_range = 0;
   auto windows = window_signals(readings, site.reader_count(), site.missing_value, options.window_s,

@@ -58,7 +58,7 @@ std::optional<std::int64_t> window_index(double time_s, double window_s) {
   return static_cast<std::int64_t>(j);
 }
 
-std::vector<WindowSignals> window_signals(const std::vector<Reading>& readings,
+std::vector<WindowSignals> window_signals(std::span<const Reading> readings,
                                           std::size_t reader_count, double missing_value,
                                           std::optional<double> window_s,
                                           std::size_t* out_of_range) {

@@ -9,6 +9,7 @@
 #include "landmarc/algorithms/offline_locate.hpp"
 #include "landmarc/cdf_plot.hpp"
 #include "landmarc/evaluation.hpp"
+#include "landmarc/huge_pages.hpp"
 #include "landmarc/output_file.hpp"
 #include "landmarc/worker_pool.hpp"
 
@@ -40,6 +41,9 @@ Action add_evaluate_command(CLI::App& root) {
 
   return [o] {
     const auto window = checked_window(o->window);
+    // A big site is millions of small objects: on 2 MiB pages they take a
+    // five-hundredth of the page faults (docs: README, "Performance").
+    advise_huge_pages_for_heap(std::size_t{128} << 20);
     Site site = load_site(o->site);
     const auto names = parse_algorithm_list(o->algorithm.empty() ? site.algorithm : o->algorithm);
     const std::vector<int> ks = o->k.empty() ? std::vector<int>{site.k} : parse_k_list(o->k);

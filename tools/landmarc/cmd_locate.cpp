@@ -8,6 +8,7 @@
 
 #include "commands.hpp"
 #include "landmarc/algorithms/offline_locate.hpp"
+#include "landmarc/huge_pages.hpp"
 #include "landmarc/output_file.hpp"
 #include "landmarc/worker_pool.hpp"
 
@@ -44,6 +45,9 @@ Action add_locate_command(CLI::App& root) {
       mark = now;
     };
     const auto window = checked_window(o->window);
+    // A big site is millions of small objects: on 2 MiB pages they take a
+    // five-hundredth of the page faults (docs: README, "Performance").
+    advise_huge_pages_for_heap(std::size_t{128} << 20);
     Site site = load_site(o->site);
     stage("site loaded");
     if (o->algorithm.empty()) o->algorithm = site.algorithm;

@@ -53,8 +53,30 @@ struct Reading {
   double value;
 };
 
+// Grows without writing the new elements (a Reading is plain data), so that
+// a read in parts writes each page of the result once, on its own thread.
+template <class T>
+struct UninitializedAllocator : std::allocator<T> {
+  template <class U>
+  struct rebind {
+    using other = UninitializedAllocator<U>;
+  };
+  UninitializedAllocator() = default;
+  template <class U>
+  UninitializedAllocator(const UninitializedAllocator<U>&) noexcept {}
+  template <class U>
+  void construct(U* p) noexcept {
+    ::new (static_cast<void*>(p)) U;
+  }
+  template <class U, class... Args>
+  void construct(U* p, Args&&... args) {
+    ::new (static_cast<void*>(p)) U(std::forward<Args>(args)...);
+  }
+};
+using ReadingVector = std::vector<Reading, UninitializedAllocator<Reading>>;
+
 struct ReadingsFile {
-  std::vector<Reading> readings;
+  ReadingVector readings;
   RejectCounts rejected;
 };
 

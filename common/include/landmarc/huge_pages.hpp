@@ -13,4 +13,11 @@ namespace landmarc {
 // [data, data + bytes). A hint: ignored where the kernel does not offer them.
 void advise_huge_pages(const void* data, std::size_t bytes);
 
+// For a batch program that builds millions of small objects (a site's tags
+// and their id maps): has malloc's main heap grow by `bytes` at once, keeps
+// it from shrinking again, and advises 2 MiB pages for that stretch, as
+// glibc's malloc.hugetlb=1 tunable would, without an environment variable.
+// Returns false (and changes nothing else) where the heap cannot be grown.
+bool advise_huge_pages_for_heap(std::size_t bytes);
+
 }  // namespace landmarc

@@ -3,6 +3,7 @@
 // forward, and one estimate per tracking tag heard in each window.
 
 #include <optional>
+#include <span>
 #include <vector>
 
 #include "landmarc/csv.hpp"
@@ -26,7 +27,7 @@ std::vector<Estimate> locate_windows(const std::vector<WindowSignals>& windows, 
 std::vector<Estimate> locate_windows(const std::vector<WindowSignals>& windows, const Site& site,
                                      const TagTable& tags, int k, WorkerPool* pool);
 
-std::vector<Estimate> locate_readings(const std::vector<Reading>& readings, const Site& site,
+std::vector<Estimate> locate_readings(std::span<const Reading> readings, const Site& site,
                                       const TagTable& tags, const LocateOptions& options);
 
 Estimate to_estimate(const Location& loc, double window_start_s, const std::string& tag_id,

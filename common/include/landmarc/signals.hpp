@@ -6,6 +6,7 @@
 #include <Eigen/Core>
 #include <cstdint>
 #include <optional>
+#include <span>
 #include <unordered_map>
 #include <vector>
 
@@ -68,7 +69,7 @@ std::optional<std::int64_t> window_index(double time_s, double window_s);
 // Splits readings into windows (ascending); window_s absent = one window
 // starting at the earliest reading. Readings whose window number is out of
 // range are left out and counted in `out_of_range` when given.
-std::vector<WindowSignals> window_signals(const std::vector<Reading>& readings,
+std::vector<WindowSignals> window_signals(std::span<const Reading> readings,
                                           std::size_t reader_count, double missing_value,
                                           std::optional<double> window_s,
                                           std::size_t* out_of_range = nullptr);
