@@ -115,7 +115,8 @@ inline void offer_block(const Distances& d2, Eigen::Index begin, NearestK& best)
 
 #if defined(__AVX512F__)
 // Tags per register tile of the fused kernel, and chunk members per pass:
-// 16 accumulators, 4 member loads and 4 broadcasts per reader.
+// 16 accumulators, 8 member loads and 2 broadcasts per reader; the fastest
+// of the shapes measured (members x tags: 4x4, 8x2, 2x8, 16x1, 4x2, 8x1).
 constexpr Eigen::Index kPanelTags = 2;
 constexpr int kPanelMembers = 8;
 
