@@ -39,7 +39,7 @@ endforeach()
 add_test(NAME deploy.security_services
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/test_security_services.sh ${PROJECT_SOURCE_DIR}
                  ${LANDMARC_SERVICE_BIN_DIR} $<TARGET_FILE:landmarc-dds-probe>)
-set_tests_properties(deploy.security_services PROPERTIES LABELS security TIMEOUT 300
+set_tests_properties(deploy.security_services PROPERTIES LABELS security TIMEOUT 420
                      SKIP_RETURN_CODE 77 RUN_SERIAL TRUE)
 
 # Real containers on a real Docker engine (label container; root only, exit

@@ -83,21 +83,21 @@ wait_healthy() {
 # (landmarc_dds_matched_endpoints), 1 after SECONDS. Secured participants
 # match only after their handshake, which a loaded machine can delay.
 wait_matched() {
-  local net=$1 host=$2 port=$3 topic=$4 limit=$5
+  local net=$1 host=$2 port=$3 topic=$4 limit=$5 least=${6:-1}
   "$LMNET" exec "$net" "$host" python3 -c 'import re, sys, time, urllib.request
-port, topic, limit = sys.argv[1], sys.argv[2], float(sys.argv[3])
+port, topic, limit, least = sys.argv[1], sys.argv[2], float(sys.argv[3]), float(sys.argv[4])
 line = re.compile(r"^landmarc_dds_matched_endpoints\{[^}]*topic=\"" + re.escape(topic) +
                   r"\"[^}]*\} ([0-9.e+]+)$", re.M)
 deadline = time.monotonic() + limit
 while time.monotonic() < deadline:
     try:
         with urllib.request.urlopen(f"http://127.0.0.1:{port}/metrics", timeout=2) as r:
-            if any(float(v) >= 1 for v in line.findall(r.read().decode())):
+            if any(float(v) >= least for v in line.findall(r.read().decode())):
                 sys.exit(0)
     except Exception:  # not up yet, or an answer cut short
         pass
     time.sleep(0.2)
-sys.exit(1)' "$port" "$topic" "$limit"
+sys.exit(1)' "$port" "$topic" "$limit" "$least"
 }
 
 check() {  # check DESCRIPTION COMMAND...: record a failure, go on

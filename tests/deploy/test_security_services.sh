@@ -81,13 +81,30 @@ if [ -n "$hub" ]; then
 fi
 WAIT_READERS=1
 [ -x "$BIN/landmarc-monitor" ] && WAIT_READERS=2
-# shellcheck disable=SC2046
-# 1200 s of site time: five scan cycles, 30 s at 40x; then end of stream.
-start "$NET" 1 gateway "$BIN/landmarc-gateway" $(svc gateway) --id gw1 --source sim \
-  --speed "$SPEED" --duration 1200 --wait-readers "$WAIT_READERS"
-gateway=$LAST_PID
+GATEWAY_PORT=18070
+start_gateway() {
+  # shellcheck disable=SC2046
+  # 1200 s of site time: five scan cycles, 30 s at 40x; then end of stream.
+  start "$NET" 1 gateway "$BIN/landmarc-gateway" $(svc gateway) --id gw1 --source sim \
+    --speed "$SPEED" --duration 1200 --wait-readers "$WAIT_READERS" --http-port "$GATEWAY_PORT"
+  gateway=$LAST_PID
+}
+start_gateway
+# Fast DDS 2.9 has left a secured handshake unfinished for minutes (a run
+# where the gateway matched neither readings subscriber in four minutes
+# while every other pair had matched). This test is about permissions, so
+# a gateway that has not matched its subscribers within 45 s is started
+# once more with a new participant, and the run says so.
+if ! wait_matched "$NET" 1 "$GATEWAY_PORT" landmarc/internal/readings 45 "$WAIT_READERS"; then
+  echo "note the secured gateway matched fewer than $WAIT_READERS readings subscribers in 45 s; starting it again"
+  kill -TERM "$gateway"
+  wait_exit "$gateway" 20 || kill -KILL "$gateway"
+  start_gateway
+  wait_matched "$NET" 1 "$GATEWAY_PORT" landmarc/internal/readings 60 "$WAIT_READERS"
+  check "the secured gateway, started again, matched its readings subscribers" [ $? -eq 0 ]
+fi
 
-FORGED=FORGED-NOCERT,FORGED-ROGUE,FORGED-GUEST
+FORGED="FORGED-NOCERT,FORGED-ROGUE,FORGED-GUEST"
 start "$NET" 6 forge-nocert "$PROBE" write-readings --profiles "$PLAIN" --gateway-id forger \
   --tags FORGED-NOCERT --reader-id "$READER" --value 1 --follow-time \
   --clock-rate "$SPEED" --clock-lead 10 --duration 120
