@@ -386,9 +386,9 @@ ReadingsFile read_readings(const std::filesystem::path& path, const Site& site, 
   // The later parts' rows after the first's, copied on the pool: the
   // result's new pages are written once each, on both cores.
   if (part.size() > 1) {
+    // at[i]: where part i's rows go (part 0's are in place, moved above).
     std::vector<std::size_t> at(part.size(), out.readings.size());
-    for (std::size_t i = 1; i < part.size(); ++i)
-      at[i] = (i == 1 ? at[0] : at[i - 1] + part[i - 1].readings.size());
+    for (std::size_t i = 2; i < part.size(); ++i) at[i] = at[i - 1] + part[i - 1].readings.size();
     out.readings.resize(at.back() + part.back().readings.size());  // not written here
     pool->parallel_for(part.size() - 1, [&](std::size_t j) {
       auto& rows = part[j + 1].readings;
