@@ -170,7 +170,7 @@ services:
       - ./deploy/mosquitto/mosquitto.conf:/etc/landmarc/mosquitto.conf:ro
       - mosquitto-data:/var/lib/landmarc/mosquitto
     ports:
-      - "1883:1883"
+      - "${LANDMARC_MQTT_PORT:-1883}:1883"
     healthcheck:
       # Healthy while the broker accepts connections on 1883.
       test: ["CMD", "bash", "-c", "exec 3<>/dev/tcp/127.0.0.1/1883"]

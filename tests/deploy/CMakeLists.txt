@@ -25,7 +25,7 @@ target_link_libraries(landmarc-dds-probe PRIVATE landmarc_dds_types CLI11::CLI11
 add_test(NAME deploy.security_probes
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/test_security_probes.sh ${PROJECT_SOURCE_DIR}
                  $<TARGET_FILE:landmarc-dds-probe>)
-set_tests_properties(deploy.security_probes PROPERTIES LABELS security TIMEOUT 180
+set_tests_properties(deploy.security_probes PROPERTIES LABELS security TIMEOUT 240
                      SKIP_RETURN_CODE 77 RUN_SERIAL TRUE)
 
 # The real services across network namespaces (see tests/deploy/test_multihost.sh).

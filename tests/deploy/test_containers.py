@@ -47,6 +47,28 @@ def free_port():
         return s.getsockname()[1]
 
 
+def remove_orphaned_projects():
+    """Removes the containers, networks and volumes of earlier test projects
+    (lmct<pid>) whose process is gone, e.g. a run killed by a timeout."""
+    label = "label=com.docker.compose.project"
+    r = run(["docker", "ps", "-a", "--filter", label, "--format",
+             '{{.ID}} {{.Label "com.docker.compose.project"}}'], check=False)
+    stale = {}
+    for line in r.stdout.split("\n"):
+        cid, _, project = line.strip().partition(" ")
+        pid = project[len("lmct"):] if project.startswith("lmct") else ""
+        if pid.isdigit() and not os.path.exists(f"/proc/{pid}"):
+            stale.setdefault(project, []).append(cid)
+    for project, cids in sorted(stale.items()):
+        log(f"removing {len(cids)} container(s) of {project}, left by a test run that is gone")
+        run(["docker", "rm", "-f", "-v"] + cids, check=False)
+        for kind in ("network", "volume"):
+            ids = run(["docker", kind, "ls", "-q", "--filter", f"{label}={project}"],
+                      check=False).stdout.split()
+            if ids:
+                run(["docker", kind, "rm"] + ids, check=False)
+
+
 def prepare_engine(src):
     if os.geteuid() != 0:
         print("SKIP: needs root to start a Docker engine (CI runs as root)")
@@ -55,6 +77,7 @@ def prepare_engine(src):
     print(r.stdout, end="")
     if r.returncode != 0:
         raise RuntimeError(f"prepare-engine.sh failed:\n{r.stderr}")
+    remove_orphaned_projects()
 
 
 def http_get(url, timeout=5):
@@ -96,6 +119,11 @@ class Project:
         for p in profiles:
             self.base += ["--profile", p]
         self.env = dict(os.environ)
+        # Every port the project publishes on the host is a free one, so a
+        # container of anything else on this engine that holds a default
+        # port (8080, 8081, 1883) cannot stop the test.
+        for var in ("LANDMARC_DASHBOARD_PORT", "LANDMARC_HUB_PORT", "LANDMARC_MQTT_PORT"):
+            self.env[var] = str(free_port())
         self.env.update(env or {})
 
     def compose(self, *args, check=True, timeout=600):

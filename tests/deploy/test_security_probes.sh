@@ -32,7 +32,7 @@ start "$NET" 1 legit "$PROBE" write-locations --profiles "$PKI/profiles/locator.
 start "$NET" 3 forge-nocert "$PROBE" write-locations --profiles "$PLAIN" \
   --tags $TAGS --locator-id forger-nocert --strength 1000 --duration 120
 start "$NET" 4 forge-rogue "$PROBE" write-locations --profiles "$ROGUE/profiles/locator.xml" \
-  --tags $TAGS --locator-id forger-rogue --strength 1000 --duration 120
+  --tags $TAGS --locator-id forger-rogue --strength 1000 --duration 180
 start "$NET" 4 forge-guest "$PROBE" write-locations --profiles "$PKI/profiles/guest.xml" \
   --tags $TAGS --locator-id forger-guest --strength 1000 --duration 120
 guest_writer=$LAST_PID
@@ -64,8 +64,21 @@ check "  (it ran: it did receive the uncertified forger's samples)" \
 check "  (and nothing of the locator's)" bash -c "! grep -q loc-legit '$TMP/listen-nocert.log'"
 wait_exit "$rogue" 30; rc=$?
 check "participant certified by another CA cannot read landmarc/locations (rc $rc)" [ $rc -eq 3 ]
+# The control needs a finished handshake between two rogue participants;
+# Fast DDS 2.9 leaves one unfinished now and then (seen in CI), so a listener
+# that heard nothing is followed by one fresh participant, and the run says so.
+if ! grep -q "^location T1 forger-rogue" "$TMP/listen-rogue.log"; then
+  echo "note: the other CA's listener did not hear its forger in 30 s; a new listener tries"
+  start "$NET" 4 listen-rogue-again "$PROBE" listen-locations \
+    --profiles "$ROGUE/profiles/client.xml" --expect $TAGS --require-locator loc-legit --timeout 30
+  wait_exit "$LAST_PID" 40; rc=$?
+  check "participant certified by another CA cannot read landmarc/locations, again (rc $rc)" \
+    [ $rc -eq 3 ]
+  check "  (and nothing of the locator's)" \
+    bash -c "! grep -q loc-legit '$TMP/listen-rogue-again.log'"
+fi
 check "  (it ran: it did receive the other CA's forger)" \
-  grep -q "^location T1 forger-rogue" "$TMP/listen-rogue.log"
+  grep -qs "^location T1 forger-rogue" "$TMP/listen-rogue.log" "$TMP/listen-rogue-again.log"
 wait_exit "$guest" 30; rc=$?
 check "guest (valid certificate, no permission) may not create a locations reader (rc $rc)" \
   [ $rc -eq 4 ]
