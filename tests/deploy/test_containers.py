@@ -217,8 +217,8 @@ def wait_all_tags(port, tags, timeout_s):
 
 # --- image ---------------------------------------------------------------------
 
-BINARIES = ["landmarc", "landmarc-gateway", "landmarc-aggregator", "landmarc-locator",
-            "landmarc-monitor", "landmarc-hub"]
+BINARIES = ["landmarc", "landmarc-live", "landmarc-gateway", "landmarc-aggregator",
+            "landmarc-locator", "landmarc-monitor", "landmarc-hub"]
 
 
 def docker_build(args, what):

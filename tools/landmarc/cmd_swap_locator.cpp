@@ -55,11 +55,7 @@ Action add_swap_locator_command(CLI::App& root) {
   };
   auto o = std::make_shared<Options>();
   if (const char* env = std::getenv("LANDMARC_DOMAIN_ID"); env && *env) o->domain = std::atoi(env);
-  auto* cmd = root.add_subcommand(
-      "swap-locator",
-      "Replace a running locator by a new instance with no gap and no duplicate estimate: "
-      "starts landmarc-locator --replace OLD, waits until it publishes every tag of the old "
-      "one and the old one has stopped");
+  auto* cmd = root.add_subcommand("swap-locator", kSwapLocatorDescription);
   cmd->add_option("--site", o->site, "Site file (the same as the running services')")->required();
   cmd->add_option("--old", o->old_id, "--id of the running locator to replace")->required();
   cmd->add_option("--new", o->new_id, "--id of the new locator")->required();

@@ -128,10 +128,7 @@ Action add_up_command(CLI::App& root) {
   };
   auto o = std::make_shared<Options>();
   if (const char* env = std::getenv("LANDMARC_DOMAIN_ID"); env && *env) o->domain = std::atoi(env);
-  auto* cmd = root.add_subcommand(
-      "up",
-      "Run the whole system here: gateway, aggregator, locator, monitor and location hub as "
-      "supervised processes, with a live table of estimates");
+  auto* cmd = root.add_subcommand("up", kUpDescription);
   cmd->add_option("--site", o->site,
                   "Site file (default: deploy/sites/paper-standard.json, the paper's testbed)");
   cmd->add_option("--readings", o->readings,

@@ -35,6 +35,17 @@ Action add_simulate_command(CLI::App& root);
 Action add_paper_command(CLI::App& root);
 Action add_up_command(CLI::App& root);
 Action add_swap_locator_command(CLI::App& root);
+// The same subcommand in `landmarc`, run by landmarc-live with argv[1..].
+Action add_live_command(CLI::App& root, const char* name, const char* description, int argc,
+                        char** argv);
+
+inline constexpr const char* kUpDescription =
+    "Run the whole system here: gateway, aggregator, locator, monitor and location hub as "
+    "supervised processes, with a live table of estimates";
+inline constexpr const char* kSwapLocatorDescription =
+    "Replace a running locator by a new instance with no gap and no duplicate estimate: "
+    "starts landmarc-locator --replace OLD, waits until it publishes every tag of the old "
+    "one and the old one has stopped";
 
 // A service executable beside this one, in the build tree's bin/, or the
 // bare name for PATH.

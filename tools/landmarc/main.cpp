@@ -1,80 +1,16 @@
-// landmarc: the command-line front end (CONTRACT section 7).
-#include <spdlog/sinks/stdout_color_sinks.h>
-#include <spdlog/spdlog.h>
-#include <CLI/CLI.hpp>
-
-#include <iostream>
-
-#include "commands.hpp"
-#include "landmarc/csv.hpp"
-#include "landmarc/output_file.hpp"
-#include "landmarc/site.hpp"
+// landmarc: the command-line front end (README, Command line). The offline
+// commands run here; `up` and `swap-locator` join a live system over DDS and
+// run in landmarc-live, so that this executable does not load Fast DDS
+// (about 10 ms of every start on a 2-core VM, most of it page faults).
+#include "cli_main.hpp"
 
 int main(int argc, char** argv) {
   using namespace landmarc::cli;
-  // Logs go to stderr so that stdout stays machine-readable.
-  spdlog::set_default_logger(spdlog::stderr_color_mt("landmarc"));
-  spdlog::set_pattern("%^%l%$: %v");
-
-  CLI::App app{"LANDMARC indoor location sensing with active RFID", "landmarc"};
-  app.require_subcommand(1);
-  std::string log_level = "info";
-  app.add_option("--log-level", log_level, "trace, debug, info, warn, error or off")
-      ->capture_default_str()
-      ->check(CLI::IsMember({"trace", "debug", "info", "warn", "error", "critical", "off"}));
-
-  std::vector<std::pair<CLI::App*, Action>> commands;
-  auto add = [&](Action (*adder)(CLI::App&)) {
-    auto action = adder(app);
-    commands.emplace_back(app.get_subcommands({}).back(), std::move(action));
-  };
-  add(add_locate_command);
-  add(add_evaluate_command);
-  add(add_simulate_command);
-  add(add_paper_command);
-  add(add_up_command);
-  add(add_swap_locator_command);
-  for (auto& [sub, _] : commands) sub->fallthrough();
-
-  try {
-    app.parse(argc, argv);
-  } catch (const CLI::CallForHelp& e) {
-    return app.exit(e);
-  } catch (const CLI::CallForAllHelp& e) {
-    return app.exit(e);
-  } catch (const CLI::ParseError& e) {
-    if (argc > 1 && argv[1][0] != '-' && app.get_subcommands().empty()) {
-      std::string known;
-      for (auto& [sub, _] : commands) known += (known.empty() ? "" : ", ") + sub->get_name();
-      std::cerr << "landmarc: unknown subcommand '" << argv[1] << "' (known: " << known << ")\n";
-    } else {
-      std::cerr << "landmarc: " << e.what() << " (see --help)\n";
-    }
-    return kExitUsage;
-  }
-  spdlog::set_level(spdlog::level::from_str(log_level));
-
-  try {
-    for (auto& [sub, action] : commands)
-      if (sub->parsed()) {
-        const int status = action();
-        // Buffered output lost to a full disk or a closed pipe is a failure.
-        std::cout.flush();
-        landmarc::finish_stdout();
-        return status;
-      }
-  } catch (const UsageError& e) {
-    std::cerr << "landmarc: " << e.what() << " (see --help)\n";
-    return kExitUsage;
-  } catch (const landmarc::SiteError& e) {
-    std::cerr << "landmarc: error: " << e.what() << "\n";
-    return kExitUsage;
-  } catch (const landmarc::CsvError& e) {
-    std::cerr << "landmarc: error: " << e.what() << "\n";
-    return kExitUsage;
-  } catch (const std::exception& e) {
-    std::cerr << "landmarc: error: " << e.what() << "\n";
-    return kExitFailure;
-  }
-  return kExitUsage;
+  return run_cli(
+      argc, argv,
+      {add_locate_command, add_evaluate_command, add_simulate_command, add_paper_command,
+       [&](CLI::App& root) { return add_live_command(root, "up", kUpDescription, argc, argv); },
+       [&](CLI::App& root) {
+         return add_live_command(root, "swap-locator", kSwapLocatorDescription, argc, argv);
+       }});
 }
