@@ -374,6 +374,8 @@ void expand_reference_grid(const config::ReferenceGrid& g, Site& site, Validator
   const std::uint64_t nz = g.count_z() == 0 ? 1 : g.count_z();
   const std::uint64_t total = std::uint64_t{g.count_x()} * g.count_y() * nz;
   if (total > 10'000'000) v.fail(f, "more than 10,000,000 grid tags");
+  // Exactly, not by doubling: a service holds the site for its whole life.
+  site.reference_tags.reserve(site.reference_tags.size() + total);
   const int width = static_cast<int>(std::to_string(total == 0 ? 0 : total - 1).size());
   std::uint64_t n = 0;
   for (std::uint64_t z = 0; z < nz; ++z)
@@ -405,6 +407,7 @@ void generate_tracking_tags(const config::TrackingGenerator& g, Site& site, Vali
     z ^= z >> 31;
     return double(z >> 11) * 0x1.0p-53;
   };
+  site.tracking_tags.reserve(site.tracking_tags.size() + g.count());
   const int width = static_cast<int>(std::to_string(g.count() == 0 ? 0 : g.count() - 1).size());
   for (std::uint32_t i = 0; i < g.count(); ++i) {
     TagInfo tag;

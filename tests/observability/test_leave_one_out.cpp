@@ -132,13 +132,13 @@ class GenericLandmarc final : public algorithms::Locator {
   std::unique_ptr<algorithms::Locator> inner_;
 };
 
-void expect_same_as_before(const Site& site, unsigned seed) {
+void expect_same_as_before(const Site& site, unsigned seed, int k_max = kMaxK) {
   const auto table = calibration_of(site, seed);
   Eigen::MatrixXd theta;
   std::vector<std::uint32_t> heard;
   snapshot_of(table, site, theta, heard);
   ASSERT_GE(heard.size(), 10u);
-  for (int k = 1; k <= kMaxK; ++k) {
+  for (int k = 1; k <= k_max; ++k) {
     SCOPED_TRACE(fmt::format("{}, k = {}", site.name, k));
     // The monitor: the errors it publishes as "reference-loo".
     const auto before = monitor_loo_before(site, theta, heard, k);
@@ -175,6 +175,11 @@ TEST(LeaveOneOutSeam, BitIdenticalOnThePaperTestbed) {
 
 TEST(LeaveOneOutSeam, BitIdenticalOnAGridWithTiesAndDuplicates) {
   expect_same_as_before(grid_site(12, 12), 2);
+}
+
+// More references than one slice of queries (1,024) in the batch path.
+TEST(LeaveOneOutSeam, BitIdenticalOnAGridOfSeveralSlices) {
+  expect_same_as_before(grid_site(45, 30), 3, 5);
 }
 
 TEST(LeaveOneOutSeam, TooFewReferencesGiveNoErrors) {

@@ -3,6 +3,7 @@
 #include "landmarc/algorithms/locator_algorithm.hpp"
 
 #include <algorithm>
+#include <span>
 #include <unordered_map>
 
 namespace landmarc::algorithms {
@@ -86,12 +87,21 @@ class LandmarcAlgorithm final : public Locator {
     for (std::size_t i = 0; i < refs.size(); ++i)
       row_of.emplace(refs.site_index[i], static_cast<Eigen::Index>(i));
     const LandmarcLocator wide(k + 1, refs);
-    const Eigen::MatrixXd s = refs.signals.transpose();
+    // The references as queries, a slice at a time: a transposed copy of
+    // them all was a tenth of the monitor's peak on the warehouse.
+    constexpr Eigen::Index kSlice = 1024;
+    const auto m = static_cast<Eigen::Index>(refs.size());
     std::vector<Location> located(refs.size());
-    if (pool_)
-      wide.locate_batch(s, located, *pool_);
-    else
-      wide.locate_batch(s, located);
+    Eigen::MatrixXd s;
+    for (Eigen::Index first = 0; first < m; first += kSlice) {
+      const Eigen::Index n = std::min(kSlice, m - first);
+      s = refs.signals.middleRows(first, n).transpose();
+      const std::span<Location> part(located.data() + first, static_cast<std::size_t>(n));
+      if (pool_)
+        wide.locate_batch(s, part, *pool_);
+      else
+        wide.locate_batch(s, part);
+    }
     std::vector<Fix> out(refs.size());
     for (std::size_t i = 0; i < refs.size(); ++i)
       out[i] = {without_self(located[i], refs.site_index[i], k, refs, row_of), NAN};
