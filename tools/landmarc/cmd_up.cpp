@@ -278,7 +278,7 @@ Action add_up_command(CLI::App& root) {
       monitor_args.push_back("--window");
       monitor_args.push_back(w);
     }
-    add_child("landmarc-monitor", with(monitor_args));
+    add_child("landmarc-monitor", with(monitor_args, dds::kMonitorTransport));
     if (!o->no_hub) {
       const bool url = o->hub_db.find("://") != std::string::npos;
       std::vector<std::string> hub_args{"--id", "hub", "--db",

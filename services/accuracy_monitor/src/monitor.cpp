@@ -458,7 +458,7 @@ obs::Health Monitor::health() const {
 int monitor_main(int argc, char** argv) {
   return dds::service_main<Monitor, MonitorOptions>(
       argc, argv, "LANDMARC accuracy monitor: publishes AccuracyReport on landmarc/accuracy",
-      "landmarc-monitor", "monitor", add_monitor_options);
+      "landmarc-monitor", "monitor", add_monitor_options, dds::kMonitorTransport);
 }
 
 }  // namespace landmarc::monitor

@@ -71,7 +71,13 @@ inline constexpr std::string_view kParticipantProfileUdp = "landmarc_participant
 // processes that get killed, replaced and restarted, and Fast DDS 2.9 peers
 // keep writing into a killed participant's shared-memory port, so a successor
 // that reopens it hears nothing (docs/services.md, "Restarts and shared
-// memory"). Every other service defaults to shm.
+// memory"). The monitor defaults to udp too (below); every other service to shm.
 inline constexpr const char* kLocatorTransport = "udp";
+// --transport of landmarc-monitor unless told otherwise: a subscriber on
+// shared memory maps every writing participant's segment (8 MiB each with
+// the profiles' 4 MiB socket buffers) and touches all of it over time; over
+// UDP loopback the monitor's peak RSS on the warehouse replay fell from
+// 156-160 to 134-135 MB at the same end-to-end rate (README, Memory).
+inline constexpr const char* kMonitorTransport = "udp";
 
 }  // namespace landmarc::dds
