@@ -9,6 +9,7 @@
 #include <cstring>
 #include <fstream>
 #include <iterator>
+#include <span>
 #include <unordered_map>
 
 #include <fcntl.h>
@@ -174,6 +175,11 @@ struct IdHash {
 // numbered on from its size in the order first seen here.
 struct ReadingsPart {
   ReadingVector readings;
+  // When set, rows go to slot[0 .. slot_size) first (a part's own stretch of
+  // the result), then on to `readings`.
+  Reading* slot = nullptr;
+  std::size_t slot_size = 0;
+  std::size_t in_slot = 0;
   RejectCounts rejected;
   std::vector<KeptReject> kept;
   std::vector<std::string> new_tags;
@@ -182,8 +188,10 @@ struct ReadingsPart {
 
 void parse_readings(LineReader& reader, const Header& header, const Site& site,
                     const TagTable& tags, std::size_t reserve, ReadingsPart& out) {
-  out.readings.reserve(reserve);
-  advise_huge_pages(out.readings.data(), out.readings.capacity() * sizeof(Reading));
+  if (out.slot == nullptr) {
+    out.readings.reserve(reserve);
+    advise_huge_pages(out.readings.data(), out.readings.capacity() * sizeof(Reading));
+  }
   RejectLog log(out.rejected);
   const ValueRange range = physical_range(site.signal);
   const auto first_new = static_cast<std::uint32_t>(tags.size());
@@ -224,7 +232,10 @@ void parse_readings(LineReader& reader, const Header& header, const Site& site,
       }
       have_last_tag = true;
     }
-    out.readings.push_back({*time, *reader_index, last_tag_index, *value});
+    if (out.in_slot < out.slot_size)
+      out.slot[out.in_slot++] = {*time, *reader_index, last_tag_index, *value};
+    else
+      out.readings.push_back({*time, *reader_index, last_tag_index, *value});
   });
   out.kept = log.kept();
   out.lines = reader.line_number();
@@ -258,6 +269,26 @@ std::vector<std::size_t> line_cuts(const std::filesystem::path& path, std::size_
   }
   ::close(fd);
   return cuts;
+}
+
+// Line breaks in [begin, end) of the file, plus one for a last line without
+// one when end is the end of the file: no part of it can hold more rows.
+std::size_t count_lines(const std::filesystem::path& path, std::size_t begin, std::size_t end) {
+  const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
+  if (fd < 0) return 0;
+  const auto buf = std::make_unique_for_overwrite<char[]>(LineReader::kRangeChunk);
+  std::size_t lines = 0;
+  char last = '\n';
+  for (std::size_t at = begin; at < end;) {
+    const ssize_t n =
+        ::pread(fd, buf.get(), std::min(LineReader::kRangeChunk, end - at), static_cast<off_t>(at));
+    if (n <= 0) break;
+    lines += static_cast<std::size_t>(std::count(buf.get(), buf.get() + n, '\n'));
+    last = buf[static_cast<std::size_t>(n) - 1];
+    at += static_cast<std::size_t>(n);
+  }
+  ::close(fd);
+  return lines + (last != '\n' ? 1 : 0);
 }
 
 }  // namespace
@@ -332,24 +363,37 @@ ReadingsFile read_readings(const std::filesystem::path& path, const Site& site, 
     // the read down by less than its share.
     parts = std::clamp<std::size_t>(data / std::max<std::size_t>(min_part_bytes, 1), 1,
                                     2 * std::size_t{pool->size()});
-  // A row takes at least 8 bytes ("0,R,T,1\n"), so the first part's vector,
-  // which gets the others' rows appended, never regrows; the pages of
-  // capacity a file does not use are never touched, so they cost address
-  // space, not memory.
+  // Read in one part: a row takes at least 8 bytes ("0,R,T,1\n"), so the
+  // vector never regrows; the pages of capacity a file does not use are
+  // never touched, so they cost address space, not memory.
   const std::size_t whole = std::min<std::size_t>(size / 8 + 1, kMaxReserve);
   std::vector<ReadingsPart> part;
   std::size_t first_line = 0;  // of the first part, counted from the top of the file
+  ReadingsFile out;
+  // Where each part's stretch of out.readings begins, when parts are read.
+  std::vector<std::size_t> slot_at;
   if (parts > 1) {
     const auto cuts = line_cuts(path, reader.offset(), size, parts);
     part.resize(cuts.size());
     first_line = reader.line_number();
     spdlog::debug("{}: read in {} parts on {} threads", path.string(), cuts.size(), pool->size());
+    // Each part's lines counted first, so that every part writes its rows
+    // straight into its own stretch of one result: no part copied after,
+    // and no page of memory written twice.
+    std::vector<std::size_t> lines(cuts.size());
+    pool->parallel_for(cuts.size(), [&](std::size_t i) {
+      lines[i] = count_lines(path, cuts[i], i + 1 == cuts.size() ? size : cuts[i + 1]);
+    });
+    slot_at.assign(cuts.size() + 1, 0);
+    for (std::size_t i = 0; i < cuts.size(); ++i) slot_at[i + 1] = slot_at[i] + lines[i];
+    out.readings.resize(slot_at.back());  // not written here
+    advise_huge_pages(out.readings.data(), out.readings.size() * sizeof(Reading));
     pool->parallel_for(cuts.size(), [&](std::size_t i) {
       const bool last = i + 1 == cuts.size();
       LineReader range(path, cuts[i], last ? SIZE_MAX : cuts[i + 1]);
-      const std::size_t bytes = last ? size - cuts[i] : cuts[i + 1] - cuts[i];
-      parse_readings(range, header, site, tags,
-                     i == 0 ? whole : std::min(bytes / 8 + 1, kMaxReserve), part[i]);
+      part[i].slot = out.readings.data() + slot_at[i];
+      part[i].slot_size = lines[i];
+      parse_readings(range, header, site, tags, 0, part[i]);
     });
   } else {
     part.resize(1);
@@ -359,7 +403,6 @@ ReadingsFile read_readings(const std::filesystem::path& path, const Site& site, 
   // Parts in file order: tags first seen in a part take the next indices
   // unless an earlier part saw them, as one read from start to end numbers
   // them; line numbers run on from the part before.
-  ReadingsFile out;
   std::vector<KeptReject> kept;
   const auto first_new = static_cast<std::uint32_t>(tags.size());
   std::vector<std::uint32_t> index_of_new;
@@ -371,10 +414,15 @@ ReadingsFile read_readings(const std::filesystem::path& path, const Site& site, 
       index_of_new.push_back(tags.intern(p.new_tags[t]));
       renumbered = renumbered || index_of_new.back() != first_new + t;
     }
-    if (renumbered)
-      for (auto& r : p.readings)
-        if (r.tag >= first_new) r.tag = index_of_new[r.tag - first_new];
-    if (i == 0) out.readings = std::move(p.readings);
+    if (renumbered) {
+      auto renumber = [&](std::span<Reading> rows) {
+        for (auto& r : rows)
+          if (r.tag >= first_new) r.tag = index_of_new[r.tag - first_new];
+      };
+      renumber({p.slot, p.in_slot});
+      renumber(p.readings);
+    }
+    if (part.size() == 1) out.readings = std::move(p.readings);
     for (std::size_t r = 0; r < out.rejected.by_reason.size(); ++r)
       out.rejected.by_reason[r] += p.rejected.by_reason[r];
     for (auto& k : p.kept) {
@@ -383,19 +431,32 @@ ReadingsFile read_readings(const std::filesystem::path& path, const Site& site, 
     }
     first_line += p.lines;
   }
-  // The later parts' rows after the first's, copied on the pool: the
-  // result's new pages are written once each, on both cores.
   if (part.size() > 1) {
-    // at[i]: where part i's rows go (part 0's are in place, moved above).
-    std::vector<std::size_t> at(part.size(), out.readings.size());
-    for (std::size_t i = 2; i < part.size(); ++i) at[i] = at[i - 1] + part[i - 1].readings.size();
-    out.readings.resize(at.back() + part.back().readings.size());  // not written here
-    pool->parallel_for(part.size() - 1, [&](std::size_t j) {
-      auto& rows = part[j + 1].readings;
-      std::copy(rows.begin(), rows.end(),
-                out.readings.begin() + static_cast<std::ptrdiff_t>(at[j + 1]));
-      rows = {};
-    });
+    const bool spilled = std::any_of(part.begin(), part.end(),
+                                     [](const ReadingsPart& p) { return !p.readings.empty(); });
+    if (!spilled) {
+      // Skipped lines leave a part's stretch short: the later rows move
+      // down (to lower addresses, so a forward copy is safe).
+      std::size_t n = part[0].in_slot;
+      for (std::size_t i = 1; i < part.size(); ++i) {
+        const Reading* from = out.readings.data() + slot_at[i];
+        if (n != slot_at[i]) std::copy(from, from + part[i].in_slot, out.readings.data() + n);
+        n += part[i].in_slot;
+      }
+      out.readings.resize(n);
+    } else {
+      // A part held more rows than its lines counted (the file grew while
+      // it was read): the rows assembled anew, in file order.
+      ReadingVector all;
+      std::size_t n = 0;
+      for (const auto& p : part) n += p.in_slot + p.readings.size();
+      all.reserve(n);
+      for (const auto& p : part) {
+        all.insert(all.end(), p.slot, p.slot + p.in_slot);
+        all.insert(all.end(), p.readings.begin(), p.readings.end());
+      }
+      out.readings = std::move(all);
+    }
   }
   log_rejects(path, kept, out.rejected);
   return out;
