@@ -422,7 +422,7 @@ ReadingsFile read_readings(const std::filesystem::path& path, const Site& site, 
       renumber({p.slot, p.in_slot});
       renumber(p.readings);
     }
-    if (part.size() == 1) out.readings = std::move(p.readings);
+    if (slot_at.empty()) out.readings = std::move(p.readings);  // read in one part
     for (std::size_t r = 0; r < out.rejected.by_reason.size(); ++r)
       out.rejected.by_reason[r] += p.rejected.by_reason[r];
     for (auto& k : p.kept) {
@@ -431,7 +431,7 @@ ReadingsFile read_readings(const std::filesystem::path& path, const Site& site, 
     }
     first_line += p.lines;
   }
-  if (part.size() > 1) {
+  if (!slot_at.empty()) {  // read in parts (line_cuts may have found only one)
     const bool spilled = std::any_of(part.begin(), part.end(),
                                      [](const ReadingsPart& p) { return !p.readings.empty(); });
     if (!spilled) {

@@ -289,6 +289,31 @@ TEST(Readings, ReadInPartsEqualsOneReadFromStartToEnd) {
   }
 }
 
+// Found by fuzz_readings_csv: a reject in an early part, read in parts of
+// 1 to 13 bytes.
+TEST(Readings, ReadInTinyPartsAroundARejectEqualsOneRead) {
+  TempDir dir;
+  const Site site = two_reader_site();
+  const std::string text =
+      "time_s,reader_id,tag_id,value\n0,R1,A,-50\n0.5," + std::string(46, '\0') + "R2,T,-70\n";
+  const auto path = dir.write("r.csv", text);
+  WorkerPool pool(2);
+  TagTable one_tags(site);
+  const auto one = read_capturing(path, site, one_tags, nullptr, 0);
+  ASSERT_EQ(one.file.readings.size(), 1u);
+  for (std::size_t part_bytes = 1; part_bytes <= 13; ++part_bytes) {
+    SCOPED_TRACE(::testing::Message() << "parts of " << part_bytes << " B");
+    TagTable tags(site);
+    const auto parts = read_capturing(path, site, tags, &pool, part_bytes);
+    ASSERT_EQ(parts.file.readings.size(), one.file.readings.size());
+    const auto &a = parts.file.readings[0], &b = one.file.readings[0];
+    EXPECT_TRUE(a.time_s == b.time_s && a.reader == b.reader && a.tag == b.tag &&
+                a.value == b.value);
+    EXPECT_EQ(parts.file.rejected.by_reason, one.file.rejected.by_reason);
+    EXPECT_EQ(tags.size(), one_tags.size());
+  }
+}
+
 TEST(Readings, RejectsLoggedFromALaterPartNameTheirLine) {
   TempDir dir;
   const Site site = two_reader_site();
