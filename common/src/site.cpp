@@ -556,6 +556,7 @@ void convert_zones(const config::Site& msg, Site& site, const Validator& v) {
     zone.tolerance_m = non_negative(z.tolerance_m(), "tolerance_m");
     zone.exit_delay_s = non_negative(z.exit_delay_s(), "exit_delay_s");
     zone.min_dwell_s = non_negative(z.min_dwell_s(), "min_dwell_s");
+    zone.timeout_s = non_negative(z.timeout_s(), "timeout_s");
     if (z.has_z_min()) {
       v.finite(z.z_min(), f + ".z_min");
       zone.z_min = z.z_min();

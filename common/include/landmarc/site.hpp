@@ -49,6 +49,7 @@ struct ZoneInfo {
   double tolerance_m = 0.0;
   double exit_delay_s = 0.0;
   double min_dwell_s = 0.0;
+  double timeout_s = 0.0;
 };
 
 // A site file could not be used. what() is one line naming the file and field.

@@ -119,6 +119,7 @@ std::vector<Zone> site_zones(const Site& site) {
     zone.tolerance_m = z.tolerance_m;
     zone.exit_delay_s = z.exit_delay_s;
     zone.min_dwell_s = z.min_dwell_s;
+    zone.timeout_s = z.timeout_s;
     out.push_back(std::move(zone));
   }
   return out;
@@ -156,7 +157,7 @@ HubService::HubService(const dds::CommonOptions& common, const HubOptions& optio
   for (const auto& t : site_.tracking_tags) known.push_back(t.id);
   try {
     state_ = std::make_unique<HubState>(open_history_store(options_.db), site_zones(site_),
-                                        std::move(known));
+                                        options_.floor, std::move(known));
   } catch (const StoreError& e) {
     throw dds::ConfigError(fmt::format("--db {}: {}", options_.db, e.what()));
   } catch (const std::invalid_argument& e) {
@@ -293,7 +294,11 @@ void HubService::on_location(const LocationEstimate& e) {
   r.accuracy_m = state_->accuracy_for(tag);
   r.provider_id = e.locator_id().to_string();
   r.algorithm = e.algorithm().to_string();
-  if (pending_.empty()) oldest_pending_ = std::chrono::steady_clock::now();
+  if (pending_.empty()) {
+    oldest_pending_ = std::chrono::steady_clock::now();
+    oldest_pending_event_ns_ = stamp;
+  }
+  oldest_pending_event_ns_ = std::min(oldest_pending_event_ns_, stamp);
   pending_.push_back(std::move(r));
   if (stamp > newest_event_ns_) {
     newest_event_ns_ = stamp;
@@ -387,8 +392,12 @@ void HubService::tick() {
   if (newest_event_ns_ != 0 && !store_failing_) {
     // Event time goes on between fixes at the rate of the wall clock.
     const auto since = std::chrono::duration_cast<std::chrono::nanoseconds>(now - newest_event_at_);
+    // Not past a fix still waiting in the batch: it may bring the tag back
+    // (or keep it inside) before the exit the engine would otherwise decide.
+    std::int64_t clock = newest_event_ns_ + since.count();
+    if (!pending_.empty()) clock = std::min(clock, oldest_pending_event_ns_ - 1);
     try {
-      publish_events(state_->expire(newest_event_ns_ + since.count()));
+      publish_events(state_->expire(clock));
     } catch (const StoreError& e) {
       counters_.store_failures.fetch_add(1);
       spdlog::error("history store: {} (storing exits)", e.what());

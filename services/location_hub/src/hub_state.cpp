@@ -10,8 +10,8 @@
 namespace landmarc::hub {
 
 HubState::HubState(std::unique_ptr<HistoryStore> store, const std::vector<Zone>& site_zones,
-                   std::vector<std::string> known_tags)
-    : store_(std::move(store)), kind_(store_->kind()) {
+                   int floor, std::vector<std::string> known_tags)
+    : store_(std::move(store)), engine_(floor), kind_(store_->kind()) {
   for (auto& z : store_->zones()) zones_[z.id] = z;
   for (std::size_t i = 0; i < site_zones.size(); ++i) {
     Zone z = site_zones[i];

@@ -106,6 +106,7 @@ json fence_json(const Zone& z) {
   if (z.floor) j["floor"] = *z.floor;
   j["exit_tolerance"] = z.tolerance_m;
   j["exit_delay"] = std::llround(z.exit_delay_s * 1000.0);
+  if (z.timeout_s > 0) j["timeout"] = std::llround(z.timeout_s * 1000.0);
   json props = {{"revision", z.revision}};
   if (z.min_dwell_s > 0) props["min_dwell"] = std::llround(z.min_dwell_s * 1000.0);
   if (z.z_min) props["z_min"] = *z.z_min;
@@ -211,6 +212,10 @@ std::string parse_fence(const json& body, Zone& zone) {
   if (body.contains("exit_delay")) {
     if (auto why = number_at(body["exit_delay"], "exit_delay", ms); !why.empty()) return why;
     zone.exit_delay_s = ms / 1000.0;
+  }
+  if (body.contains("timeout")) {
+    if (auto why = number_at(body["timeout"], "timeout", ms); !why.empty()) return why;
+    zone.timeout_s = ms / 1000.0;
   }
   if (body.contains("properties")) {
     const auto& p = body["properties"];

@@ -43,6 +43,34 @@ std::vector<FenceEventRecord> feed(FenceEngine& engine, const std::vector<Locati
   return all;
 }
 
+// The events of `stream` decided by each next fix, and by the clock just
+// before each fix (expire) and then the fix: a replay and the live run.
+std::pair<std::vector<FenceEventRecord>, std::vector<FenceEventRecord>> by_fix_and_by_clock(
+    const Zone& z, const std::vector<LocationRecord>& stream) {
+  FenceEngine by_fix, by_clock;
+  by_fix.set_zones({z});
+  by_clock.set_zones({z});
+  std::vector<FenceEventRecord> a, b;
+  for (const auto& f : stream) {
+    auto e = by_fix.update(f);
+    a.insert(a.end(), e.begin(), e.end());
+    auto due = by_clock.expire(f.event_ns - 1);
+    b.insert(b.end(), due.begin(), due.end());
+    e = by_clock.update(f);
+    b.insert(b.end(), e.begin(), e.end());
+  }
+  return {a, b};
+}
+
+void expect_same_events(const std::vector<FenceEventRecord>& a,
+                        const std::vector<FenceEventRecord>& b) {
+  ASSERT_EQ(b.size(), a.size());
+  for (std::size_t i = 0; i < a.size(); ++i) {
+    EXPECT_EQ(std::tie(a[i].zone_id, a[i].tag_id, a[i].kind, a[i].event_ns, a[i].x),
+              std::tie(b[i].zone_id, b[i].tag_id, b[i].kind, b[i].event_ns, b[i].x));
+  }
+}
+
 TEST(FenceEngine, WalkThroughGivesExactlyOneEntryAndOneExit) {
   FenceEngine engine;
   engine.set_zones({square("room")});
@@ -99,31 +127,76 @@ TEST(FenceEngine, ExitWaitsForTheDelayAndABriefExcursionGivesNone) {
   EXPECT_DOUBLE_EQ(ev[0].x, 15);  // where it left
 }
 
+TEST(FenceEngine, ATagSilentInsideForTheTimeoutHasLeftWhereItWasLastSeen) {
+  Zone z = square("room");
+  z.timeout_s = 30;
+  FenceEngine engine;
+  engine.set_zones({z});
+  ASSERT_EQ(engine.update(fix("t1", 5, 5, 0)).size(), 1u);
+  // Fixes every 20 s keep it inside: no exit however long it stays.
+  for (int i = 1; i <= 10; ++i) {
+    EXPECT_TRUE(engine.expire(i * 20 * kSecond - 1).empty()) << i;
+    EXPECT_TRUE(engine.update(fix("t1", 5, 4 + 0.1 * i, i * 20)).empty()) << i;
+  }
+  // Silent after 200 s: the exit falls due at 230 s, at the last fix's spot.
+  EXPECT_TRUE(engine.expire(230 * kSecond - 1).empty());
+  const auto ev = engine.expire(230 * kSecond);
+  ASSERT_EQ(ev.size(), 1u);
+  EXPECT_EQ(ev[0].kind, Kind::Exit);
+  EXPECT_EQ(ev[0].event_ns, 230 * kSecond);
+  EXPECT_DOUBLE_EQ(ev[0].y, 5.0);
+  EXPECT_TRUE(engine.inside("t1").empty());
+  EXPECT_TRUE(engine.expire(10'000 * kSecond).empty());  // once
+  // Heard again inside: a new entry.
+  const auto back = engine.update(fix("t1", 5, 5, 400));
+  ASSERT_EQ(back.size(), 1u);
+  EXPECT_EQ(back[0].kind, Kind::Entry);
+}
+
+TEST(FenceEngine, ATimeoutDecidedByTheNextFixEqualsTheClocks) {
+  Zone z = square("room");
+  z.timeout_s = 30;
+  // In at 0 s, silent until 100 s, then heard inside again.
+  const std::vector<LocationRecord> stream = {fix("t1", 5, 5, 0), fix("t1", 6, 5, 10),
+                                              fix("t1", 5, 5, 100)};
+  const auto [a, b] = by_fix_and_by_clock(z, stream);
+  ASSERT_EQ(a.size(), 3u);  // entry, exit at 10 + 30 s, entry at 100 s
+  EXPECT_EQ(a[1].kind, Kind::Exit);
+  EXPECT_EQ(a[1].event_ns, 40 * kSecond);
+  EXPECT_DOUBLE_EQ(a[1].x, 6);
+  EXPECT_EQ(a[2].kind, Kind::Entry);
+  expect_same_events(a, b);
+}
+
+TEST(FenceEngine, AZoneOnAnotherFloorContainsNoneOfTheFixes) {
+  Zone upstairs = square("upstairs");
+  upstairs.floor = 1;
+  Zone here = square("here");
+  here.floor = 0;
+  Zone any = square("any");  // no floor: every fix may be in it
+  FenceEngine engine(0);
+  engine.set_zones({upstairs, here, any});
+  const auto ev = engine.update(fix("t1", 5, 5, 0));
+  ASSERT_EQ(ev.size(), 2u);
+  EXPECT_EQ(ev[0].zone_id, "any");
+  EXPECT_EQ(ev[1].zone_id, "here");
+  EXPECT_EQ(engine.inside("t1"), (std::vector<std::string>{"any", "here"}));
+  // Without a floor for the fixes, a zone's floor is not checked.
+  FenceEngine unfloored;
+  unfloored.set_zones({upstairs});
+  EXPECT_EQ(unfloored.update(fix("t1", 5, 5, 0)).size(), 1u);
+}
+
 TEST(FenceEngine, ExpireGivesTheSameExitAsTheNextFixWould) {
   Zone z = square("room");
   z.exit_delay_s = 5;
-  FenceEngine by_fix, by_clock;
-  by_fix.set_zones({z});
-  by_clock.set_zones({z});
   const std::vector<LocationRecord> stream = {fix("t1", 5, 5, 0), fix("t1", 15, 5, 10),
                                               fix("t1", 5, 5, 30)};
-  std::vector<FenceEventRecord> a, b;
-  for (const auto& f : stream) {
-    auto e = by_fix.update(f);
-    a.insert(a.end(), e.begin(), e.end());
-    auto due = by_clock.expire(f.event_ns - 1);
-    b.insert(b.end(), due.begin(), due.end());
-    e = by_clock.update(f);
-    b.insert(b.end(), e.begin(), e.end());
-  }
+  const auto [a, b] = by_fix_and_by_clock(z, stream);
   ASSERT_EQ(a.size(), 3u);  // entry, exit due at 15 s, entry at 30 s
   EXPECT_EQ(a[1].kind, Kind::Exit);
   EXPECT_EQ(a[1].event_ns, 15 * kSecond);
-  ASSERT_EQ(b.size(), a.size());
-  for (std::size_t i = 0; i < a.size(); ++i) {
-    EXPECT_EQ(std::tie(a[i].zone_id, a[i].tag_id, a[i].kind, a[i].event_ns, a[i].x),
-              std::tie(b[i].zone_id, b[i].tag_id, b[i].kind, b[i].event_ns, b[i].x));
-  }
+  expect_same_events(a, b);
 }
 
 TEST(FenceEngine, ExpireEmitsDueExitsOnceWithoutNewFixes) {

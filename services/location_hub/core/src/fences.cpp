@@ -20,6 +20,8 @@ std::int64_t seconds_to_ns(double s) { return std::llround(s * 1e9); }
 struct CompiledZone {
   double min_x, min_y, max_x, max_y;  // bounding box inflated by the tolerance
   std::int64_t exit_delay_ns, min_dwell_ns;
+  std::int64_t timeout_ns;  // 0: a silent tag stays inside
+  bool other_floor;         // on a floor the fixes are not on: contains none
 };
 
 // Signed distance to the zone's border, positive inside. With a z range,
@@ -34,8 +36,9 @@ double zone_depth(const Zone& zone, double x, double y, double z) {
   return depth;
 }
 
-CompiledZone compile(const Zone& zone) {
+CompiledZone compile(const Zone& zone, std::optional<int> floor) {
   CompiledZone c{};
+  c.other_floor = zone.floor && floor && *zone.floor != *floor;
   if (zone.shape == Zone::Shape::Circle) {
     c.min_x = zone.center.x - zone.radius_m;
     c.max_x = zone.center.x + zone.radius_m;
@@ -57,6 +60,7 @@ CompiledZone compile(const Zone& zone) {
   c.max_y += zone.tolerance_m;
   c.exit_delay_ns = seconds_to_ns(zone.exit_delay_s);
   c.min_dwell_ns = seconds_to_ns(zone.min_dwell_s);
+  c.timeout_ns = seconds_to_ns(zone.timeout_s);
   return c;
 }
 
@@ -118,25 +122,38 @@ struct ZoneState {
   bool leaving = false;   // outside by more than the tolerance, exit delay running
   std::int64_t entry_since = 0;
   std::int64_t exit_since = 0;
+  std::int64_t inside_since = 0;  // the entry event's time: which stay a timeout belongs to
   double exit_x = 0, exit_y = 0, exit_z = 0;  // the fix that started the exit delay
 };
 
+// A tag's last fix, kept while it is inside or entering a zone.
+struct LastFix {
+  std::int64_t ns = 0;
+  double x = 0, y = 0, z = 0;
+};
+
 struct TagState {
-  std::int64_t last_ns = 0;
+  LastFix last;
   std::vector<ZoneState> zones;
 };
 
+// An exit that may fall due without a new fix: an exit delay running
+// (since = its first fix outside), or a zone's timeout on a tag inside
+// (since = the entry; checked against the tag's last fix when it comes due,
+// and queued again while newer fixes keep the tag inside).
 struct DueExit {
   std::int64_t due_ns;
   std::string tag_id;
   std::uint32_t zone;
-  std::int64_t exit_since;
+  std::int64_t since;
+  bool timeout = false;
   bool operator>(const DueExit& o) const { return due_ns > o.due_ns; }
 };
 
 }  // namespace
 
 struct FenceEngine::Impl {
+  std::optional<int> floor;
   std::vector<Zone> zones;
   std::vector<CompiledZone> compiled;
   Grid grid;
@@ -153,15 +170,41 @@ struct FenceEngine::Impl {
             s.exit_z};
   }
 
+  // The exit of a tag silent inside a zone for its timeout: at the last
+  // fix plus the timeout, where that fix was.
+  FenceEventRecord timeout_event(const std::string& tag_id, const ZoneState& s,
+                                 const LastFix& last) const {
+    return {zones[s.zone].id,
+            tag_id,
+            FenceEventRecord::Kind::Exit,
+            last.ns + compiled[s.zone].timeout_ns,
+            last.x,
+            last.y,
+            last.z};
+  }
+
+  void enter(const std::string& tag_id, ZoneState& s, std::int64_t t) {
+    s.inside = true;
+    s.entering = false;
+    s.inside_since = t;
+    if (compiled[s.zone].timeout_ns > 0)
+      due.push({t + compiled[s.zone].timeout_ns, tag_id, s.zone, t, true});
+  }
+
   // Applies one fix to one zone state, appending the events it decides.
+  // `last` is the tag's fix before this one.
   void step(const std::string& tag_id, ZoneState& s, double depth, const LocationRecord& fix,
-            std::vector<FenceEventRecord>& out) {
+            const LastFix& last, std::vector<FenceEventRecord>& out) {
     const Zone& zone = zones[s.zone];
     const CompiledZone& c = compiled[s.zone];
     const std::int64_t t = fix.event_ns;
     // An exit already due before this fix: the last fix's state held until now.
     if (s.inside && s.leaving && s.exit_since + c.exit_delay_ns <= t) {
       out.push_back(exit_event(tag_id, s));
+      s.inside = s.leaving = false;
+    }
+    if (s.inside && c.timeout_ns > 0 && last.ns + c.timeout_ns <= t) {
+      out.push_back(timeout_event(tag_id, s, last));
       s.inside = s.leaving = false;
     }
     if (s.inside) {
@@ -186,8 +229,7 @@ struct FenceEngine::Impl {
       }
       if (t - s.entry_since >= c.min_dwell_ns) {
         out.push_back({zone.id, tag_id, FenceEventRecord::Kind::Entry, t, fix.x, fix.y, fix.z});
-        s.inside = true;
-        s.entering = false;
+        enter(tag_id, s, t);
       }
     } else if (depth < -zone.tolerance_m) {
       s.entering = false;
@@ -205,12 +247,19 @@ struct FenceEngine::Impl {
         if (s.inside && s.leaving && compiled[s.zone].exit_delay_ns > 0) {
           due.push({s.exit_since + compiled[s.zone].exit_delay_ns, tag_id, s.zone, s.exit_since});
         }
+        if (s.inside && compiled[s.zone].timeout_ns > 0) {
+          due.push(
+              {tag.last.ns + compiled[s.zone].timeout_ns, tag_id, s.zone, s.inside_since, true});
+        }
       }
     }
   }
 };
 
 FenceEngine::FenceEngine() : impl_(std::make_unique<Impl>()) {}
+FenceEngine::FenceEngine(std::optional<int> floor) : impl_(std::make_unique<Impl>()) {
+  impl_->floor = floor;
+}
 FenceEngine::~FenceEngine() = default;
 FenceEngine::FenceEngine(FenceEngine&&) noexcept = default;
 FenceEngine& FenceEngine::operator=(FenceEngine&&) noexcept = default;
@@ -243,7 +292,7 @@ void FenceEngine::set_zones(std::vector<Zone> zones) {
   }
   impl_->zones = std::move(zones);
   impl_->compiled.clear();
-  for (const Zone& z : impl_->zones) impl_->compiled.push_back(compile(z));
+  for (const Zone& z : impl_->zones) impl_->compiled.push_back(compile(z, impl_->floor));
   impl_->grid.build(impl_->compiled);
   impl_->rebuild_due();
 }
@@ -255,14 +304,15 @@ std::vector<FenceEventRecord> FenceEngine::update(const LocationRecord& fix) {
   if (!std::isfinite(fix.x) || !std::isfinite(fix.y) || !std::isfinite(fix.z)) return out;
   Impl& im = *impl_;
   auto found = im.tags.find(fix.tag_id);
-  if (found != im.tags.end() && fix.event_ns < found->second.last_ns) return out;  // out of order
+  if (found != im.tags.end() && fix.event_ns < found->second.last.ns) return out;  // out of order
 
   TagState scratch;
   TagState& tag = found != im.tags.end() ? found->second : scratch;
-  tag.last_ns = fix.event_ns;
+  const LastFix last = tag.last;
+  tag.last = {fix.event_ns, fix.x, fix.y, fix.z};
   for (ZoneState& s : tag.zones) {
     const Zone& z = im.zones[s.zone];
-    im.step(fix.tag_id, s, zone_depth(z, fix.x, fix.y, fix.z), fix, out);
+    im.step(fix.tag_id, s, zone_depth(z, fix.x, fix.y, fix.z), fix, last, out);
   }
   if (const auto* cell = im.grid.at(fix.x, fix.y)) {
     const std::size_t known = tag.zones.size();
@@ -271,12 +321,13 @@ std::vector<FenceEventRecord> FenceEngine::update(const LocationRecord& fix) {
       if (std::any_of(tag.zones.begin(), end, [zi](const ZoneState& s) { return s.zone == zi; })) {
         continue;
       }
+      if (im.compiled[zi].other_floor) continue;
       const Zone& z = im.zones[zi];
       const double depth = zone_depth(z, fix.x, fix.y, fix.z);
       if (depth <= z.tolerance_m) continue;  // nothing starts outside the inner band
       ZoneState s;
       s.zone = zi;
-      im.step(fix.tag_id, s, depth, fix, out);
+      im.step(fix.tag_id, s, depth, fix, last, out);
       tag.zones.push_back(s);
     }
   }
@@ -302,10 +353,20 @@ std::vector<FenceEventRecord> FenceEngine::expire(std::int64_t now_ns) {
     im.due.pop();
     auto it = im.tags.find(d.tag_id);
     if (it == im.tags.end()) continue;
+    const LastFix& last = it->second.last;
     for (ZoneState& s : it->second.zones) {
-      if (s.zone == d.zone && s.inside && s.leaving && s.exit_since == d.exit_since) {
+      if (s.zone != d.zone || !s.inside) continue;
+      if (!d.timeout && s.leaving && s.exit_since == d.since) {
         out.push_back(im.exit_event(d.tag_id, s));
         s.inside = s.leaving = false;
+      } else if (d.timeout && s.inside_since == d.since) {
+        const std::int64_t due_ns = last.ns + im.compiled[s.zone].timeout_ns;
+        if (due_ns > now_ns) {
+          im.due.push({due_ns, d.tag_id, d.zone, d.since, true});  // a newer fix came
+        } else {
+          out.push_back(im.timeout_event(d.tag_id, s, last));
+          s.inside = s.leaving = false;
+        }
       }
     }
     Impl::drop_idle(it->second);

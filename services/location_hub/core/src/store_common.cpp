@@ -32,6 +32,7 @@ std::string zone_to_json(const Zone& zone) {
   j["tolerance_m"] = zone.tolerance_m;
   j["exit_delay_s"] = zone.exit_delay_s;
   j["min_dwell_s"] = zone.min_dwell_s;
+  if (zone.timeout_s > 0) j["timeout_s"] = zone.timeout_s;
   return j.dump();
 }
 
@@ -56,6 +57,7 @@ Zone zone_from_json(const std::string& text) {
     z.tolerance_m = j.at("tolerance_m").get<double>();
     z.exit_delay_s = j.at("exit_delay_s").get<double>();
     z.min_dwell_s = j.at("min_dwell_s").get<double>();
+    z.timeout_s = j.value("timeout_s", 0.0);  // absent in zones stored before it existed
     return z;
   } catch (const json::exception& e) {
     throw StoreError(std::string("zones table: damaged zone row: ") + e.what());

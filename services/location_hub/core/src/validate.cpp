@@ -104,6 +104,9 @@ std::string validate_zone(const Zone& zone) {
       !r.empty()) {
     return r;
   }
+  if (auto r = check_non_negative("timeout_s", zone.timeout_s, kMaxDelayS, "1e8 s"); !r.empty()) {
+    return r;
+  }
   return {};
 }
 

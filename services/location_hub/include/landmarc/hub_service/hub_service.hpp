@@ -89,6 +89,9 @@ class HubService {
 
   std::vector<LocationRecord> pending_;
   std::chrono::steady_clock::time_point oldest_pending_{};
+  // The oldest event time in pending_: the fence engine has not seen it yet,
+  // so the clock that decides exits without a new fix stops short of it.
+  std::int64_t oldest_pending_event_ns_ = 0;
   std::map<std::string, std::int64_t> newest_;  // tag -> newest event_ns taken
   std::int64_t newest_event_ns_ = 0;
   std::chrono::steady_clock::time_point newest_event_at_{};

@@ -23,7 +23,8 @@ class HubState {
   // `site_zones` replace any stored zone of the same id (the site file is
   // their source); zones created over the API come from the store. Throws
   // StoreError, or std::invalid_argument naming a bad site zone.
-  HubState(std::unique_ptr<HistoryStore> store, const std::vector<Zone>& site_zones,
+  // `floor`: the floor of every location this hub serves (--floor).
+  HubState(std::unique_ptr<HistoryStore> store, const std::vector<Zone>& site_zones, int floor,
            std::vector<std::string> known_tags);
 
   // Worker: stores `batch` in one transaction (durable when this returns),

@@ -4,6 +4,7 @@
 // time is the updates' event time, so replays give the same events.
 
 #include <memory>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -14,6 +15,9 @@ namespace landmarc::hub {
 class FenceEngine {
  public:
   FenceEngine();
+  // The floor every fix is on (a hub's --floor): a zone on another floor
+  // contains none of them. Without one, a zone's floor is not checked.
+  explicit FenceEngine(std::optional<int> floor);
   ~FenceEngine();
   FenceEngine(FenceEngine&&) noexcept;
   FenceEngine& operator=(FenceEngine&&) noexcept;

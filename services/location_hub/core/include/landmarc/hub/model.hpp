@@ -41,9 +41,12 @@ struct Zone {
   // Hysteresis (omlox fence semantics): a tag enters when it is inside by
   // more than tolerance_m, exits when outside by more than tolerance_m for
   // exit_delay_s; min_dwell_s delays the entry event until it has stayed.
+  // timeout_s (omlox `timeout`): a tag inside that sends no fix for this
+  // long has left, at its last fix plus the timeout (0: never).
   double tolerance_m = 0.0;
   double exit_delay_s = 0.0;
   double min_dwell_s = 0.0;
+  double timeout_s = 0.0;
   std::int64_t revision = 0;  // bumped on every change
 };
 
