@@ -5,6 +5,9 @@
 // KEEP_LAST 1 writer history (nor in a reader's KEEP_LAST history before its
 // service took it). Acknowledgements follow heartbeats: at the locators'
 // period (50 ms) 2,000 fixes took 100 s, so this writer beats every 2 ms.
+// A line `accuracy,SCOPE,P90_M` publishes an AccuracyReport on
+// landmarc/accuracy instead, as the monitor would, acknowledged before the
+// next line too.
 //
 // usage: fix_publisher DOMAIN FIXES_CSV [READERS]
 // Waits for READERS (default 1) matched readers first. Exit 0 when all were
@@ -24,6 +27,7 @@
 
 int main(int argc, char** argv) {
   namespace ldds = landmarc::dds;
+  using eprosima::fastrtps::types::ReturnCode_t;
   using landmarc::LocationEstimate;
   using landmarc::LocationEstimatePubSubType;
   if (argc < 3 || argc > 4) {
@@ -44,6 +48,11 @@ int main(int argc, char** argv) {
           qos.reliable_writer_qos().times.heartbeatPeriod =
               eprosima::fastrtps::Duration_t(0, 2'000'000);
         });
+    auto accuracy_writer = node.writer<landmarc::AccuracyReportPubSubType>(
+        ldds::kAccuracy, [](eprosima::fastdds::dds::DataWriterQos& qos) {
+          qos.reliable_writer_qos().times.heartbeatPeriod =
+              eprosima::fastrtps::Duration_t(0, 2'000'000);
+        });
     const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(30);
     while (writer.matched() < readers && std::chrono::steady_clock::now() < deadline)
       std::this_thread::sleep_for(std::chrono::milliseconds(20));
@@ -60,6 +69,24 @@ int main(int argc, char** argv) {
       if (line.empty() || line[0] == '#') continue;
       std::stringstream ss(line);
       std::string tag, field;
+      if (line.rfind("accuracy,", 0) == 0) {
+        while (accuracy_writer.matched() < readers && std::chrono::steady_clock::now() < deadline)
+          std::this_thread::sleep_for(std::chrono::milliseconds(20));
+        landmarc::AccuracyReport a;
+        std::getline(ss, field, ',');
+        std::getline(ss, field, ',');
+        a.scope(field);
+        std::getline(ss, field, ',');
+        a.p90_m(std::stod(field));
+        a.count(1);
+        if (!accuracy_writer.write(a) ||
+            accuracy_writer.get()->wait_for_acknowledgments(
+                eprosima::fastrtps::Duration_t(10, 0)) != ReturnCode_t::RETCODE_OK) {
+          std::fprintf(stderr, "fix_publisher: accuracy line not acknowledged\n");
+          return 1;
+        }
+        continue;
+      }
       double v[4];
       std::getline(ss, tag, ',');
       for (double& x : v) {
@@ -76,7 +103,7 @@ int main(int argc, char** argv) {
         return 1;
       }
       if (writer.get()->wait_for_acknowledgments(eprosima::fastrtps::Duration_t(10, 0)) !=
-          eprosima::fastrtps::types::ReturnCode_t::RETCODE_OK) {
+          ReturnCode_t::RETCODE_OK) {
         std::fprintf(stderr, "fix_publisher: fix %d not acknowledged\n", n);
         return 1;
       }

@@ -19,6 +19,7 @@ import sys
 import tempfile
 import time
 import unittest
+from datetime import datetime
 import urllib.error
 import urllib.request
 
@@ -58,12 +59,12 @@ def wait_for(predicate, timeout_s, what):
 class Hub:
     """One landmarc-hub process with its log; the API port read from the log."""
 
-    def __init__(self, workdir, name, db="hub.sqlite", extra=()):
+    def __init__(self, workdir, name, db="hub.sqlite", extra=(), site="site.json"):
         self.log_path = os.path.join(workdir, f"{name}.log")
         self.log = open(self.log_path, "w")
         env = dict(os.environ, FASTRTPS_DEFAULT_PROFILES_FILE=QOS)
         self.proc = subprocess.Popen(
-            [HUB, "--site", os.path.join(workdir, "site.json"), "--domain", DOMAIN,
+            [HUB, "--site", os.path.join(workdir, site), "--domain", DOMAIN,
              "--qos-profiles", QOS, "--id", name, "--db", os.path.join(workdir, db),
              "--http-port", "0", "--token-file", os.path.join(workdir, "write.tokens"),
              "--read-token-file", os.path.join(workdir, "read.tokens"), "--batch-ms", "50",
@@ -274,9 +275,25 @@ class HubTest(unittest.TestCase):
         two = dict(square, id="two", region={"type": "Polygon", "coordinates": [[[0, 0], [1, 1]]]})
         status, why = request(self.hub, "POST", "/v2/fences", two, token=WRITE_TOKEN)
         self.assertEqual(status, 400, why)
-        raw = json.dumps(square).replace("12, 10]", "NaN, 10]").encode()
-        status, why = request(self.hub, "POST", "/v2/fences", raw=raw, token=WRITE_TOKEN)
+        self.assertIn("polygon", why["message"])
+        # JSON has no NaN (nor Infinity, nor 1e999): the parser refuses it
+        # and says where.
+        for bad in ("NaN", "Infinity", "1e999"):
+            text = json.dumps(square).replace("12, 10]", f"{bad}, 10]")
+            status, why = request(self.hub, "POST", "/v2/fences", raw=text.encode(),
+                                  token=WRITE_TOKEN)
+            self.assertEqual(status, 400, why)
+            if bad == "1e999":
+                self.assertIn("number out of range", why["message"])
+                continue
+            where = re.search(r"not valid JSON at byte (\d+)", why["message"])
+            self.assertTrue(where, why)
+            self.assertIn(int(where.group(1)), range(text.index(bad) + 1,
+                                                     text.index(bad) + len(bad) + 1), why)
+        status, why = request(self.hub, "POST", "/v2/fences", dict(square, timeout=-5),
+                              token=WRITE_TOKEN)
         self.assertEqual(status, 400, why)
+        self.assertIn("timeout", why["message"])
         status, why = request(self.hub, "POST", "/v2/fences",
                               dict(square, region={"type": "Point", "coordinates": [1, 1]},
                                    radius=-1), token=WRITE_TOKEN)
@@ -341,6 +358,17 @@ class HubTest(unittest.TestCase):
             "id": "kept-zone", "region": {"type": "Point", "coordinates": [20, 20]},
             "radius": 2}, token=WRITE_TOKEN)
         self.assertEqual(status, 201, made)
+        # A changed zone and a deleted one persist as such.
+        status, made = request(self.hub, "POST", "/v2/fences", {
+            "id": "gone-zone", "region": {"type": "Point", "coordinates": [40, 40]},
+            "radius": 1}, token=WRITE_TOKEN)
+        self.assertEqual(status, 201, made)
+        status, changed = request(self.hub, "PUT", "/v2/fences/kept-zone", {
+            "id": "kept-zone", "region": {"type": "Point", "coordinates": [20, 20]},
+            "radius": 2.5, "timeout": 4000}, token=WRITE_TOKEN)
+        self.assertEqual(status, 200, changed)
+        self.assertEqual(request(self.hub, "DELETE", "/v2/fences/gone-zone", token=WRITE_TOKEN)[0],
+                         204)
         t = self.t0 + 5000
         fixes = [("kept", 30 + 0.01 * i, 1.0, t + i) for i in range(200)]
         ws = Listener(self.hub.port, [("location_updates", {"provider_id": "kept"})])
@@ -357,7 +385,8 @@ class HubTest(unittest.TestCase):
         self.assertEqual(status, 200)
         self.assertEqual(len(track), reported)
         status, zone = request(self.hub, "GET", "/v2/fences/kept-zone")
-        self.assertEqual((status, zone["radius"]), (200, 2))
+        self.assertEqual((status, zone["radius"], zone["timeout"]), (200, 2.5, 4000), zone)
+        self.assertEqual(request(self.hub, "GET", "/v2/fences/gone-zone")[0], 404)
         # The newest location is answered at once after the restart.
         status, newest = request(self.hub, "GET", "/v2/trackables/kept/location")
         self.assertEqual(status, 200)
@@ -365,6 +394,36 @@ class HubTest(unittest.TestCase):
         # A graceful stop exits 0.
         self.assertEqual(self.hub.stop(), 0)
         type(self).hub = Hub(self.dir, "hub-c")
+
+    def test_4b_kill_9_in_the_middle_of_a_stream(self):
+        # The hub is killed while locations pour in: every location it had
+        # reported on the WebSocket (it reports only what it has stored) is in
+        # its history after the restart.
+        t = self.t0 + 7000
+        path = os.path.join(self.dir, "stream.csv")
+        with open(path, "w") as f:
+            for i in range(5000):
+                f.write(f"stream,{0.001 * i},1,0,{t + 0.1 * i:.3f}\n")
+        ws = Listener(self.hub.port, [("location_updates", {"provider_id": "stream"})])
+        env = dict(os.environ, FASTRTPS_DEFAULT_PROFILES_FILE=QOS)
+        publisher = subprocess.Popen([PUBLISHER, DOMAIN, path], env=env,
+                                     stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        try:
+            wait_for(lambda: len(ws.items("location_updates")) >= 300, 60,
+                     "300 stored locations reported")
+            self.assertEqual(self.hub.stop(signal.SIGKILL), -signal.SIGKILL)
+        finally:
+            publisher.kill()
+            publisher.wait(10)
+            ws.close()
+        reported = {m["timestamp_generated"] for m in ws.items("location_updates")}
+        self.assertGreaterEqual(len(reported), 300)
+        type(self).hub = Hub(self.dir, "hub-d")
+        status, track = request(self.hub, "GET", "/v2/trackables/stream/locations?limit=100000")
+        self.assertEqual(status, 200)
+        stored = {m["timestamp_generated"] for m in track}
+        self.assertEqual(reported - stored, set())
+        self.assertLess(len(stored), 5000)  # it was killed in the middle
 
     def test_5_bad_site_zones_exit_2_naming_the_field(self):
         cases = [
@@ -374,6 +433,8 @@ class HubTest(unittest.TestCase):
              "zones[0]: a zone is either"),
             ({"id": "t", "tolerance_m": -0.5, "center": {"x": 1, "y": 1}, "radius_m": 1},
              "zones[0].tolerance_m"),
+            ({"id": "s", "timeout_s": -1, "center": {"x": 1, "y": 1}, "radius_m": 1},
+             "zones[0].timeout_s"),
             ({"id": "bowtie", "polygon": [{"x": 0, "y": 0}, {"x": 2, "y": 2}, {"x": 2, "y": 0},
                                           {"x": 0, "y": 2}]}, "zones[0] ('bowtie'): polygon"),
         ]
@@ -441,6 +502,113 @@ class HubTest(unittest.TestCase):
         self.assertEqual(len(locations), len(fixes))
         self.assertEqual(locations[0]["position"]["coordinates"], [-2, 2, 0])
         self.assertEqual(events, ["region_entry", "region_exit"])
+
+    def test_7_location_fields_and_instant(self):
+        # The monitor's figures: the tag's own p90 where it has one, else "all".
+        t = self.t0 + 20000
+        pl_site = dict(SITE, signal="POWER_LEVEL", zones=[])
+        with open(os.path.join(self.dir, "pl-site.json"), "w") as f:
+            json.dump(pl_site, f)
+        power = Hub(self.dir, "hub-pl", db="pl.sqlite", site="pl-site.json", extra=("--floor", "2"))
+        wifi = Hub(self.dir, "hub-wifi", db="wifi.sqlite", extra=("--provider-type", "wifi"))
+        try:
+            path = os.path.join(self.dir, "accuracy.csv")
+            with open(path, "w") as f:
+                f.write("accuracy,acc-a,0.75\naccuracy,all,1.5\n")
+                f.write(f"acc-a,1,1,0,{t:.3f}\nacc-b,2,2,0,{t + 5:.3f}\nacc-a,3,3,0,{t + 10:.3f}\n")
+            env = dict(os.environ, FASTRTPS_DEFAULT_PROFILES_FILE=QOS)
+            out = subprocess.run([PUBLISHER, DOMAIN, path, "3"], env=env, capture_output=True,
+                                 text=True, timeout=120)
+            self.assertEqual(out.returncode, 0, out.stderr)
+            def stored_both(hub):
+                status, track = request(hub, "GET", "/v2/trackables/acc-a/locations")
+                return status == 200 and len(track) == 2
+            for hub in (self.hub, power, wifi):
+                wait_for(lambda: stored_both(hub), 20, "both of acc-a's locations")
+            status, a = request(self.hub, "GET", "/v2/trackables/acc-a/location")
+            self.assertEqual(status, 200)
+            self.assertEqual(a["accuracy"], 0.75)
+            self.assertEqual(a["provider_id"], "acc-a")
+            self.assertEqual(a["provider_type"], "ibeacon")
+            self.assertEqual(a["floor"], 0)
+            generated = datetime.fromisoformat(a["timestamp_generated"].replace("Z", "+00:00"))
+            sent = datetime.fromisoformat(a["timestamp_sent"].replace("Z", "+00:00"))
+            self.assertAlmostEqual(generated.timestamp(), t + 10, places=3)
+            self.assertLess(abs(sent.timestamp() - time.time()), 60)  # when it was answered
+            status, b = request(self.hub, "GET", "/v2/trackables/acc-b/location")
+            self.assertEqual((status, b["accuracy"]), (200, 1.5))
+            status, p = request(power, "GET", "/v2/trackables/acc-a/location")
+            self.assertEqual((status, p["provider_type"], p["floor"]), (200, "rfid", 2))
+            status, w = request(wifi, "GET", "/v2/trackables/acc-a/location")
+            self.assertEqual((status, w["provider_type"]), (200, "wifi"))
+            # Every tag at an instant: acc-a's first fix and acc-b's at t + 7 s;
+            # acc-a's second at t + 12 s; nothing older than max_age.
+            def at(when, max_age=60):
+                status, items = request(self.hub, "GET", f"/v2/locations?at={when}&max_age={max_age}")
+                self.assertEqual(status, 200, items)
+                return {i["provider_id"]: i["position"]["coordinates"][:2] for i in items
+                        if i["provider_id"].startswith("acc-")}
+            self.assertEqual(at(t + 7), {"acc-a": [1, 1], "acc-b": [2, 2]})
+            self.assertEqual(at(t + 12), {"acc-a": [3, 3], "acc-b": [2, 2]})
+            self.assertEqual(at(t + 12, max_age=3), {"acc-a": [3, 3]})
+            self.assertEqual(at(t - 1), {})
+            self.assertEqual(request(self.hub, "GET", "/v2/locations?at=later")[0], 400)
+        finally:
+            power.stop()
+            wifi.stop()
+
+    def test_8_exit_delay_timeout_and_event_ranges(self):
+        # Over the real hub: an exit waits for the zone's delay, a tag that
+        # goes silent inside leaves after the timeout, and the events of a
+        # time range come back alone.
+        status, made = request(self.hub, "POST", "/v2/fences", {
+            "id": "ward", "region": {"type": "Polygon", "coordinates": [
+                [[100, 0], [110, 0], [110, 10], [100, 10], [100, 0]]]},
+            "exit_tolerance": 0.5, "exit_delay": 3000, "timeout": 4000}, token=WRITE_TOKEN)
+        self.assertEqual(status, 201, made)
+        t = self.t0 + 30000
+        # "leaver": in at t, out from t + 10 s (one fix a second): exit due at t + 13 s.
+        # "sleeper": in at t + 1 s, last heard inside at t + 20 s: exit due at t + 24 s.
+        fixes = [("leaver", 105, 5, t + i) for i in range(10)]
+        fixes += [("leaver", 115, 5, t + 10 + i) for i in range(11)]
+        fixes += [("sleeper", 104, 4, t + 1 + i) for i in range(20)]
+        fixes.sort(key=lambda f: f[3])
+        ws = Listener(self.hub.port, [("fence_events", {"fence_id": "ward"})])
+        try:
+            publish(self.dir, "ward", fixes)
+            events = wait_for(lambda: ws.items("fence_events")
+                              if len(ws.items("fence_events")) >= 4 else None, 30,
+                              "two entries and two exits")
+            time.sleep(0.5)
+            events = ws.items("fence_events")
+        finally:
+            ws.close()
+        def when(e):
+            stamp = e.get("entry_time") or e["exit_time"]
+            return datetime.fromisoformat(stamp.replace("Z", "+00:00")).timestamp()
+        got = sorted((e["trackable_id"], e["event_type"], round(when(e) - t, 3)) for e in events)
+        self.assertEqual(got, [("leaver", "region_entry", 0.0), ("leaver", "region_exit", 13.0),
+                               ("sleeper", "region_entry", 1.0), ("sleeper", "region_exit", 24.0)],
+                         events)
+        # The fence's events in a range: only the two exits lie in [t + 12, t + 30].
+        status, ranged = request(self.hub, "GET",
+                                 f"/v2/fences/ward/events?from={t + 12}&to={t + 30}")
+        self.assertEqual(status, 200, ranged)
+        self.assertEqual(sorted((e["trackable_id"], e["event_type"]) for e in ranged),
+                         [("leaver", "region_exit"), ("sleeper", "region_exit")])
+        status, everything = request(self.hub, "GET", "/v2/fences/ward/events")
+        self.assertEqual((status, len(everything)), (200, 4))
+
+    def test_9_help(self):
+        out = subprocess.run([HUB, "--help"], capture_output=True, text=True, timeout=30)
+        self.assertEqual(out.returncode, 0, out.stderr)
+        for flag in ("--http-port", "--db", "--token-file", "--mqtt-url", "--log-level"):
+            self.assertIn(flag, out.stdout)
+        self.assertIn("docs/hub.md", out.stdout)
+        bad = subprocess.run([HUB, "--http-port", "seventy"], capture_output=True, text=True,
+                             timeout=30)
+        self.assertEqual(bad.returncode, 2)
+        self.assertIn("--http-port", bad.stderr + bad.stdout)
 
 
 if __name__ == "__main__":

@@ -283,6 +283,23 @@ ApiResponse HubApi::fence_events(const std::string& id,
   return ok(list);
 }
 
+namespace {
+
+// The request body as JSON, or why it is not, with where (a NaN or an
+// Infinity, which JSON has no numbers for, ends up here).
+std::string parse_body(const std::string& text, json& out) {
+  try {
+    out = json::parse(text);
+    return {};
+  } catch (const json::parse_error& e) {
+    return fmt::format("body: not valid JSON at byte {}", e.byte);
+  } catch (const json::exception&) {  // a number beyond a double's range
+    return "body: not valid JSON (a number out of range)";
+  }
+}
+
+}  // namespace
+
 ApiResponse HubApi::zones_collection(const ApiRequest& r) {
   if (r.method == "GET" || r.method == "HEAD") {
     json list = json::array();
@@ -290,8 +307,8 @@ ApiResponse HubApi::zones_collection(const ApiRequest& r) {
     return ok(list);
   }
   if (r.method != "POST") return json_error(405, fmt::format("{} not allowed here", r.method));
-  json body = json::parse(r.body, nullptr, false);
-  if (body.is_discarded()) return json_error(400, "body: not valid JSON");
+  json body;
+  if (auto why = parse_body(r.body, body); !why.empty()) return json_error(400, why);
   Zone zone;
   if (auto why = parse_fence(body, zone); !why.empty()) return json_error(400, why);
   if (zone.id.empty()) zone.id = new_zone_id();
@@ -321,8 +338,8 @@ ApiResponse HubApi::zone_item(const ApiRequest& r, const std::string& id) {
     return {204, "", "application/json"};
   }
   if (r.method != "PUT") return json_error(405, fmt::format("{} not allowed here", r.method));
-  json body = json::parse(r.body, nullptr, false);
-  if (body.is_discarded()) return json_error(400, "body: not valid JSON");
+  json body;
+  if (auto why = parse_body(r.body, body); !why.empty()) return json_error(400, why);
   Zone zone;
   zone.id = id;
   if (auto why = parse_fence(body, zone); !why.empty()) return json_error(400, why);

@@ -134,7 +134,15 @@ struct HubServer::Impl {
       ar.body = req.body();
       ar.authorization = std::string(req[http::field::authorization]);
       ar.peer = peer;
-      auto out = api.handle(ar);
+      ApiResponse out;
+      try {
+        out = api.handle(ar);
+      } catch (const std::exception& e) {
+        // A request must get an answer and a log line, never a dropped
+        // connection (the session's coroutine would swallow the exception).
+        spdlog::error("{} {} from {}: {}", ar.method, escape_for_log(ar.target), peer, e.what());
+        out = {500, json{{"code", 500}, {"message", "internal error"}}.dump(), "application/json"};
+      }
       res.result(static_cast<unsigned>(out.status));
       if (out.status != 204) {
         res.set(http::field::content_type, out.content_type);
