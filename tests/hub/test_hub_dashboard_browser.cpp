@@ -3,8 +3,9 @@
 // LocationEstimates over DDS from the test publisher. The hub's zones are
 // drawn on the map (one from the site file, one created from the page over
 // CORS at run time), a tag walking through a zone lists its entry and exit
-// as they happen, and the playback control replays the tag's stored track,
-// point by point. Screenshots are kept in the build tree.
+// as they happen, the playback control replays the tag's stored track,
+// point by point, and the back-in-time control shows every tag at an instant. Screenshots are kept
+// in the build tree.
 #include <gtest/gtest.h>
 #include <unistd.h>
 
@@ -70,7 +71,7 @@ std::string utc(std::time_t t) {
   return buf;
 }
 
-TEST(HubDashboardInChromium, ZonesEventsAndPlayback) {
+TEST(HubDashboardInChromium, ZonesEventsPlaybackAndBackInTime) {
   testing::TempDir tmp;
   const std::string domain = std::to_string(landmarc::test::own_domain());
   setenv("FASTRTPS_DEFAULT_PROFILES_FILE", kQos.c_str(), 1);
@@ -219,6 +220,33 @@ TEST(HubDashboardInChromium, ZonesEventsAndPlayback) {
   EXPECT_EQ(browser.evaluate("Number(document.querySelector('#playback circle.playback-dot')"
                              ".getAttribute('cx'))"),
             browser.evaluate("mx(0)"));
+
+  // Back in time: every tag where it was at an instant (the visitor at
+  // t0 + 5 s, x = 1.25), and nothing before its first fix.
+  auto snapshot_at = [&](std::time_t t) {
+    std::string at = utc(t);
+    at[10] = 'T';
+    browser.evaluate(
+        "document.getElementById('snapshot-info').textContent = ''; "
+        "document.getElementById('snapshot-at').value = '" +
+        at +
+        "'; "
+        "document.getElementById('snapshot-run').click(); true");
+    return browser.wait_for("document.getElementById('snapshot-info').textContent !== ''", 20s);
+  };
+  ASSERT_TRUE(snapshot_at(t0 + 5));
+  EXPECT_EQ(browser.evaluate("document.getElementById('snapshot-info').textContent"),
+            "1 tags at " + utc(t0 + 5));
+  EXPECT_EQ(
+      browser.evaluate("document.querySelector('#snapshot circle.snapshot-dot').dataset.tagId"),
+      "visitor");
+  EXPECT_EQ(browser.evaluate("Number(document.querySelector('#snapshot circle.snapshot-dot')"
+                             ".getAttribute('cx'))"),
+            browser.evaluate("mx(1.25)"));
+  save(kArtifacts / "dashboard-hub-back-in-time.png", browser.screenshot());
+  ASSERT_TRUE(snapshot_at(t0 - 100));
+  EXPECT_EQ(browser.evaluate("document.querySelectorAll('#snapshot circle.snapshot-dot').length"),
+            0);
 
   EXPECT_EQ(hub.stop(), 0);
   EXPECT_EQ(demo.stop(), 0);

@@ -1,6 +1,6 @@
 // Location hub panels of the dashboard (docs/hub.md): the hub's zones drawn
-// on the map, a list of fence events as they happen, and a playback of a
-// tag's stored track. Reads the hub's omlox API; the hub is at ?hub=URL, or
+// on the map, a list of fence events as they happen, a playback of a tag's
+// stored track, and every tag where it was at an instant of the past. Reads the hub's omlox API; the hub is at ?hub=URL, or
 // on port 8081 of this host. A read token, where the hub needs one, is
 // ?hub_token=TOKEN. Without a hub the panel says so and the rest works.
 "use strict";
@@ -41,6 +41,13 @@ function hubPanel() {
       <button id="playback-run" type="button">Replay</button>
       <input id="playback-scrub" type="range" min="0" max="1000" value="1000" aria-label="time">
       <span id="playback-time" class="muted"></span>
+    </div>
+    <h2>Back in time</h2>
+    <div class="playback">
+      <input id="snapshot-at" type="datetime-local" step="1" aria-label="instant (UTC)">
+      <button id="snapshot-run" type="button">All tags then</button>
+      <button id="snapshot-clear" type="button">Clear</button>
+      <span id="snapshot-info" class="muted"></span>
     </div>`;
   side.appendChild(panel);
 }
@@ -176,12 +183,43 @@ async function replay() {
   }, Math.max(20, 10000 / pts.length));  // about ten seconds per replay
 }
 
+// Every tag's newest stored location at the chosen instant (UTC, as the
+// event times are shown), at most a minute old, drawn over the live map.
+async function snapshot() {
+  const value = document.getElementById("snapshot-at").value;
+  const info = document.getElementById("snapshot-info");
+  if (!value) {
+    info.textContent = "choose an instant";
+    return;
+  }
+  const at = Date.parse(value + "Z") / 1000;
+  const locations = await hubJson(`/v2/locations?at=${at}&max_age=60`);
+  const g = layer("snapshot", "estimates");
+  g.replaceChildren();
+  g.dataset.at = String(at);
+  for (const l of locations) {
+    const [x, y] = l.position.coordinates;
+    const dot = el("circle", { class: "snapshot-dot", cx: mx(x), cy: my(y),
+                               r: (view.markSize || 0.1) * 1.5 }, g);
+    dot.dataset.tagId = l.provider_id;
+    el("title", {}, dot).textContent = `${l.provider_id} at ${l.timestamp_generated}`;
+  }
+  info.textContent = `${locations.length} tags at ${value.replace("T", " ")}`;
+}
+
 async function startHub() {
   while (!document.getElementById("estimates")) await new Promise((r) => setTimeout(r, 200));
   hubPanel();
   document.getElementById("playback-run").onclick = () => replay().catch((e) => {
     document.getElementById("playback-time").textContent = `replay failed: ${e.message}`;
   });
+  document.getElementById("snapshot-run").onclick = () => snapshot().catch((e) => {
+    document.getElementById("snapshot-info").textContent = `failed: ${e.message}`;
+  });
+  document.getElementById("snapshot-clear").onclick = () => {
+    layer("snapshot", "estimates").replaceChildren();
+    document.getElementById("snapshot-info").textContent = "";
+  };
   for (;;) {
     try {
       const fences = await hubJson("/v2/fences");
