@@ -55,6 +55,11 @@ std::map<std::string, pid_t> children_of(pid_t parent) {
   return out;
 }
 
+std::string read_text(const fs::path& path) {
+  std::ifstream in(path);
+  return {std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>()};
+}
+
 // The last "N estimates received" the status line printed; -1 before any.
 long estimates_received(const std::string& log) {
   static const std::regex re("([0-9]+) estimates received");
@@ -101,6 +106,11 @@ TEST(LandmarcUp, ShowsEveryTagRestartsKilledServicesAndStopsOnSigterm) {
   for (const char* s : {"landmarc-gateway", "landmarc-aggregator", "landmarc-locator",
                         "landmarc-monitor", "landmarc-hub"})
     ASSERT_TRUE(before.count(s)) << s << " is not a child of landmarc up";
+  // Without port flags the dashboard is on 8080 and the hub on 8081.
+  EXPECT_NE(read_text(dir / "logs" / "monitor.log").find(":8080/ (JSON API"), std::string::npos)
+      << read_text(dir / "logs" / "monitor.log");
+  EXPECT_NE(read_text(dir / "logs" / "hub.log").find(":8081/v2 (WebSocket"), std::string::npos)
+      << read_text(dir / "logs" / "hub.log");
 
   // The locator first, then the aggregator; each one is reported and
   // restarted. The aggregator was on shared memory, so its successor runs
