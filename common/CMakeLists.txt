@@ -23,6 +23,8 @@ add_library(landmarc_core STATIC
   src/algorithms/leave_one_out.cpp
   src/algorithms/offline_locate.cpp
   src/algorithms/virtual_references.cpp
+  src/algorithms/lattice_geometry.cpp
+  src/algorithms/lattice_posterior.cpp
   src/algorithms/tracking_filter.cpp
   src/algorithms/signal_smoothing.cpp
   src/algorithms/offline_smoother.cpp

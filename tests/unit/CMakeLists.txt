@@ -11,6 +11,7 @@ add_executable(unit_tests
   test_process.cpp
   test_algorithms.cpp
   test_algorithms_smoothing.cpp
+  test_lattice_posterior.cpp
 )
 target_include_directories(unit_tests PRIVATE ${PROJECT_SOURCE_DIR}/tests/support)
 target_link_libraries(unit_tests PRIVATE landmarc_core GTest::gtest_main landmarc_warnings)

@@ -4,6 +4,7 @@
 
 #include <stdexcept>
 
+#include "landmarc/algorithms/lattice_posterior.hpp"
 #include "landmarc/algorithms/locator_algorithm.hpp"
 #include "landmarc/algorithms/offline_smoother.hpp"
 #include "landmarc/algorithms/signal_smoothing.hpp"
@@ -22,6 +23,9 @@ std::span<const AlgorithmInfo> registered_algorithms() {
       vire_smooth_algorithm(),
       vire_offset_algorithm(),
       vire_offset_kalman_algorithm(),
+      posterior_algorithm(),
+      posterior_kalman_algorithm(),
+      posterior_offset_kalman_algorithm(),
       offline_smoother_algorithm(),
       recommended_algorithm(),
   };

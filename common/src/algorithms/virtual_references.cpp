@@ -11,11 +11,12 @@
 #include <spdlog/spdlog.h>
 
 #include "landmarc/evaluation.hpp"
+#include "lattice_geometry.hpp"
 
 namespace landmarc::algorithms {
 namespace {
 
-using Points2 = Eigen::Matrix<double, Eigen::Dynamic, 2>;
+using namespace geometry;
 
 constexpr std::size_t kMaxDenseRows = 60'000;  // real + virtual rows kept in memory
 constexpr std::size_t kMaxHeldOut = 200;       // reference tags held out per calibration
@@ -25,107 +26,6 @@ constexpr int kMaxSubdivision = 4;
 constexpr double kCoverage = 0.7;          // fraction of fixes meant to fall inside the estimate
 constexpr std::size_t kPruneAbove = 2000;  // references: fewer are scanned in full
 constexpr double kPruneKeeps = 0.99;       // held-out references whose coarse neighbours it keeps
-
-bool is_flat(const Eigen::Matrix<double, Eigen::Dynamic, 3>& p) {
-  return p.rows() > 0 && p.col(2).maxCoeff() - p.col(2).minCoeff() < 1e-9;
-}
-
-// Rectangular grid of the references in x, y: every (x, y) pair present once.
-struct Grid {
-  std::vector<double> xs, ys;
-  std::vector<std::uint32_t> row;  // iy * xs.size() + ix -> reference row
-};
-
-std::vector<double> distinct(std::vector<double> v) {
-  std::sort(v.begin(), v.end());
-  std::vector<double> out;
-  for (double x : v)
-    if (out.empty() || x - out.back() > 1e-6) out.push_back(x);
-  return out;
-}
-
-std::optional<Grid> detect_grid(const Eigen::Matrix<double, Eigen::Dynamic, 3>& p) {
-  const auto m = static_cast<std::size_t>(p.rows());
-  if (!is_flat(p) || m < 4) return std::nullopt;
-  Grid g;
-  g.xs = distinct(std::vector<double>(p.col(0).data(), p.col(0).data() + m));
-  g.ys = distinct(std::vector<double>(p.col(1).data(), p.col(1).data() + m));
-  if (g.xs.size() < 2 || g.ys.size() < 2 || g.xs.size() * g.ys.size() != m) return std::nullopt;
-  g.row.assign(m, UINT32_MAX);
-  auto index_of = [](const std::vector<double>& axis, double v) {
-    auto it = std::lower_bound(axis.begin(), axis.end(), v - 1e-6);
-    return static_cast<std::size_t>(it - axis.begin());
-  };
-  for (std::size_t r = 0; r < m; ++r) {
-    const auto cell = index_of(g.ys, p(static_cast<Eigen::Index>(r), 1)) * g.xs.size() +
-                      index_of(g.xs, p(static_cast<Eigen::Index>(r), 0));
-    if (cell >= m || g.row[cell] != UINT32_MAX) return std::nullopt;
-    g.row[cell] = static_cast<std::uint32_t>(r);
-  }
-  return g;
-}
-
-double median_step(const std::vector<double>& axis) {
-  std::vector<double> d;
-  for (std::size_t i = 1; i < axis.size(); ++i) d.push_back(axis[i] - axis[i - 1]);
-  return percentile(d, 0.5);
-}
-
-// Median distance from a reference to its nearest other reference (a sample
-// of at most 500 references on large sites).
-double median_spacing(const Points2& p) {
-  const Eigen::Index m = p.rows();
-  const Eigen::Index stride = std::max<Eigen::Index>(1, m / 500);
-  std::vector<double> nearest;
-  for (Eigen::Index i = 0; i < m; i += stride) {
-    double best = INFINITY;
-    for (Eigen::Index j = 0; j < m; ++j)
-      if (j != i) best = std::min(best, (p.row(i) - p.row(j)).squaredNorm());
-    if (std::isfinite(best)) nearest.push_back(std::sqrt(best));
-  }
-  return nearest.empty() ? 1.0 : percentile(nearest, 0.5);
-}
-
-// Indices of the `count` rows of p nearest to q (excluding `skip`).
-std::vector<std::uint32_t> nearest_rows(const Points2& p, const Eigen::RowVector2d& q, int count,
-                                        std::optional<std::uint32_t> skip) {
-  std::vector<std::pair<double, std::uint32_t>> d;
-  d.reserve(static_cast<std::size_t>(p.rows()));
-  for (Eigen::Index i = 0; i < p.rows(); ++i)
-    if (static_cast<std::uint32_t>(i) != skip)
-      d.emplace_back((p.row(i) - q).squaredNorm(), static_cast<std::uint32_t>(i));
-  const auto n = std::min<std::size_t>(static_cast<std::size_t>(count), d.size());
-  std::partial_sort(d.begin(), d.begin() + static_cast<std::ptrdiff_t>(n), d.end());
-  std::vector<std::uint32_t> out;
-  for (std::size_t i = 0; i < n; ++i) out.push_back(d[i].second);
-  return out;
-}
-
-// Thin-plate spline through values y (points x readers) at centres c,
-// evaluated at q: the smooth interpolator for references off a grid.
-Eigen::MatrixXd thin_plate(const Points2& c, const Eigen::MatrixXd& y, const Points2& q) {
-  const Eigen::Index l = c.rows();
-  auto phi = [](double r2) { return r2 > 0 ? 0.5 * r2 * std::log(r2) : 0.0; };  // r² log r
-  Eigen::MatrixXd a = Eigen::MatrixXd::Zero(l + 3, l + 3);
-  for (Eigen::Index i = 0; i < l; ++i) {
-    for (Eigen::Index j = 0; j < l; ++j) a(i, j) = phi((c.row(i) - c.row(j)).squaredNorm());
-    a(i, l) = a(l, i) = 1;
-    a(i, l + 1) = a(l + 1, i) = c(i, 0);
-    a(i, l + 2) = a(l + 2, i) = c(i, 1);
-  }
-  Eigen::MatrixXd rhs = Eigen::MatrixXd::Zero(l + 3, y.cols());
-  rhs.topRows(l) = y;
-  // Rank-revealing: collinear centres leave the plane term undetermined.
-  const Eigen::MatrixXd w = a.completeOrthogonalDecomposition().solve(rhs);
-  Eigen::MatrixXd basis(q.rows(), l + 3);
-  for (Eigen::Index r = 0; r < q.rows(); ++r) {
-    for (Eigen::Index i = 0; i < l; ++i) basis(r, i) = phi((q.row(r) - c.row(i)).squaredNorm());
-    basis(r, l) = 1;
-    basis(r, l + 1) = q(r, 0);
-    basis(r, l + 2) = q(r, 1);
-  }
-  return basis * w;
-}
 
 // Weighted mean of the n nearest of `order` (sorted by d2): 1/E^power
 // weights, or the plain mean of exact matches (LANDMARC's rule, CONTRACT 5.6).
@@ -262,78 +162,24 @@ void VirtualReferenceCalibration::build_lattice(int subdivision) {
   const auto m = static_cast<Eigen::Index>(refs_.size());
   const Eigen::Index n = refs_.signals.cols();
   owned_.assign(refs_.size(), {});
-  std::vector<Eigen::RowVector3d> pos;
-  std::vector<Eigen::RowVectorXd> sig;
-  auto add = [&](std::uint32_t owner, const Eigen::RowVector3d& p, const Eigen::RowVectorXd& s) {
-    owned_[owner].push_back(static_cast<std::uint32_t>(m + static_cast<Eigen::Index>(pos.size())));
-    pos.push_back(p);
-    sig.push_back(s);
-  };
-  const Points2 p2 = refs_.positions.leftCols(2);
+  Lattice lattice;
   if (subdivision > 1 && is_flat(refs_.positions)) {
-    const double z = refs_.positions(0, 2);
-    const int f = subdivision;
-    if (auto g = detect_grid(refs_.positions)) {
-      const auto nx = g->xs.size(), ny = g->ys.size();
-      for (std::size_t v = 0; v <= (ny - 1) * static_cast<std::size_t>(f); ++v) {
-        for (std::size_t u = 0; u <= (nx - 1) * static_cast<std::size_t>(f); ++u) {
-          if (u % f == 0 && v % f == 0) continue;  // a real reference
-          const std::size_t cx = std::min(u / f, nx - 2), cy = std::min(v / f, ny - 2);
-          const double tx = static_cast<double>(u - cx * f) / f;
-          const double ty = static_cast<double>(v - cy * f) / f;
-          auto at = [&](std::size_t ix, std::size_t iy) {
-            return static_cast<Eigen::Index>(g->row[iy * nx + ix]);
-          };
-          const Eigen::RowVectorXd s = (1 - tx) * (1 - ty) * refs_.signals.row(at(cx, cy)) +
-                                       tx * (1 - ty) * refs_.signals.row(at(cx + 1, cy)) +
-                                       (1 - tx) * ty * refs_.signals.row(at(cx, cy + 1)) +
-                                       tx * ty * refs_.signals.row(at(cx + 1, cy + 1));
-          const double x = g->xs[cx] + tx * (g->xs[cx + 1] - g->xs[cx]);
-          const double y = g->ys[cy] + ty * (g->ys[cy + 1] - g->ys[cy]);
-          const std::size_t ox = (u + f / 2) / f, oy = (v + f / 2) / f;
-          add(g->row[std::min(oy, ny - 1) * nx + std::min(ox, nx - 1)], {x, y, z}, s);
-        }
-      }
-    } else {
-      // Off a grid: a lattice over the bounding box, kept near the references,
-      // each point filled by a spline through its owner's nearest references.
-      const double spacing = median_spacing(p2), step = spacing / f;
-      const Eigen::RowVector2d lo = p2.colwise().minCoeff(), hi = p2.colwise().maxCoeff();
-      std::vector<std::vector<Eigen::RowVector2d>> by_owner(refs_.size());
-      for (double y = lo(1); y <= hi(1) + 1e-9; y += step) {
-        for (double x = lo(0); x <= hi(0) + 1e-9; x += step) {
-          const Eigen::RowVector2d q(x, y);
-          const auto near = nearest_rows(p2, q, 1, std::nullopt);
-          const double d = (p2.row(near[0]) - q).norm();
-          if (d < 1e-6 || d > 0.75 * spacing) continue;
-          by_owner[near[0]].push_back(q);
-        }
-      }
-      for (std::uint32_t o = 0; o < refs_.size(); ++o) {
-        if (by_owner[o].empty()) continue;
-        const auto fit = nearest_rows(p2, p2.row(o), kLocalFit, std::nullopt);
-        Points2 c(static_cast<Eigen::Index>(fit.size()), 2);
-        Eigen::MatrixXd y(static_cast<Eigen::Index>(fit.size()), n);
-        for (std::size_t i = 0; i < fit.size(); ++i) {
-          c.row(static_cast<Eigen::Index>(i)) = p2.row(fit[i]);
-          y.row(static_cast<Eigen::Index>(i)) = refs_.signals.row(fit[i]);
-        }
-        Points2 q(static_cast<Eigen::Index>(by_owner[o].size()), 2);
-        for (std::size_t i = 0; i < by_owner[o].size(); ++i)
-          q.row(static_cast<Eigen::Index>(i)) = by_owner[o][i];
-        const Eigen::MatrixXd s = thin_plate(c, y, q);
-        for (Eigen::Index i = 0; i < q.rows(); ++i) add(o, {q(i, 0), q(i, 1), z}, s.row(i));
-      }
-    }
+    if (auto g = detect_grid(refs_.positions))
+      lattice = bilinear_lattice(refs_.positions, refs_.signals, *g, subdivision, false);
+    else
+      lattice = spline_lattice(refs_.positions, refs_.signals,
+                               median_spacing(refs_.positions.leftCols(2)), subdivision, kLocalFit);
   }
-  const auto v = static_cast<Eigen::Index>(pos.size());
+  const auto v = static_cast<Eigen::Index>(lattice.pos.size());
   dense_.resize(m + v, n);
   dense_pos_.resize(m + v, 3);
   dense_.topRows(m) = refs_.signals;
   dense_pos_.topRows(m) = refs_.positions;
   for (Eigen::Index i = 0; i < v; ++i) {
-    dense_.row(m + i) = sig[static_cast<std::size_t>(i)];
-    dense_pos_.row(m + i) = pos[static_cast<std::size_t>(i)];
+    const auto u = static_cast<std::size_t>(i);
+    dense_.row(m + i) = lattice.signals[u];
+    dense_pos_.row(m + i) = lattice.pos[u];
+    owned_[lattice.owner[u]].push_back(static_cast<std::uint32_t>(m + i));
   }
 }
 
@@ -405,12 +251,6 @@ void VirtualReferenceCalibration::choose_by_leave_one_out() {
     // The spline around the coarse estimate, through the references nearest
     // to it (the held-out one excluded).
     const auto local = nearest_rows(p2, centre, kLocalFit, j);
-    Points2 c(static_cast<Eigen::Index>(local.size()), 2);
-    Eigen::MatrixXd y(static_cast<Eigen::Index>(local.size()), n);
-    for (std::size_t i = 0; i < local.size(); ++i) {
-      c.row(static_cast<Eigen::Index>(i)) = p2.row(local[i]);
-      y.row(static_cast<Eigen::Index>(i)) = refs_.signals.row(local[i]);
-    }
     for (int f = 1; f <= max_f; ++f) {
       if (m * static_cast<std::size_t>(f * f) > kMaxDenseRows) break;
       const auto fi = static_cast<std::size_t>(f);
@@ -441,7 +281,7 @@ void VirtualReferenceCalibration::choose_by_leave_one_out() {
           }
         Points2 q(static_cast<Eigen::Index>(pts.size()), 2);
         for (std::size_t i = 0; i < pts.size(); ++i) q.row(static_cast<Eigen::Index>(i)) = pts[i];
-        const Eigen::MatrixXd v = thin_plate(c, y, q);
+        const Eigen::MatrixXd v = spline_through(p2, refs_.signals, local, q);
         cand_pos.conservativeResize(nc + q.rows(), 2);
         cand_pos.bottomRows(q.rows()) = q;
         cand.conservativeResize(nc + v.rows(), n);
@@ -671,28 +511,14 @@ std::uint32_t VirtualReferenceCalibration::row_of(std::uint32_t site_index) cons
   return static_cast<std::uint32_t>(it - refs_.site_index.begin());
 }
 
-namespace {
-
-class VireAlgorithm final : public Locator {
- public:
-  VireAlgorithm(const Site& site, int k) : site_(&site), k_(k) {}
-  std::string_view name() const override { return "vire"; }
-  std::shared_ptr<const Calibration> calibrate(ReferenceSet refs) const override {
-    return std::make_shared<VirtualReferenceCalibration>(std::move(refs), *site_, k_);
-  }
-
- private:
-  const Site* site_;
-  int k_;
-};
-
-}  // namespace
-
 AlgorithmInfo vire_algorithm() {
   return {"vire",
           "virtual reference tags (bilinear on a grid, thin-plate spline otherwise); step, "
           "neighbours and unheard readers chosen by leave-one-out",
-          "", [](const LocatorConfig& c) { return std::make_unique<VireAlgorithm>(*c.site, c.k); }};
+          "", [](const LocatorConfig& c) {
+            return std::make_unique<CalibrationLocator<VirtualReferenceCalibration>>("vire",
+                                                                                     *c.site, c.k);
+          }};
 }
 
 }  // namespace landmarc::algorithms

@@ -114,6 +114,24 @@ class LayeredLocator : public Locator {
   std::unique_ptr<Locator> inner_;
 };
 
+// A fingerprint algorithm without per-tag state: its calibration is
+// `C(refs, site, k)` and does all the work.
+template <typename C>
+class CalibrationLocator final : public Locator {
+ public:
+  CalibrationLocator(std::string_view name, const Site& site, int k)
+      : name_(name), site_(&site), k_(k) {}
+  std::string_view name() const override { return name_; }
+  std::shared_ptr<const Calibration> calibrate(ReferenceSet refs) const override {
+    return std::make_shared<C>(std::move(refs), *site_, k_);
+  }
+
+ private:
+  std::string_view name_;  // a literal of the registry
+  const Site* site_;
+  int k_;
+};
+
 // Per-tag state of an algorithm, found by the tag's id without a copy.
 struct TagIdHash {
   using is_transparent = void;
