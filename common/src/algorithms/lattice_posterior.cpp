@@ -90,6 +90,13 @@ std::vector<int> heard_readers(const Eigen::Ref<const Eigen::VectorXd>& q, doubl
   return readers;
 }
 
+// How far a vector is from the map: the RMS per reader of its distance to
+// the best-fitting candidate.
+double misfit(const std::vector<double>& d2, std::size_t readers) {
+  if (d2.empty() || readers == 0) return 0;
+  return std::sqrt(*std::min_element(d2.begin(), d2.end()) / static_cast<double>(readers));
+}
+
 // A conservative σ where no reference tag can be held out: a few dB of RSSI,
 // half a power level.
 double default_sigma(const Site& site) { return site.signal == SignalKind::PowerLevel ? 0.5 : 3.0; }
@@ -200,6 +207,7 @@ void LatticePosteriorCalibration::choose_by_leave_one_out() {
   // kept until the residual RMS fixes the σ to try.
   struct Held {
     std::uint32_t row;
+    std::size_t readers;
     std::vector<double> d2;
     Eigen::Matrix<double, Eigen::Dynamic, 3> pos;
   };
@@ -247,7 +255,7 @@ void LatticePosteriorCalibration::choose_by_leave_one_out() {
     window(centre, radius, near_rows);
     if (near_rows.empty()) continue;
     const auto local = nearest_rows(p2, centre, kLocalFit, jr);
-    Held h{jr, {}, Eigen::Matrix<double, Eigen::Dynamic, 3>(near_rows.size(), 3)};
+    Held h{jr, readers.size(), {}, Eigen::Matrix<double, Eigen::Dynamic, 3>(near_rows.size(), 3)};
     Points2 q2(static_cast<Eigen::Index>(near_rows.size()), 2);
     for (std::size_t i = 0; i < near_rows.size(); ++i) {
       h.pos.row(static_cast<Eigen::Index>(i)) = pos_.row(near_rows[i]);
@@ -279,7 +287,12 @@ void LatticePosteriorCalibration::choose_by_leave_one_out() {
   }
   choice_.loo_mean_m = best;
   // The error estimate's scale: the conformal 70 % rank of the held-out
-  // references' errors over their posterior's 70 % radius.
+  // references' errors over their posterior's 70 % radius, that radius
+  // grown where a vector fits the map worse than a held-out one typically
+  // did (a tag measured apart from the references is noisier than they are).
+  std::vector<double> misfits;
+  for (const auto& h : held) misfits.push_back(misfit(h.d2, h.readers));
+  choice_.typical_misfit = percentile(misfits, 0.5);
   std::vector<double> ratios;
   for (const auto& h : held) {
     const auto p = summarize(
@@ -288,7 +301,7 @@ void LatticePosteriorCalibration::choose_by_leave_one_out() {
         scratch);
     const double e =
         (p.mean.head<2>() - refs_.positions.row(h.row).leftCols<2>().transpose()).norm();
-    ratios.push_back(e / std::max(p.radius70, 0.5 * step_));
+    ratios.push_back(e / (std::max(p.radius70, 0.5 * step_) * misfit_factor(h.d2, h.readers)));
   }
   std::sort(ratios.begin(), ratios.end());
   const auto rank =
@@ -299,6 +312,12 @@ void LatticePosteriorCalibration::choose_by_leave_one_out() {
       "leave-one-out mean {:.3f} m over {} references, error scale {:.3g}",
       map_.rows(), step_, choice_.sigma, choice_.residual_rms, best, held.size(),
       choice_.error_scale);
+}
+
+double LatticePosteriorCalibration::misfit_factor(const std::vector<double>& d2,
+                                                  std::size_t readers) const {
+  if (!(choice_.typical_misfit > 0)) return 1;
+  return std::max(1.0, misfit(d2, readers) / choice_.typical_misfit);
 }
 
 void LatticePosteriorCalibration::locate_batch(const Eigen::Ref<const Eigen::MatrixXd>& s,
@@ -340,7 +359,8 @@ Fix LatticePosteriorCalibration::locate_one(const Eigen::Ref<const Eigen::Vector
       d2, choice_.sigma, [&](std::size_t c) { return Vec3(pos_.row(rows[c]).transpose()); },
       scratch);
   fix.location.position = p.mean;
-  fix.error_m = choice_.error_scale * std::max(p.radius70, 0.5 * step_);
+  fix.error_m =
+      choice_.error_scale * std::max(p.radius70, 0.5 * step_) * misfit_factor(d2, readers.size());
   // The tag's values minus the map at the lattice point nearest the mean,
   // over the readers that heard it and whose map there is heard too.
   std::size_t nearest = 0;

@@ -24,11 +24,12 @@ namespace landmarc::algorithms {
 
 // What leave-one-out chose for one calibration.
 struct PosteriorChoice {
-  int subdivision = 1;      // lattice step = reference spacing / subdivision
-  double sigma = 1;         // likelihood σ per reader, in the signal's units
-  double residual_rms = 0;  // held-out references' values against the map made without them
-  double loo_mean_m = NAN;  // mean leave-one-out error with `sigma`
-  double error_scale = 1;   // error estimate = scale x the posterior's 70 % radius
+  int subdivision = 1;        // lattice step = reference spacing / subdivision
+  double sigma = 1;           // likelihood σ per reader, in the signal's units
+  double residual_rms = 0;    // held-out references' values against the map made without them
+  double loo_mean_m = NAN;    // mean leave-one-out error with `sigma`
+  double error_scale = 1;     // error estimate = scale x the posterior's 70 % radius x misfit
+  double typical_misfit = 0;  // median misfit of a held-out reference to the map (per reader)
 };
 
 class LatticePosteriorCalibration final : public Calibration {
@@ -52,6 +53,9 @@ class LatticePosteriorCalibration final : public Calibration {
   // Lattice rows within `radius` of `at`.
   void window(const Eigen::RowVector2d& at, double radius, std::vector<std::uint32_t>& out) const;
   Fix locate_one(const Eigen::Ref<const Eigen::VectorXd>& s, const Location& coarse) const;
+  // At least 1: how much worse a vector fits the map than held-out
+  // references typically did.
+  double misfit_factor(const std::vector<double>& d2, std::size_t readers) const;
 
   ReferenceSet refs_;
   double missing_;
