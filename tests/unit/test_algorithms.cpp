@@ -57,7 +57,7 @@ ReferenceSet references_of(const Site& site) {
 TEST(AlgorithmRegistry, KnowsLandmarcAndResolvesTheRecommendedAlias) {
   Site site = linear_grid_site();
   EXPECT_EQ(make_locator("landmarc", {4, &site})->name(), "landmarc");
-  EXPECT_EQ(make_locator("recommended", {4, &site})->name(), "vire-offset-kalman");
+  EXPECT_EQ(make_locator("recommended", {4, &site})->name(), "posterior-offset-kalman");
   EXPECT_NE(algorithm_names().find("vire"), std::string::npos);
   EXPECT_EQ(find_algorithm("no-such"), nullptr);
   try {

@@ -172,8 +172,8 @@ AlgorithmInfo vire_kalman_algorithm() {
 
 AlgorithmInfo recommended_algorithm() {
   return {"recommended",
-          "the combination recommended for live use: vire-offset-kalman",
-          "vire-offset-kalman",
+          "the combination recommended for live use: posterior-offset-kalman",
+          "posterior-offset-kalman",
           {}};
 }
 
