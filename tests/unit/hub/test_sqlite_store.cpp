@@ -288,6 +288,33 @@ TEST(SqliteHistoryStore, RetentionBySizeDeletesOldestAndShrinksTheFile) {
   EXPECT_EQ(integrity(path), "ok");
 }
 
+TEST(SqliteHistoryStore, TheLogIsCheckpointedAndStaysBounded) {
+  TempDir dir;
+  const std::string path = dir.file("h.db");
+  auto store = open_history_store(path);
+  const auto stream = make_stream(1000, 1.0, 400.0);  // 400,000 rows, about 29 MB stored
+  std::uintmax_t largest_log = 0;
+  for (std::size_t at = 0; at < stream.size(); at += 20'000) {
+    const auto end = std::min(stream.size(), at + 20'000);
+    append_in_batches(
+        *store,
+        std::vector<LocationRecord>(stream.begin() + static_cast<std::ptrdiff_t>(at),
+                                    stream.begin() + static_cast<std::ptrdiff_t>(end)),
+        2000);
+    std::error_code ec;
+    largest_log = std::max(largest_log, fs::file_size(path + "-wal", ec));
+  }
+  ASSERT_GT(fs::file_size(path), 20u << 20);  // more than the log may hold
+  // Checkpoints every 16 MiB of log: it never grew much past that.
+  EXPECT_LE(largest_log, 24u << 20);
+  EXPECT_GT(largest_log, 0u);
+  // The retention pass ends with a checkpoint that empties the log.
+  store->apply_retention({0.0, 0}, stream.back().event_ns);
+  EXPECT_EQ(fs::file_size(path + "-wal"), 0u);
+  EXPECT_EQ(store->track("tag-000010", INT64_MIN, INT64_MAX, 100000).size(), 400u);
+  EXPECT_EQ(integrity(path), "ok");
+}
+
 // As root the file mode does not stop writes, so the open runs in a child
 // that has dropped to an unprivileged user.
 TEST(SqliteHistoryStore, ReadOnlyDatabaseGivesAClearErrorAndStaysIntact) {
