@@ -168,6 +168,42 @@ TEST(FenceEngine, ATimeoutDecidedByTheNextFixEqualsTheClocks) {
   expect_same_events(a, b);
 }
 
+TEST(FenceEngine, TheEarlierOfTheExitDelayAndTheTimeoutDecides) {
+  Zone z = square("room");
+  z.exit_delay_s = 10;
+  z.timeout_s = 3;
+  // In at 0 s, out at 2 s and silent: the timeout falls due at 5 s, before
+  // the exit delay (12 s), whether the clock or the next fix decides it.
+  const auto [a, b] =
+      by_fix_and_by_clock(z, {fix("t1", 5, 5, 0), fix("t1", 15, 5, 2), fix("t1", 15, 5, 20)});
+  ASSERT_EQ(a.size(), 2u);
+  EXPECT_EQ(a[1].kind, Kind::Exit);
+  EXPECT_EQ(a[1].event_ns, 5 * kSecond);
+  expect_same_events(a, b);
+  // With the delay the shorter, it decides.
+  z.exit_delay_s = 1;
+  const auto [c, d] =
+      by_fix_and_by_clock(z, {fix("t1", 5, 5, 0), fix("t1", 15, 5, 2), fix("t1", 15, 5, 20)});
+  ASSERT_EQ(c.size(), 2u);
+  EXPECT_EQ(c[1].event_ns, 3 * kSecond);
+  expect_same_events(c, d);
+}
+
+TEST(FenceEngine, AStayEndedAndBegunAtOneInstantLeavesOneTimeoutQueued) {
+  Zone z = square("room", 0.5);
+  z.timeout_s = 30;
+  FenceEngine engine;
+  engine.set_zones({z});
+  // In, out (no delay) and in again, all at one instant, then silent.
+  ASSERT_EQ(engine.update(fix("t1", 5, 5, 0)).size(), 1u);
+  ASSERT_EQ(engine.update(fix("t1", 15, 5, 0)).size(), 1u);
+  ASSERT_EQ(engine.update(fix("t1", 5, 5, 0)).size(), 1u);
+  const auto ev = engine.expire(30 * kSecond);
+  ASSERT_EQ(ev.size(), 1u);  // the second stay's timeout, once
+  EXPECT_EQ(ev[0].kind, Kind::Exit);
+  EXPECT_TRUE(engine.expire(1'000'000 * kSecond).empty());
+}
+
 TEST(FenceEngine, AZoneOnAnotherFloorContainsNoneOfTheFixes) {
   Zone upstairs = square("upstairs");
   upstairs.floor = 1;

@@ -6,6 +6,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <queue>
 #include <stdexcept>
 #include <unordered_map>
@@ -122,7 +123,7 @@ struct ZoneState {
   bool leaving = false;   // outside by more than the tolerance, exit delay running
   std::int64_t entry_since = 0;
   std::int64_t exit_since = 0;
-  std::int64_t inside_since = 0;  // the entry event's time: which stay a timeout belongs to
+  std::int64_t stay = 0;  // which stay inside a timeout belongs to (numbered per engine)
   double exit_x = 0, exit_y = 0, exit_z = 0;  // the fix that started the exit delay
 };
 
@@ -139,8 +140,8 @@ struct TagState {
 
 // An exit that may fall due without a new fix: an exit delay running
 // (since = its first fix outside), or a zone's timeout on a tag inside
-// (since = the entry; checked against the tag's last fix when it comes due,
-// and queued again while newer fixes keep the tag inside).
+// (since = the stay's number; checked against the tag's last fix when it
+// comes due, and queued again while newer fixes keep the tag inside).
 struct DueExit {
   std::int64_t due_ns;
   std::string tag_id;
@@ -158,6 +159,7 @@ struct FenceEngine::Impl {
   std::vector<CompiledZone> compiled;
   Grid grid;
   std::unordered_map<std::string, TagState> tags;
+  std::int64_t stays = 0;  // entries so far: each stay inside has its own number
   std::priority_queue<DueExit, std::vector<DueExit>, std::greater<>> due;
 
   FenceEventRecord exit_event(const std::string& tag_id, const ZoneState& s) const {
@@ -186,9 +188,9 @@ struct FenceEngine::Impl {
   void enter(const std::string& tag_id, ZoneState& s, std::int64_t t) {
     s.inside = true;
     s.entering = false;
-    s.inside_since = t;
+    s.stay = ++stays;
     if (compiled[s.zone].timeout_ns > 0)
-      due.push({t + compiled[s.zone].timeout_ns, tag_id, s.zone, t, true});
+      due.push({t + compiled[s.zone].timeout_ns, tag_id, s.zone, s.stay, true});
   }
 
   // Applies one fix to one zone state, appending the events it decides.
@@ -198,14 +200,19 @@ struct FenceEngine::Impl {
     const Zone& zone = zones[s.zone];
     const CompiledZone& c = compiled[s.zone];
     const std::int64_t t = fix.event_ns;
-    // An exit already due before this fix: the last fix's state held until now.
-    if (s.inside && s.leaving && s.exit_since + c.exit_delay_ns <= t) {
-      out.push_back(exit_event(tag_id, s));
-      s.inside = s.leaving = false;
-    }
-    if (s.inside && c.timeout_ns > 0 && last.ns + c.timeout_ns <= t) {
-      out.push_back(timeout_event(tag_id, s, last));
-      s.inside = s.leaving = false;
+    // An exit already due before this fix, the last fix's state having held
+    // until now: the exit delay's or the timeout's, whichever fell due first
+    // (as the clock would have decided it).
+    if (s.inside) {
+      const std::int64_t delay_due =
+          s.leaving ? s.exit_since + c.exit_delay_ns : std::numeric_limits<std::int64_t>::max();
+      const std::int64_t timeout_due =
+          c.timeout_ns > 0 ? last.ns + c.timeout_ns : std::numeric_limits<std::int64_t>::max();
+      if (std::min(delay_due, timeout_due) <= t) {
+        out.push_back(delay_due <= timeout_due ? exit_event(tag_id, s)
+                                               : timeout_event(tag_id, s, last));
+        s.inside = s.leaving = false;
+      }
     }
     if (s.inside) {
       if (depth < -zone.tolerance_m) {
@@ -248,8 +255,7 @@ struct FenceEngine::Impl {
           due.push({s.exit_since + compiled[s.zone].exit_delay_ns, tag_id, s.zone, s.exit_since});
         }
         if (s.inside && compiled[s.zone].timeout_ns > 0) {
-          due.push(
-              {tag.last.ns + compiled[s.zone].timeout_ns, tag_id, s.zone, s.inside_since, true});
+          due.push({tag.last.ns + compiled[s.zone].timeout_ns, tag_id, s.zone, s.stay, true});
         }
       }
     }
@@ -359,10 +365,12 @@ std::vector<FenceEventRecord> FenceEngine::expire(std::int64_t now_ns) {
       if (!d.timeout && s.leaving && s.exit_since == d.since) {
         out.push_back(im.exit_event(d.tag_id, s));
         s.inside = s.leaving = false;
-      } else if (d.timeout && s.inside_since == d.since) {
+      } else if (d.timeout && s.stay == d.since) {
         const std::int64_t due_ns = last.ns + im.compiled[s.zone].timeout_ns;
-        if (due_ns > now_ns) {
-          im.due.push({due_ns, d.tag_id, d.zone, d.since, true});  // a newer fix came
+        if (due_ns > d.due_ns) {
+          // A newer fix came: due later, in its turn (an exit delay due
+          // before it goes first).
+          im.due.push({due_ns, d.tag_id, d.zone, d.since, true});
         } else {
           out.push_back(im.timeout_event(d.tag_id, s, last));
           s.inside = s.leaving = false;
