@@ -294,6 +294,11 @@ class HubTest(unittest.TestCase):
                               token=WRITE_TOKEN)
         self.assertEqual(status, 400, why)
         self.assertIn("timeout", why["message"])
+        for floor in (2 ** 32, -(2 ** 31) - 1, 2 ** 64):
+            status, why = request(self.hub, "POST", "/v2/fences", dict(square, floor=floor),
+                                  token=WRITE_TOKEN)
+            self.assertEqual(status, 400, why)
+            self.assertIn("floor", why["message"])
         status, why = request(self.hub, "POST", "/v2/fences",
                               dict(square, region={"type": "Point", "coordinates": [1, 1]},
                                    radius=-1), token=WRITE_TOKEN)
@@ -564,11 +569,13 @@ class HubTest(unittest.TestCase):
         status, made = request(self.hub, "POST", "/v2/fences", {
             "id": "ward", "region": {"type": "Polygon", "coordinates": [
                 [[100, 0], [110, 0], [110, 10], [100, 10], [100, 0]]]},
-            "exit_tolerance": 0.5, "exit_delay": 3000, "timeout": 4000}, token=WRITE_TOKEN)
+            "exit_tolerance": 0.5, "exit_delay": 3000, "timeout": 8000}, token=WRITE_TOKEN)
         self.assertEqual(status, 201, made)
         t = self.t0 + 30000
         # "leaver": in at t, out from t + 10 s (one fix a second): exit due at t + 13 s.
-        # "sleeper": in at t + 1 s, last heard inside at t + 20 s: exit due at t + 24 s.
+        # "sleeper": in at t + 1 s, last heard inside at t + 20 s: exit due at t + 28 s
+        # (the timeout is well beyond any pause of the publisher between fixes,
+        # which the hub's clock would take for a silence).
         fixes = [("leaver", 105, 5, t + i) for i in range(10)]
         fixes += [("leaver", 115, 5, t + 10 + i) for i in range(11)]
         fixes += [("sleeper", 104, 4, t + 1 + i) for i in range(20)]
@@ -588,7 +595,7 @@ class HubTest(unittest.TestCase):
             return datetime.fromisoformat(stamp.replace("Z", "+00:00")).timestamp()
         got = sorted((e["trackable_id"], e["event_type"], round(when(e) - t, 3)) for e in events)
         self.assertEqual(got, [("leaver", "region_entry", 0.0), ("leaver", "region_exit", 13.0),
-                               ("sleeper", "region_entry", 1.0), ("sleeper", "region_exit", 24.0)],
+                               ("sleeper", "region_entry", 1.0), ("sleeper", "region_exit", 28.0)],
                          events)
         # The fence's events in a range: only the two exits lie in [t + 12, t + 30].
         status, ranged = request(self.hub, "GET",

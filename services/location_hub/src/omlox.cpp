@@ -4,6 +4,7 @@
 
 #include <cmath>
 #include <ctime>
+#include <limits>
 
 namespace landmarc::hub {
 
@@ -201,8 +202,15 @@ std::string parse_fence(const json& body, Zone& zone) {
     return "region.type: must be \"Polygon\" or \"Point\"";
   }
   if (body.contains("floor")) {
-    if (!body["floor"].is_number_integer()) return "floor: must be an integer";
-    zone.floor = body["floor"].get<int>();
+    const auto& floor = body["floor"];
+    if (!floor.is_number_integer()) return "floor: must be an integer";
+    // Not narrowed: a floor beyond int would silently become another floor.
+    const bool fits = floor.is_number_unsigned()
+                          ? floor.get<std::uint64_t>() <= std::numeric_limits<int>::max()
+                          : floor.get<std::int64_t>() >= std::numeric_limits<int>::min() &&
+                                floor.get<std::int64_t>() <= std::numeric_limits<int>::max();
+    if (!fits) return "floor: out of range";
+    zone.floor = floor.get<int>();
   }
   if (body.contains("exit_tolerance"))
     if (auto why = number_at(body["exit_tolerance"], "exit_tolerance", zone.tolerance_m);

@@ -204,7 +204,8 @@ async function snapshot() {
     dot.dataset.tagId = l.provider_id;
     el("title", {}, dot).textContent = `${l.provider_id} at ${l.timestamp_generated}`;
   }
-  info.textContent = `${locations.length} tags at ${value.replace("T", " ")}`;
+  // From the instant asked for: the input drops ":00" seconds from its value.
+  info.textContent = `${locations.length} tags at ${new Date(at * 1000).toISOString().slice(0, 19).replace("T", " ")}`;
 }
 
 async function startHub() {
