@@ -326,10 +326,18 @@ void LatticePosteriorCalibration::locate_batch(const Eigen::Ref<const Eigen::Mat
     std::fill(out.begin(), out.end(), Fix{});
     return;
   }
+  // Values outside the physical range are unheard for the coarse step too,
+  // so a glitch cannot move the window the posterior looks at.
+  const auto in_range = [&](double v) { return range_.contains(v); };
+  const bool clean = s.unaryExpr(in_range).all();
+  Eigen::MatrixXd cleaned;
+  if (!clean) cleaned = s.unaryExpr([&](double v) { return range_.contains(v) ? v : missing_; });
+  const Eigen::Ref<const Eigen::MatrixXd> q =
+      clean ? s : Eigen::Ref<const Eigen::MatrixXd>(cleaned);
   std::vector<Location> coarse(out.size());
-  coarse_->locate_batch(s, coarse);
+  coarse_->locate_batch(q, coarse);
   for (std::size_t c = 0; c < out.size(); ++c)
-    out[c] = locate_one(s.col(static_cast<Eigen::Index>(c)), coarse[c]);
+    out[c] = locate_one(q.col(static_cast<Eigen::Index>(c)), coarse[c]);
 }
 
 Fix LatticePosteriorCalibration::locate_one(const Eigen::Ref<const Eigen::VectorXd>& s,
