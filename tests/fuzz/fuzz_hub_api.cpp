@@ -38,7 +38,7 @@ std::string scratch_store() {
 
 struct Hub {
   Hub()
-      : state(open_history_store(scratch_store()), {}, {"T1", "T2"}),
+      : state(open_history_store(scratch_store()), {}, 0, {"T1", "T2"}),
         api(state, access, LocationContext{},
             [](const ApiRequest&) { return json_error(404, "no service route"); }) {
     const std::string tokens = "/tmp/landmarc-fuzz-hub-tokens-" + std::to_string(::getpid());
