@@ -79,6 +79,13 @@ if [ -n "$hub" ]; then
   wait_matched "$NET" 5 "$HUB_PORT" landmarc/locations 90
   check "the secured hub matched the locator" [ $? -eq 0 ]
 fi
+# The secured client listens before the stream starts: its handshake with
+# the locator can take as long as the hub's, and the stream (30 s) is over
+# before a late one completes (estimates are VOLATILE).
+FORGED="FORGED-NOCERT,FORGED-ROGUE,FORGED-GUEST"
+start "$NET" 5 client "$PROBE" listen-locations --profiles "$PKI/profiles/client.xml" \
+  --expect "$TAGS" --require-locator locator-1 --forbid-tags "$FORGED" --hold 8 --timeout 240
+client=$LAST_PID
 WAIT_READERS=1
 [ -x "$BIN/landmarc-monitor" ] && WAIT_READERS=2
 GATEWAY_PORT=18070
@@ -104,7 +111,6 @@ if ! wait_matched "$NET" 1 "$GATEWAY_PORT" landmarc/internal/readings 45 "$WAIT_
   check "the secured gateway, started again, matched its readings subscribers" [ $? -eq 0 ]
 fi
 
-FORGED="FORGED-NOCERT,FORGED-ROGUE,FORGED-GUEST"
 start "$NET" 6 forge-nocert "$PROBE" write-readings --profiles "$PLAIN" --gateway-id forger \
   --tags FORGED-NOCERT --reader-id "$READER" --value 1 --follow-time \
   --clock-rate "$SPEED" --clock-lead 10 --duration 120
@@ -116,9 +122,6 @@ start "$NET" 6 forge-guest "$PROBE" write-readings --profiles "$PKI/profiles/gue
   --clock-rate "$SPEED" --clock-lead 10 --duration 120
 guest_writer=$LAST_PID
 
-start "$NET" 5 client "$PROBE" listen-locations --profiles "$PKI/profiles/client.xml" \
-  --expect "$TAGS" --require-locator locator-1 --forbid-tags "$FORGED" --hold 8 --timeout 120
-client=$LAST_PID
 start "$NET" 6 listen-nocert "$PROBE" listen-locations --profiles "$PLAIN" --expect "$TAGS" \
   --timeout 20
 nocert=$LAST_PID
@@ -129,7 +132,7 @@ start "$NET" 6 listen-guest "$PROBE" listen-locations --profiles "$PKI/profiles/
   --expect "$TAGS" --timeout 20
 guest=$LAST_PID
 
-wait_exit "$client" 130; rc=$?
+wait_exit "$client" 250; rc=$?
 check "secured system: the client receives every tracking tag, no forged tag (rc $rc)" \
   [ $rc -eq 0 ]
 wait_exit "$guest_writer" 30; rc=$?
