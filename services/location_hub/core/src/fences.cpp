@@ -162,27 +162,23 @@ struct FenceEngine::Impl {
   std::int64_t stays = 0;  // entries so far: each stay inside has its own number
   std::priority_queue<DueExit, std::vector<DueExit>, std::greater<>> due;
 
+  FenceEventRecord exit_at(const std::string& tag_id, std::uint32_t zone, std::int64_t ns, double x,
+                           double y, double z) const {
+    return {zones[zone].id, tag_id, FenceEventRecord::Kind::Exit, ns, x, y, z};
+  }
+
+  // The exit an exit delay decides: when the delay ran out, where the tag
+  // was first seen outside.
   FenceEventRecord exit_event(const std::string& tag_id, const ZoneState& s) const {
-    return {zones[s.zone].id,
-            tag_id,
-            FenceEventRecord::Kind::Exit,
-            s.exit_since + compiled[s.zone].exit_delay_ns,
-            s.exit_x,
-            s.exit_y,
-            s.exit_z};
+    return exit_at(tag_id, s.zone, s.exit_since + compiled[s.zone].exit_delay_ns, s.exit_x,
+                   s.exit_y, s.exit_z);
   }
 
   // The exit of a tag silent inside a zone for its timeout: at the last
   // fix plus the timeout, where that fix was.
   FenceEventRecord timeout_event(const std::string& tag_id, const ZoneState& s,
                                  const LastFix& last) const {
-    return {zones[s.zone].id,
-            tag_id,
-            FenceEventRecord::Kind::Exit,
-            last.ns + compiled[s.zone].timeout_ns,
-            last.x,
-            last.y,
-            last.z};
+    return exit_at(tag_id, s.zone, last.ns + compiled[s.zone].timeout_ns, last.x, last.y, last.z);
   }
 
   void enter(const std::string& tag_id, ZoneState& s, std::int64_t t) {
