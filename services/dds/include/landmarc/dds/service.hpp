@@ -35,8 +35,10 @@ struct CommonOptions {
   std::string id;  // instance id; default <role>-<pid>
   std::string log_level = "info";
   // Seconds the DDS teardown may take once the service has stopped; then
-  // the process exits with its code at once (run_service).
-  double exit_timeout_s = 10;
+  // the process exits with its code at once (run_service). With the stop's
+  // own waits (at most 2 s for acknowledgements) this keeps SIGTERM to exit
+  // inside the 10 s that Docker and most supervisors allow before SIGKILL.
+  double exit_timeout_s = 5;
 };
 
 // Registers the common flags on `app`; `site_required` for services that
