@@ -45,35 +45,44 @@ void distances(const Values& values, const Eigen::Ref<const Eigen::VectorXd>& q,
 
 struct Posterior {
   Vec3 mean = Vec3::Zero();
-  double radius70 = 0;  // radius around the mean holding 70 % of the weight
+  double radius70 = 0;      // radius around the mean holding 70 % of the weight
+  std::size_t nearest = 0;  // the candidate nearest the mean (the first of equals)
+};
+
+// One candidate's weight and squared distance from the posterior mean.
+struct Weighed {
+  double r2;
+  double w;
+  std::size_t c;
+  bool operator<(const Weighed& o) const { return r2 != o.r2 ? r2 < o.r2 : c < o.c; }
 };
 
 // Posterior mean of the candidates at `pos(c)` with squared distances d2
 // under a Gaussian likelihood of σ per reader.
 template <typename Pos>
 Posterior summarize(const std::vector<double>& d2, double sigma, const Pos& pos,
-                    std::vector<std::pair<double, double>>& scratch) {
+                    std::vector<Weighed>& scratch) {
   Posterior p;
   if (d2.empty()) return p;
   const double lowest = *std::min_element(d2.begin(), d2.end());
   const double scale = -0.5 / (sigma * sigma);
   double total = 0;
+  scratch.resize(d2.size());
   for (std::size_t c = 0; c < d2.size(); ++c) {
     const double w = std::exp((d2[c] - lowest) * scale);
     total += w;
     p.mean += w * pos(c);
+    scratch[c].w = w;
+    scratch[c].c = c;
   }
   p.mean /= total;
-  scratch.clear();
-  for (std::size_t c = 0; c < d2.size(); ++c) {
-    const double w = std::exp((d2[c] - lowest) * scale);
-    scratch.emplace_back((pos(c) - p.mean).template head<2>().norm(), w);
-  }
+  for (auto& e : scratch) e.r2 = (pos(e.c) - p.mean).template head<2>().squaredNorm();
   std::sort(scratch.begin(), scratch.end());
+  p.nearest = scratch.front().c;
   double held = 0;
-  for (const auto& [r, w] : scratch) {
-    held += w;
-    p.radius70 = r;
+  for (const auto& e : scratch) {
+    held += e.w;
+    p.radius70 = std::sqrt(e.r2);
     if (held >= kCoverage * total) break;
   }
   return p;
@@ -267,7 +276,7 @@ void LatticePosteriorCalibration::choose_by_leave_one_out() {
   if (held.empty() || residual_count == 0) return;
   choice_.residual_rms = std::sqrt(residual_sum / static_cast<double>(residual_count));
   const double base = std::max(choice_.residual_rms, 1e-3);
-  std::vector<std::pair<double, double>> scratch;
+  std::vector<Weighed> scratch;
   double best = INFINITY;
   for (double factor : kSigmaFactors) {
     const double sigma = base * factor;
@@ -351,7 +360,7 @@ Fix LatticePosteriorCalibration::locate_one(const Eigen::Ref<const Eigen::Vector
   const auto readers = heard_readers(q, missing_);
   thread_local std::vector<std::uint32_t> rows;
   thread_local std::vector<double> d2;
-  thread_local std::vector<std::pair<double, double>> scratch;
+  thread_local std::vector<Weighed> scratch;
   window(coarse.position.head<2>().transpose(), kWindowSpacings * spacing_, rows);
   if (rows.empty()) return fix;
   d2.resize(rows.size());
@@ -371,12 +380,7 @@ Fix LatticePosteriorCalibration::locate_one(const Eigen::Ref<const Eigen::Vector
       choice_.error_scale * std::max(p.radius70, 0.5 * step_) * misfit_factor(d2, readers.size());
   // The tag's values minus the map at the lattice point nearest the mean,
   // over the readers that heard it and whose map there is heard too.
-  std::size_t nearest = 0;
-  double nearest_d = INFINITY;
-  for (std::size_t c = 0; c < rows.size(); ++c) {
-    const double d = (pos_.row(rows[c]).transpose() - p.mean).head<2>().squaredNorm();
-    if (d < nearest_d) nearest_d = d, nearest = c;
-  }
+  const std::size_t nearest = p.nearest;
   double sum = 0;
   int used = 0;
   for (int i : readers) {
