@@ -18,9 +18,9 @@ Exit 0 when every run stored everything published, 1 otherwise.
 """
 import argparse
 import os
+import pathlib
 import re
 import signal
-import socket
 import subprocess
 import sys
 import tempfile
@@ -28,20 +28,8 @@ import time
 import urllib.request
 
 
-_GIVEN_PORTS = set()
-
-
-def free_port():
-    """A port nothing listens on now and not given before in this process
-    (the kernel can hand a just-closed port out again)."""
-    for _ in range(100):
-        with socket.socket() as s:
-            s.bind(("127.0.0.1", 0))
-            port = s.getsockname()[1]
-        if port not in _GIVEN_PORTS:
-            break
-    _GIVEN_PORTS.add(port)
-    return port
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent.parent / "support"))
+from free_port import free_port  # noqa: E402
 
 
 def metrics(port):

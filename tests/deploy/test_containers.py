@@ -17,6 +17,7 @@ engine can be had. Timings go to stdout for the README's figures.
 """
 import json
 import os
+import pathlib
 import shutil
 import socket
 import subprocess
@@ -41,20 +42,8 @@ def run(cmd, check=True, timeout=None, env=None, capture=True, **kw):
     return r
 
 
-_GIVEN_PORTS = set()
-
-
-def free_port():
-    """A port nothing listens on now and not given before in this process
-    (the kernel can hand a just-closed port out again)."""
-    for _ in range(100):
-        with socket.socket() as s:
-            s.bind(("127.0.0.1", 0))
-            port = s.getsockname()[1]
-        if port not in _GIVEN_PORTS:
-            break
-    _GIVEN_PORTS.add(port)
-    return port
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent.parent / "support"))
+from free_port import free_port  # noqa: E402
 
 
 def remove_orphaned_projects():

@@ -15,10 +15,10 @@ so).
 usage: test_hub_store_faults.py HUB STREAM_PUBLISHER QOS SITE
 """
 import os
+import pathlib
 import re
 import shutil
 import signal
-import socket
 import sqlite3
 import subprocess
 import sys
@@ -33,20 +33,8 @@ HUB = PUBLISHER = QOS = SITE = None
 DOMAIN = str(own_domain())
 
 
-_GIVEN_PORTS = set()
-
-
-def free_port():
-    """A port nothing listens on now and not given before in this process
-    (the kernel can hand a just-closed port out again)."""
-    for _ in range(100):
-        with socket.socket() as s:
-            s.bind(("127.0.0.1", 0))
-            port = s.getsockname()[1]
-        if port not in _GIVEN_PORTS:
-            break
-    _GIVEN_PORTS.add(port)
-    return port
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent.parent / "support"))
+from free_port import free_port  # noqa: E402
 
 
 def get(port, path):
