@@ -6,6 +6,7 @@
 
 #include <iostream>
 
+#include "landmarc/cli_checks.hpp"
 #include "landmarc/csv.hpp"
 #include "landmarc/output_file.hpp"
 #include "landmarc/site.hpp"
@@ -20,9 +21,7 @@ int run_cli(int argc, char** argv, const std::vector<CommandAdder>& adders) {
   CLI::App app{"LANDMARC indoor location sensing with active RFID", "landmarc"};
   app.require_subcommand(1);
   std::string log_level = "info";
-  app.add_option("--log-level", log_level, "trace, debug, info, warn, error or off")
-      ->capture_default_str()
-      ->check(CLI::IsMember({"trace", "debug", "info", "warn", "error", "critical", "off"}));
+  cli_checks::add_log_level(app, log_level);
 
   std::vector<std::pair<CLI::App*, Action>> commands;
   for (const auto& adder : adders) {
@@ -34,22 +33,15 @@ int run_cli(int argc, char** argv, const std::vector<CommandAdder>& adders) {
   for (auto& [sub, _] : commands)
     if (!sub->get_prefix_command()) sub->fallthrough();
 
-  try {
-    app.parse(argc, argv);
-  } catch (const CLI::CallForHelp& e) {
-    return app.exit(e);
-  } catch (const CLI::CallForAllHelp& e) {
-    return app.exit(e);
-  } catch (const CLI::ParseError& e) {
+  const auto done = cli_checks::parse(app, argc, argv, [&](const CLI::ParseError& e) {
     if (argc > 1 && argv[1][0] != '-' && app.get_subcommands().empty()) {
       std::string known;
       for (auto& [sub, _] : commands) known += (known.empty() ? "" : ", ") + sub->get_name();
-      std::cerr << "landmarc: unknown subcommand '" << argv[1] << "' (known: " << known << ")\n";
-    } else {
-      std::cerr << "landmarc: " << e.what() << " (see --help)\n";
+      return "landmarc: unknown subcommand '" + std::string(argv[1]) + "' (known: " + known + ")";
     }
-    return kExitUsage;
-  }
+    return "landmarc: " + std::string(e.what()) + " (see --help)";
+  });
+  if (done) return *done;
   spdlog::set_level(spdlog::level::from_str(log_level));
 
   try {

@@ -17,6 +17,7 @@
 #include <thread>
 #include <utility>
 
+#include "landmarc/cli_checks.hpp"
 #include "landmarc/csv.hpp"
 #include "landmarc/dds/node.hpp"
 #include "landmarc/site.hpp"
@@ -67,9 +68,7 @@ void add_common_options(CLI::App& app, CommonOptions& o, bool site_required) {
       ->capture_default_str()
       ->check(CLI::IsMember({"shm", "udp"}));
   app.add_option("--id", o.id, "Instance id carried in samples and heartbeats");
-  app.add_option("--log-level", o.log_level, "trace, debug, info, warn, error or off")
-      ->capture_default_str()
-      ->check(CLI::IsMember({"trace", "debug", "info", "warn", "error", "critical", "off"}));
+  cli_checks::add_log_level(app, o.log_level);
   app.add_option("--exit-timeout", o.exit_timeout_s,
                  "Seconds the DDS teardown may take after the service stopped; then the "
                  "process exits with its code at once")
@@ -136,16 +135,7 @@ sigset_t block_stop_signals() {
 
 int run_service(CLI::App& app, int argc, char** argv, const std::string& role,
                 CommonOptions& options, const std::function<int(StopSource&)>& body) {
-  try {
-    app.parse(argc, argv);
-  } catch (const CLI::CallForHelp& e) {
-    return app.exit(e);
-  } catch (const CLI::CallForAllHelp& e) {
-    return app.exit(e);
-  } catch (const CLI::ParseError& e) {
-    std::cerr << app.get_name() << ": " << e.what() << " (see --help)\n";
-    return kExitUsage;
-  }
+  if (const auto done = cli_checks::parse(app, argc, argv)) return *done;
   limit_allocator_retention();
   if (options.id.empty()) options.id = fmt::format("{}-{}", role, ::getpid());
   auto logger = spdlog::stderr_color_mt(app.get_name());

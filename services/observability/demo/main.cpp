@@ -17,6 +17,7 @@
 #include <thread>
 
 #include "landmarc/alarms.hpp"
+#include "landmarc/cli_checks.hpp"
 #include "landmarc/csv.hpp"
 #include "landmarc/evaluation.hpp"
 #include "landmarc/locator.hpp"
@@ -73,17 +74,8 @@ int main(int argc, char** argv) {
   bool wait_for_viewer = false;
   app.add_flag("--wait-for-viewer", wait_for_viewer,
                "start the replay once a dashboard has its live stream open");
-  app.add_option("--log-level", log_level, "trace, debug, info, warn, error or off")
-      ->capture_default_str()
-      ->check(CLI::IsMember({"trace", "debug", "info", "warn", "error", "critical", "off"}));
-  try {
-    app.parse(argc, argv);
-  } catch (const CLI::CallForHelp& e) {
-    return app.exit(e);
-  } catch (const CLI::ParseError& e) {
-    std::cerr << "landmarc-dashboard-demo: " << e.what() << " (see --help)\n";
-    return kExitUsage;
-  }
+  cli_checks::add_log_level(app, log_level);
+  if (const auto done = cli_checks::parse(app, argc, argv)) return *done;
   spdlog::set_level(spdlog::level::from_str(log_level));
   if (!(window_s > 0) || !(speed >= 0) || http_port < 0 || http_port > 65535) {
     std::cerr << "landmarc-dashboard-demo: --window must be > 0, --speed >= 0 and --http-port "
@@ -167,7 +159,8 @@ int main(int argc, char** argv) {
       const auto est = to_estimate(locator.locate(window.vectors.col(static_cast<Eigen::Index>(c))),
                                    window.start_s, tags.id(tag), site);
       std::optional<Vec3> true_pos;
-      if (truth) true_pos = truth_for(*truth, est.tag_id, window.start_s, window_s);
+      if (truth)
+        true_pos = truth_for(*truth, est.tag_id, window.start_s, window_s);
       else if (auto i = site.tracking_index(est.tag_id); i && site.tracking_tags[*i].position)
         true_pos = site.tracking_tags[*i].position;
       if (true_pos) {
