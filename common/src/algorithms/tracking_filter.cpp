@@ -32,13 +32,12 @@ void TagTrack::restart(double t_s, const Vec3& at, double sigma, const TrackingP
   t_s_ = t_s;
   rejects_ = 0;
   score_.fill(0.0);
-  for (int j = 0; j < kModels; ++j)
-    for (int a = 0; a < 3; ++a) {
-      // The models without acceleration are a tag at rest: no velocity at all.
-      const double v = kAccelerations[j] > 0 ? p.initial_speed_mps : 0.0;
-      models_[j].x[a] = Eigen::Vector2d(at[a], 0);
-      models_[j].cov[a] = Eigen::Vector2d(sigma * sigma, v * v).asDiagonal();
-    }
+  for (int j = 0; j < kModels; ++j) {
+    // The models without acceleration are a tag at rest: no velocity at all.
+    const double v = kAccelerations[j] > 0 ? p.initial_speed_mps : 0.0;
+    for (int a = 0; a < 3; ++a) models_[j].x[a] = Eigen::Vector2d(at[a], 0);
+    models_[j].cov = Eigen::Vector2d(sigma * sigma, v * v).asDiagonal();
+  }
 }
 
 Fix TagTrack::update(double t_s, const Fix& fix, const TrackingParameters& p) {
@@ -72,16 +71,17 @@ Fix TagTrack::update(double t_s, const Fix& fix, const TrackingParameters& p) {
     Eigen::Matrix2d f, q;
     f << 1, dt, 0, 1;
     q << qa * dt * dt * dt * dt / 4, qa * dt * dt * dt / 2, qa * dt * dt * dt / 2, qa * dt * dt;
+    const Eigen::Matrix2d cov = f * models_[j].cov * f.transpose() + q;
+    const double s = cov(0, 0) + r;
+    const Eigen::Vector2d gain = cov.col(0) / s;
+    predicted[j].cov = cov;
+    updated[j].cov = cov - gain * cov.row(0);
     double log_det = 0;
     for (int a = 0; a < 3; ++a) {
       const Eigen::Vector2d x = f * models_[j].x[a];
-      const Eigen::Matrix2d cov = f * models_[j].cov[a] * f.transpose() + q;
       predicted[j].x[a] = x;
-      predicted[j].cov[a] = cov;
-      const double s = cov(0, 0) + r, nu = z[a] - x[0];
-      const Eigen::Vector2d gain = cov.col(0) / s;
+      const double nu = z[a] - x[0];
       updated[j].x[a] = x + gain * nu;
-      updated[j].cov[a] = cov - gain * cov.row(0);
       d2[j] += nu * nu / s;
       log_det += std::log(s);
     }
@@ -109,7 +109,7 @@ Fix TagTrack::update(double t_s, const Fix& fix, const TrackingParameters& p) {
   }
   const Model& m = models_[best_model()];
   for (int a = 0; a < 3; ++a) out.location.position[a] = m.x[a][0];
-  const double var = (m.cov[0](0, 0) + m.cov[1](0, 0)) / 2;
+  const double var = m.cov(0, 0);
   // The filter's covariance knows the noise it averaged away, not the
   // fingerprint's bias at this spot: the estimate is the larger of the two.
   out.error_m =

@@ -53,7 +53,9 @@ class TagTrack {
 
   struct Model {
     std::array<Eigen::Vector2d, 3> x;  // per axis: position, velocity
-    std::array<Eigen::Matrix2d, 3> cov;
+    // One for the three axes: they start alike and share the motion, its
+    // noise and the fix's noise, so their covariances stay equal.
+    Eigen::Matrix2d cov;
   };
   void restart(double t_s, const Vec3& at, double sigma, const TrackingParameters& p);
   int best_model() const;
