@@ -12,8 +12,11 @@ add_executable(unit_tests
   test_algorithms.cpp
   test_algorithms_smoothing.cpp
   test_lattice_posterior.cpp
+  test_lattice_geometry.cpp
 )
-target_include_directories(unit_tests PRIVATE ${PROJECT_SOURCE_DIR}/tests/support)
+# common/src: the algorithms' private geometry header (test_lattice_geometry).
+target_include_directories(unit_tests PRIVATE ${PROJECT_SOURCE_DIR}/tests/support
+                                              ${PROJECT_SOURCE_DIR}/common/src)
 target_link_libraries(unit_tests PRIVATE landmarc_core GTest::gtest_main landmarc_warnings)
 target_compile_definitions(unit_tests PRIVATE
   LANDMARC_CLI_PATH="$<TARGET_FILE:landmarc>"

@@ -4,6 +4,7 @@
 #include <Eigen/Dense>
 #include <algorithm>
 #include <cmath>
+#include <numeric>
 
 #include "landmarc/evaluation.hpp"
 
@@ -64,18 +65,111 @@ double median_spacing(const Points2& p) {
   return nearest.empty() ? 1.0 : percentile(nearest, 0.5);
 }
 
+namespace {
+
+// The `n` smallest (squared distance, row) pairs offered, in a bounded
+// max-heap: one pass, no copy of every distance. The order is total, so the
+// rows and their order are those a full sort gives.
+class SmallestRows {
+ public:
+  explicit SmallestRows(int n) : n_(static_cast<std::size_t>(std::max(n, 0))) { best_.reserve(n_); }
+  bool wants_more() const { return n_ > 0; }
+  bool full() const { return best_.size() == n_; }
+  double worst() const { return best_.front().first; }
+  void offer(double d2, std::uint32_t row) {
+    const Entry e{d2, row};
+    if (best_.size() < n_) {
+      best_.push_back(e);
+      std::push_heap(best_.begin(), best_.end());
+    } else if (n_ > 0 && e < best_.front()) {
+      std::pop_heap(best_.begin(), best_.end());
+      best_.back() = e;
+      std::push_heap(best_.begin(), best_.end());
+    }
+  }
+  std::vector<std::uint32_t> rows() {
+    std::sort_heap(best_.begin(), best_.end());
+    std::vector<std::uint32_t> out;
+    out.reserve(best_.size());
+    for (const auto& e : best_) out.push_back(e.second);
+    return out;
+  }
+
+ private:
+  using Entry = std::pair<double, std::uint32_t>;
+  std::size_t n_;
+  std::vector<Entry> best_;
+};
+
+}  // namespace
+
 std::vector<std::uint32_t> nearest_rows(const Points2& p, const Eigen::RowVector2d& q, int count,
                                         std::optional<std::uint32_t> skip) {
-  std::vector<std::pair<double, std::uint32_t>> d;
-  d.reserve(static_cast<std::size_t>(p.rows()));
-  for (Eigen::Index i = 0; i < p.rows(); ++i)
+  SmallestRows best(count);
+  for (Eigen::Index i = 0; i < p.rows() && best.wants_more(); ++i)
     if (static_cast<std::uint32_t>(i) != skip)
-      d.emplace_back((p.row(i) - q).squaredNorm(), static_cast<std::uint32_t>(i));
-  const auto n = std::min<std::size_t>(static_cast<std::size_t>(count), d.size());
-  std::partial_sort(d.begin(), d.begin() + static_cast<std::ptrdiff_t>(n), d.end());
-  std::vector<std::uint32_t> out;
-  for (std::size_t i = 0; i < n; ++i) out.push_back(d[i].second);
-  return out;
+      best.offer((p.row(i) - q).squaredNorm(), static_cast<std::uint32_t>(i));
+  return best.rows();
+}
+
+NearestRows::NearestRows(const Points2& p, double cell) : p_(p), cell_(cell > 0 ? cell : 1.0) {
+  if (p.rows() == 0) {
+    origin_.setZero();
+    start_.assign(2, 0);
+    return;
+  }
+  origin_ = p.colwise().minCoeff();
+  const Eigen::RowVector2d hi = p.colwise().maxCoeff();
+  // A bounded table: a layout far wider than its cell gets coarser cells.
+  while ((hi(0) - origin_(0)) / cell_ * (hi(1) - origin_(1)) / cell_ > 4.0 * p.rows() + 64)
+    cell_ *= 2;
+  nx_ = static_cast<std::size_t>(std::floor((hi(0) - origin_(0)) / cell_)) + 1;
+  ny_ = static_cast<std::size_t>(std::floor((hi(1) - origin_(1)) / cell_)) + 1;
+  std::vector<std::uint32_t> cell_index(static_cast<std::size_t>(p.rows()));
+  start_.assign(nx_ * ny_ + 1, 0);
+  for (Eigen::Index i = 0; i < p.rows(); ++i) {
+    const auto c = cell_of(p(i, 1), origin_(1), ny_) * nx_ + cell_of(p(i, 0), origin_(0), nx_);
+    cell_index[static_cast<std::size_t>(i)] = static_cast<std::uint32_t>(c);
+    ++start_[c + 1];
+  }
+  std::partial_sum(start_.begin(), start_.end(), start_.begin());
+  rows_.resize(cell_index.size());
+  std::vector<std::uint32_t> fill(start_.begin(), start_.end() - 1);
+  for (std::size_t i = 0; i < cell_index.size(); ++i)
+    rows_[fill[cell_index[i]]++] = static_cast<std::uint32_t>(i);
+}
+
+std::size_t NearestRows::cell_of(double v, double origin, std::size_t cells) const {
+  const double c = std::floor((v - origin) / cell_);
+  return static_cast<std::size_t>(std::clamp(c, 0.0, static_cast<double>(cells - 1)));
+}
+
+std::vector<std::uint32_t> NearestRows::operator()(const Eigen::RowVector2d& q, int count,
+                                                   std::optional<std::uint32_t> skip) const {
+  SmallestRows best(count);
+  const auto cx = static_cast<std::ptrdiff_t>(cell_of(q(0), origin_(0), nx_));
+  const auto cy = static_cast<std::ptrdiff_t>(cell_of(q(1), origin_(1), ny_));
+  const auto nx = static_cast<std::ptrdiff_t>(nx_), ny = static_cast<std::ptrdiff_t>(ny_);
+  const std::ptrdiff_t last_ring = std::max({cx, nx - 1 - cx, cy, ny - 1 - cy});
+  auto scan = [&](std::ptrdiff_t x, std::ptrdiff_t y) {
+    if (x < 0 || y < 0 || x >= nx || y >= ny) return;
+    const auto c = static_cast<std::size_t>(y * nx + x);
+    for (auto i = start_[c]; i < start_[c + 1]; ++i)
+      if (rows_[i] != skip) best.offer((p_.row(rows_[i]) - q).squaredNorm(), rows_[i]);
+  };
+  for (std::ptrdiff_t r = 0; best.wants_more() && r <= last_ring; ++r) {
+    if (r == 0) {
+      scan(cx, cy);
+    } else {
+      for (std::ptrdiff_t x = cx - r; x <= cx + r; ++x) scan(x, cy - r), scan(x, cy + r);
+      for (std::ptrdiff_t y = cy - r + 1; y <= cy + r - 1; ++y) scan(cx - r, y), scan(cx + r, y);
+    }
+    // A row not yet scanned is more than r cells away along x or y; one
+    // cell of margin covers the rounding of the cells' edges.
+    const double reach = static_cast<double>(r - 1) * cell_;
+    if (best.full() && reach > 0 && best.worst() < reach * reach) break;
+  }
+  return best.rows();
 }
 
 Eigen::MatrixXd thin_plate(const Points2& c, const Eigen::MatrixXd& y, const Points2& q) {
@@ -148,11 +242,12 @@ Lattice spline_lattice(const Points3& positions, const Eigen::MatrixXd& signals,
   const auto m = static_cast<std::size_t>(p2.rows());
   const double z = positions(0, 2), step = spacing / f;
   const Eigen::RowVector2d lo = p2.colwise().minCoeff(), hi = p2.colwise().maxCoeff();
+  const NearestRows nearest(p2, spacing);
   std::vector<std::vector<Eigen::RowVector2d>> by_owner(m);
   for (double y = lo(1); y <= hi(1) + 1e-9; y += step) {
     for (double x = lo(0); x <= hi(0) + 1e-9; x += step) {
       const Eigen::RowVector2d q(x, y);
-      const auto near = nearest_rows(p2, q, 1, std::nullopt);
+      const auto near = nearest(q, 1, std::nullopt);
       const double d = (p2.row(near[0]) - q).norm();
       if (d < 1e-6 || d > 0.75 * spacing) continue;
       by_owner[near[0]].push_back(q);
@@ -164,7 +259,7 @@ Lattice spline_lattice(const Points3& positions, const Eigen::MatrixXd& signals,
     for (std::size_t i = 0; i < by_owner[o].size(); ++i)
       q.row(static_cast<Eigen::Index>(i)) = by_owner[o][i];
     const Eigen::MatrixXd s =
-        spline_through(p2, signals, nearest_rows(p2, p2.row(o), local_fit, std::nullopt), q);
+        spline_through(p2, signals, nearest(p2.row(o), local_fit, std::nullopt), q);
     for (Eigen::Index i = 0; i < q.rows(); ++i) {
       out.pos.emplace_back(q(i, 0), q(i, 1), z);
       out.signals.push_back(s.row(i));

@@ -34,6 +34,25 @@ double median_spacing(const Points2& p);
 std::vector<std::uint32_t> nearest_rows(const Points2& p, const Eigen::RowVector2d& q, int count,
                                         std::optional<std::uint32_t> skip);
 
+// The same answers as nearest_rows, from buckets of a square cell searched
+// ring by ring outwards: for the many queries of a calibration over a large
+// site. `p` must outlive it.
+class NearestRows {
+ public:
+  NearestRows(const Points2& p, double cell);
+  std::vector<std::uint32_t> operator()(const Eigen::RowVector2d& q, int count,
+                                        std::optional<std::uint32_t> skip) const;
+
+ private:
+  std::size_t cell_of(double v, double origin, std::size_t cells) const;
+
+  const Points2& p_;
+  double cell_;
+  Eigen::RowVector2d origin_;
+  std::size_t nx_ = 1, ny_ = 1;
+  std::vector<std::uint32_t> start_, rows_;  // rows by cell (y-major), CSR
+};
+
 // Thin-plate spline through values y (points x readers) at centres c,
 // evaluated at q: the smooth interpolator for references off a grid.
 Eigen::MatrixXd thin_plate(const Points2& c, const Eigen::MatrixXd& y, const Points2& q);

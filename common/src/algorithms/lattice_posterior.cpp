@@ -210,6 +210,7 @@ void LatticePosteriorCalibration::choose_by_leave_one_out() {
   const auto m = refs_.size();
   const Eigen::Index n = refs_.signals.cols();
   const Points2 p2 = refs_.positions.leftCols(2);
+  const NearestRows nearest(p2, spacing_);
   const double radius = kWindowSpacings * spacing_;
   const std::size_t stride = std::max<std::size_t>(1, m / kMaxHeldOut);
   // Per held-out reference: its candidates' squared distances and positions,
@@ -233,7 +234,7 @@ void LatticePosteriorCalibration::choose_by_leave_one_out() {
     // The map at the held-out spot from the others only: its misfit is what
     // a tag's vector differs from the map by (the spot's own noise and the
     // interpolation's), so σ is sought around it.
-    const auto around = nearest_rows(p2, p2.row(j), kLocalFit, jr);
+    const auto around = nearest(p2.row(j), kLocalFit, jr);
     if (around.size() < 3) continue;
     const Eigen::MatrixXd at_spot = spline_through(p2, refs_.signals, around, p2.row(j));
     for (int i : readers) {
@@ -263,7 +264,7 @@ void LatticePosteriorCalibration::choose_by_leave_one_out() {
     centre /= total;
     window(centre, radius, near_rows);
     if (near_rows.empty()) continue;
-    const auto local = nearest_rows(p2, centre, kLocalFit, jr);
+    const auto local = nearest(centre, kLocalFit, jr);
     Held h{jr, readers.size(), {}, Eigen::Matrix<double, Eigen::Dynamic, 3>(near_rows.size(), 3)};
     Points2 q2(static_cast<Eigen::Index>(near_rows.size()), 2);
     for (std::size_t i = 0; i < near_rows.size(); ++i) {

@@ -199,6 +199,7 @@ void VirtualReferenceCalibration::choose_by_leave_one_out() {
   }
   const double reach = 1.5 * std::max(sx, sy);
   reach_ = reach;
+  const NearestRows references_near(p2, std::max(sx, sy));
   const bool spline_ok = flat && (grid || m <= 2000);
   const std::size_t stride = std::max<std::size_t>(1, m / kMaxHeldOut);
   std::vector<std::uint32_t> held;
@@ -250,7 +251,7 @@ void VirtualReferenceCalibration::choose_by_leave_one_out() {
     const Eigen::RowVector2d centre(centre3.x(), centre3.y());
     // The spline around the coarse estimate, through the references nearest
     // to it (the held-out one excluded).
-    const auto local = nearest_rows(p2, centre, kLocalFit, j);
+    const auto local = references_near(centre, kLocalFit, j);
     for (int f = 1; f <= max_f; ++f) {
       if (m * static_cast<std::size_t>(f * f) > kMaxDenseRows) break;
       const auto fi = static_cast<std::size_t>(f);
