@@ -4,10 +4,12 @@
 
 #include <fmt/format.h>
 
+#include <cstring>
 #include <random>
 
 #include "landmarc/algorithms/lattice_posterior.hpp"
 #include "landmarc/locator.hpp"
+#include "landmarc/worker_pool.hpp"
 
 namespace landmarc::algorithms {
 namespace {
@@ -75,6 +77,29 @@ TEST(LatticePosterior, ALatticeOfQuarterStepsOnAGridAndBetterThanLandmarcOffIt) 
       EXPECT_NEAR(fix[0].signal_residual, 0, 1.0);  // the map fits a noise-free tag
     }
   EXPECT_LT(posterior_sum, 0.5 * exact_sum) << "sigma " << posterior.choice().sigma;
+}
+
+TEST(LatticePosterior, ABatchOnAPoolIsBitIdenticalToOneThread) {
+  const Field f = field(grid_points(), 1.0);
+  WorkerPool pool(2);
+  LatticePosteriorCalibration alone(f.refs, f.site, 4), pooled(f.refs, f.site, 4, &pool);
+  // More tags than one run of the pool's work, and a glitch (out of range).
+  std::mt19937 rng(5);
+  std::uniform_real_distribution<double> at(-0.5, 4.5);
+  const Eigen::Index tags = 300;
+  Eigen::MatrixXd s(3, tags);
+  for (Eigen::Index c = 0; c < tags; ++c) s.col(c) = signal_at(Vec3(at(rng), at(rng), 0));
+  s(1, 7) = 40;
+  std::vector<Fix> one(static_cast<std::size_t>(tags)), two(one.size());
+  alone.locate_batch(s, one);
+  pooled.locate_batch(s, two);
+  for (std::size_t c = 0; c < one.size(); ++c) {
+    EXPECT_EQ(one[c].location.position, two[c].location.position) << c;
+    EXPECT_EQ(one[c].location.count, two[c].location.count) << c;
+    EXPECT_EQ(std::memcmp(&one[c].error_m, &two[c].error_m, sizeof(double)), 0) << c;
+    EXPECT_EQ(std::memcmp(&one[c].signal_residual, &two[c].signal_residual, sizeof(double)), 0)
+        << c;
+  }
 }
 
 TEST(LatticePosterior, LeaveOneOutChoosesALargerSigmaForNoisierReferences) {

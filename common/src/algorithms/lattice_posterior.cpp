@@ -112,8 +112,12 @@ double default_sigma(const Site& site) { return site.signal == SignalKind::Power
 
 }  // namespace
 
-LatticePosteriorCalibration::LatticePosteriorCalibration(ReferenceSet refs, const Site& site, int k)
-    : refs_(std::move(refs)), missing_(site.missing_value), range_(physical_range(site.signal)) {
+LatticePosteriorCalibration::LatticePosteriorCalibration(ReferenceSet refs, const Site& site, int k,
+                                                         WorkerPool* pool)
+    : refs_(std::move(refs)),
+      missing_(site.missing_value),
+      range_(physical_range(site.signal)),
+      pool_(pool) {
   choice_.sigma = default_sigma(site);
   coarse_k_ = std::clamp(2 * k, 8, kMaxK);
   if (refs_.size() == 0) return;
@@ -345,6 +349,16 @@ void LatticePosteriorCalibration::locate_batch(const Eigen::Ref<const Eigen::Mat
   const Eigen::Ref<const Eigen::MatrixXd> q =
       clean ? s : Eigen::Ref<const Eigen::MatrixXd>(cleaned);
   std::vector<Location> coarse(out.size());
+  if (pool_ && pool_->size() > 1) {
+    coarse_->locate_batch(q, coarse, *pool_);
+    // Tags in runs of 64, so that handing out work costs little beside it.
+    constexpr std::size_t kRun = 64;
+    pool_->parallel_for((out.size() + kRun - 1) / kRun, [&](std::size_t r) {
+      for (std::size_t c = r * kRun; c < std::min(out.size(), (r + 1) * kRun); ++c)
+        out[c] = locate_one(q.col(static_cast<Eigen::Index>(c)), coarse[c]);
+    });
+    return;
+  }
   coarse_->locate_batch(q, coarse);
   for (std::size_t c = 0; c < out.size(); ++c)
     out[c] = locate_one(q.col(static_cast<Eigen::Index>(c)), coarse[c]);
@@ -406,8 +420,8 @@ AlgorithmInfo posterior_algorithm() {
           "posterior mean over a fine lattice of the readers' signal maps, Gaussian per reader; "
           "noise level and error scale chosen by leave-one-out",
           "", [](const LocatorConfig& c) {
-            return std::make_unique<CalibrationLocator<LatticePosteriorCalibration>>("posterior",
-                                                                                     *c.site, c.k);
+            return std::make_unique<CalibrationLocator<LatticePosteriorCalibration>>(
+                "posterior", *c.site, c.k, c.pool);
           }};
 }
 

@@ -34,7 +34,10 @@ struct PosteriorChoice {
 
 class LatticePosteriorCalibration final : public Calibration {
  public:
-  LatticePosteriorCalibration(ReferenceSet refs, const Site& site, int k);
+  // `pool` (may be null, else outliving this) spreads locate_batch's tags
+  // over its threads; each tag's answer is the same on any number.
+  LatticePosteriorCalibration(ReferenceSet refs, const Site& site, int k,
+                              WorkerPool* pool = nullptr);
 
   std::size_t reference_count() const override { return refs_.size(); }
   std::size_t memory_bytes() const override;
@@ -71,6 +74,7 @@ class LatticePosteriorCalibration final : public Calibration {
   std::vector<std::uint32_t> cell_start_, cell_rows_;
   std::unique_ptr<LandmarcLocator> coarse_;
   int coarse_k_ = 8;
+  WorkerPool* pool_ = nullptr;
 };
 
 AlgorithmInfo posterior_algorithm();

@@ -14,6 +14,7 @@
 #include <span>
 #include <string>
 #include <string_view>
+#include <type_traits>
 #include <unordered_map>
 #include <vector>
 
@@ -115,21 +116,26 @@ class LayeredLocator : public Locator {
 };
 
 // A fingerprint algorithm without per-tag state: its calibration is
-// `C(refs, site, k)` and does all the work.
+// `C(refs, site, k)`, or `C(refs, site, k, pool)` where C spreads its batches
+// over a worker pool, and does all the work.
 template <typename C>
 class CalibrationLocator final : public Locator {
  public:
-  CalibrationLocator(std::string_view name, const Site& site, int k)
-      : name_(name), site_(&site), k_(k) {}
+  CalibrationLocator(std::string_view name, const Site& site, int k, WorkerPool* pool = nullptr)
+      : name_(name), site_(&site), k_(k), pool_(pool) {}
   std::string_view name() const override { return name_; }
   std::shared_ptr<const Calibration> calibrate(ReferenceSet refs) const override {
-    return std::make_shared<C>(std::move(refs), *site_, k_);
+    if constexpr (std::is_constructible_v<C, ReferenceSet, const Site&, int, WorkerPool*>)
+      return std::make_shared<C>(std::move(refs), *site_, k_, pool_);
+    else
+      return std::make_shared<C>(std::move(refs), *site_, k_);
   }
 
  private:
   std::string_view name_;  // a literal of the registry
   const Site* site_;
   int k_;
+  WorkerPool* pool_;
 };
 
 // Per-tag state of an algorithm, found by the tag's id without a copy.
