@@ -36,8 +36,8 @@ struct CommonOptions {
   std::string log_level = "info";
   // Seconds the DDS teardown may take once the service has stopped; then
   // the process exits with its code at once (run_service). With the stop's
-  // own waits (at most 2 s for acknowledgements) this keeps SIGTERM to exit
-  // inside the 10 s that Docker and most supervisors allow before SIGKILL.
+  // own waits for acknowledgements (2-4 s at most, by service) this keeps
+  // SIGTERM to exit inside the 10 s Docker and most supervisors allow.
   double exit_timeout_s = 5;
 };
 
