@@ -2,6 +2,7 @@
 // same rows in the same order, ties by row) on layouts that stress it.
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <random>
 
 #include "algorithms/lattice_geometry.hpp"
@@ -77,6 +78,8 @@ TEST(NearestRows, OneRowAndEveryRowSkipped) {
   EXPECT_EQ(index({0, 0}, 4, std::nullopt), std::vector<std::uint32_t>{0});
   EXPECT_TRUE(index({0, 0}, 4, 0u).empty());
   EXPECT_TRUE(index({0, 0}, 0, std::nullopt).empty());
+  // A query without a position still finds the one row (no undefined cast).
+  EXPECT_EQ(index({NAN, 1}, 1, std::nullopt), std::vector<std::uint32_t>{0});
 }
 
 }  // namespace

@@ -140,8 +140,10 @@ NearestRows::NearestRows(const Points2& p, double cell) : p_(p), cell_(cell > 0 
 }
 
 std::size_t NearestRows::cell_of(double v, double origin, std::size_t cells) const {
+  // NaN goes to the first cell rather than through an undefined cast.
   const double c = std::floor((v - origin) / cell_);
-  return static_cast<std::size_t>(std::clamp(c, 0.0, static_cast<double>(cells - 1)));
+  if (!(c > 0)) return 0;
+  return static_cast<std::size_t>(std::min(c, static_cast<double>(cells - 1)));
 }
 
 std::vector<std::uint32_t> NearestRows::operator()(const Eigen::RowVector2d& q, int count,
