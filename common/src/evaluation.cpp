@@ -19,6 +19,17 @@ double percentile_in_place(std::vector<double>& values, std::size_t from, double
   const double frac = pos - static_cast<double>(lo);
   return low + (high - low) * frac;
 }
+
+// The count and the mean, summed in the list's order.
+ErrorStats count_and_mean(const std::vector<double>& errors) {
+  ErrorStats s;
+  s.count = errors.size();
+  if (errors.empty()) return s;
+  double sum = 0;
+  for (double e : errors) sum += e;
+  s.mean_m = sum / static_cast<double>(errors.size());
+  return s;
+}
 }  // namespace
 
 double percentile(std::vector<double> values, double q) {
@@ -27,12 +38,8 @@ double percentile(std::vector<double> values, double q) {
 }
 
 ErrorStats summarize(const std::vector<double>& errors) {
-  ErrorStats s;
-  s.count = errors.size();
+  ErrorStats s = count_and_mean(errors);
   if (errors.empty()) return s;
-  double sum = 0;
-  for (double e : errors) sum += e;
-  s.mean_m = sum / static_cast<double>(errors.size());
   std::vector<double> work = errors;
   s.p50_m = percentile_in_place(work, 0, 0.5);
   // Selecting the median left every element before it no larger than it.
@@ -40,6 +47,38 @@ ErrorStats summarize(const std::vector<double>& errors) {
       static_cast<std::size_t>(std::floor(0.5 * static_cast<double>(work.size() - 1)));
   s.p90_m = percentile_in_place(work, median_at, 0.9);
   s.max_m = *std::max_element(errors.begin(), errors.end());
+  return s;
+}
+
+RecentErrors::RecentErrors(std::size_t capacity) : capacity_(std::max<std::size_t>(1, capacity)) {}
+
+void RecentErrors::add(double error) {
+  if (!std::isfinite(error)) return;
+  if (ring_.size() < capacity_) {
+    ring_.push_back(error);
+  } else {
+    double& oldest = ring_[next_];
+    sorted_.erase(std::lower_bound(sorted_.begin(), sorted_.end(), oldest));
+    oldest = error;
+    next_ = (next_ + 1) % capacity_;
+  }
+  sorted_.insert(std::upper_bound(sorted_.begin(), sorted_.end(), error), error);
+}
+
+ErrorStats RecentErrors::stats() const {
+  ErrorStats s = count_and_mean(ring_);
+  if (ring_.empty()) return s;
+  // The interpolation of percentile_in_place, between neighbours of the order.
+  auto at = [this](double q) {
+    const double pos = q * static_cast<double>(sorted_.size() - 1);
+    const auto lo = static_cast<std::size_t>(std::floor(pos));
+    const double low = sorted_[lo];
+    const double high = lo + 1 < sorted_.size() ? sorted_[lo + 1] : low;
+    return low + (high - low) * (pos - static_cast<double>(lo));
+  };
+  s.p50_m = at(0.5);
+  s.p90_m = at(0.9);
+  s.max_m = sorted_.back();
   return s;
 }
 

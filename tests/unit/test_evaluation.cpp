@@ -54,6 +54,40 @@ TEST(Evaluation, PercentilesEqualTheSortedComputationBitForBit) {
     }
 }
 
+// The rolling summary equals summarize() of the same latest errors after
+// every one, through the ring's wrap, with repeats and a zero.
+TEST(Evaluation, RecentErrorsSummarizeLikeTheListOfTheLatest) {
+  std::mt19937_64 rng(5);
+  std::uniform_int_distribution<int> coarse(0, 6);
+  std::uniform_real_distribution<double> fine(0, 12);
+  for (const std::size_t capacity : {1, 2, 7, 400})
+    for (const bool repeats : {true, false}) {
+      RecentErrors recent(capacity);
+      std::vector<double> all;
+      for (int i = 0; i < 1500; ++i) {
+        const double e = repeats ? coarse(rng) : fine(rng);
+        recent.add(e);
+        all.push_back(e);
+        // The ring in slot order, as the monitor's list was kept.
+        std::vector<double> latest;
+        const std::size_t n = std::min(all.size(), capacity);
+        latest.resize(n);
+        for (std::size_t j = all.size() - n; j < all.size(); ++j) latest[j % capacity] = all[j];
+        const auto want = summarize(latest), got = recent.stats();
+        ASSERT_EQ(got.count, want.count) << i;
+        ASSERT_EQ(got.mean_m, want.mean_m) << "capacity " << capacity << " after " << i;
+        ASSERT_EQ(got.p50_m, want.p50_m) << "capacity " << capacity << " after " << i;
+        ASSERT_EQ(got.p90_m, want.p90_m) << "capacity " << capacity << " after " << i;
+        ASSERT_EQ(got.max_m, want.max_m) << "capacity " << capacity << " after " << i;
+      }
+    }
+  RecentErrors recent(3);
+  recent.add(NAN);
+  recent.add(INFINITY);
+  EXPECT_EQ(recent.size(), 0u);
+  EXPECT_EQ(recent.stats().count, 0u);
+}
+
 TruthFile moving_tag() {
   TruthFile t;
   t.by_tag["T"] = {{5, Vec3(0, 0, 0)}, {6, Vec3(2, 0, 0)}, {25, Vec3(10, 0, 0)}};

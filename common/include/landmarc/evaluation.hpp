@@ -20,6 +20,25 @@ struct ErrorStats {
 double percentile(std::vector<double> values, double q);
 ErrorStats summarize(const std::vector<double>& errors);
 
+// The latest `capacity` errors, the oldest replaced first, with their
+// summary at hand after every one: summarize() of them, bit for bit, for a
+// sorted insertion per error instead of a selection over all of them (an
+// alarm that follows every estimate reads it each time). Non-finite errors
+// are not kept.
+class RecentErrors {
+ public:
+  explicit RecentErrors(std::size_t capacity);
+  void add(double error);
+  ErrorStats stats() const;
+  std::size_t size() const { return ring_.size(); }
+
+ private:
+  std::size_t capacity_;
+  std::vector<double> ring_;  // in arrival order, as summarize() would sum them
+  std::size_t next_ = 0;      // the slot the next error replaces once full
+  std::vector<double> sorted_;
+};
+
 // The true position an estimate of window [t0, t0 + W) is compared with;
 // without a window, the mean of all rows. nullopt when the tag has no truth.
 std::optional<Vec3> truth_for(const TruthFile& truth, const std::string& tag_id, double t0,

@@ -60,7 +60,8 @@ AccuracyObserver::AccuracyObserver(std::shared_ptr<const Site> site, const Obser
       state_(std::make_shared<DashboardState>(site)),
       http_(std::make_unique<HttpServer>(metrics_, std::move(health))),
       estimates_received_(
-          &metrics_->counter("landmarc_estimates_received_total", "Location estimates received")) {
+          &metrics_->counter("landmarc_estimates_received_total", "Location estimates received")),
+      recent_(static_cast<std::size_t>(std::max(1.0, options.recent_window))) {
   install_dashboard(*http_, state_);
   const auto& t = engine_.thresholds();
   spdlog::info(
@@ -115,15 +116,8 @@ void AccuracyObserver::on_estimate(const std::string& tag_id, double t_s, const 
   estimates_received_->Increment();
   state_->add_estimate(tag_id, t_s, position, std::move(neighbors), truth, estimated_error_m);
   if (truth) {
-    const double e = (position - *truth).norm();
-    const auto cap = static_cast<std::size_t>(std::max(1.0, options_.recent_window));
-    if (recent_.size() < cap) {
-      recent_.push_back(e);
-    } else {
-      recent_[recent_next_] = e;
-      recent_next_ = (recent_next_ + 1) % cap;
-    }
-    const auto stats = summarize(recent_);
+    recent_.add((position - *truth).norm());
+    const auto stats = recent_.stats();
     engine_.accuracy("all", stats, t_s);
     metrics_->set_accuracy("recent", stats.p50_m, stats.p90_m, stats.count);
   }

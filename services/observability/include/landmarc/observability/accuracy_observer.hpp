@@ -17,6 +17,7 @@
 #include <vector>
 
 #include "landmarc/alarms.hpp"
+#include "landmarc/evaluation.hpp"
 #include "landmarc/observability/dashboard.hpp"
 #include "landmarc/observability/http_server.hpp"
 #include "landmarc/observability/metrics.hpp"
@@ -90,8 +91,7 @@ class AccuracyObserver {
   prometheus::Counter* estimates_received_;
   std::optional<double> latest_event_s_;
   std::chrono::steady_clock::time_point latest_event_wall_;
-  std::vector<double> recent_;  // ring of the latest errors against truth
-  std::size_t recent_next_ = 0;
+  RecentErrors recent_;  // the latest errors against truth
 };
 
 }  // namespace landmarc::obs
