@@ -4,6 +4,7 @@
 
 #include <fmt/format.h>
 
+#include <cstring>
 #include <fstream>
 #include <random>
 
@@ -13,6 +14,7 @@
 #include "landmarc/algorithms/virtual_references.hpp"
 #include "landmarc/offline.hpp"
 #include "landmarc/simulator.hpp"
+#include "landmarc/worker_pool.hpp"
 #include "run_process.hpp"
 #include "temp_dir.hpp"
 
@@ -231,6 +233,21 @@ TEST(VirtualReferences, LargeSitesPruneTheCoarseSearchByStrongestReader) {
     std::vector<Fix> fix(1);
     vire.locate_batch(signal(truth), fix);
     EXPECT_LT((fix[0].location.position - truth).norm(), 0.6) << truth.transpose();
+  }
+  // The pruned search spread over a pool: one thread's bits.
+  WorkerPool pool(2);
+  VirtualReferenceCalibration pooled(refs, site, 4, &pool);
+  ASSERT_EQ(pooled.prune_readers(), vire.prune_readers());
+  Eigen::MatrixXd batch(16, 200);
+  for (Eigen::Index c = 0; c < batch.cols(); ++c)
+    batch.col(c) =
+        signal(Vec3(0.23 * static_cast<double>(c), 47 - 0.2 * static_cast<double>(c), 0));
+  std::vector<Fix> one(200), two(200);
+  vire.locate_batch(batch, one);
+  pooled.locate_batch(batch, two);
+  for (std::size_t c = 0; c < one.size(); ++c) {
+    EXPECT_EQ(one[c].location.position, two[c].location.position) << c;
+    EXPECT_EQ(std::memcmp(&one[c].error_m, &two[c].error_m, sizeof(double)), 0) << c;
   }
 }
 

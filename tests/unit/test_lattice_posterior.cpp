@@ -8,6 +8,7 @@
 #include <random>
 
 #include "landmarc/algorithms/lattice_posterior.hpp"
+#include "landmarc/algorithms/virtual_references.hpp"
 #include "landmarc/locator.hpp"
 #include "landmarc/worker_pool.hpp"
 
@@ -79,10 +80,12 @@ TEST(LatticePosterior, ALatticeOfQuarterStepsOnAGridAndBetterThanLandmarcOffIt) 
   EXPECT_LT(posterior_sum, 0.5 * exact_sum) << "sigma " << posterior.choice().sigma;
 }
 
-TEST(LatticePosterior, ABatchOnAPoolIsBitIdenticalToOneThread) {
+// A calibration C spreading a batch over a pool gives one thread's bits.
+template <typename C>
+void expect_a_pooled_batch_bit_identical() {
   const Field f = field(grid_points(), 1.0);
   WorkerPool pool(2);
-  LatticePosteriorCalibration alone(f.refs, f.site, 4), pooled(f.refs, f.site, 4, &pool);
+  C alone(f.refs, f.site, 4), pooled(f.refs, f.site, 4, &pool);
   // More tags than one run of the pool's work, and a glitch (out of range).
   std::mt19937 rng(5);
   std::uniform_real_distribution<double> at(-0.5, 4.5);
@@ -100,6 +103,14 @@ TEST(LatticePosterior, ABatchOnAPoolIsBitIdenticalToOneThread) {
     EXPECT_EQ(std::memcmp(&one[c].signal_residual, &two[c].signal_residual, sizeof(double)), 0)
         << c;
   }
+}
+
+TEST(LatticePosterior, ABatchOnAPoolIsBitIdenticalToOneThread) {
+  expect_a_pooled_batch_bit_identical<LatticePosteriorCalibration>();
+}
+
+TEST(VirtualReferences, ABatchOnAPoolIsBitIdenticalToOneThread) {
+  expect_a_pooled_batch_bit_identical<VirtualReferenceCalibration>();
 }
 
 TEST(LatticePosterior, LeaveOneOutChoosesALargerSigmaForNoisierReferences) {

@@ -33,14 +33,13 @@ int run_cli(int argc, char** argv, const std::vector<CommandAdder>& adders) {
   for (auto& [sub, _] : commands)
     if (!sub->get_prefix_command()) sub->fallthrough();
 
-  const auto done = cli_checks::parse(app, argc, argv, [&](const CLI::ParseError& e) {
-    if (argc > 1 && argv[1][0] != '-' && app.get_subcommands().empty()) {
-      std::string known;
-      for (auto& [sub, _] : commands) known += (known.empty() ? "" : ", ") + sub->get_name();
-      return "landmarc: unknown subcommand '" + std::string(argv[1]) + "' (known: " + known + ")";
-    }
-    return "landmarc: " + std::string(e.what()) + " (see --help)";
-  });
+  const auto done =
+      cli_checks::parse(app, argc, argv, [&](const CLI::ParseError&) -> std::optional<std::string> {
+        if (argc <= 1 || argv[1][0] == '-' || !app.get_subcommands().empty()) return std::nullopt;
+        std::string known;
+        for (auto& [sub, _] : commands) known += (known.empty() ? "" : ", ") + sub->get_name();
+        return "landmarc: unknown subcommand '" + std::string(argv[1]) + "' (known: " + known + ")";
+      });
   if (done) return *done;
   spdlog::set_level(spdlog::level::from_str(log_level));
 

@@ -8,6 +8,8 @@
 #include <string>
 #include <vector>
 
+#include "landmarc/exit_codes.hpp"
+
 // Declared only: CLI11 is header-only and costs seconds per translation unit
 // that includes it; the .cpp files that register options include it.
 namespace CLI {
@@ -24,10 +26,9 @@ class UsageError : public std::runtime_error {
   using std::runtime_error::runtime_error;
 };
 
-// Exit codes shared by every subcommand.
-inline constexpr int kExitOk = 0;
-inline constexpr int kExitFailure = 1;  // runtime failure: I/O, a crashed child
-inline constexpr int kExitUsage = 2;    // bad command line, site or input file
+using landmarc::kExitFailure;
+using landmarc::kExitOk;
+using landmarc::kExitUsage;
 
 Action add_locate_command(CLI::App& root);
 Action add_evaluate_command(CLI::App& root);

@@ -12,6 +12,8 @@
 #include <optional>
 #include <string>
 
+#include "landmarc/exit_codes.hpp"
+
 namespace landmarc::cli_checks {
 
 namespace detail {
@@ -43,10 +45,11 @@ inline CLI::Option* add_log_level(CLI::App& app, std::string& level) {
 
 // Parses the command line into `app`. nullopt: go on. Else the exit status:
 // 0 once --help is printed, 2 for a usage error, printed on stderr as
-// "<app name>: <reason> (see --help)" unless `message` words it otherwise.
+// "<app name>: <reason> (see --help)" unless `message` words it otherwise
+// (it returns nullopt for the usual wording).
 inline std::optional<int> parse(
     CLI::App& app, int argc, char** argv,
-    const std::function<std::string(const CLI::ParseError&)>& message = {}) {
+    const std::function<std::optional<std::string>(const CLI::ParseError&)>& message = {}) {
   try {
     app.parse(argc, argv);
   } catch (const CLI::CallForHelp& e) {
@@ -54,9 +57,10 @@ inline std::optional<int> parse(
   } catch (const CLI::CallForAllHelp& e) {
     return app.exit(e);
   } catch (const CLI::ParseError& e) {
-    std::cerr << (message ? message(e) : app.get_name() + ": " + e.what() + " (see --help)")
-              << "\n";
-    return 2;
+    std::optional<std::string> worded;
+    if (message) worded = message(e);
+    std::cerr << (worded ? *worded : app.get_name() + ": " + e.what() + " (see --help)") << "\n";
+    return kExitUsage;
   }
   return std::nullopt;
 }

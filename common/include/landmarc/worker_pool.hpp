@@ -4,6 +4,7 @@
 // the calling thread, and returns when all are done. The first exception a
 // call throws is rethrown to the caller once the loop has stopped.
 
+#include <algorithm>
 #include <condition_variable>
 #include <cstddef>
 #include <exception>
@@ -46,5 +47,19 @@ class WorkerPool {
   bool stopping_ = false;
   std::exception_ptr error_;
 };
+
+// fn(0) ... fn(n - 1): on the pool in runs of `run` consecutive indices (so
+// that handing out work costs little beside a small fn), inline without a
+// pool or with a pool of one.
+template <typename F>
+void for_each_in_runs(WorkerPool* pool, std::size_t n, F&& fn, std::size_t run = 64) {
+  if (!pool || pool->size() <= 1 || n <= run) {
+    for (std::size_t i = 0; i < n; ++i) fn(i);
+    return;
+  }
+  pool->parallel_for((n + run - 1) / run, [&](std::size_t r) {
+    for (std::size_t i = r * run; i < std::min(n, (r + 1) * run); ++i) fn(i);
+  });
+}
 
 }  // namespace landmarc

@@ -349,19 +349,13 @@ void LatticePosteriorCalibration::locate_batch(const Eigen::Ref<const Eigen::Mat
   const Eigen::Ref<const Eigen::MatrixXd> q =
       clean ? s : Eigen::Ref<const Eigen::MatrixXd>(cleaned);
   std::vector<Location> coarse(out.size());
-  if (pool_ && pool_->size() > 1) {
+  if (pool_ && pool_->size() > 1)
     coarse_->locate_batch(q, coarse, *pool_);
-    // Tags in runs of 64, so that handing out work costs little beside it.
-    constexpr std::size_t kRun = 64;
-    pool_->parallel_for((out.size() + kRun - 1) / kRun, [&](std::size_t r) {
-      for (std::size_t c = r * kRun; c < std::min(out.size(), (r + 1) * kRun); ++c)
-        out[c] = locate_one(q.col(static_cast<Eigen::Index>(c)), coarse[c]);
-    });
-    return;
-  }
-  coarse_->locate_batch(q, coarse);
-  for (std::size_t c = 0; c < out.size(); ++c)
+  else
+    coarse_->locate_batch(q, coarse);
+  for_each_in_runs(pool_, out.size(), [&](std::size_t c) {
     out[c] = locate_one(q.col(static_cast<Eigen::Index>(c)), coarse[c]);
+  });
 }
 
 Fix LatticePosteriorCalibration::locate_one(const Eigen::Ref<const Eigen::VectorXd>& s,

@@ -52,8 +52,12 @@ Vec3 weighted_mean(const std::vector<std::pair<double, std::uint32_t>>& order, s
 
 }  // namespace
 
-VirtualReferenceCalibration::VirtualReferenceCalibration(ReferenceSet refs, const Site& site, int k)
-    : refs_(std::move(refs)), missing_(site.missing_value), range_(physical_range(site.signal)) {
+VirtualReferenceCalibration::VirtualReferenceCalibration(ReferenceSet refs, const Site& site, int k,
+                                                         WorkerPool* pool)
+    : refs_(std::move(refs)),
+      missing_(site.missing_value),
+      range_(physical_range(site.signal)),
+      pool_(pool) {
   choice_.neighbors = std::clamp(k, 1, kMaxK);
   // Candidates of a tag: the references nearest in signal space (twice k,
   // at least 8) and the virtual ones around their LANDMARC estimate.
@@ -397,16 +401,20 @@ double VirtualReferenceCalibration::predicted_error(const Eigen::RowVector2d& at
 void VirtualReferenceCalibration::locate_batch(const Eigen::Ref<const Eigen::MatrixXd>& s,
                                                std::span<Fix> out) const {
   if (prune_readers_ > 0) {
-    for (std::size_t c = 0; c < out.size(); ++c) {
+    for_each_in_runs(pool_, out.size(), [&](std::size_t c) {
       const auto col = s.col(static_cast<Eigen::Index>(c));
       out[c] = locate_one(col, coarse_pruned(col));
-    }
+    });
     return;
   }
   std::vector<Location> coarse(out.size());
-  coarse_->locate_batch(s, coarse);
-  for (std::size_t c = 0; c < out.size(); ++c)
+  if (pool_ && pool_->size() > 1)
+    coarse_->locate_batch(s, coarse, *pool_);
+  else
+    coarse_->locate_batch(s, coarse);
+  for_each_in_runs(pool_, out.size(), [&](std::size_t c) {
     out[c] = locate_one(s.col(static_cast<Eigen::Index>(c)), coarse[c]);
+  });
 }
 
 Fix VirtualReferenceCalibration::locate_one(const Eigen::Ref<const Eigen::VectorXd>& s,
@@ -517,8 +525,8 @@ AlgorithmInfo vire_algorithm() {
           "virtual reference tags (bilinear on a grid, thin-plate spline otherwise); step, "
           "neighbours and unheard readers chosen by leave-one-out",
           "", [](const LocatorConfig& c) {
-            return std::make_unique<CalibrationLocator<VirtualReferenceCalibration>>("vire",
-                                                                                     *c.site, c.k);
+            return std::make_unique<CalibrationLocator<VirtualReferenceCalibration>>(
+                "vire", *c.site, c.k, c.pool);
           }};
 }
 

@@ -4,11 +4,11 @@
 
 #include <algorithm>
 
+#include "landmarc/exit_codes.hpp"
+
 namespace landmarc::locator_service::swap {
 
 namespace {
-
-constexpr int kExitUsage = 2;  // the other side refused: a configuration mistake
 
 void note(Effects& e, Level level, std::string text) {
   e.notes.push_back({level, std::move(text)});
@@ -219,7 +219,7 @@ Step on_message(const State& state, const Config& config, const bus::LocatorHand
       }
       if (!from_replaced) break;
       note(e, Level::Error, fmt::format("'{}' refused the swap: {}", from, h.reason().to_string()));
-      e.exit_code = kExitUsage;
+      e.exit_code = kExitUsage;  // the other side refused: a configuration mistake
       e.stop = true;
       break;
   }

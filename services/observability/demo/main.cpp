@@ -11,7 +11,6 @@
 #include <atomic>
 #include <csignal>
 #include <cstdio>
-#include <deque>
 #include <iostream>
 #include <optional>
 #include <thread>
@@ -20,6 +19,7 @@
 #include "landmarc/cli_checks.hpp"
 #include "landmarc/csv.hpp"
 #include "landmarc/evaluation.hpp"
+#include "landmarc/exit_codes.hpp"
 #include "landmarc/locator.hpp"
 #include "landmarc/observability/dashboard.hpp"
 #include "landmarc/observability/http_server.hpp"
@@ -29,9 +29,6 @@
 
 namespace {
 
-constexpr int kExitOk = 0;
-constexpr int kExitFailure = 1;
-constexpr int kExitUsage = 2;
 // Errors behind the "all" accuracy figures: the most recent ones only.
 constexpr std::size_t kRecentErrors = 400;
 
@@ -133,7 +130,7 @@ int main(int argc, char** argv) {
   const auto windows =
       window_signals(readings.readings, site.reader_count(), site.missing_value, window_s);
   CalibrationTable calibration(site);
-  std::deque<double> recent;
+  RecentErrors recent(kRecentErrors);
   std::size_t next_reading = 0;
   auto& detections_in = metrics->detections_in();
   auto& detections_rejected = metrics->detections_rejected("bad_row");
@@ -163,10 +160,7 @@ int main(int argc, char** argv) {
         true_pos = truth_for(*truth, est.tag_id, window.start_s, window_s);
       else if (auto i = site.tracking_index(est.tag_id); i && site.tracking_tags[*i].position)
         true_pos = site.tracking_tags[*i].position;
-      if (true_pos) {
-        recent.push_back((est.position - *true_pos).norm());
-        if (recent.size() > kRecentErrors) recent.pop_front();
-      }
+      if (true_pos) recent.add((est.position - *true_pos).norm());
       state->add_estimate(est.tag_id, window.start_s, est.position, est.neighbors, true_pos);
       ++published;
     }
@@ -184,8 +178,8 @@ int main(int argc, char** argv) {
     const auto loo_stats = summarize(loo_errors);
     state->set_accuracy("reference-loo", loo_stats, window_end);
     metrics->set_accuracy("reference-loo", loo_stats.p50_m, loo_stats.p90_m, loo_stats.count);
-    if (!recent.empty()) {
-      const auto stats = summarize(std::vector<double>(recent.begin(), recent.end()));
+    if (recent.size() > 0) {
+      const auto stats = recent.stats();
       state->set_accuracy("all", stats, window_end);
       metrics->set_accuracy("all", stats.p50_m, stats.p90_m, stats.count);
       engine->accuracy("all", stats, window_end);

@@ -14,7 +14,6 @@
 #include <span>
 #include <string>
 #include <string_view>
-#include <type_traits>
 #include <unordered_map>
 #include <vector>
 
@@ -115,9 +114,9 @@ class LayeredLocator : public Locator {
   std::unique_ptr<Locator> inner_;
 };
 
-// A fingerprint algorithm without per-tag state: its calibration is
-// `C(refs, site, k)`, or `C(refs, site, k, pool)` where C spreads its batches
-// over a worker pool, and does all the work.
+// A fingerprint algorithm without per-tag state: its calibration
+// `C(refs, site, k, pool)` does all the work, spreading its batches over the
+// worker pool (null: one thread).
 template <typename C>
 class CalibrationLocator final : public Locator {
  public:
@@ -125,10 +124,7 @@ class CalibrationLocator final : public Locator {
       : name_(name), site_(&site), k_(k), pool_(pool) {}
   std::string_view name() const override { return name_; }
   std::shared_ptr<const Calibration> calibrate(ReferenceSet refs) const override {
-    if constexpr (std::is_constructible_v<C, ReferenceSet, const Site&, int, WorkerPool*>)
-      return std::make_shared<C>(std::move(refs), *site_, k_, pool_);
-    else
-      return std::make_shared<C>(std::move(refs), *site_, k_);
+    return std::make_shared<C>(std::move(refs), *site_, k_, pool_);
   }
 
  private:

@@ -33,7 +33,9 @@ struct VirtualChoice {
 
 class VirtualReferenceCalibration final : public Calibration {
  public:
-  VirtualReferenceCalibration(ReferenceSet refs, const Site& site, int k);
+  // `pool` (may be null, must outlive this) spreads a batch's tags.
+  VirtualReferenceCalibration(ReferenceSet refs, const Site& site, int k,
+                              WorkerPool* pool = nullptr);
 
   std::size_t reference_count() const override { return refs_.size(); }
   std::size_t memory_bytes() const override;
@@ -62,6 +64,7 @@ class VirtualReferenceCalibration final : public Calibration {
   ReferenceSet refs_;
   double missing_;
   ValueRange range_{};
+  WorkerPool* pool_ = nullptr;
   VirtualChoice choice_;
   Eigen::MatrixXd dense_;                               // real rows first, then virtual
   Eigen::Matrix<double, Eigen::Dynamic, 3> dense_pos_;  // positions of dense_ rows

@@ -15,6 +15,8 @@
 #include <string>
 #include <vector>
 
+#include "landmarc/exit_codes.hpp"
+
 // Declared only: CLI11 is header-only and costs seconds per translation unit
 // that includes it; the .cpp files that register options include it.
 namespace CLI {
@@ -23,9 +25,9 @@ class App;
 
 namespace landmarc::dds {
 
-inline constexpr int kExitOk = 0;
-inline constexpr int kExitFailure = 1;
-inline constexpr int kExitUsage = 2;
+using landmarc::kExitFailure;
+using landmarc::kExitOk;
+using landmarc::kExitUsage;
 
 struct CommonOptions {
   int domain = 0;  // default: LANDMARC_DOMAIN_ID, else 0
