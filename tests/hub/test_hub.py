@@ -11,6 +11,7 @@ usage: test_hub.py HUB FIX_PUBLISHER QOS_FILE
 import asyncio
 import json
 import os
+import pathlib
 import re
 import shutil
 import signal
@@ -24,7 +25,8 @@ import urllib.error
 import urllib.request
 
 import websockets
-from own_domain import own_domain
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent.parent / "support"))
+from own_domain import own_domain  # noqa: E402
 
 HUB = PUBLISHER = QOS = None  # from the command line
 DOMAIN = str(own_domain())
@@ -332,6 +334,33 @@ class HubTest(unittest.TestCase):
         m = re.search(r'landmarc_connections_rejected_total\{[^}]*cause="unauthenticated"[^}]*\} (\d+)',
                       metrics)
         self.assertTrue(m and int(m.group(1)) >= 3, metrics[:2000])
+
+    def test_2b_bad_locations_are_refused_and_counted(self):
+        # Any DDS program may publish: a coordinate that is not a number and
+        # a missing tag id are not stored, and the good location after is.
+        t = self.t0 + 15000
+        path = os.path.join(self.dir, "bad-locations.csv")
+        with open(path, "w") as f:
+            f.write(f"odd,nan,1,0,{t:.3f}\n,1,1,0,{t:.3f}\nodd,1,1,inf,{t + 1:.3f}\n"
+                    f"odd,1.5,2.5,0,{t + 2:.3f}\n")
+        env = dict(os.environ, FASTRTPS_DEFAULT_PROFILES_FILE=QOS)
+        out = subprocess.run([PUBLISHER, DOMAIN, path, "1"], env=env, capture_output=True,
+                             text=True, timeout=120)
+        self.assertEqual(out.returncode, 0, out.stderr)
+
+        def stored():
+            status, track = request(self.hub, "GET", "/v2/trackables/odd/locations")
+            return track if status == 200 and track else None
+        track = wait_for(stored, 20, "odd's good location")
+        self.assertEqual(len(track), 1, track)
+        self.assertEqual(track[0]["position"]["coordinates"][:2], [1.5, 2.5])
+        def refused():  # /metrics mirrors the counters on the observer's tick
+            metrics = request(self.hub, "GET", "/metrics", token=None)[1]
+            m = re.search(r'landmarc_detections_rejected_total\{[^}]*cause="bad_value"[^}]*\} '
+                          r'(\d+)', metrics)
+            return int(m.group(1)) if m and int(m.group(1)) >= 3 else None
+        self.assertEqual(wait_for(refused, 10, "three refusals on /metrics"), 3)
+        self.assertEqual(self.hub.text().count("non-finite coordinate"), 1)
 
     def test_3_websocket_refusals(self):
         async def check():

@@ -14,6 +14,7 @@ import asyncio
 import http.client
 import json
 import os
+import pathlib
 import re
 import shutil
 import socket
@@ -29,7 +30,8 @@ import websockets
 
 import test_hub
 from test_hub import wait_for
-from own_domain import own_domain
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent.parent / "support"))
+from own_domain import own_domain  # noqa: E402
 
 HUB = None
 DOMAIN = str(own_domain())

@@ -27,14 +27,13 @@ import time
 import unittest
 import urllib.error
 import urllib.request
-from own_domain import own_domain
-
-HUB = PUBLISHER = QOS = SITE = None
-DOMAIN = str(own_domain())
-
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent.parent / "support"))
 from free_port import free_port  # noqa: E402
+from own_domain import own_domain  # noqa: E402
+
+HUB = PUBLISHER = QOS = SITE = None
+DOMAIN = str(own_domain())
 
 
 def get(port, path):

@@ -164,3 +164,11 @@ add_dependencies(services_chaos_tests landmarc-gateway landmarc-aggregator landm
   landmarc-monitor chaos_checker)
 gtest_discover_tests(services_chaos_tests PROPERTIES LABELS chaos TIMEOUT 300 RUN_SERIAL TRUE
   DISCOVERY_TIMEOUT 30)
+
+# The monitor fed estimates no locator of ours writes (a coordinate not a
+# number, no tag id), by the hub tests' publisher.
+add_test(NAME integration.monitor_bad_values
+         COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/test_monitor_bad_values.py
+                 $<TARGET_FILE:landmarc-monitor> $<TARGET_FILE:hub_fix_publisher>
+                 ${PROJECT_SOURCE_DIR}/deploy/qos/landmarc_qos.xml)
+set_tests_properties(integration.monitor_bad_values PROPERTIES LABELS integration TIMEOUT 120)

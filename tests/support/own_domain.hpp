@@ -16,7 +16,7 @@ namespace landmarc::test {
 // from the pid alone can be another test's (pids 200 apart), so a domain is
 // claimed by an exclusive lock on a file that the kernel releases when the
 // process exits; the hub's Python tests claim theirs the same way
-// (tests/hub/own_domain.py).
+// (tests/support/own_domain.py).
 inline int own_domain() {
   static const int domain = [] {
     const auto folder = std::filesystem::temp_directory_path() / "landmarc-test-domains";

@@ -1,6 +1,8 @@
 #include "landmarc/monitor/monitor.hpp"
 #include "landmarc/cli_checks.hpp"
+#include "landmarc/dds/location_checks.hpp"
 #include "landmarc/dds/service_main.hpp"
+#include "landmarc/input_limits.hpp"
 #include "landmarc/monitor/state_file.hpp"
 
 #include <fmt/format.h>
@@ -139,6 +141,15 @@ void Monitor::on_truth(const bus::TruthPosition& t) {
 void Monitor::on_estimate(const LocationEstimate& e) {
   counters_.estimates_in.fetch_add(1, std::memory_order_relaxed);
   const std::string tag = e.tag_id().to_string();
+  // A position that is not a number would turn every figure it entered into NaN.
+  if (!dds::usable_location(e)) {
+    if (counters_.bad_values.fetch_add(1, std::memory_order_relaxed) == 0)
+      spdlog::warn(
+          "tag '{}': estimate without a tag id or with a non-finite coordinate (from '{}'); "
+          "not counted in any figure (counted as a bad value)",
+          escape_for_log(tag), escape_for_log(e.locator_id().to_string()));
+    return;
+  }
   auto& counted = counted_of(tag);
   if (counted.counted(e.stamp_ns())) {
     counters_.duplicates.fetch_add(1, std::memory_order_relaxed);
@@ -411,10 +422,10 @@ int Monitor::run(dds::StopSource& stop) {
       ReturnCode_t::RETCODE_OK)
     spdlog::warn("stopping: not every subscriber acknowledged the last alarms within 2 s");
   spdlog::info(
-      "stopped: {} estimates ({} duplicates, {} without truth), {} reports; peak RSS {} "
-      "KiB",
+      "stopped: {} estimates ({} duplicates, {} without truth, {} bad values), {} reports; peak "
+      "RSS {} KiB",
       counters_.estimates_in.load(), counters_.duplicates.load(), counters_.without_truth.load(),
-      counters_.reports_out.load(), dds::peak_rss_kib());
+      counters_.bad_values.load(), counters_.reports_out.load(), dds::peak_rss_kib());
   return dds::kExitOk;
 }
 

@@ -10,6 +10,7 @@
 #include <cmath>
 
 #include "landmarc/cli_checks.hpp"
+#include "landmarc/dds/location_checks.hpp"
 #include "landmarc/dds/service_main.hpp"
 #include "landmarc/input_limits.hpp"
 
@@ -267,8 +268,7 @@ obs::Health HubService::health() const {
 void HubService::on_location(const LocationEstimate& e) {
   counters_.locations_in.fetch_add(1, std::memory_order_relaxed);
   const std::string tag = e.tag_id().to_string();
-  if (tag.empty() || !std::isfinite(e.position().x()) || !std::isfinite(e.position().y()) ||
-      !std::isfinite(e.position().z())) {
+  if (!dds::usable_location(e)) {
     if (counters_.bad_values.fetch_add(1, std::memory_order_relaxed) == 0)
       spdlog::warn(
           "tag '{}': location without an id or with a non-finite coordinate; not stored "

@@ -57,6 +57,7 @@ struct MonitorCounters {
   std::atomic<std::uint64_t> estimates_in{0};
   std::atomic<std::uint64_t> duplicates{0};
   std::atomic<std::uint64_t> without_truth{0};
+  std::atomic<std::uint64_t> bad_values{0};  // no tag id, or a coordinate not finite
   std::atomic<std::uint64_t> reports_out{0};
   std::atomic<std::uint64_t> snapshots_in{0};
 };
