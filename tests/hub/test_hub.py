@@ -341,7 +341,8 @@ class HubTest(unittest.TestCase):
         t = self.t0 + 15000
         path = os.path.join(self.dir, "bad-locations.csv")
         with open(path, "w") as f:
-            f.write(f"odd,nan,1,0,{t:.3f}\n,1,1,0,{t:.3f}\nodd,1,1,inf,{t + 1:.3f}\n"
+            f.write(f"accuracy,odd,nan\naccuracy,odd,-1\naccuracy,odd,inf\n"
+                    f"odd,nan,1,0,{t:.3f}\n,1,1,0,{t:.3f}\nodd,1,1,inf,{t + 1:.3f}\n"
                     f"odd,1.5,2.5,0,{t + 2:.3f}\n")
         env = dict(os.environ, FASTRTPS_DEFAULT_PROFILES_FILE=QOS)
         out = subprocess.run([PUBLISHER, DOMAIN, path, "1"], env=env, capture_output=True,
@@ -361,6 +362,11 @@ class HubTest(unittest.TestCase):
             return int(m.group(1)) if m and int(m.group(1)) >= 3 else None
         self.assertEqual(wait_for(refused, 10, "three refusals on /metrics"), 3)
         self.assertEqual(self.hub.text().count("non-finite coordinate"), 1)
+        # Nor is an accuracy that JSON cannot hold or that means nothing.
+        self.assertEqual(self.hub.text().count("is not a finite number >= 0; ignored"), 1)
+        status, latest = request(self.hub, "GET", "/v2/trackables/odd/location")
+        self.assertEqual(status, 200)
+        self.assertNotIn("accuracy", latest)
 
     def test_3_websocket_refusals(self):
         async def check():

@@ -425,6 +425,13 @@ int HubService::run(dds::StopSource& stop) {
   auto drain = [this] {
     accuracy_.drain([this](const AccuracyReport& a, const auto&) {
       counters_.accuracy_in.fetch_add(1, std::memory_order_relaxed);
+      // Published as a location's `accuracy`, which JSON cannot hold otherwise.
+      if (!std::isfinite(a.p90_m()) || a.p90_m() < 0) {
+        if (counters_.bad_accuracy.fetch_add(1, std::memory_order_relaxed) == 0)
+          spdlog::warn("accuracy report of scope '{}': p90 {} is not a finite number >= 0; ignored",
+                       escape_for_log(a.scope().to_string()), a.p90_m());
+        return;
+      }
       state_->set_accuracy(a.scope().to_string(), a.p90_m());
     });
     drain_locations();
@@ -443,11 +450,11 @@ int HubService::run(dds::StopSource& stop) {
   server_->stop();
   fence_writer_.get()->wait_for_acknowledgments(eprosima::fastrtps::Duration_t(2, 0));
   spdlog::info(
-      "stopped: {} locations in, {} stored in {} batches ({} stale, {} dropped), {} "
-      "fence events; peak RSS {} KiB",
+      "stopped: {} locations in, {} stored in {} batches ({} stale, {} dropped, {} bad), {} "
+      "fence events, {} accuracy reports ignored; peak RSS {} KiB",
       counters_.locations_in.load(), counters_.stored.load(), counters_.batches.load(),
-      counters_.stale.load(), counters_.dropped.load(), counters_.fence_events.load(),
-      dds::peak_rss_kib());
+      counters_.stale.load(), counters_.dropped.load(), counters_.bad_values.load(),
+      counters_.fence_events.load(), counters_.bad_accuracy.load(), dds::peak_rss_kib());
   return dds::kExitOk;
 }
 

@@ -50,9 +50,9 @@ std::vector<Zone> site_zones(const Site& site);
 
 struct HubCounters {
   std::atomic<std::uint64_t> locations_in{0};
-  std::atomic<std::uint64_t> stale{0};
-  std::atomic<std::uint64_t> bad_values{
-      0};  // no tag id, or a non-finite coordinate  // not newer than the tag's stored newest
+  std::atomic<std::uint64_t> stale{0};         // not newer than the tag's stored newest
+  std::atomic<std::uint64_t> bad_values{0};    // no tag id, or a non-finite coordinate
+  std::atomic<std::uint64_t> bad_accuracy{0};  // a p90 that is not a finite number >= 0
   std::atomic<std::uint64_t> stored{0};
   std::atomic<std::uint64_t> batches{0};
   std::atomic<std::uint64_t> store_failures{0};
