@@ -260,7 +260,9 @@ void LandmarcLocator::locate_batch(const Eigen::Ref<const Eigen::MatrixXd>& s,
 }
 
 void LandmarcLocator::locate_batch(const Eigen::Ref<const Eigen::MatrixXd>& s,
-                                   std::span<Location> out, WorkerPool& pool) const {
+                                   std::span<Location> out, WorkerPool* workers) const {
+  if (!workers || workers->size() <= 1) return locate_batch(s, out);
+  WorkerPool& pool = *workers;
   check_batch(s, out, refs_.signals.cols());
   const bool screen = screened(s);  // one choice for the whole batch
   // Groups of whole 64-tag blocks, a few per thread so that a slow core

@@ -34,10 +34,7 @@ std::vector<Estimate> locate_windows(const std::vector<WindowSignals>& windows, 
     if (n == 0) continue;
     LandmarcLocator locator(k, calibration.candidates());
     locations.assign(static_cast<std::size_t>(n), Location{});
-    if (pool != nullptr)
-      locator.locate_batch(w.vectors.middleCols(first, n), locations, *pool);
-    else
-      locator.locate_batch(w.vectors.middleCols(first, n), locations);
+    locator.locate_batch(w.vectors.middleCols(first, n), locations, pool);
     for (Eigen::Index c = 0; c < n; ++c)
       out.push_back(to_estimate(locations[static_cast<std::size_t>(c)], w.start_s,
                                 tags.id(w.tags[static_cast<std::size_t>(first + c)]), site));

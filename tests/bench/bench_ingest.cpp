@@ -183,7 +183,7 @@ int run(const fs::path& dir, int repeats, bool reuse) {
       double wall = INFINITY;
       for (int i = 0; i < repeats; ++i) {
         const auto start = Clock::now();
-        locator.locate_batch(wl.queries, out, pool);
+        locator.locate_batch(wl.queries, out, &pool);
         wall = std::min(wall, seconds_since(start));
       }
       fmt::print("locate_compute threads={} tags={} wall_s={:.4f} estimates_per_s={:.0f}\n",

@@ -548,7 +548,7 @@ TEST(Locator, ThreadedBatchIsBitIdentical) {
           for (int i = 0; i < readers; ++i) batch(i, t) = std::round(rssi(rng));
         std::vector<Location> one(static_cast<std::size_t>(tags)), many(one.size());
         locator.locate_batch(batch, one);
-        locator.locate_batch(batch, many, pool);
+        locator.locate_batch(batch, many, &pool);
         for (std::size_t t = 0; t < one.size(); ++t) {
           ASSERT_EQ(many[t].count, one[t].count);
           ASSERT_EQ(many[t].neighbors, one[t].neighbors) << "readers " << readers << " tag " << t;

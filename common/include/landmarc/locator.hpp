@@ -56,10 +56,11 @@ class LandmarcLocator {
   // of the k nearest, so the result stays exact.
   void locate_batch(const Eigen::Ref<const Eigen::MatrixXd>& s, std::span<Location> out) const;
 
-  // The same, the tags split over `pool`'s threads in groups; every tag takes
-  // the same path as in the call above, so the answers are the same bits.
+  // The same, the tags split over `pool`'s threads in groups (on this one
+  // without a pool or with a pool of one); every tag takes the same path as
+  // in the call above, so the answers are the same bits.
   void locate_batch(const Eigen::Ref<const Eigen::MatrixXd>& s, std::span<Location> out,
-                    WorkerPool& pool) const;
+                    WorkerPool* pool) const;
 
  private:
   bool screened(const Eigen::Ref<const Eigen::MatrixXd>& s) const;

@@ -58,10 +58,7 @@ class LandmarcCalibration final : public Calibration {
       const auto part =
           s.middleCols(static_cast<Eigen::Index>(first), static_cast<Eigen::Index>(n));
       const std::span<Location> located(locations.data(), n);
-      if (pool_)
-        locator_.locate_batch(part, located, *pool_);
-      else
-        locator_.locate_batch(part, located);
+      locator_.locate_batch(part, located, pool_);
       for (std::size_t i = 0; i < n; ++i) out[first + i] = {located[i], NAN};
     }
   }
@@ -97,10 +94,7 @@ class LandmarcAlgorithm final : public Locator {
       const Eigen::Index n = std::min(kSlice, m - first);
       s = refs.signals.middleRows(first, n).transpose();
       const std::span<Location> part(located.data() + first, static_cast<std::size_t>(n));
-      if (pool_)
-        wide.locate_batch(s, part, *pool_);
-      else
-        wide.locate_batch(s, part);
+      wide.locate_batch(s, part, pool_);
     }
     std::vector<Fix> out(refs.size());
     for (std::size_t i = 0; i < refs.size(); ++i)

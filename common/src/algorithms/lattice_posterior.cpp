@@ -349,10 +349,7 @@ void LatticePosteriorCalibration::locate_batch(const Eigen::Ref<const Eigen::Mat
   const Eigen::Ref<const Eigen::MatrixXd> q =
       clean ? s : Eigen::Ref<const Eigen::MatrixXd>(cleaned);
   std::vector<Location> coarse(out.size());
-  if (pool_ && pool_->size() > 1)
-    coarse_->locate_batch(q, coarse, *pool_);
-  else
-    coarse_->locate_batch(q, coarse);
+  coarse_->locate_batch(q, coarse, pool_);
   for_each_in_runs(pool_, out.size(), [&](std::size_t c) {
     out[c] = locate_one(q.col(static_cast<Eigen::Index>(c)), coarse[c]);
   });

@@ -408,10 +408,7 @@ void VirtualReferenceCalibration::locate_batch(const Eigen::Ref<const Eigen::Mat
     return;
   }
   std::vector<Location> coarse(out.size());
-  if (pool_ && pool_->size() > 1)
-    coarse_->locate_batch(s, coarse, *pool_);
-  else
-    coarse_->locate_batch(s, coarse);
+  coarse_->locate_batch(s, coarse, pool_);
   for_each_in_runs(pool_, out.size(), [&](std::size_t c) {
     out[c] = locate_one(s.col(static_cast<Eigen::Index>(c)), coarse[c]);
   });
