@@ -66,7 +66,8 @@ class MonitorBadValues(unittest.TestCase):
                 finally:
                     monitor.send_signal(signal.SIGTERM)
                     code = monitor.wait(timeout=30)
-            text = open(log_path).read()
+            with open(log_path) as f:
+                text = f.read()
             self.assertEqual(code, 0, text)
             # Every estimate arrived; three were bad, and said so once.
             stopped = re.search(r"stopped: (\d+) estimates \((\d+) duplicates, (\d+) without "
@@ -74,7 +75,9 @@ class MonitorBadValues(unittest.TestCase):
             self.assertIsNotNone(stopped, text)
             self.assertEqual(stopped.groups(), ("5", "0", "0", "3"), text)
             self.assertEqual(text.count("non-finite coordinate"), 1, text)
-            self.assertIn("tag 'parked'", text)
+            # The first one taken (DDS hands samples over by instance, not in
+            # the order written) is named.
+            self.assertRegex(text, r"tag '(parked|shelf|)': estimate without a tag id")
             # The last summary holds the two good estimates only, and no NaN.
             summaries = re.findall(r"accuracy all: (\d+) mean ([0-9.]+) m, p50 ([0-9.]+), "
                                    r"p90 ([0-9.]+), max ([0-9.]+)", text)
