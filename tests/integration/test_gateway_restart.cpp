@@ -36,15 +36,18 @@ TEST(GatewayRestart, ASimulatedClockGoesOnAfterKill9) {
   const int domain = own_domain();
   ReadingsProbe probe(domain);
   const double origin = static_cast<double>(dds::wall_ns()) / 1e9;
-  auto start = [&](const char* log) {
-    return Process(service("landmarc-gateway"),
-                   {"--site", LANDMARC_SITES_DIR "/paper-standard-rssi.json", "--domain",
-                    std::to_string(domain), "--id", "gw", "--qos-profiles", LANDMARC_QOS_FILE,
-                    "--source", "sim", "--speed", "50", "--clock-origin",
-                    fmt::format("{:.3f}", origin), "--log-level", "debug"},
-                   dir / log);
+  // `landmarc up` restarts a killed service on UDP: the dead one's
+  // shared-memory port stays behind (docs/services.md).
+  auto start = [&](const char* log, const char* transport) {
+    return Process(
+        service("landmarc-gateway"),
+        {"--site", LANDMARC_SITES_DIR "/paper-standard-rssi.json", "--domain",
+         std::to_string(domain), "--id", "gw", "--qos-profiles", LANDMARC_QOS_FILE, "--source",
+         "sim", "--speed", "50", "--clock-origin", fmt::format("{:.3f}", origin), "--transport",
+         transport, "--log-level", "debug"},
+        dir / log);
   };
-  auto first = start("first.log");
+  auto first = start("first.log", "shm");
   const auto got = probe.wait_for("gw", 200, 60).size();
   ASSERT_GE(got, 200u) << first.log();
   ::kill(first.pid(), SIGKILL);
@@ -53,7 +56,7 @@ TEST(GatewayRestart, ASimulatedClockGoesOnAfterKill9) {
   probe.wait_for("gw", got + 1000000, 1);
   const auto before = probe.times("gw").size();
   const double last = *std::max_element(probe.times("gw").begin(), probe.times("gw").end());
-  auto second = start("second.log");
+  auto second = start("second.log", "udp");
   probe.wait_for("gw", before + 200, 60);
   const auto& times = probe.times("gw");
   ASSERT_GT(times.size(), before + 50) << second.log();

@@ -311,7 +311,10 @@ TEST_F(MqttIngest, WhatTheBrokerQueuedWhileTheGatewayWasKilledArrives) {
   for (int i = 0; i < 20; ++i)
     ASSERT_TRUE(
         pub.publish("espresense/devices/REF1/kitchen", fmt::format(R"({{"rssi":{}}})", -41 - i)));
-  GatewayProcess second(dir_, broker.port, "gw2.log");
+  // Restarted after a crash on UDP, as docs/services.md ("Restarts and
+  // shared memory") prescribes: the dead one's shared-memory port is left
+  // behind, and a new process on it may never match the probe.
+  GatewayProcess second(dir_, broker.port, "gw2.log", {"--transport", "udp"});
   const auto got = probe.wait_for("gw", 21);
   EXPECT_EQ(got.size(), 21u) << second.process.log();
   for (int i = 0; i < 20; ++i) EXPECT_EQ(got.count({"R1", "REF1", -41.0 - i}), 1u) << i;
