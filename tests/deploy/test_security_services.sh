@@ -83,9 +83,29 @@ fi
 # the locator can take as long as the hub's, and the stream (30 s) is over
 # before a late one completes (estimates are VOLATILE).
 FORGED="FORGED-NOCERT,FORGED-ROGUE,FORGED-GUEST"
-start "$NET" 5 client "$PROBE" listen-locations --profiles "$PKI/profiles/client.xml" \
-  --expect "$TAGS" --require-locator locator-1 --forbid-tags "$FORGED" --hold 8 --timeout 240
-client=$LAST_PID
+start_client() {
+  start "$NET" 5 client "$PROBE" listen-locations --profiles "$PKI/profiles/client.xml" \
+    --expect "$TAGS" --require-locator locator-1 --forbid-tags "$FORGED" --hold 8 --timeout 240
+  client=$LAST_PID
+}
+start_client
+# The stream starts once the locator's estimates writer has matched every
+# reader of them: its own failover reader, the client, and the monitor and
+# the hub when built. A client whose handshake has not completed in 45 s
+# (see the gateway's below) is started once more, and the run says so.
+LOCATION_READERS=2
+[ -n "$monitor" ] && LOCATION_READERS=$((LOCATION_READERS + 1))
+[ -n "$hub" ] && LOCATION_READERS=$((LOCATION_READERS + 1))
+if ! wait_matched "$NET" 3 "$LOCATOR_PORT" landmarc/locations 45 "$LOCATION_READERS"; then
+  echo "note the secured locator matched fewer than $LOCATION_READERS estimate readers in 45 s; starting the client again"
+  kill -TERM "$client"
+  wait_exit "$client" 20 || kill -KILL "$client"
+  mv "$TMP/client.log" "$TMP/client-first.log"
+  start_client
+  # What counts is the client's own check below; this only says why.
+  wait_matched "$NET" 3 "$LOCATOR_PORT" landmarc/locations 60 "$LOCATION_READERS" ||
+    echo "note the locator still matched fewer than $LOCATION_READERS estimate readers"
+fi
 WAIT_READERS=1
 [ -x "$BIN/landmarc-monitor" ] && WAIT_READERS=2
 GATEWAY_PORT=18070
