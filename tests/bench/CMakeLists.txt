@@ -35,6 +35,15 @@ add_test(NAME bench_pipeline_throughput_smoke
     --simulate 3600 --window 15 --shards 1,2 --ddsperf-seconds 3)
 set_tests_properties(bench_pipeline_throughput_smoke PROPERTIES LABELS bench TIMEOUT 300)
 
+# Accuracy bounds on a simulated walk (README, "Accuracy against exact
+# LANDMARC"); the smoke run takes two minutes of site time and checks the
+# bound's premise (exit 1 if the grid simulation's map is not the walk's).
+add_test(NAME bench_walk_bounds_smoke
+  COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/walk_bounds.py
+    --landmarc $<TARGET_FILE:landmarc> --site ${PROJECT_SOURCE_DIR}/deploy/sites/paper-walk-rssi.json
+    --seed 1 --duration 120)
+set_tests_properties(bench_walk_bounds_smoke PROPERTIES LABELS bench)
+
 # Readings CSV parser (rows/s, one core) and site loader (100,000 tags); it
 # also exports the locate workload compare_sklearn.py --workload uses.
 add_executable(bench_ingest bench_ingest.cpp)
