@@ -43,6 +43,18 @@ add_test(NAME bench_walk_bounds_smoke
     --landmarc $<TARGET_FILE:landmarc> --site ${PROJECT_SOURCE_DIR}/deploy/sites/paper-walk-rssi.json
     --seed 1 --duration 120)
 set_tests_properties(bench_walk_bounds_smoke PROPERTIES LABELS bench)
+# Its refusals: a power-level site, a baseline other than landmarc.
+add_test(NAME bench_walk_bounds_refuses_power_levels
+  COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/walk_bounds.py
+    --landmarc $<TARGET_FILE:landmarc> --site ${PROJECT_SOURCE_DIR}/deploy/sites/paper-standard.json)
+add_test(NAME bench_walk_bounds_refuses_another_baseline
+  COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/walk_bounds.py
+    --landmarc $<TARGET_FILE:landmarc> --site ${PROJECT_SOURCE_DIR}/deploy/sites/paper-walk-rssi.json
+    --duration 10 --algorithms vire,landmarc)
+set_tests_properties(bench_walk_bounds_refuses_power_levels PROPERTIES LABELS bench
+  PASS_REGULAR_EXPRESSION "paper-standard.json: signal must be RSSI_DBM")
+set_tests_properties(bench_walk_bounds_refuses_another_baseline PROPERTIES LABELS bench
+  PASS_REGULAR_EXPRESSION "--algorithms must start with landmarc")
 
 # Readings CSV parser (rows/s, one core) and site loader (100,000 tags); it
 # also exports the locate workload compare_sklearn.py --workload uses.

@@ -257,6 +257,8 @@ def main():
     ap.add_argument("--algorithms", default="landmarc,posterior,recommended")
     ap.add_argument("--work", help="folder for the simulated files (default: a temporary one)")
     args = ap.parse_args()
+    if args.algorithms.split(",")[0] != "landmarc":
+        sys.exit("walk_bounds: --algorithms must start with landmarc (the baseline)")
     if args.work:
         os.makedirs(args.work, exist_ok=True)
         return bounds(args, args.work)
@@ -278,8 +280,6 @@ def bounds(args, work):
 
     rows = []
     algorithms = args.algorithms.split(",")
-    if algorithms[0] != "landmarc":
-        sys.exit("walk_bounds: --algorithms must start with landmarc (the baseline)")
     fixes = {}
     for a in algorithms:
         out = os.path.join(work, f"est_{a}.csv")
