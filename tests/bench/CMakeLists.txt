@@ -56,6 +56,13 @@ set_tests_properties(bench_walk_bounds_refuses_power_levels PROPERTIES LABELS be
 set_tests_properties(bench_walk_bounds_refuses_another_baseline PROPERTIES LABELS bench
   PASS_REGULAR_EXPRESSION "--algorithms must start with landmarc")
 
+# What choosing on the truth would give on the Spachos sets (README,
+# "Accuracy against exact LANDMARC"): the full run is the smoke run.
+add_test(NAME bench_spachos_bounds
+  COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/spachos_bounds.py
+    --landmarc $<TARGET_FILE:landmarc> --datasets ${LANDMARC_DATASETS_DIR})
+set_tests_properties(bench_spachos_bounds PROPERTIES LABELS bench)
+
 # Readings CSV parser (rows/s, one core) and site loader (100,000 tags); it
 # also exports the locate workload compare_sklearn.py --workload uses.
 add_executable(bench_ingest bench_ingest.cpp)
