@@ -40,6 +40,10 @@ import numpy as np
 from scipy.special import j0
 
 LATTICE_STEP = 0.1
+# Standing waves of Clarke's model at K = 0 dB: their value in dB varies by
+# about 30 dB^2 (a yardstick's choice: 12-30 gave walkers within 3 points).
+STANDING_WAVE_VAR = 30.0
+UNHEARD_DBM = -200.0  # far below any reading
 
 
 def run(cmd):
@@ -64,22 +68,27 @@ def simulation_params(site):
         "shadowing_corr": sim.get("shadowing_correlation_m", 2.0),
         "tag_var": sim.get("tag_power_sigma_db", 2.0) ** 2,
         "wavelength": 299792458.0 / sim.get("carrier_frequency_hz", 308e6),
+        # Site time 0 is midnight: an hour's walk runs on night parameters.
         "night_fading": sim.get("night", {}).get("fading_sigma_db", 1.0),
         "step": sim.get("rssi_step_db", 1.0),
     }
 
 
-def window_vectors(path, readers, window):
-    """{(window index, tag): (sum per reader, count per reader)}."""
+def reader_sums(path, readers, key):
+    """{key(row): (sum per reader, count per reader)} over a readings file."""
     out = {}
     with open(path) as f:
         for row in csv.DictReader(f):
-            key = (int(float(row["time_s"]) // window), row["tag_id"])
-            s = out.setdefault(key, np.zeros((2, len(readers))))
+            s = out.setdefault(key(row), np.zeros((2, len(readers))))
             r = readers.index(row["reader_id"])
             s[0, r] += float(row["value"])
             s[1, r] += 1
     return out
+
+
+def means(sums, unheard):
+    """Per-reader means of reader_sums' pair; `unheard` where none was read."""
+    return np.where(sums[1] > 0, sums[0] / np.maximum(sums[1], 1), unheard)
 
 
 def read_truth(path):
@@ -124,19 +133,22 @@ def figures(errs, group):
 
 def smoothed_bound(fixes, truth, window, walkers):
     """Best centred moving average (±0…8 windows) plus a truth-fitted affine map."""
+    tracks = {}
+    for tag in walkers:
+        ws = sorted(w for (w, t) in fixes if t == tag)
+        tracks[tag] = (ws, np.array([fixes[(w, tag)] for w in ws]),
+                       np.array([window_truth(truth, tag, w, window) for w in ws]))
     best = None
     for half in range(0, 9):
         xs, ys, per_tag = [], [], {}
-        for tag in walkers:
-            ws = sorted(w for (w, t) in fixes if t == tag)
-            f = np.array([fixes[(w, tag)] for w in ws])
+        for tag, (ws, f, true_xy) in tracks.items():
             c = np.cumsum(np.vstack([np.zeros(2), f]), 0)
             i = np.arange(len(f))
             lo, hi = np.maximum(0, i - half), np.minimum(len(f), i + half + 1)
             sm = (c[hi] - c[lo]) / (hi - lo)[:, None]
             per_tag[tag] = (ws, sm)
             xs.append(np.hstack([sm, np.ones((len(sm), 1))]))
-            ys.append(np.array([window_truth(truth, tag, w, window) for w in ws]))
+            ys.append(true_xy)
         a, *_ = np.linalg.lstsq(np.vstack(xs), np.vstack(ys), rcond=None)
         est = {}
         for tag, (ws, sm) in per_tag.items():
@@ -172,16 +184,14 @@ def kriged_map(lattice, readers, ref_xy, ref_val, p):
     """Log-distance fit plus kriged residuals, with the simulator's covariances."""
     def cov(a, b):
         d = np.linalg.norm(a[:, None, :] - b[None, :, :], axis=2)
-        # Standing waves of Clarke's model: J0(2 pi d / lambda); K = 0 dB
-        # Rician in dB has a variance of about 30 dB^2 (a bound's choice:
-        # 12-30 gave walkers within 3 points of each other).
-        return p["shadowing_var"] * np.exp(-d / p["shadowing_corr"]) + 30.0 * j0(
+        # Standing waves correlate as J0(2 pi d / lambda).
+        return p["shadowing_var"] * np.exp(-d / p["shadowing_corr"]) + STANDING_WAVE_VAR * j0(
             2 * np.pi * d / p["wavelength"])
     mean = np.zeros((len(lattice), len(readers)))
     var = np.zeros_like(mean)
     k_inv = np.linalg.inv(cov(ref_xy, ref_xy) + np.eye(len(ref_xy)) * p["tag_var"])
     k_star = cov(lattice, ref_xy)
-    prior_var = p["shadowing_var"] + 30.0
+    prior_var = p["shadowing_var"] + STANDING_WAVE_VAR
     for r, pos in enumerate(readers):
         def design(xy):
             d = np.maximum(np.linalg.norm(xy - pos, axis=1), 1.0)
@@ -210,17 +220,11 @@ def exact_map(args, site, lattice, reader_ids, work):
     readings = os.path.join(work, "grid.csv")
     run([args.landmarc, "simulate", "--site", path, "--duration", "3", "--seed", str(args.seed),
          "--readings", readings, "--truth", os.path.join(work, "grid_truth.csv")])
-    sums = {}
-    with open(readings) as f:
-        for row in csv.DictReader(f):
-            s = sums.setdefault(row["tag_id"], np.zeros((2, len(reader_ids))))
-            s[0, reader_ids.index(row["reader_id"])] += float(row["value"])
-            s[1, reader_ids.index(row["reader_id"])] += 1
-    mean = np.full((len(lattice), len(reader_ids)), -200.0)  # unheard: far below any reading
+    sums = reader_sums(readings, reader_ids, lambda row: row["tag_id"])
+    mean = np.full((len(lattice), len(reader_ids)), UNHEARD_DBM)
     for i in range(len(lattice)):
-        s = sums.get(f"G{i}")
-        if s is not None:
-            mean[i] = np.where(s[1] > 0, s[0] / np.maximum(s[1], 1), -200.0)
+        if f"G{i}" in sums:
+            mean[i] = means(sums[f"G{i}"], UNHEARD_DBM)
     return mean
 
 
@@ -238,7 +242,7 @@ def posterior_estimates(model, vectors, tags, lattice, move=None):
         belief = np.full(len(lattice), 1.0 / len(lattice))
         for w in sorted(w for (w, t) in vectors if t == tag):
             s = vectors[(w, tag)]
-            ll = model.log_likelihood(np.where(s[1] > 0, s[0] / np.maximum(s[1], 1), 0.0), s[1])
+            ll = model.log_likelihood(means(s, 0.0), s[1])
             like = np.exp(ll - ll.max())
             if blur is not None:
                 like = like * (blur @ belief.reshape(n1, n1) @ blur.T).ravel()
@@ -298,12 +302,13 @@ def bounds(args, work):
     refs = sorted(site["reference_tags"], key=lambda t: t["id"])
     ref_ids = [t["id"] for t in refs]
     ref_xy = np.array([[t["position"]["x"], t["position"]["y"]] for t in refs])
-    vectors = window_vectors(readings, reader_ids, args.window)
+    vectors = reader_sums(readings, reader_ids,
+                          lambda row: (int(float(row["time_s"]) // args.window), row["tag_id"]))
     ref_sums = {}
     for (w, tag), s in vectors.items():
         if tag in ref_ids:
             ref_sums[tag] = ref_sums.get(tag, 0) + s
-    ref_val = np.array([ref_sums[i][0] / np.maximum(ref_sums[i][1], 1) for i in ref_ids])
+    ref_val = np.array([means(ref_sums[i], 0.0) for i in ref_ids])
     lo, hi = ref_xy.min(0) - 0.4, ref_xy.max(0) + 0.4
     axis = np.arange(lo[0], hi[0] + 1e-9, LATTICE_STEP)
     if not np.allclose(axis, np.arange(lo[1], hi[1] + 1e-9, LATTICE_STEP)):
